@@ -70,6 +70,8 @@ pub struct BenchOptions {
     pub seconds: f64,
     /// Longest wait for the first ODOMETRY (alignment), s.
     pub align_timeout_s: f64,
+    /// The program's `link.rx_batch_ms` (receive pacing; 0 = off), ms.
+    pub rx_batch_ms: f64,
 }
 
 impl Default for BenchOptions {
@@ -81,6 +83,7 @@ impl Default for BenchOptions {
             output_hz: 50.0,
             seconds: 20.0,
             align_timeout_s: 60.0,
+            rx_batch_ms: crate::config::LinkConfig::default().rx_batch_ms,
         }
     }
 }
@@ -126,6 +129,8 @@ impl Percentiles {
 pub struct BenchReport {
     /// IMU rate fed, Hz (measured over the window).
     pub imu_hz: f64,
+    /// The program's receive pacing (`link.rx_batch_ms`), ms.
+    pub rx_batch_ms: f64,
     /// GPS rate fed, Hz.
     pub gps_hz: f64,
     /// Window length, s.
@@ -343,8 +348,9 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
     std::fs::write(
         &cfg_path,
         format!(
-            "[output]\nmode = \"odometry\"\nrate_hz = {}\n[streams]\nrequest_streams = false\n",
-            opts.output_hz
+            "[output]\nmode = \"odometry\"\nrate_hz = {}\n[streams]\nrequest_streams = false\n\
+             [link]\nrx_batch_ms = {}\n",
+            opts.output_hz, opts.rx_batch_ms
         ),
     )?;
     let run_for = opts.align_timeout_s + opts.seconds + 30.0;
@@ -572,6 +578,7 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
     let latency = Percentiles::of(&mut lat);
     let report = BenchReport {
         imu_hz: imu_in_window as f64 / window_s,
+        rx_batch_ms: opts.rx_batch_ms,
         gps_hz: gps_sent as f64 / ((now_us() - BOOT_US) as f64 * 1e-6),
         window_s,
         first_estimate_after_s: first_estimate_us.map_or(f64::NAN, |t| (t - BOOT_US) as f64 * 1e-6),

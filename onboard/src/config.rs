@@ -104,6 +104,30 @@ pub struct LinkConfig {
     /// accepted from it (rejections are counted and reported). Default none
     /// (unsigned). The autopilot link is never signed.
     pub signing_key_file: Option<PathBuf>,
+    /// Receive pacing of the autopilot link, ms: between outputs the
+    /// program leaves the autopilot's messages queued in the kernel for up
+    /// to this long and reads them in one burst instead of waking up for
+    /// each (see docs/BENCHMARKS.md for the CPU saved at 1 kHz IMU). It is
+    /// awake again `rx_guard_ms` before each output is due, so output
+    /// latency is unchanged, and reads at once while its own TIMESYNC
+    /// request is out. GCS links, and TIMESYNC requests *from* the
+    /// autopilot, may be served up to this late. 0 = wake for every
+    /// message. Default 20.
+    pub rx_batch_ms: f64,
+    /// How long before an output is due the paced link is read again, ms
+    /// (covers the sleep's wake-up jitter). Default 1.
+    pub rx_guard_ms: f64,
+}
+
+impl LinkConfig {
+    /// The receive pacing of the autopilot link.
+    pub fn pacing(&self) -> crate::pacing::PacingConfig {
+        let us = |ms: f64| (ms.clamp(0.0, 1000.0) * 1000.0) as u64;
+        crate::pacing::PacingConfig {
+            batch_us: us(self.rx_batch_ms),
+            guard_us: us(self.rx_guard_ms),
+        }
+    }
 }
 
 impl Default for LinkConfig {
@@ -120,6 +144,8 @@ impl Default for LinkConfig {
             connect_timeout_s: 5.0,
             heartbeat_hz: 1.0,
             signing_key_file: None,
+            rx_batch_ms: 20.0,
+            rx_guard_ms: 1.0,
         }
     }
 }
@@ -425,6 +451,18 @@ impl OnboardConfig {
         positive("link.reconnect_min_s", self.link.reconnect_min_s)?;
         positive("link.reconnect_max_s", self.link.reconnect_max_s)?;
         positive("record.flush_interval_s", self.record.flush_interval_s)?;
+        for (field, v) in [
+            ("link.rx_batch_ms", self.link.rx_batch_ms),
+            ("link.rx_guard_ms", self.link.rx_guard_ms),
+        ] {
+            if !(v.is_finite() && (0.0..=1000.0).contains(&v)) {
+                return Err(ConfigError::Invalid {
+                    field,
+                    value: v.to_string(),
+                    why: "must be between 0 and 1000 ms",
+                });
+            }
+        }
         if self.link.compid == 0 {
             return Err(ConfigError::Invalid {
                 field: "link.compid",

@@ -34,6 +34,7 @@ pub mod dataset;
 pub mod links;
 pub mod node;
 pub mod outputs;
+pub mod pacing;
 pub mod pipeline;
 pub mod rates;
 pub mod record;

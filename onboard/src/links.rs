@@ -11,6 +11,7 @@ use mavins_link::{LinkOptions, LinkStats, LinkUrl, MavHeader, MavLink, MavMessag
 use tokio::sync::mpsc;
 use tracing::{debug, info, warn};
 
+use crate::pacing::RxPacing;
 use crate::pipeline::Role;
 
 /// The program's monotonic clock: µs since start. Cheap to copy.
@@ -115,7 +116,9 @@ pub enum LinkEvent {
 }
 
 /// Spawns the task of `spec`; it stops when `outbound`'s sender is dropped
-/// or the event channel closes.
+/// or the event channel closes. With `pacing` (the autopilot link), the
+/// task naps until the node's resume time ([`crate::pacing`]) — a blocking
+/// sleep of the program's thread, on purpose.
 pub fn spawn_link(
     spec: LinkSpec,
     options: LinkOptions,
@@ -123,6 +126,7 @@ pub fn spawn_link(
     clock: LocalClock,
     events: mpsc::Sender<LinkEvent>,
     mut outbound: mpsc::Receiver<(MavHeader, MavMessage)>,
+    pacing: Option<RxPacing>,
 ) -> tokio::task::JoinHandle<()> {
     tokio::spawn(async move {
         let id = spec.id;
@@ -155,6 +159,26 @@ pub fn spawn_link(
             }
             let mut stats_tick = tokio::time::interval(Duration::from_secs(1));
             let error = loop {
+                if let Some(p) = &pacing {
+                    let resume = p.take_resume_at_us();
+                    if resume > clock.now_us() {
+                        // What the node queued (an output) goes out first.
+                        let mut lost = None;
+                        while let Ok((header, msg)) = outbound.try_recv() {
+                            if let Err(e) = link.send(&header, &msg).await {
+                                if e.should_reconnect() {
+                                    lost = Some(e.to_string());
+                                    break;
+                                }
+                                debug!(link = id, error = %e, "send error");
+                            }
+                        }
+                        if let Some(e) = lost {
+                            break e;
+                        }
+                        nap_until(clock, resume);
+                    }
+                }
                 tokio::select! {
                     r = link.try_recv() => match r {
                         Ok(Some((header, msg))) => {
@@ -211,6 +235,15 @@ pub fn spawn_link(
             }
         }
     })
+}
+
+/// Blocks the thread until `resume_us` (local µs; no-op when past or 0),
+/// at most a second.
+fn nap_until(clock: LocalClock, resume_us: u64) {
+    let now = clock.now_us();
+    if resume_us > now {
+        std::thread::sleep(Duration::from_micros((resume_us - now).min(1_000_000)));
+    }
 }
 
 async fn open(url: &LinkUrl, options: &LinkOptions) -> Result<MavLink, mavins_link::LinkError> {

@@ -103,6 +103,10 @@ enum Command {
         /// ODOMETRY rate asked of the program (output.rate_hz), Hz.
         #[arg(long, default_value_t = 50.0)]
         output_hz: f64,
+        /// The program's receive pacing, link.rx_batch_ms (0 = wake for every
+        /// message), ms.
+        #[arg(long, default_value_t = mavins_onboard::config::LinkConfig::default().rx_batch_ms)]
+        rx_batch_ms: f64,
     },
     /// Rerun the estimator on a recording made with `run --record` and check
     /// that it reproduces the recorded estimates bit for bit. Reads files cut
@@ -301,6 +305,7 @@ fn main() -> Result<()> {
             imu_hz,
             gps_hz,
             output_hz,
+            rx_batch_ms,
         } => {
             for (name, v) in [
                 ("--seconds", seconds),
@@ -312,12 +317,16 @@ fn main() -> Result<()> {
                     bail!("{name} {v}: give a positive number");
                 }
             }
+            if !(rx_batch_ms.is_finite() && (0.0..=1000.0).contains(&rx_batch_ms)) {
+                bail!("--rx-batch-ms {rx_batch_ms}: give 0 (off) to 1000 ms");
+            }
             let opts = mavins_onboard::bench::BenchOptions {
                 program: std::env::current_exe().context("cannot find this program's path")?,
                 imu_hz,
                 gps_hz,
                 output_hz,
                 seconds,
+                rx_batch_ms,
                 ..Default::default()
             };
             eprintln!(

@@ -28,6 +28,7 @@ use crate::clock::ClockStats;
 use crate::config::{OnboardConfig, OutputMode};
 use crate::links::{LinkEvent, LinkSpec, LocalClock};
 use crate::outputs::{self, Gate, OutputContext};
+use crate::pacing::RxPacer;
 use crate::pipeline::{IngressCounters, Pipeline, Role};
 use crate::record::Recorder;
 use crate::telemetry::{self, Event, EventKind, EventMonitor, Snapshot};
@@ -186,6 +187,10 @@ impl fmt::Display for RunSummary {
     }
 }
 
+/// Longest the autopilot link is read unpaced after a TIMESYNC request of
+/// ours (until the answer arrives), µs.
+const TIMESYNC_AWAKE_US: u64 = 50_000;
+
 /// The estimator task; see the [module documentation](self).
 pub struct Node {
     cfg: OnboardConfig,
@@ -202,6 +207,7 @@ pub struct Node {
     statustexts_sent: u64,
     sensor_rejects_at_status: u64,
     record_failed: bool,
+    pacer: Option<RxPacer>,
 }
 
 impl Node {
@@ -228,7 +234,23 @@ impl Node {
             statustexts_sent: 0,
             sensor_rejects_at_status: 0,
             record_failed: false,
+            pacer: None,
         }
+    }
+
+    /// Paces the autopilot link's reads with `pacer` ([`crate::pacing`]).
+    pub fn with_pacer(mut self, pacer: RxPacer) -> Self {
+        self.pacer = Some(pacer);
+        self
+    }
+
+    /// Local time at which the next output falls due (None: none flowing).
+    fn next_output_due_us(&self) -> Option<u64> {
+        if self.cfg.output.mode == OutputMode::None || self.gate != Gate::Open {
+            return None;
+        }
+        let period_us = (1e6 / self.cfg.output.rate_hz) as u64;
+        self.last_output_us.map(|t| t.saturating_add(period_us))
     }
 
     /// Runs until the event channel closes, `shutdown` completes or
@@ -405,6 +427,11 @@ impl Node {
         }
         // Answer TIMESYNC requests (PX4 uses them to map our time stamps).
         if let MavMessage::TIMESYNC(ts) = msg {
+            if ts.tc1 != 0 && role == Role::Autopilot {
+                if let Some(p) = self.pacer.as_mut() {
+                    p.end_awake();
+                }
+            }
             if ts.tc1 == 0 && role == Role::Autopilot {
                 let now_ns = self.clock.now_us() as i64 * 1000;
                 let reply = outbound::timesync_response(
@@ -472,6 +499,12 @@ impl Node {
                 self.record_result(r);
             }
             self.maybe_output(&nav);
+        }
+        if role == Role::Autopilot {
+            let due = self.next_output_due_us();
+            if let Some(p) = self.pacer.as_mut() {
+                p.after_message(self.clock.now_us(), due);
+            }
         }
     }
 
@@ -546,6 +579,10 @@ impl Node {
         self.broadcast(&outbound::heartbeat(state));
         // TIMESYNC requests ride on the heartbeat timer (1 Hz by default).
         if let Some(ap) = self.pipeline.autopilot().copied() {
+            let now_us = self.clock.now_us();
+            if let Some(p) = self.pacer.as_mut() {
+                p.stay_awake(now_us + TIMESYNC_AWAKE_US);
+            }
             let now_ns = self.clock.now_us() as i64 * 1000;
             self.send_autopilot(outbound::timesync_request(
                 now_ns,

@@ -11,6 +11,7 @@ use tokio::sync::mpsc;
 use crate::config::OnboardConfig;
 use crate::links::{spawn_link, Backoff, LinkSpec, LocalClock};
 use crate::node::{Node, NodeLink, RunSummary};
+use crate::pacing::{RxPacer, RxPacing};
 use crate::pipeline::Role;
 use crate::record::{RecordError, RecordedLink, Recorder};
 
@@ -109,6 +110,7 @@ pub async fn run(cfg: OnboardConfig, opts: RunOptions) -> Result<RunSummary, Run
     let (ev_tx, ev_rx) = mpsc::channel(EVENT_QUEUE);
     let mut node_links = Vec::new();
     let mut tasks = Vec::new();
+    let pacing = RxPacing::default();
     for (spec, _, _) in specs {
         let (tx, rx) = mpsc::channel(OUTBOUND_QUEUE);
         let mut options = options.clone();
@@ -126,11 +128,13 @@ pub async fn run(cfg: OnboardConfig, opts: RunOptions) -> Result<RunSummary, Run
             clock,
             ev_tx.clone(),
             rx,
+            (spec.role == Role::Autopilot).then(|| pacing.clone()),
         ));
         node_links.push(NodeLink::new(spec, tx));
     }
     drop(ev_tx);
-    let node = Node::new(cfg, clock, node_links, recorder);
+    let pacer = RxPacer::new(cfg.link.pacing(), pacing);
+    let node = Node::new(cfg, clock, node_links, recorder).with_pacer(pacer);
     let summary = node.run(ev_rx, shutdown_signal(), opts.run_for).await;
     for t in tasks {
         t.abort();
