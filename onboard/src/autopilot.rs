@@ -40,6 +40,8 @@ pub const MSG_SCALED_IMU3: u32 = 129;
 pub const MSG_GPS_RAW_INT: u32 = 24;
 /// GPS2_RAW message id.
 pub const MSG_GPS2_RAW: u32 = 124;
+/// ATTITUDE message id.
+pub const MSG_ATTITUDE: u32 = 30;
 /// PX4's sensor grid for HIGHRES_IMU, µs.
 pub const PX4_IMU_GRID_US: u32 = 4_000;
 
@@ -142,7 +144,8 @@ pub struct StreamPlan {
     pub imu: ImuChoice,
     /// The GPS receiver index used (0 GPS_RAW_INT, 1 GPS2_RAW).
     pub gps_index: u8,
-    /// SET_MESSAGE_INTERVAL requests: IMU first, then GPS.
+    /// SET_MESSAGE_INTERVAL requests: IMU first, then GPS, then ATTITUDE
+    /// (when asked).
     pub requests: Vec<StreamRequest>,
     /// REQUEST_DATA_STREAM fallback (ArduPilot only): stream group and rate.
     pub data_streams: Vec<(DataStream, u16)>,
@@ -195,8 +198,18 @@ impl StreamPlan {
                 expected_hz: 1e6 / f64::from(gps_interval),
             },
         ];
+        let mut requests = requests;
+        if cfg.attitude_rate_hz > 0.0 {
+            let interval = interval_us(cfg.attitude_rate_hz);
+            requests.push(StreamRequest {
+                msg_id: MSG_ATTITUDE,
+                name: "ATTITUDE",
+                interval_us: interval,
+                expected_hz: 1e6 / f64::from(interval),
+            });
+        }
         let data_streams = if kind == AutopilotKind::ArduPilot {
-            vec![
+            let mut d = vec![
                 (
                     DataStream::RawSensors,
                     cfg.imu_rate_hz.round().clamp(1.0, 400.0) as u16,
@@ -205,7 +218,14 @@ impl StreamPlan {
                     DataStream::ExtendedStatus,
                     cfg.gps_rate_hz.round().clamp(1.0, 50.0) as u16,
                 ),
-            ]
+            ];
+            if cfg.attitude_rate_hz > 0.0 {
+                d.push((
+                    DataStream::Extra1,
+                    cfg.attitude_rate_hz.round().clamp(1.0, 50.0) as u16,
+                ));
+            }
+            d
         } else {
             Vec::new()
         };

@@ -110,6 +110,8 @@ pub enum StreamId {
         /// Receiver index.
         index: u8,
     },
+    /// The autopilot's own attitude (ATTITUDE, `time_boot_ms`).
+    Attitude,
 }
 
 /// Why a sample was not mapped.

@@ -200,6 +200,10 @@ pub struct StreamConfig {
     /// GPS rate to ask for, Hz. Default 5 (asking more than the receiver
     /// gives makes ArduPilot repeat fixes, which are dropped as duplicates).
     pub gps_rate_hz: f64,
+    /// ATTITUDE (the autopilot's own attitude) rate to ask for, Hz; the
+    /// estimator restarts from it after a link cut instead of waiting for the
+    /// next turn (`estimator.external_attitude`). 0 = not asked. Default 10.
+    pub attitude_rate_hz: f64,
     /// Send MAV_CMD_SET_MESSAGE_INTERVAL at all. Default true (false: take
     /// whatever the autopilot streams).
     pub request_streams: bool,
@@ -228,6 +232,7 @@ impl Default for StreamConfig {
             px4_imu_grid: true,
             gps_message: GpsMessage::GpsRawInt,
             gps_rate_hz: 5.0,
+            attitude_rate_hz: 10.0,
             request_streams: true,
             request_data_stream_fallback: true,
             rerequest_s: 5.0,
@@ -437,6 +442,14 @@ impl OnboardConfig {
         }
         positive("streams.imu_rate_hz", self.streams.imu_rate_hz)?;
         positive("streams.gps_rate_hz", self.streams.gps_rate_hz)?;
+        let att = self.streams.attitude_rate_hz;
+        if !(att.is_finite() && (0.0..=1000.0).contains(&att)) {
+            return Err(ConfigError::Invalid {
+                field: "streams.attitude_rate_hz",
+                value: att.to_string(),
+                why: "must be 0 (not asked) to 1000 Hz",
+            });
+        }
         positive("streams.rerequest_s", self.streams.rerequest_s)?;
         positive("streams.rate_window_s", self.streams.rate_window_s)?;
         positive("output.rate_hz", self.output.rate_hz)?;

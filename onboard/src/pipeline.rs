@@ -8,10 +8,12 @@
 //! discontinuous time stamps ([`crate::clock::ClockStats`]), estimator
 //! rejections and non-finite outputs ([`IngressCounters`]).
 
+use mavins_core::attitude::quat_from_euler;
 use mavins_core::estimator::{Estimator, Health, NavOutput};
 use mavins_core::geodesy::Geodetic;
 use mavins_core::sample::GpsSample;
 use mavins_link::decode::{self, DecodeOptions, DecodeStats, Decoded, RawImuScaling};
+use mavins_link::dialect::ATTITUDE_DATA;
 use mavins_link::{MavHeader, MavMessage};
 use serde::{Deserialize, Serialize};
 
@@ -62,6 +64,11 @@ pub struct IngressCounters {
     pub nonfinite_estimates: u64,
     /// TIMESYNC answers accepted.
     pub timesync_answers: u64,
+    /// The autopilot's ATTITUDE messages passed to the estimator (used only
+    /// to restart it, `estimator.external_attitude`).
+    pub attitude_refs: u64,
+    /// ATTITUDE messages rejected (non-finite, or clock: duplicate, old).
+    pub attitude_rejected: u64,
     /// Autopilot reboots handled (streams re-requested).
     pub reboots: u64,
 }
@@ -233,6 +240,10 @@ impl Pipeline {
                 }
                 return step;
             }
+            MavMessage::ATTITUDE(a) => {
+                self.on_attitude(a, local_us);
+                return step;
+            }
             MavMessage::SYSTEM_TIME(st) if st.time_unix_usec > 0 => {
                 // Kept for GPS_INPUT's week / time of week.
                 self.unix_minus_local_us = Some(st.time_unix_usec as i64 - local_us as i64);
@@ -313,6 +324,29 @@ impl Pipeline {
             step.rebooted = true;
         }
         step
+    }
+}
+
+impl Pipeline {
+    /// The autopilot's attitude → the estimator's external attitude.
+    fn on_attitude(&mut self, a: &ATTITUDE_DATA, local_us: u64) {
+        let (roll, pitch, yaw) = (f64::from(a.roll), f64::from(a.pitch), f64::from(a.yaw));
+        let src_us = u64::from(a.time_boot_ms) * 1000;
+        let mapped = if roll.is_finite() && pitch.is_finite() && yaw.is_finite() {
+            self.clock.map(StreamId::Attitude, src_us, local_us).ok()
+        } else {
+            None
+        };
+        match mapped {
+            Some(t_us)
+                if self
+                    .estimator
+                    .push_external_attitude(t_us, quat_from_euler(roll, pitch, yaw)) =>
+            {
+                self.counters.attitude_refs += 1;
+            }
+            _ => self.counters.attitude_rejected += 1,
+        }
     }
 }
 

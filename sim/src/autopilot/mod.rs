@@ -15,7 +15,7 @@
 //! | streams at start | HIGHRES_IMU 50 Hz, ATTITUDE 100 Hz, GPS_RAW_INT every fix, SYSTEM_TIME 1 Hz, TIMESYNC 10 Hz | none |
 //! | IMU | HIGHRES_IMU: `time_usec` = sample time; temperature = the barometer's | RAW_IMU (`time_usec`), SCALED_IMU / SCALED_IMU2 (`time_boot_ms`) = send time; counts truncated toward zero |
 //! | GPS_RAW_INT | each new fix once, `time_usec` = arrival (µs) | at the stream rate, repeating the last fix (same `time_usec` = arrival ms × 1000) |
-//! | also | ATTITUDE (truth) | ATTITUDE, SIMSTATE (truth), SYSTEM_TIME, EKF_STATUS_REPORT |
+//! | also | ATTITUDE (truth + the autopilot's own attitude error, `attitude_error_rpy_rad`) | ATTITUDE (the same), SIMSTATE (truth), SYSTEM_TIME, EKF_STATUS_REPORT |
 //! | rate rule | [`streams::Rule::Px4`] | [`streams::Rule::ArduPilot`], ≤ 200 Hz |
 //! | requests | SET_MESSAGE_INTERVAL, REQUEST_MESSAGE | + REQUEST_DATA_STREAM |
 //!
@@ -29,6 +29,7 @@ pub mod px4;
 pub mod streams;
 
 use std::collections::BTreeMap;
+use std::f64::consts::PI;
 use std::fmt;
 use std::str::FromStr;
 
@@ -137,6 +138,10 @@ pub struct AutopilotConfig {
     /// Geoid undulation N, m: GPS_RAW_INT `alt` = h − N (default 0: the
     /// simulated geoid is the ellipsoid).
     pub geoid_undulation_m: f64,
+    /// The autopilot's own attitude error in its ATTITUDE messages (its EKF
+    /// uses a magnetometer): roll, pitch, yaw offsets from the truth, rad
+    /// (default 0.3°, −0.4°, 4°: a typical compass heading error).
+    pub attitude_error_rpy_rad: [f64; 3],
 }
 
 /// 2026-06-01T00:00:00Z, µs since the Unix epoch.
@@ -151,6 +156,7 @@ impl AutopilotConfig {
             boot_offset_us: 10_000_000,
             unix_time_at_start_us: DEFAULT_UNIX_START_US,
             geoid_undulation_m: 0.0,
+            attitude_error_rpy_rad: [0.3f64.to_radians(), -0.4f64.to_radians(), 4f64.to_radians()],
         }
     }
 }
@@ -357,7 +363,14 @@ impl Autopilot {
             Msg::ScaledImu2 => ap::scaled_imu2(ms, &self.last_imu?, q),
             Msg::Attitude => {
                 let truth = sim.truth_at(t_us);
-                ap::attitude(ms, euler_from_quat(&truth.q_nb), &truth.omega_ib_b_radps)
+                let (r, p, y) = euler_from_quat(&truth.q_nb);
+                let [er, ep, ey] = self.cfg.attitude_error_rpy_rad;
+                let wrap = |a: f64| (a + PI).rem_euclid(2.0 * PI) - PI;
+                ap::attitude(
+                    ms,
+                    (r + er, p + ep, wrap(y + ey)),
+                    &truth.omega_ib_b_radps,
+                )
             }
             Msg::GpsRawInt => {
                 let g = self.last_gps?;

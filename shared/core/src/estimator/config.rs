@@ -221,6 +221,33 @@ pub struct EstimatorConfig {
     /// Measure the gyro bias while the vehicle stands still before it
     /// navigates (see [`super::stillness`]) and start from it.
     pub still_gyro_bias: bool,
+    /// When an external attitude (the autopilot's own, MAVLink ATTITUDE:
+    /// its EKF has a magnetometer) may start the filter in place of the
+    /// in-motion heading alignment. Default: after a restart only, so that a
+    /// link cut does not wait for the next turn; the first start stays free
+    /// of the compass.
+    pub external_attitude: ExternalAttitude,
+    /// 1σ of the external attitude's heading, rad (its roll and pitch take
+    /// `initial.level_rad`). Default 10°: a compass heading, uncalibrated.
+    pub external_heading_sigma_rad: f64,
+    /// Largest time between the external attitude and the start of the
+    /// filter, s (it is carried over that time with the measured body
+    /// rate). Default 0.3.
+    pub external_attitude_max_age_s: f64,
+}
+
+/// When an external attitude may start the filter
+/// ([`super::Estimator::push_external_attitude`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExternalAttitude {
+    /// Never: always align heading from GPS velocity changes.
+    Never,
+    /// After a restart (an IMU gap too long to bridge), not at the first
+    /// start.
+    AfterRestart,
+    /// At every start, the first included.
+    Always,
 }
 
 impl Default for EstimatorConfig {
@@ -248,6 +275,9 @@ impl Default for EstimatorConfig {
             two_loop_rate_time_constant_s: 300.0,
             alignment_min_dv_mps: 3.0,
             still_gyro_bias: true,
+            external_attitude: ExternalAttitude::AfterRestart,
+            external_heading_sigma_rad: 10f64.to_radians(),
+            external_attitude_max_age_s: 0.3,
         }
     }
 }

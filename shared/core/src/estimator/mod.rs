@@ -38,7 +38,7 @@ use crate::sample::{GpsSample, ImuSample};
 use crate::strapdown::{NavState, Strapdown};
 
 use self::align::{levelled_attitude, MotionAligner};
-pub use self::config::{CorrectionScheme, EstimatorConfig, FilterKind};
+pub use self::config::{CorrectionScheme, EstimatorConfig, ExternalAttitude, FilterKind};
 use self::corrector::Corrector;
 use self::error_dynamics::{BiasDecay, Segment};
 use self::filter::{ErrorFilter, FilterError};
@@ -130,6 +130,7 @@ pub struct Estimator {
     lever_arm_b_m: Vector3<f64>,
     imu_dt_ema_s: Option<f64>,
     last_gps_acc_m: Option<(f64, f64)>,
+    external_attitude: Option<(u64, QuatNb)>,
     health: Health,
 }
 
@@ -180,6 +181,7 @@ impl Estimator {
             lever_arm_b_m: config.lever_arm_b_m,
             imu_dt_ema_s: None,
             last_gps_acc_m: None,
+            external_attitude: None,
             health: Health::default(),
             config,
         }
@@ -316,6 +318,34 @@ impl Estimator {
         let (bh, bv) = self.gps_error_sigma();
         set(Block::GpsPosBias, &[bh, bh, bv]);
         DMatrix::from_diagonal(&d)
+    }
+
+    /// Feeds an external attitude (body FRD → NED) valid at `t_us`, e.g. the
+    /// autopilot's own (MAVLink ATTITUDE). Used only to start the filter,
+    /// as [`EstimatorConfig::external_attitude`] allows; never fused while
+    /// running. Non-finite input is ignored (false).
+    pub fn push_external_attitude(&mut self, t_us: u64, q_nb: QuatNb) -> bool {
+        if !q_nb.coords.iter().all(|c| c.is_finite()) {
+            return false;
+        }
+        self.external_attitude = Some((t_us, q_nb));
+        true
+    }
+
+    /// The external attitude carried to `t_us` with the latest compensated
+    /// body rate, when it may start the filter then.
+    fn usable_external_attitude(&self, t_us: u64) -> Option<QuatNb> {
+        let allowed = match self.config.external_attitude {
+            ExternalAttitude::Never => false,
+            ExternalAttitude::AfterRestart => self.health.counters.filter_resets > 0,
+            ExternalAttitude::Always => true,
+        };
+        let (t, q) = self.external_attitude?;
+        let ahead_s = (t_us as f64 - t as f64) * 1e-6;
+        if !allowed || ahead_s.abs() > self.config.external_attitude_max_age_s {
+            return None;
+        }
+        Some(q * quat_from_rotation_vector(&(self.last_omega_b * ahead_s)))
     }
 
     /// Feeds one IMU sample. Returns the corrected solution when navigating.
@@ -669,6 +699,28 @@ impl Estimator {
         let t_vel = g
             .t_us
             .saturating_sub((self.latency_s(Block::GpsVelLatency) * 1e6) as u64);
+        if self.phase != Phase::Running {
+            if let Some(q) = self.usable_external_attitude(now_us) {
+                let state = self.state_from_gps(g, q, now_us, t_pos, t_vel);
+                let i = self.config.initial;
+                self.health.counters.att_resets += 1;
+                self.start_running(
+                    state,
+                    Vector3::new(
+                        i.level_rad,
+                        i.level_rad,
+                        self.config.external_heading_sigma_rad,
+                    ),
+                    Vector3::repeat(i.vel_mps.max(g.s_acc_mps)),
+                    Vector3::new(
+                        i.pos_m.max(g.h_acc_m),
+                        i.pos_m.max(g.h_acc_m),
+                        i.pos_m.max(g.v_acc_m),
+                    ),
+                );
+                return;
+            }
+        }
         match self.phase {
             Phase::WaitingForGps => {
                 if self.config.heading_alignment {
