@@ -2,6 +2,7 @@
 //! sockets): `mavins-sim eval SUITE`. Every suite runs the nonlinear filter
 //! and the linear baseline on the same seeded runs.
 
+pub mod demo;
 pub mod run;
 pub mod stats;
 pub mod suites;
@@ -9,7 +10,14 @@ pub mod suites;
 pub use suites::{SuiteOptions, SuiteReport};
 
 /// The suites, by name.
-pub const SUITES: [&str; 5] = ["heading", "consistency", "latency", "astatism", "outage"];
+pub const SUITES: [&str; 6] = [
+    "heading",
+    "consistency",
+    "latency",
+    "astatism",
+    "outage",
+    "demo",
+];
 
 /// Default number of runs of each suite (the figures).
 pub fn default_runs(suite: &str) -> usize {
@@ -32,6 +40,7 @@ pub fn run_suite(
         "latency" => suites::latency(opts, progress),
         "astatism" => suites::astatism(opts, progress),
         "outage" => suites::outage(opts, progress),
+        "demo" => demo::demo(opts, progress),
         other => Err(format!(
             "unknown suite '{other}': use one of {}",
             SUITES.join(", ")

@@ -1,0 +1,444 @@
+//! The end-to-end demo (`tests/tests/sim_onboard.rs`) in process and faster
+//! than real time: the simulator's emulated PX4 or ArduPilot produces its
+//! MAVLink messages, they are decoded with `mavins-link` as `mavins-onboard`
+//! decodes them (HIGHRES_IMU as f32 for PX4, RAW_IMU in mrad/s and mG counts
+//! truncated toward zero for ArduPilot, GPS_RAW_INT without vertical
+//! velocity and with ArduPilot's repeats), fed to the estimator, and every
+//! estimate that would pass `mavins-onboard`'s output gate is scored against
+//! the truth at the output rate, split like the end-to-end test's score.
+//!
+//! What is left out of the real path: sockets and the onboard clock
+//! alignment (source times are mapped to simulation time exactly — a
+//! constant offset common to IMU and GPS that the estimator does not see
+//! anyway), and the link's scheduling jitter.
+
+use mavins_core::attitude::{attitude_error_angle, rotation_vector_from_quat};
+use mavins_core::estimator::history::ned_offset;
+use mavins_core::estimator::{Estimator, EstimatorConfig, Phase};
+use mavins_link::decode::{self, DecodeOptions, Decoded, GpsSampleOptions, RawImuScaling};
+use mavins_link::dialect::MavAutopilot;
+use mavins_link::outbound::{self, DataStream, MessageInterval};
+use mavins_link::MavMessage;
+use nalgebra::Vector3;
+use serde_json::{json, Value};
+
+use super::stats::{median, percentile};
+use super::suites::{SuiteOptions, SuiteReport};
+use crate::autopilot::{Autopilot, AutopilotConfig, Flavour};
+use crate::score::OUTAGE_RECOVERY_US;
+use crate::{Scenario, Simulation};
+
+/// The demo scenario of the end-to-end test (`sim/scenarios/demo.toml`).
+pub const DEMO_TOML: &str = include_str!("../../scenarios/demo.toml");
+/// Length of the end-to-end test's run, s.
+pub const DEMO_RUN_S: f64 = 130.0;
+/// `mavins-onboard`'s default IMU rate request, Hz (PX4: rounded down to its
+/// 4 ms grid).
+const IMU_RATE_HZ: f64 = 200.0;
+/// `mavins-onboard`'s default GPS rate request, Hz.
+const GPS_RATE_HZ: f64 = 5.0;
+/// `mavins-onboard`'s default ODOMETRY rate, Hz.
+const OUTPUT_RATE_HZ: f64 = 30.0;
+/// `mavins-onboard`'s output gate: σ_h limit, m, and test-ratio limit.
+const GATE_SIGMA_H_M: f64 = 5.0;
+const GATE_TEST_RATIO: f64 = 1.0;
+
+/// One scored estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DemoSample {
+    /// Time of validity, s of simulation time.
+    pub t_s: f64,
+    /// Attitude error angle (the score's), rad.
+    pub att_err_rad: f64,
+    /// Attitude error as the rotation vector of `true ∘ estimate⁻¹`, NED,
+    /// rad: N and E are the tilt error, D the heading error.
+    pub att_err_ned_rad: Vector3<f64>,
+    /// Horizontal position error, m.
+    pub horiz_err_m: f64,
+    /// Inside a scheduled GPS outage or its 2 s recovery (the score's "outage").
+    pub outage: bool,
+    /// The filter's 1σ attitude about N, E, D, rad.
+    pub sigma_att_rad: Vector3<f64>,
+    /// Estimated gyro bias, body FRD, rad/s.
+    pub gyro_bias_est_radps: Vector3<f64>,
+    /// True total gyro bias (turn-on, thermal, in-run), body FRD, rad/s.
+    pub gyro_bias_true_radps: Vector3<f64>,
+    /// Estimated accelerometer bias, body FRD, m/s².
+    pub accel_bias_est_mps2: Vector3<f64>,
+    /// True total accelerometer bias, body FRD, m/s².
+    pub accel_bias_true_mps2: Vector3<f64>,
+    /// Estimated gyro scale-factor error, body axes, dimensionless.
+    pub gyro_scale_est: Vector3<f64>,
+    /// True gyro scale-factor error at the board temperature, dimensionless.
+    pub gyro_scale_true: Vector3<f64>,
+    /// Estimated GPS position and velocity latencies, s.
+    pub latencies_s: (f64, f64),
+    /// Board temperature, °C.
+    pub temperature_c: f64,
+}
+
+/// A demo run's trace.
+#[derive(Debug, Clone, Default)]
+pub struct DemoTrace {
+    /// Scored estimates, at most [`OUTPUT_RATE_HZ`].
+    pub samples: Vec<DemoSample>,
+    /// IMU samples given to the estimator.
+    pub imu_used: u64,
+    /// GPS solutions given to the estimator.
+    pub gps_used: u64,
+    /// First time the estimator ran, s.
+    pub running_from_s: Option<f64>,
+}
+
+/// The demo scenario as the end-to-end test flies it.
+///
+/// # Errors
+///
+/// The embedded scenario does not parse (a build-time mistake).
+pub fn demo_scenario() -> Result<Scenario, String> {
+    Scenario::from_toml_str(DEMO_TOML, "sim/scenarios/demo.toml").map_err(|e| e.to_string())
+}
+
+/// The stream requests `mavins-onboard` sends `flavour` with its default
+/// configuration (`onboard/src/autopilot.rs`, `StreamPlan::for_autopilot`).
+fn requests(flavour: Flavour) -> Vec<MavMessage> {
+    let imu_us = match flavour {
+        Flavour::Px4 => 4_000.0,
+        Flavour::ArduPilot => 1e6 / IMU_RATE_HZ,
+    };
+    let imu_id = match flavour {
+        Flavour::Px4 => 105,
+        Flavour::ArduPilot => 27,
+    };
+    let mut out = Vec::new();
+    for (id, us) in [(imu_id, imu_us), (24u32, 1e6 / GPS_RATE_HZ)] {
+        if let Ok(m) = outbound::set_message_interval(1, 1, id, MessageInterval::from_hz(1e6 / us))
+        {
+            out.push(m);
+        }
+    }
+    if flavour == Flavour::ArduPilot {
+        out.push(outbound::request_data_stream(
+            1,
+            1,
+            DataStream::RawSensors,
+            IMU_RATE_HZ as u16,
+            true,
+        ));
+        out.push(outbound::request_data_stream(
+            1,
+            1,
+            DataStream::ExtendedStatus,
+            GPS_RATE_HZ as u16,
+            true,
+        ));
+    }
+    out
+}
+
+/// Runs `scenario` with `seed` through the `flavour` autopilot's MAVLink
+/// and the estimator with `config` for `duration_s` seconds.
+///
+/// # Errors
+///
+/// The scenario cannot be simulated.
+pub fn run_demo(
+    scenario: &Scenario,
+    seed: u64,
+    flavour: Flavour,
+    config: EstimatorConfig,
+    duration_s: f64,
+) -> Result<DemoTrace, String> {
+    let mut sim = Simulation::new(scenario, seed).map_err(|e| e.to_string())?;
+    let ap_cfg = AutopilotConfig::new(flavour);
+    let boot_us = ap_cfg.boot_offset_us;
+    let mut ap = Autopilot::new(ap_cfg, scenario);
+    let mut est = Estimator::new(config);
+    let opts = DecodeOptions {
+        raw_imu: RawImuScaling::for_autopilot(match flavour {
+            Flavour::Px4 => MavAutopilot::MAV_AUTOPILOT_PX4,
+            Flavour::ArduPilot => MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+        }),
+    };
+    let imu_msg = match flavour {
+        Flavour::Px4 => 105,
+        Flavour::ArduPilot => 27,
+    };
+    let gps_opts = GpsSampleOptions::default();
+    let companion = outbound::header(1, outbound::DEFAULT_COMPONENT_ID);
+    let outages: Vec<(u64, u64)> = scenario
+        .gps
+        .outages
+        .iter()
+        .map(|o| {
+            let a = (o.start_s * 1e6) as u64;
+            (a, a + (o.duration_s * 1e6) as u64 + OUTAGE_RECOVERY_US)
+        })
+        .collect();
+    let end_us = (duration_s * 1e6) as u64;
+    let out_us = (1e6 / OUTPUT_RATE_HZ) as u64;
+    let mut next_out = 0u64;
+    let mut last_gps_us: Option<u64> = None;
+    let mut trace = DemoTrace::default();
+    let mut msgs = Vec::new();
+    let mut requested = false;
+    while let Some(ev) = sim.next_event() {
+        let t = ev.t_us();
+        if t > end_us {
+            break;
+        }
+        msgs.clear();
+        if !requested {
+            for r in requests(flavour) {
+                ap.on_message(&companion, &r, t, &sim, &mut msgs);
+            }
+            msgs.clear();
+            requested = true;
+        }
+        ap.on_event(&ev, &sim, &mut msgs);
+        for m in &msgs {
+            let Some(Ok(d)) = decode::decode(m, &opts) else {
+                continue;
+            };
+            match d {
+                Decoded::Imu(imu) => {
+                    if mavins_link::frame::message_id(m) != imu_msg || imu.imu_index != 0 {
+                        continue;
+                    }
+                    let Some(t_us) = imu.time.as_us().checked_sub(boot_us) else {
+                        continue;
+                    };
+                    trace.imu_used += 1;
+                    let Ok(Some(o)) = est.push_imu(&imu.to_sample(t_us)) else {
+                        continue;
+                    };
+                    let h = est.health();
+                    if h.phase != Phase::Running {
+                        continue;
+                    }
+                    trace.running_from_s.get_or_insert(o.t_us as f64 * 1e-6);
+                    let ratio = h
+                        .pos_horiz_test_ratio
+                        .max(h.pos_vert_test_ratio)
+                        .max(h.vel_test_ratio);
+                    if o.t_us < next_out
+                        || !(ratio < GATE_TEST_RATIO)
+                        || !(h.sigma_pos_horiz_m < GATE_SIGMA_H_M)
+                    {
+                        continue;
+                    }
+                    next_out = o.t_us + out_us;
+                    let truth = sim.truth_at(o.t_us);
+                    let errors = sim.sensor_errors();
+                    let dq = truth.q_nb * o.q_nb.inverse();
+                    trace.samples.push(DemoSample {
+                        t_s: o.t_us as f64 * 1e-6,
+                        att_err_rad: attitude_error_angle(&truth.q_nb, &o.q_nb),
+                        att_err_ned_rad: rotation_vector_from_quat(&dq),
+                        horiz_err_m: ned_offset(&truth.position, &o.position).xy().norm(),
+                        outage: outages.iter().any(|&(a, b)| o.t_us >= a && o.t_us < b),
+                        sigma_att_rad: o.sigma_att_rad,
+                        gyro_bias_est_radps: h.gyro_bias_radps,
+                        gyro_bias_true_radps: errors.gyro_bias_radps,
+                        accel_bias_est_mps2: h.accel_bias_mps2,
+                        accel_bias_true_mps2: errors.accel_bias_mps2,
+                        gyro_scale_est: h.gyro_scale,
+                        gyro_scale_true: {
+                            let c = &errors.imu_model.gyro.calibration;
+                            c.scale_factor
+                                + c.scale_temp_coeff
+                                    * (errors.imu_temperature_c - c.reference_temp_c)
+                        },
+                        latencies_s: (h.gps_pos_latency_s, h.gps_vel_latency_s),
+                        temperature_c: errors.imu_temperature_c,
+                    });
+                }
+                Decoded::Gps(gps) => {
+                    let t_src = gps.time.as_us();
+                    // ArduPilot repeats the last fix at the stream rate.
+                    if last_gps_us == Some(t_src) {
+                        continue;
+                    }
+                    last_gps_us = Some(t_src);
+                    let Some(t_us) = t_src.checked_sub(boot_us) else {
+                        continue;
+                    };
+                    if let Ok(s) = gps.to_sample(t_us, &gps_opts) {
+                        if est.push_gps(&s).is_ok() {
+                            trace.gps_used += 1;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(trace)
+}
+
+/// RMS of `f` over the samples with `keep`, and their count.
+fn rms(
+    samples: &[DemoSample],
+    keep: impl Fn(&DemoSample) -> bool,
+    f: impl Fn(&DemoSample) -> f64,
+) -> f64 {
+    let v: Vec<f64> = samples.iter().filter(|s| keep(s)).map(f).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+/// The figures of one run, degrees and metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DemoFigures {
+    /// Attitude RMS with GPS (the end-to-end test's figure), °.
+    pub att_with_gps_deg: f64,
+    /// Tilt (roll/pitch: N, E error components) RMS with GPS, °.
+    pub tilt_with_gps_deg: f64,
+    /// Heading (D component) RMS with GPS, °.
+    pub heading_with_gps_deg: f64,
+    /// Attitude RMS over 0–100 s, °.
+    pub att_0_100_deg: f64,
+    /// Attitude RMS from 2 s after the outage to the end, °.
+    pub att_after_outage_deg: f64,
+    /// Heading RMS from 2 s after the outage to the end, °.
+    pub heading_after_outage_deg: f64,
+    /// Horizontal RMS with GPS, m.
+    pub horiz_with_gps_m: f64,
+    /// Horizontal RMS during the outage and its recovery, m.
+    pub horiz_outage_m: f64,
+}
+
+impl DemoFigures {
+    /// The figures of `trace`; "after the outage" is from `after_s`.
+    pub fn of(trace: &DemoTrace, after_s: f64) -> Self {
+        let s = &trace.samples;
+        let gps = |x: &DemoSample| !x.outage;
+        let tilt = |x: &DemoSample| x.att_err_ned_rad.xy().norm().to_degrees();
+        let head = |x: &DemoSample| x.att_err_ned_rad.z.to_degrees();
+        let att = |x: &DemoSample| x.att_err_rad.to_degrees();
+        Self {
+            att_with_gps_deg: rms(s, gps, att),
+            tilt_with_gps_deg: rms(s, gps, tilt),
+            heading_with_gps_deg: rms(s, gps, head),
+            att_0_100_deg: rms(s, |x| x.t_s < 100.0 && !x.outage, att),
+            att_after_outage_deg: rms(s, |x| x.t_s >= after_s && !x.outage, att),
+            heading_after_outage_deg: rms(s, |x| x.t_s >= after_s && !x.outage, head),
+            horiz_with_gps_m: rms(s, gps, |x| x.horiz_err_m),
+            horiz_outage_m: rms(s, |x| x.outage, |x| x.horiz_err_m),
+        }
+    }
+
+    fn to_json(self) -> Value {
+        json!({
+            "att_with_gps_deg": self.att_with_gps_deg,
+            "tilt_with_gps_deg": self.tilt_with_gps_deg,
+            "heading_with_gps_deg": self.heading_with_gps_deg,
+            "att_0_100_deg": self.att_0_100_deg,
+            "att_after_outage_deg": self.att_after_outage_deg,
+            "heading_after_outage_deg": self.heading_after_outage_deg,
+            "horiz_with_gps_m": self.horiz_with_gps_m,
+            "horiz_outage_m": self.horiz_outage_m,
+        })
+    }
+}
+
+/// `demo`: the end-to-end demo (`sim/scenarios/demo.toml`, 130 s, GPS out
+/// 100–120 s) through both autopilot flavours' MAVLink, seeds `seed …
+/// seed + runs − 1`. Passes when, for each flavour, the attitude RMS with
+/// GPS is below 1° in at least 80 % of the runs and its median below 0.8°.
+pub fn demo(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<SuiteReport, String> {
+    let scenario = demo_scenario()?;
+    let after_s = scenario
+        .gps
+        .outages
+        .iter()
+        .map(|o| o.start_s + o.duration_s + OUTAGE_RECOVERY_US as f64 * 1e-6)
+        .fold(0.0, f64::max);
+    let mut pass = true;
+    let mut report =
+        |cfg: EstimatorConfig, check: bool, pass: &mut bool| -> Result<Value, String> {
+            let mut out = serde_json::Map::new();
+            for flavour in [Flavour::Px4, Flavour::ArduPilot] {
+                let mut runs = Vec::new();
+                let mut att = Vec::new();
+                for i in 0..opts.runs {
+                    progress(i);
+                    let seed = opts.seed + i as u64;
+                    let tr = run_demo(&scenario, seed, flavour, cfg, DEMO_RUN_S)?;
+                    let f = DemoFigures::of(&tr, after_s);
+                    att.push(f.att_with_gps_deg);
+                    let mut j = f.to_json();
+                    j["seed"] = json!(seed);
+                    j["aligned_s"] = json!(tr.running_from_s);
+                    runs.push(j);
+                }
+                let below = att.iter().filter(|a| **a < 1.0).count();
+                let ok = below * 5 >= att.len() * 4 && median(&att) < 0.8;
+                if check {
+                    *pass &= ok;
+                }
+                out.insert(
+                    flavour.name().to_string(),
+                    json!({
+                        "runs": att.len(),
+                        "att_with_gps_below_1_deg": below,
+                        "median_att_with_gps_deg": median(&att),
+                        "p90_att_with_gps_deg": percentile(&att, 90.0),
+                        "max_att_with_gps_deg": att.iter().copied().fold(f64::NAN, f64::max),
+                        "pass": ok,
+                        "per_seed": runs,
+                    }),
+                );
+            }
+            Ok(Value::Object(out))
+        };
+    let nonlinear = report(opts.config, true, &mut pass)?;
+    let baseline = report(opts.config.as_baseline(), false, &mut pass)?;
+    Ok(SuiteReport {
+        suite: "demo".into(),
+        pass,
+        nonlinear,
+        baseline,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The in-process demo delivers what the end-to-end test's streams do:
+    /// PX4 HIGHRES_IMU every 4 ms request on a 5 ms IMU (every sample),
+    /// ArduPilot RAW_IMU at 200 Hz, one GPS solution per 5 Hz epoch (the
+    /// ArduPilot repeats dropped), and the estimator aligns and is scored.
+    #[test]
+    fn demo_streams_and_scores_both_flavours() {
+        let scenario = demo_scenario().expect("demo parses");
+        for flavour in [Flavour::Px4, Flavour::ArduPilot] {
+            let tr =
+                run_demo(&scenario, 1, flavour, EstimatorConfig::default(), 40.0).expect("runs");
+            // 40 s at 200 Hz, allowing the first sample before the request.
+            assert!(
+                (tr.imu_used as f64 - 8000.0).abs() < 50.0,
+                "{flavour}: {} IMU samples",
+                tr.imu_used
+            );
+            assert!(
+                (tr.gps_used as f64 - 200.0).abs() < 5.0,
+                "{flavour}: {} GPS",
+                tr.gps_used
+            );
+            let first = tr.running_from_s.expect("aligned within 40 s");
+            assert!(
+                first > 5.0,
+                "{flavour}: aligned at {first} s, before take-off"
+            );
+            let scored = tr.samples.len() as f64;
+            let expect = (40.0 - first) * OUTPUT_RATE_HZ;
+            assert!(
+                scored > 0.8 * expect && scored <= expect + 2.0,
+                "{flavour}: {scored} scored, {expect} expected"
+            );
+        }
+    }
+}
