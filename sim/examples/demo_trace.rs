@@ -6,7 +6,8 @@
 //! ```
 //!
 //! Arguments: flavour (`px4` | `ardupilot`, default px4), seed (default 1),
-//! optionally an estimator configuration TOML. Columns: time (s), attitude
+//! optionally an estimator configuration TOML (`-`: the default) and a
+//! scenario TOML (default the demo). Columns: time (s), attitude
 //! error angle, tilt error N and E, heading error D (°), horizontal error
 //! (m), outage flag, 1σ heading (°), gyro bias estimated and true x y z
 //! (°/s), accelerometer bias estimated and true x y z (m/s²), gyro scale
@@ -17,6 +18,7 @@
 use mavins_core::estimator::EstimatorConfig;
 use mavins_sim::autopilot::Flavour;
 use mavins_sim::eval::demo::{demo_scenario, run_demo, DemoFigures, DEMO_RUN_S};
+use mavins_sim::Scenario;
 
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -28,14 +30,17 @@ fn main() -> Result<(), String> {
         .get(1)
         .map_or(Ok(1), |s| s.parse())
         .map_err(|e| format!("seed: {e}"))?;
-    let config = match args.get(2) {
-        None => EstimatorConfig::default(),
+    let config = match args.get(2).map(String::as_str) {
+        None | Some("-") => EstimatorConfig::default(),
         Some(p) => {
             let text = std::fs::read_to_string(p).map_err(|e| format!("{p}: {e}"))?;
             toml::from_str(&text).map_err(|e| format!("{p}: {e}"))?
         }
     };
-    let scenario = demo_scenario()?;
+    let scenario = match args.get(3).map(String::as_str) {
+        None | Some("-") => demo_scenario()?,
+        Some(p) => Scenario::from_file(std::path::Path::new(p)).map_err(|e| e.to_string())?,
+    };
     let tr = run_demo(&scenario, seed, flavour, config, DEMO_RUN_S)?;
     println!("t_s,att_deg,tilt_n_deg,tilt_e_deg,heading_deg,horiz_m,outage,sigma_heading_deg,bg_est_x,bg_est_y,bg_est_z,bg_true_x,bg_true_y,bg_true_z,ba_est_x,ba_est_y,ba_est_z,ba_true_x,ba_true_y,ba_true_z,sg_est_x,sg_est_y,sg_est_z,sg_true_x,sg_true_y,sg_true_z,lat_pos_s,lat_vel_s,temp_c");
     for s in &tr.samples {

@@ -88,6 +88,8 @@ pub struct DemoTrace {
     pub gps_used: u64,
     /// First time the estimator ran, s.
     pub running_from_s: Option<f64>,
+    /// Time stamp of the first GPS solution used, s.
+    pub first_gps_s: Option<f64>,
 }
 
 /// The demo scenario as the end-to-end test flies it.
@@ -217,14 +219,16 @@ pub fn run_demo(
                         continue;
                     }
                     trace.running_from_s.get_or_insert(o.t_us as f64 * 1e-6);
-                    let ratio = h
-                        .pos_horiz_test_ratio
-                        .max(h.pos_vert_test_ratio)
-                        .max(h.vel_test_ratio);
-                    if o.t_us < next_out
-                        || !(ratio < GATE_TEST_RATIO)
-                        || !(h.sigma_pos_horiz_m < GATE_SIGMA_H_M)
-                    {
+                    // Written so that a NaN closes the gate, as onboard's.
+                    let gate_open = [
+                        h.pos_horiz_test_ratio,
+                        h.pos_vert_test_ratio,
+                        h.vel_test_ratio,
+                    ]
+                    .iter()
+                    .all(|r| *r < GATE_TEST_RATIO)
+                        && h.sigma_pos_horiz_m < GATE_SIGMA_H_M;
+                    if o.t_us < next_out || !gate_open {
                         continue;
                     }
                     next_out = o.t_us + out_us;
@@ -266,6 +270,7 @@ pub fn run_demo(
                     if let Ok(s) = gps.to_sample(t_us, &gps_opts) {
                         if est.push_gps(&s).is_ok() {
                             trace.gps_used += 1;
+                            trace.first_gps_s.get_or_insert(t_us as f64 * 1e-6);
                         }
                     }
                 }
@@ -410,7 +415,8 @@ mod tests {
     /// The in-process demo delivers what the end-to-end test's streams do:
     /// PX4 HIGHRES_IMU every 4 ms request on a 5 ms IMU (every sample),
     /// ArduPilot RAW_IMU at 200 Hz, one GPS solution per 5 Hz epoch (the
-    /// ArduPilot repeats dropped), and the estimator aligns and is scored.
+    /// ArduPilot repeats dropped), and the estimator aligns and is scored at
+    /// the output rate.
     #[test]
     fn demo_streams_and_scores_both_flavours() {
         let scenario = demo_scenario().expect("demo parses");
@@ -423,11 +429,19 @@ mod tests {
                 "{flavour}: {} IMU samples",
                 tr.imu_used
             );
-            assert!(
-                (tr.gps_used as f64 - 200.0).abs() < 5.0,
-                "{flavour}: {} GPS",
-                tr.gps_used
-            );
+            // ArduPilot: one solution per 5 Hz epoch from the first fix on.
+            // PX4 sends GPS_RAW_INT at most every 200 ms once asked for 5 Hz,
+            // and the emulation sends a fix only on arrival, so a fix that
+            // arrives (jitter) under 200 ms after the last one sent is never
+            // sent: about one epoch in five is lost, never one in three.
+            let first_gps = tr.first_gps_s.expect("a fix within 40 s");
+            let epochs = (40.0 - first_gps) * 5.0;
+            let n = tr.gps_used as f64;
+            let ok = match flavour {
+                Flavour::ArduPilot => (n - epochs).abs() < 3.0,
+                Flavour::Px4 => n <= epochs + 1.0 && n > 0.67 * epochs,
+            };
+            assert!(ok, "{flavour}: {} GPS from {first_gps} s", tr.gps_used);
             let first = tr.running_from_s.expect("aligned within 40 s");
             assert!(
                 first > 5.0,

@@ -103,10 +103,21 @@ pub struct InitialUncertainty {
     pub gyro_bias_radps: f64,
     /// Accelerometer bias, m/s².
     pub accel_bias_mps2: f64,
-    /// Scale factors (dimensionless).
+    /// Scale factors (dimensionless); the accelerometer's too unless
+    /// [`accel_scale`](Self::accel_scale) is set.
     pub scale: f64,
-    /// Misalignment, rad.
+    /// Misalignment, rad; the accelerometer's too unless
+    /// [`accel_misalignment_rad`](Self::accel_misalignment_rad) is set.
     pub misalignment_rad: f64,
+    /// Accelerometer scale factors (dimensionless), when they differ from
+    /// the gyro's: PX4 and ArduPilot send accelerometer data corrected by
+    /// the user's accelerometer calibration (≈ 0.1–0.2 % left), while the
+    /// gyro's scale is never calibrated. Default none (= `scale`).
+    pub accel_scale: Option<f64>,
+    /// Accelerometer misalignment, rad, when it differs from the gyro's
+    /// (after an autopilot's accelerometer calibration ≈ 0.2°). Default
+    /// none (= `misalignment_rad`).
+    pub accel_misalignment_rad: Option<f64>,
     /// Lever arm, m.
     pub lever_arm_m: f64,
     /// Latencies, s.
@@ -124,6 +135,8 @@ impl Default for InitialUncertainty {
             accel_bias_mps2: 0.3,
             scale: 0.01,
             misalignment_rad: 1f64.to_radians(),
+            accel_scale: None,
+            accel_misalignment_rad: None,
             lever_arm_m: 0.1,
             latency_s: 0.1,
         }

@@ -307,9 +307,15 @@ impl Estimator {
         set(Block::GyroBias, &[gyro_bias_sigma; 3]);
         set(Block::AccelBias, &[init.accel_bias_mps2; 3]);
         set(Block::GyroScale, &[init.scale; 3]);
-        set(Block::AccelScale, &[init.scale; 3]);
+        set(
+            Block::AccelScale,
+            &[init.accel_scale.unwrap_or(init.scale); 3],
+        );
         set(Block::GyroMisalignment, &[init.misalignment_rad; 6]);
-        set(Block::AccelMisalignment, &[init.misalignment_rad; 6]);
+        set(
+            Block::AccelMisalignment,
+            &[init.accel_misalignment_rad.unwrap_or(init.misalignment_rad); 6],
+        );
         set(Block::LeverArm, &[init.lever_arm_m; 3]);
         set(Block::GpsPosLatency, &[init.latency_s]);
         set(Block::GpsVelLatency, &[init.latency_s]);
