@@ -51,7 +51,8 @@ enum Command {
     /// the nonlinear filter and the linear baseline side by side
     /// (JSON on stdout, summary on stderr).
     ///
-    /// Suites: heading, consistency, latency, astatism, outage.
+    /// Suites: heading, consistency, latency, astatism, outage, demo (the
+    /// end-to-end demo through the emulated autopilots' MAVLink, in process).
     /// Example: `mavins-sim eval outage --runs 50 --seed 1 --json`
     Eval {
         /// The suite.
