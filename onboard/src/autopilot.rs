@@ -537,6 +537,8 @@ mod tests {
         assert_eq!(px4.requests[0].interval_us, 4_000);
         assert_eq!(px4.requests[1].msg_id, MSG_GPS_RAW_INT);
         assert_eq!(px4.requests[1].interval_us, 200_000);
+        assert_eq!(px4.requests[2].msg_id, MSG_ATTITUDE);
+        assert_eq!(px4.requests[2].interval_us, 100_000);
         assert!(px4.data_streams.is_empty());
         let ap = StreamPlan::for_autopilot(AutopilotKind::ArduPilot, &cfg);
         assert_eq!(ap.imu.msg_id, MSG_RAW_IMU);
@@ -545,9 +547,17 @@ mod tests {
             ap.data_streams,
             vec![
                 (DataStream::RawSensors, 200),
-                (DataStream::ExtendedStatus, 5)
+                (DataStream::ExtendedStatus, 5),
+                (DataStream::Extra1, 10)
             ]
         );
+        let no_attitude = StreamConfig {
+            attitude_rate_hz: 0.0,
+            ..cfg.clone()
+        };
+        let ap = StreamPlan::for_autopilot(AutopilotKind::ArduPilot, &no_attitude);
+        assert_eq!(ap.requests.len(), 2);
+        assert_eq!(ap.data_streams.len(), 2);
         let no_grid = StreamConfig {
             px4_imu_grid: false,
             ..cfg.clone()
@@ -583,7 +593,7 @@ mod tests {
         let ap = detect(&h, &m, 0).expect("ap");
         let mut s = StreamSupervisor::new(ap, &StreamConfig::default());
         let first = sends(&s.tick(0));
-        assert_eq!(first.len(), 2);
+        assert_eq!(first.len(), 3);
         let ids: Vec<(f32, f32)> = first
             .iter()
             .filter_map(|m| match m {
@@ -591,11 +601,14 @@ mod tests {
                 _ => None,
             })
             .collect();
-        assert_eq!(ids, vec![(27.0, 5_000.0), (24.0, 200_000.0)]);
+        assert_eq!(
+            ids,
+            vec![(27.0, 5_000.0), (24.0, 200_000.0), (30.0, 100_000.0)]
+        );
         // Nothing arrives for 5 s: re-request + REQUEST_DATA_STREAM fallback, and a warning.
         let later = s.tick(5_000_000);
         let msgs = sends(&later);
-        assert_eq!(msgs.len(), 4, "{later:?}");
+        assert_eq!(msgs.len(), 6, "{later:?}");
         assert!(msgs
             .iter()
             .any(|m| matches!(m, MavMessage::REQUEST_DATA_STREAM(r) if r.req_message_rate == 200)));
@@ -608,6 +621,9 @@ mod tests {
             s.on_message(MSG_RAW_IMU, 5_000_000 + k * 5_000);
             if k % 40 == 0 {
                 s.on_message(MSG_GPS_RAW_INT, 5_000_000 + k * 5_000);
+            }
+            if k % 20 == 0 {
+                s.on_message(MSG_ATTITUDE, 5_000_000 + k * 5_000);
             }
         }
         let ok = s.tick(15_000_000);

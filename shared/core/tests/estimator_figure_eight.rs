@@ -51,9 +51,28 @@ struct RunResult {
     max_heading_err_after_60s_deg: f64,
     pos_latency_s: f64,
     vel_latency_s: f64,
+    /// Time of the first output after the gap ends, s after its end, and
+    /// its heading error, deg.
+    resumed_after_gap_s: Option<(f64, f64)>,
+    /// Every output before the gap.
+    before_gap: Vec<mavins_core::estimator::NavOutput>,
+    /// Largest heading error 30–60 s after the gap, deg.
+    max_heading_err_after_gap_deg: f64,
+}
+
+/// A run's impairments: an IMU + GPS gap (start, length, s), and the
+/// autopilot's attitude at 10 Hz with this heading error (rad).
+#[derive(Default, Clone, Copy)]
+struct Impairments {
+    gap_s: Option<(f64, f64)>,
+    external_heading_error_rad: Option<f64>,
 }
 
 fn run(config: EstimatorConfig, seed: u64) -> RunResult {
+    run_with(config, seed, Impairments::default())
+}
+
+fn run_with(config: EstimatorConfig, seed: u64, imp: Impairments) -> RunResult {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let yaw0 = rand::Rng::random_range(&mut rng, -3.1..3.1);
     let truth = TruthModel::new(
@@ -78,14 +97,50 @@ fn run(config: EstimatorConfig, seed: u64) -> RunResult {
     let mut last = None;
     let lat_p = 120_000u64;
     let lat_v = 200_000u64;
+    let (gap_start_us, gap_end_us) = imp.gap_s.map_or((u64::MAX, u64::MAX), |(a, l)| {
+        ((a * 1e6) as u64, ((a + l) * 1e6) as u64)
+    });
+    let mut resumed = None;
+    let mut before_gap = Vec::new();
+    let mut max_head_gap = 0.0f64;
     for k in 0..(240 * 200u64) {
         let t = k * dt_us;
+        if (gap_start_us..gap_end_us).contains(&t) {
+            continue;
+        }
+        if let Some(dyaw) = imp.external_heading_error_rad {
+            if t % 100_000 == 0 {
+                let (r, p, y) = euler_from_quat(&truth.at(t as f64 * 1e-6).q_nb);
+                est.push_external_attitude(
+                    t,
+                    mavins_core::attitude::quat_from_euler(r, p, y + dyaw),
+                );
+            }
+        }
         let ideal = truth.imu_sample(t);
         let gn = white_noise_sample(&model.gyro.noise, dt_us as f64 * 1e-6, &mut rng);
         let an = white_noise_sample(&model.accel.noise, dt_us as f64 * 1e-6, &mut rng);
         let meas = model.apply(&ideal, &Default::default(), &gn, &an);
         if let Ok(Some(out)) = est.push_imu(&meas) {
             let tr = truth.at(out.t_us as f64 * 1e-6);
+            if out.t_us < gap_start_us {
+                before_gap.push(out);
+            } else if resumed.is_none() {
+                let (_, _, y_true) = euler_from_quat(&tr.q_nb);
+                let (_, _, y_est) = euler_from_quat(&out.q_nb);
+                let head = mavins_core::geodesy::wrap_pi(y_est - y_true).abs();
+                resumed = Some(((out.t_us - gap_end_us) as f64 * 1e-6, head.to_degrees()));
+            }
+            if out.t_us > gap_end_us.saturating_add(30_000_000)
+                && out.t_us < gap_end_us.saturating_add(60_000_000)
+            {
+                let (_, _, y_true) = euler_from_quat(&tr.q_nb);
+                let (_, _, y_est) = euler_from_quat(&out.q_nb);
+                let d = mavins_core::geodesy::wrap_pi(y_est - y_true)
+                    .abs()
+                    .to_degrees();
+                max_head_gap = max_head_gap.max(d);
+            }
             if out.t_us > 60_000_000 {
                 let (_, _, y_true) = euler_from_quat(&tr.q_nb);
                 let (_, _, y_est) = euler_from_quat(&out.q_nb);
@@ -145,6 +200,9 @@ fn run(config: EstimatorConfig, seed: u64) -> RunResult {
         max_heading_err_after_60s_deg: max_head,
         pos_latency_s: h.gps_pos_latency_s,
         vel_latency_s: h.gps_vel_latency_s,
+        resumed_after_gap_s: resumed,
+        before_gap,
+        max_heading_err_after_gap_deg: max_head_gap,
     }
 }
 
@@ -204,4 +262,48 @@ fn baseline_runs_on_the_same_data() {
     assert!(r.final_horiz_err_m < 1.0);
     assert!(r.final_att_err_deg < 2.5);
     let _ = FilterKind::LinearEkf;
+}
+
+#[test]
+fn restart_after_a_long_gap_starts_from_the_autopilots_attitude() {
+    use mavins_core::estimator::ExternalAttitude;
+    // A 10 s IMU + GPS gap (a link cut) at 100 s; the autopilot's attitude,
+    // 4° off in heading, arrives at 10 Hz throughout.
+    let imp = Impairments {
+        gap_s: Some((100.0, 10.0)),
+        external_heading_error_rad: Some(4f64.to_radians()),
+    };
+    let with = |mode| EstimatorConfig {
+        external_attitude: mode,
+        ..EstimatorConfig::default()
+    };
+    let after_restart = run_with(with(ExternalAttitude::AfterRestart), 2, imp);
+    let never = run_with(with(ExternalAttitude::Never), 2, imp);
+    let (resumed, head0) = after_restart.resumed_after_gap_s.expect("navigates again");
+    let (resumed_never, head0_never) = never.resumed_after_gap_s.expect("navigates again");
+    println!(
+        "restart: resumed {resumed:.2} s after the gap with heading error {head0:.2} deg \
+         (in-motion alignment: {resumed_never:.2} s, {head0_never:.2} deg); max heading error \
+         30-60 s after: {:.2} / {:.2} deg",
+        after_restart.max_heading_err_after_gap_deg, never.max_heading_err_after_gap_deg
+    );
+    // The first start ignores the external attitude: identical outputs.
+    assert!(!after_restart.before_gap.is_empty());
+    assert_eq!(after_restart.before_gap, never.before_gap);
+    // Restarted at the first GPS epoch after the gap (5 Hz) from the
+    // external attitude (4° off in heading), not after a fresh alignment,
+    // and no worse afterwards than the in-motion alignment (this trajectory
+    // leaves heading and the accelerometer bias weakly separable: the
+    // first-start test allows 6°).
+    assert!(resumed <= 0.25, "{resumed}");
+    assert!(
+        resumed + 1.0 < resumed_never,
+        "{resumed} vs {resumed_never}"
+    );
+    assert!((head0 - 4.0).abs() < 1.0, "{head0}");
+    assert!(
+        after_restart.max_heading_err_after_gap_deg < never.max_heading_err_after_gap_deg + 0.5
+    );
+    assert!(after_restart.max_heading_err_after_gap_deg < 6.0);
+    assert!(after_restart.final_horiz_err_m < 1.0);
 }

@@ -366,11 +366,7 @@ impl Autopilot {
                 let (r, p, y) = euler_from_quat(&truth.q_nb);
                 let [er, ep, ey] = self.cfg.attitude_error_rpy_rad;
                 let wrap = |a: f64| (a + PI).rem_euclid(2.0 * PI) - PI;
-                ap::attitude(
-                    ms,
-                    (r + er, p + ep, wrap(y + ey)),
-                    &truth.omega_ib_b_radps,
-                )
+                ap::attitude(ms, (r + er, p + ep, wrap(y + ey)), &truth.omega_ib_b_radps)
             }
             Msg::GpsRawInt => {
                 let g = self.last_gps?;
