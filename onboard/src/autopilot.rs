@@ -183,7 +183,11 @@ impl StreamPlan {
             GpsMessage::GpsRawInt => (MSG_GPS_RAW_INT, 0, "GPS_RAW_INT"),
             GpsMessage::Gps2Raw => (MSG_GPS2_RAW, 1, "GPS2_RAW"),
         };
-        let gps_interval = interval_us(cfg.gps_rate_hz);
+        // Asked at twice the receiver's rate: a stream's interval rule drops
+        // a fix that arrives a little early (PX4 lost one in five at the
+        // receiver's own rate, `mavins-sim eval demo`); ArduPilot repeats
+        // fixes instead, dropped as duplicates by their time.
+        let gps_interval = interval_us(2.0 * cfg.gps_rate_hz);
         let requests = vec![
             StreamRequest {
                 msg_id,
@@ -195,7 +199,7 @@ impl StreamPlan {
                 msg_id: gps_id,
                 name: gps_name,
                 interval_us: gps_interval,
-                expected_hz: 1e6 / f64::from(gps_interval),
+                expected_hz: cfg.gps_rate_hz,
             },
         ];
         let mut requests = requests;
@@ -216,7 +220,7 @@ impl StreamPlan {
                 ),
                 (
                     DataStream::ExtendedStatus,
-                    cfg.gps_rate_hz.round().clamp(1.0, 50.0) as u16,
+                    (2.0 * cfg.gps_rate_hz).round().clamp(1.0, 50.0) as u16,
                 ),
             ];
             if cfg.attitude_rate_hz > 0.0 {
@@ -536,7 +540,11 @@ mod tests {
         // 200 Hz asked → 4 ms grid (PX4 would give 100 Hz for 5 ms).
         assert_eq!(px4.requests[0].interval_us, 4_000);
         assert_eq!(px4.requests[1].msg_id, MSG_GPS_RAW_INT);
-        assert_eq!(px4.requests[1].interval_us, 200_000);
+        assert_eq!(
+            px4.requests[1].interval_us, 100_000,
+            "twice the receiver's rate"
+        );
+        assert_eq!(px4.requests[1].expected_hz, 5.0);
         assert_eq!(px4.requests[2].msg_id, MSG_ATTITUDE);
         assert_eq!(px4.requests[2].interval_us, 100_000);
         assert!(px4.data_streams.is_empty());
@@ -547,7 +555,7 @@ mod tests {
             ap.data_streams,
             vec![
                 (DataStream::RawSensors, 200),
-                (DataStream::ExtendedStatus, 5),
+                (DataStream::ExtendedStatus, 10),
                 (DataStream::Extra1, 10)
             ]
         );
@@ -603,7 +611,7 @@ mod tests {
             .collect();
         assert_eq!(
             ids,
-            vec![(27.0, 5_000.0), (24.0, 200_000.0), (30.0, 100_000.0)]
+            vec![(27.0, 5_000.0), (24.0, 100_000.0), (30.0, 100_000.0)]
         );
         // Nothing arrives for 5 s: re-request + REQUEST_DATA_STREAM fallback, and a warning.
         let later = s.tick(5_000_000);

@@ -48,7 +48,7 @@ pub enum ConfigError {
 }
 
 /// Everything the onboard program can be told.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OnboardConfig {
     /// Links and our identity.
@@ -65,8 +65,37 @@ pub struct OnboardConfig {
     pub telemetry: TelemetryConfig,
     /// MCAP recording.
     pub record: RecordConfig,
-    /// The estimator (mavins-core `EstimatorConfig`).
+    /// The estimator (mavins-core `EstimatorConfig`). Default:
+    /// [`EstimatorConfig::for_autopilot_imu`] (the autopilot streams
+    /// accelerometer-calibrated IMU data).
     pub estimator: EstimatorConfig,
+}
+
+impl Default for OnboardConfig {
+    fn default() -> Self {
+        Self {
+            link: LinkConfig::default(),
+            streams: StreamConfig::default(),
+            clock: ClockConfig::default(),
+            gps: GpsConfig::default(),
+            output: OutputConfig::default(),
+            telemetry: TelemetryConfig::default(),
+            record: RecordConfig::default(),
+            estimator: EstimatorConfig::for_autopilot_imu(),
+        }
+    }
+}
+
+/// Overwrites `base` with `over`, table by table.
+fn merge_table(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_table(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
 }
 
 /// Links and our identity on them.
@@ -197,8 +226,11 @@ pub struct StreamConfig {
     pub px4_imu_grid: bool,
     /// GPS message. Default `gps-raw-int`.
     pub gps_message: GpsMessage,
-    /// GPS rate to ask for, Hz. Default 5 (asking more than the receiver
-    /// gives makes ArduPilot repeat fixes, which are dropped as duplicates).
+    /// The GPS receiver's rate, Hz; the autopilot is asked for twice it (an
+    /// interval rule drops fixes that arrive early: PX4 loses one in five
+    /// when asked for exactly the receiver's rate; ArduPilot repeats fixes
+    /// instead, which are dropped as duplicates), and a delivered rate below
+    /// `rate_warn_fraction` of it is warned about. Default 5.
     pub gps_rate_hz: f64,
     /// ATTITUDE (the autopilot's own attitude) rate to ask for, Hz; the
     /// estimator restarts from it after a link cut instead of waiting for the
@@ -403,11 +435,29 @@ impl Default for RecordConfig {
 
 impl OnboardConfig {
     /// Parses TOML text; `path` only names the source in errors.
+    ///
+    /// Every field the file leaves out takes *this* program's default, also
+    /// inside nested tables: a partial `[estimator.initial]` keeps the
+    /// autopilot-IMU priors of [`EstimatorConfig::for_autopilot_imu`] for
+    /// the fields it does not name (plain serde defaults would take the
+    /// core crate's).
     pub fn from_toml(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let cfg: Self = toml::from_str(text).map_err(|source| ConfigError::Parse {
+        let parse_err = |source| ConfigError::Parse {
             path: path.to_path_buf(),
             source,
-        })?;
+        };
+        // First pass: unknown fields and bad values, with their line.
+        let plain: Self = toml::from_str(text).map_err(parse_err)?;
+        let file: toml::Table = toml::from_str(text).map_err(parse_err)?;
+        let cfg = match toml::Table::try_from(Self::default()) {
+            Ok(mut merged) => {
+                merge_table(&mut merged, file);
+                Self::deserialize(toml::Value::Table(merged)).map_err(parse_err)?
+            }
+            // Our defaults always serialise; should they not, plain serde
+            // defaults are the fallback.
+            Err(_) => plain,
+        };
         cfg.validate()?;
         Ok(cfg)
     }
@@ -537,6 +587,33 @@ mod tests {
             back.estimator.noise.gyro_noise_density.to_bits(),
             cfg.estimator.noise.gyro_noise_density.to_bits()
         );
+    }
+
+    #[test]
+    fn a_partial_table_keeps_this_programs_defaults() {
+        let text =
+            "[estimator.initial]\nlevel_rad = 0.05\n[estimator]\ncorrection = \"two-loop\"\n";
+        let cfg = OnboardConfig::from_toml(text, Path::new("x.toml")).expect("parses");
+        let preset = EstimatorConfig::for_autopilot_imu();
+        assert_eq!(cfg.estimator.initial.level_rad, 0.05);
+        assert_eq!(
+            cfg.estimator.correction,
+            mavins_core::estimator::CorrectionScheme::TwoLoop
+        );
+        // Not the core crate's 0.3 m/s² / none.
+        assert_eq!(cfg.estimator.initial.accel_bias_mps2, 0.05);
+        assert_eq!(
+            cfg.estimator.initial.accel_scale,
+            preset.initial.accel_scale
+        );
+        assert_ne!(
+            preset.initial.accel_bias_mps2,
+            EstimatorConfig::default().initial.accel_bias_mps2
+        );
+        // Errors still name the line.
+        let err = OnboardConfig::from_toml("[estimator.initial]\nlevel = 1\n", Path::new("y.toml"))
+            .expect_err("unknown field");
+        assert!(err.to_string().contains("line 2"), "{err}");
     }
 
     #[test]

@@ -423,6 +423,11 @@ fn real_main() -> Result<()> {
             config,
         } => {
             let config = match config {
+                // The demo flies through the autopilots' (accelerometer-
+                // calibrated) MAVLink IMU data: onboard's defaults.
+                None if suite == "demo" => {
+                    mavins_core::estimator::EstimatorConfig::for_autopilot_imu()
+                }
                 None => mavins_core::estimator::EstimatorConfig::default(),
                 Some(p) => {
                     let text = std::fs::read_to_string(&p)

@@ -39,6 +39,8 @@ const IMU_RATE_HZ: f64 = 200.0;
 const GPS_RATE_HZ: f64 = 5.0;
 /// `mavins-onboard`'s default ODOMETRY rate, Hz.
 const OUTPUT_RATE_HZ: f64 = 30.0;
+/// ATTITUDE rate onboard asks for (`streams.attitude_rate_hz`), Hz.
+const ATTITUDE_RATE_HZ: f64 = 10.0;
 /// `mavins-onboard`'s output gate: σ_h limit, m, and test-ratio limit.
 const GATE_SIGMA_H_M: f64 = 5.0;
 const GATE_TEST_RATIO: f64 = 1.0;
@@ -113,7 +115,11 @@ fn requests(flavour: Flavour) -> Vec<MavMessage> {
         Flavour::ArduPilot => 27,
     };
     let mut out = Vec::new();
-    for (id, us) in [(imu_id, imu_us), (24u32, 1e6 / GPS_RATE_HZ)] {
+    for (id, us) in [
+        (imu_id, imu_us),
+        (24u32, 1e6 / (2.0 * GPS_RATE_HZ)),
+        (30u32, 1e6 / ATTITUDE_RATE_HZ),
+    ] {
         if let Ok(m) = outbound::set_message_interval(1, 1, id, MessageInterval::from_hz(1e6 / us))
         {
             out.push(m);
@@ -131,7 +137,14 @@ fn requests(flavour: Flavour) -> Vec<MavMessage> {
             1,
             1,
             DataStream::ExtendedStatus,
-            GPS_RATE_HZ as u16,
+            (2.0 * GPS_RATE_HZ) as u16,
+            true,
+        ));
+        out.push(outbound::request_data_stream(
+            1,
+            1,
+            DataStream::Extra1,
+            ATTITUDE_RATE_HZ as u16,
             true,
         ));
     }
@@ -421,8 +434,14 @@ mod tests {
     fn demo_streams_and_scores_both_flavours() {
         let scenario = demo_scenario().expect("demo parses");
         for flavour in [Flavour::Px4, Flavour::ArduPilot] {
-            let tr =
-                run_demo(&scenario, 1, flavour, EstimatorConfig::default(), 40.0).expect("runs");
+            let tr = run_demo(
+                &scenario,
+                1,
+                flavour,
+                EstimatorConfig::for_autopilot_imu(),
+                40.0,
+            )
+            .expect("runs");
             // 40 s at 200 Hz, allowing the first sample before the request.
             assert!(
                 (tr.imu_used as f64 - 8000.0).abs() < 50.0,

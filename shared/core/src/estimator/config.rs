@@ -296,6 +296,21 @@ impl Default for EstimatorConfig {
 }
 
 impl EstimatorConfig {
+    /// The defaults for IMU data as PX4 and ArduPilot stream it over MAVLink:
+    /// corrected by the user's accelerometer calibration (bias ≈ 3 mg, scale
+    /// ≈ 0.1–0.2 %, misalignment ≈ 0.2° left, plus thermal drift), so the
+    /// accelerometer priors are tighter (0.05 m/s², 0.2 %, 0.2°); the gyro
+    /// keeps the uncalibrated priors. What `mavins-onboard` starts from.
+    /// Tilt RMS on the demo 0.54° → 0.32° (`mavins-sim eval demo`,
+    /// docs/ACCURACY.md).
+    pub fn for_autopilot_imu() -> Self {
+        let mut c = Self::default();
+        c.initial.accel_bias_mps2 = 0.05;
+        c.initial.accel_scale = Some(0.002);
+        c.initial.accel_misalignment_rad = Some(0.2f64.to_radians());
+        c
+    }
+
     /// The classical baseline: 15-state linearised EKF, closed loop, no
     /// latency or scale states, no heading alignment.
     pub fn baseline() -> Self {
