@@ -148,9 +148,19 @@ pub fn heading(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
     let (nf, nw) = judge(&nl);
     let (bf, bw) = judge(&bl);
     let fig = |fails: usize, w: &[f64]| {
+        let per_run: Vec<_> = w
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                json!({"seed": opts.seed + i as u64,
+                       "scenario": if i % 2 == 0 { "survey" } else { "fixedwing" },
+                       "worst_heading_err_deg": m})
+            })
+            .collect();
         json!({"runs": opts.runs, "failures": fails, "passes": opts.runs - fails,
                "median_worst_heading_err_deg": median(w), "p95_worst_heading_err_deg": percentile(w, 95.0),
-               "max_worst_heading_err_deg": w.iter().copied().fold(f64::NAN, f64::max)})
+               "max_worst_heading_err_deg": w.iter().copied().fold(f64::NAN, f64::max),
+               "per_run": per_run})
     };
     Ok(SuiteReport {
         suite: "heading".into(),
