@@ -158,9 +158,15 @@ async fn px4_detected_streams_set_odometry_back_and_health_to_the_gcs() {
     let (status, stderr) = wait_exit(onboard, Duration::from_secs(10)).await;
     eprintln!("{stderr}");
     assert!(status.success(), "exit {status:?}");
-    // Streams: HIGHRES_IMU on PX4's 4 ms grid, GPS_RAW_INT at 5 Hz.
+    // Streams: HIGHRES_IMU on PX4's 4 ms grid, GPS_RAW_INT at twice its 5 Hz, ATTITUDE at 10 Hz.
     assert_eq!(o.intervals.get(&105), Some(&4_000.0), "{:?}", o.intervals);
-    assert_eq!(o.intervals.get(&24), Some(&200_000.0), "{:?}", o.intervals);
+    assert_eq!(
+        o.intervals.get(&24),
+        Some(&100_000.0),
+        "GPS asked at twice its 5 Hz: {:?}",
+        o.intervals
+    );
+    assert_eq!(o.intervals.get(&30), Some(&100_000.0), "{:?}", o.intervals);
     assert!(o.data_streams.is_empty(), "no REQUEST_DATA_STREAM for PX4");
     assert!(
         o.odometry_types_ok,
@@ -233,14 +239,19 @@ async fn ardupilot_refusing_set_interval_gets_request_data_stream_and_a_virtual_
         "RAW_IMU at 200 Hz: {:?}",
         o.intervals
     );
-    assert_eq!(o.intervals.get(&24), Some(&200_000.0), "{:?}", o.intervals);
+    assert_eq!(
+        o.intervals.get(&24),
+        Some(&100_000.0),
+        "GPS asked at twice its 5 Hz: {:?}",
+        o.intervals
+    );
     assert!(
         o.data_streams.contains(&(1, 200, true)),
         "{:?}",
         o.data_streams
     );
     assert!(
-        o.data_streams.contains(&(2, 5, true)),
+        o.data_streams.contains(&(2, 10, true)),
         "{:?}",
         o.data_streams
     );

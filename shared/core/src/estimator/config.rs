@@ -234,6 +234,16 @@ pub struct EstimatorConfig {
     /// Measure the gyro bias while the vehicle stands still before it
     /// navigates (see [`super::stillness`]) and start from it.
     pub still_gyro_bias: bool,
+    /// Measure the horizontal accelerometer bias (with the misalignment
+    /// towards z it cannot be told from in a hover) from yaw turns while the
+    /// vehicle holds its position before it navigates (see
+    /// [`super::hover_bias`]), and fuse it at the filter's start. Default
+    /// off; on in [`Self::for_autopilot_imu`]: with calibrated-accelerometer
+    /// priors the split between bias and misalignment is well determined
+    /// and the demo's attitude improves (median 0.99° → 0.92°), with the
+    /// uncalibrated priors (1° misalignment) the `heading` suite loses 3
+    /// of 48 passes (docs/ACCURACY.md).
+    pub hover_accel_bias: bool,
     /// When an external attitude (the autopilot's own, MAVLink ATTITUDE:
     /// its EKF has a magnetometer) may start the filter in place of the
     /// in-motion heading alignment. Default: after a restart only, so that a
@@ -288,6 +298,7 @@ impl Default for EstimatorConfig {
             two_loop_rate_time_constant_s: 300.0,
             alignment_min_dv_mps: 3.0,
             still_gyro_bias: true,
+            hover_accel_bias: false,
             external_attitude: ExternalAttitude::AfterRestart,
             external_heading_sigma_rad: 10f64.to_radians(),
             external_attitude_max_age_s: 0.3,
@@ -300,7 +311,9 @@ impl EstimatorConfig {
     /// corrected by the user's accelerometer calibration (bias ≈ 3 mg, scale
     /// ≈ 0.1–0.2 %, misalignment ≈ 0.2° left, plus thermal drift), so the
     /// accelerometer priors are tighter (0.05 m/s², 0.2 %, 0.2°); the gyro
-    /// keeps the uncalibrated priors. What `mavins-onboard` starts from.
+    /// keeps the uncalibrated priors; the hover yaw-turn fit of the
+    /// horizontal accelerometer bias is on. What `mavins-onboard` starts
+    /// from.
     /// Tilt RMS on the demo 0.54° → 0.32° (`mavins-sim eval demo`,
     /// docs/ACCURACY.md).
     pub fn for_autopilot_imu() -> Self {
@@ -308,6 +321,7 @@ impl EstimatorConfig {
         c.initial.accel_bias_mps2 = 0.05;
         c.initial.accel_scale = Some(0.002);
         c.initial.accel_misalignment_rad = Some(0.2f64.to_radians());
+        c.hover_accel_bias = true;
         c
     }
 

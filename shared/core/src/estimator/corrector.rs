@@ -93,6 +93,12 @@ impl Corrector {
         self.gyro.model.calibration.bias = bias_radps;
     }
 
+    /// Replaces the accelerometer bias compensation (m/s², body FRD), e.g.
+    /// with one measured from yaw turns while hovering.
+    pub fn set_accel_bias(&mut self, bias_mps2: Vector3<f64>) {
+        self.accel.model.calibration.bias = bias_mps2;
+    }
+
     /// Learnt gyro bias drift rate (two-loop), rad/s².
     pub fn gyro_bias_rate(&self) -> Vector3<f64> {
         self.gyro_bias_rate

@@ -18,6 +18,7 @@ pub mod filter;
 pub mod gps;
 pub mod health;
 pub mod history;
+pub mod hover_bias;
 pub mod layout;
 pub mod stillness;
 
@@ -45,12 +46,23 @@ use self::filter::{ErrorFilter, FilterError};
 use self::gps::{GpsModel, GpsParts, NominalAt};
 pub use self::health::{Counters, Faults, Health, Phase};
 use self::history::{ned_offset, shift_position, History, Snapshot};
+use self::hover_bias::{HoverAccelBias, HoverBiasFit};
 use self::layout::{Block, StateLayout};
 use self::stillness::{StillGyroBias, StillnessConfig, StillnessDetector};
 
 /// Longest IMU gap bridged by holding the last sample; a longer one restarts
 /// the estimator, s.
 const MAX_BRIDGED_GAP_S: f64 = 1.0;
+
+/// Largest σ of a hover accelerometer-bias fit that is applied, m/s².
+const HOVER_BIAS_MAX_SIGMA_MPS2: f64 = 0.02;
+
+/// Smallest noise σ given to a hover fit, m/s² (the hover's own small
+/// accelerations and tilt changes the fit does not model).
+const HOVER_BIAS_MIN_SIGMA_MPS2: f64 = 0.01;
+
+/// Horizontal GPS speed below which the vehicle holds its position, m/s.
+const HOLDING_SPEED_MPS: f64 = 0.3;
 
 /// The corrected navigation solution.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -117,6 +129,14 @@ pub struct Estimator {
     level_accel_mps2: Option<Vector3<f64>>,
     still: StillnessDetector,
     still_bias: Option<StillGyroBias>,
+    hover: HoverBiasFit,
+    hover_bias: Option<HoverAccelBias>,
+    /// Layout indices and posterior covariance of the sensor errors the
+    /// hover fit measured (kept for the filter's start).
+    hover_posterior: Option<(Vec<usize>, DMatrix<f64>)>,
+    /// Time of the latest GPS solution and whether it showed the vehicle
+    /// holding its horizontal position.
+    gps_holding: Option<(u64, bool)>,
     last_raw_imu_us: Option<u64>,
     last_omega_b: Vector3<f64>,
     pending_gps: VecDeque<GpsSample>,
@@ -168,6 +188,10 @@ impl Estimator {
             level_accel_mps2: None,
             still: StillnessDetector::new(StillnessConfig::default()),
             still_bias: None,
+            hover: HoverBiasFit::new(),
+            hover_bias: None,
+            hover_posterior: None,
+            gps_holding: None,
             last_raw_imu_us: None,
             last_omega_b: Vector3::zeros(),
             pending_gps: VecDeque::new(),
@@ -247,7 +271,25 @@ impl Estimator {
         sigma_vel: Vector3<f64>,
         sigma_pos: Vector3<f64>,
     ) {
-        let p0 = self.initial_covariance(sigma_att, sigma_vel, sigma_pos);
+        self.hover_posterior = None;
+        if let Some(h) = self
+            .hover
+            .estimate()
+            .filter(|_| self.config.hover_accel_bias)
+        {
+            if h.sigma_mps2 <= HOVER_BIAS_MAX_SIGMA_MPS2 && self.fuse_hover_fit(&h).is_some() {
+                self.hover_bias = Some(h);
+            }
+        }
+        let mut p0 = self.initial_covariance(sigma_att, sigma_vel, sigma_pos);
+        if let Some((idx, post)) = &self.hover_posterior {
+            // What the hover fit left of the bias / misalignment uncertainty.
+            for (a, &i) in idx.iter().enumerate() {
+                for (b, &j) in idx.iter().enumerate() {
+                    p0[(i, j)] = post[(a, b)];
+                }
+            }
+        }
         self.filter = Some(ErrorFilter::new(
             self.config.filter,
             self.layout.clone(),
@@ -362,6 +404,7 @@ impl Estimator {
         }
         self.observe_stillness(sample);
         let comp = self.corrector.compensate(sample);
+        self.observe_hover(&comp);
         self.health.faults.imu_gap = false;
         let inc = match self.integrator.push(&comp) {
             Ok(Some(inc)) => inc,
@@ -430,6 +473,69 @@ impl Estimator {
         self.integrator.reset();
     }
 
+    /// Before navigating: fits the horizontal accelerometer bias over yaw
+    /// turns made while holding position ([`hover_bias`]); the filter's
+    /// start fuses the latest fit ([`Self::fuse_hover_fit`]).
+    fn observe_hover(&mut self, comp: &ImuSample) {
+        if !self.config.hover_accel_bias || self.phase == Phase::Running {
+            return;
+        }
+        let Some(last) = self.integrator.last_sample().map(|s| s.t_us) else {
+            return;
+        };
+        let dt = comp.t_us.saturating_sub(last) as f64 * 1e-6;
+        let holding = self
+            .gps_holding
+            .is_some_and(|(t, h)| h && comp.t_us.saturating_sub(t) < 500_000);
+        self.hover
+            .push(dt, &comp.gyro_radps, &comp.accel_mps2, holding);
+    }
+
+    /// The hover fit as a measurement of the sensor errors at the filter's
+    /// start, `y = δb_xy + δM_{xz,yz} f_z` (linear, exact update of their
+    /// prior): the estimate goes into the compensation, the posterior
+    /// covariance of those states into the initial covariance. (Applying it
+    /// before the in-motion alignment instead, and restarting that, made
+    /// the alignment worse: `mavins-sim eval demo`, docs/ACCURACY.md.)
+    fn fuse_hover_fit(&mut self, h: &HoverAccelBias) -> Option<()> {
+        let ob = self.layout.offset(Block::AccelBias)?;
+        let init = self.config.initial;
+        // States: b_x, b_y, and (when estimated) m02, m12.
+        let mut idx = vec![ob, ob + 1];
+        let mut prior = vec![init.accel_bias_mps2, init.accel_bias_mps2];
+        if let Some(om) = self.layout.offset(Block::AccelMisalignment) {
+            let m = init.accel_misalignment_rad.unwrap_or(init.misalignment_rad);
+            // Order m01, m02, m10, m12, m20, m21: x from z is m02, y from z m12.
+            idx.extend([om + 1, om + 3]);
+            prior.extend([m, m]);
+        }
+        let k = idx.len();
+        let p = DMatrix::from_diagonal(&DVector::from_iterator(k, prior.iter().map(|s| s * s)));
+        let mut hm = DMatrix::zeros(2, k);
+        hm[(0, 0)] = 1.0;
+        hm[(1, 1)] = 1.0;
+        if k == 4 {
+            hm[(0, 2)] = h.mean_fz_mps2;
+            hm[(1, 3)] = h.mean_fz_mps2;
+        }
+        let r = h.sigma_mps2.max(HOVER_BIAS_MIN_SIGMA_MPS2).powi(2);
+        let pht = &p * hm.transpose();
+        let mut sm = &hm * &pht;
+        sm[(0, 0)] += r;
+        sm[(1, 1)] += r;
+        let gain = &pht * sm.try_inverse()?;
+        let y = DVector::from_column_slice(&[h.bias_xy_mps2.x, h.bias_xy_mps2.y]);
+        let dx = &gain * y;
+        let post = &p - &gain * pht.transpose();
+        let mut x = DVector::zeros(self.layout.dim());
+        for (a, &i) in idx.iter().enumerate() {
+            x[i] = dx[a];
+        }
+        self.corrector.absorb(&self.layout, &x, 0.0);
+        self.hover_posterior = Some((idx, (&post + post.transpose()) * 0.5));
+        Some(())
+    }
+
     fn restart(&mut self) {
         self.phase = Phase::WaitingForGps;
         self.strapdown = None;
@@ -438,6 +544,8 @@ impl Estimator {
         self.aligner = MotionAligner::new(self.config.alignment_min_dv_mps);
         self.integrator.reset();
         self.level_accel_mps2 = None;
+        self.hover.reset();
+        self.hover_posterior = None;
         self.health.counters.filter_resets += 1;
     }
 
@@ -668,6 +776,10 @@ impl Estimator {
             }
         }
         self.last_gps_us = Some(sample.t_us);
+        self.gps_holding = Some((
+            sample.t_us,
+            sample.vel_ned_mps.xy().norm() < HOLDING_SPEED_MPS,
+        ));
         self.pending_gps.push_back(*sample);
         if let Some(t) = self.integrator.last_sample().map(|s| s.t_us) {
             self.process_pending_gps(t);
@@ -1156,5 +1268,51 @@ impl Estimator {
             && out.vel_ned_mps.iter().all(|v| v.is_finite())
             && out.q_nb.coords.iter().all(|v| v.is_finite());
         finite.then_some(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector2;
+
+    #[test]
+    fn a_hover_fit_is_split_between_bias_and_misalignment_by_their_priors() {
+        let cfg = EstimatorConfig::for_autopilot_imu();
+        let mut est = Estimator::new(cfg);
+        let g = -9.81;
+        let h = HoverAccelBias {
+            bias_xy_mps2: Vector2::new(0.03, -0.02),
+            sigma_mps2: 0.004,
+            mean_fz_mps2: g,
+            yaw_span_rad: 2.0,
+            blocks: 40,
+        };
+        est.fuse_hover_fit(&h).expect("fused");
+        let b = est.corrector.accel().bias;
+        let m = est.corrector.accel().misalignment;
+        // What the hover sees, b + M·f_z, reproduces the fit up to the
+        // prior-versus-noise shrinkage (1 − R/S, computed independently).
+        let init = cfg.initial;
+        let sb = init.accel_bias_mps2;
+        let sm = init.accel_misalignment_rad.expect("preset") * g.abs();
+        let r = HOVER_BIAS_MIN_SIGMA_MPS2.max(h.sigma_mps2).powi(2);
+        let shrink = 1.0 - r / (sb * sb + sm * sm + r);
+        let seen = Vector2::new(b.x + m[(0, 2)] * g, b.y + m[(1, 2)] * g);
+        assert!((seen - h.bias_xy_mps2 * shrink).norm() < 1e-9, "{seen}");
+        // Bias and misalignment share it in the ratio of their prior variances.
+        let ratio = b.x / (m[(0, 2)] * g);
+        assert!((ratio - sb * sb / (sm * sm)).abs() < 1e-6, "{ratio}");
+        // The posterior keeps the combination tight, the parts loose.
+        let (idx, post) = est.hover_posterior.clone().expect("posterior");
+        assert_eq!(idx.len(), 4);
+        let hrow = [1.0, 0.0, g, 0.0];
+        let var: f64 = (0..4)
+            .flat_map(|i| (0..4).map(move |j| (i, j)))
+            .map(|(i, j)| hrow[i] * post[(i, j)] * hrow[j])
+            .sum();
+        assert!(var < r, "{var} vs {r}");
+        assert!(post[(0, 0)] > 0.25 * sb * sb);
+        assert_eq!(b.z, 0.0);
     }
 }
