@@ -47,10 +47,11 @@ fn check(flavour: &str) {
     );
     assert_eq!(s["rejected"].as_u64(), Some(0), "{flavour}: {s}");
     assert!(h < 2.0, "{flavour}: horizontal RMS {h} m");
-    // The issue asks < 1°. Over the first 75 s this run meets it (0.8–0.9°);
-    // over 130 s the heading drifts on the straight legs as the gyro warms
-    // up (about 1.2°, docs/ACCURACY.md): the bound here is today's.
-    assert!(a < 1.5, "{flavour}: attitude RMS {a}°");
+    // The issue asks < 1°. This run gives 1.00° (PX4) / 1.02° (ArduPilot),
+    // the in-process copy (`mavins-sim eval demo`) the same for this seed
+    // and a median of 0.92° over ten (docs/ACCURACY.md): the bound here is
+    // today's with a margin, a guard against regressions, not the target.
+    assert!(a < 1.2, "{flavour}: attitude RMS {a}°");
     // The outage was flown and scored (the output gate may close during it
     // once σ_h passes its limit), and the error stayed bounded.
     assert!(on > 20, "{flavour}: only {on} estimates during the outage");
