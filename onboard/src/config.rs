@@ -346,6 +346,11 @@ pub struct OutputConfig {
     pub max_sigma_h_m: f64,
     /// Healthy only while every GPS test ratio is below this. Default 1.
     pub max_test_ratio: f64,
+    /// Send nothing before the heading is known: after an in-motion
+    /// alignment, until its heading 1σ fell below
+    /// `estimator.heading_aligned_sigma_rad` (3°); at once after a start from
+    /// the autopilot's attitude. Default true.
+    pub wait_for_heading: bool,
     /// Stop sending while dead reckoning (GPS not fused). Default false: the
     /// INS bridging GPS outages is the point.
     pub stop_when_dead_reckoning: bool,
@@ -367,6 +372,7 @@ impl Default for OutputConfig {
             rate_hz: 30.0,
             max_sigma_h_m: 5.0,
             max_test_ratio: 1.0,
+            wait_for_heading: true,
             stop_when_dead_reckoning: false,
             rate_sigma_radps: 0.01,
             gps_input_satellites: 10,

@@ -45,13 +45,21 @@ pub enum Gate {
     SigmaH(f64),
     /// Dead reckoning and `stop_when_dead_reckoning`.
     DeadReckoning,
+    /// The heading is not known yet (the in-motion alignment's heading 1σ,
+    /// rad, has not come down: [`Health::heading_aligned`]) and
+    /// `wait_for_heading`.
+    HeadingNotAligned(f64),
 }
 
-/// The health gate: running, test ratios below `max_test_ratio`, σ_h below
-/// `max_sigma_h_m` (and not dead reckoning, if so configured).
+/// The health gate: running, the heading aligned (if so configured), test
+/// ratios below `max_test_ratio`, σ_h below `max_sigma_h_m` (and not dead
+/// reckoning, if so configured).
 pub fn gate(h: &Health, cfg: &OutputConfig) -> Gate {
     if h.phase != Phase::Running {
         return Gate::NotRunning;
+    }
+    if cfg.wait_for_heading && !h.heading_aligned {
+        return Gate::HeadingNotAligned(h.sigma_att_rad.z);
     }
     let ratios = [
         h.pos_horiz_test_ratio,
@@ -232,6 +240,7 @@ mod tests {
     fn healthy() -> Health {
         Health {
             phase: Phase::Running,
+            heading_aligned: true,
             sigma_pos_horiz_m: 1.0,
             sigma_pos_vert_m: 2.0,
             sigma_vel_horiz_mps: 0.1,
@@ -253,6 +262,15 @@ mod tests {
         let mut h = healthy();
         h.pos_horiz_test_ratio = f64::NAN;
         assert!(matches!(gate(&h, &cfg), Gate::TestRatio(_)));
+        let mut h = healthy();
+        h.heading_aligned = false;
+        h.sigma_att_rad.z = 0.1;
+        assert_eq!(gate(&h, &cfg), Gate::HeadingNotAligned(0.1));
+        let no_wait = OutputConfig {
+            wait_for_heading: false,
+            ..cfg
+        };
+        assert_eq!(gate(&h, &no_wait), Gate::Open);
         let mut h = healthy();
         h.dead_reckoning = true;
         assert_eq!(gate(&h, &cfg), Gate::Open);

@@ -144,6 +144,8 @@ async fn px4_detected_streams_set_odometry_back_and_health_to_the_gcs() {
         &gcs_url,
         "--output",
         "odometry",
+        "--config",
+        &circle_config("live-px4"),
         "--run-for",
         "90",
     ]);
@@ -220,6 +222,8 @@ async fn ardupilot_refusing_set_interval_gets_request_data_stream_and_a_virtual_
         &gcs_url,
         "--output",
         "gps-input",
+        "--config",
+        &circle_config("live-ardupilot"),
         "--run-for",
         "90",
     ]);

@@ -31,7 +31,7 @@ fn main() -> Result<(), String> {
         .map_or(Ok(1), |s| s.parse())
         .map_err(|e| format!("seed: {e}"))?;
     let config = match args.get(2).map(String::as_str) {
-        None | Some("-") => EstimatorConfig::default(),
+        None | Some("-") => EstimatorConfig::for_autopilot_imu(),
         Some(p) => {
             let text = std::fs::read_to_string(p).map_err(|e| format!("{p}: {e}"))?;
             toml::from_str(&text).map_err(|e| format!("{p}: {e}"))?

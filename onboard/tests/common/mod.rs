@@ -398,3 +398,15 @@ pub async fn wait_exit(mut o: Onboard, limit: Duration) -> (std::process::ExitSt
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
+
+/// A configuration file for runs against the fake's circle: the output gate
+/// does not wait for the heading. In a steady turn a body-x accelerometer
+/// bias is indistinguishable from a heading error, so the filter's heading
+/// 1σ stays near 5° (its error is below 2°), above the 3° the gate waits
+/// for by default (`output.wait_for_heading`, tested in
+/// `onboard/src/outputs.rs` and by the simulator's demo). Returns the path.
+pub fn circle_config(name: &str) -> String {
+    let path = std::env::temp_dir().join(format!("mavins-{}-{name}.toml", std::process::id()));
+    std::fs::write(&path, "[output]\nwait_for_heading = false\n").expect("write config");
+    path.to_string_lossy().into_owned()
+}

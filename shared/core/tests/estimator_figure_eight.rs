@@ -58,6 +58,12 @@ struct RunResult {
     before_gap: Vec<mavins_core::estimator::NavOutput>,
     /// Largest heading error 30–60 s after the gap, deg.
     max_heading_err_after_gap_deg: f64,
+    /// `heading_aligned` at the first output.
+    aligned_at_first_output: Option<bool>,
+    /// The first output with `heading_aligned`: time s, heading 1σ deg.
+    first_aligned: Option<(f64, f64)>,
+    /// `heading_aligned` at the first output after the gap.
+    aligned_at_resume: Option<bool>,
 }
 
 /// A run's impairments: an IMU + GPS gap (start, length, s), and the
@@ -103,6 +109,7 @@ fn run_with(config: EstimatorConfig, seed: u64, imp: Impairments) -> RunResult {
     let mut resumed = None;
     let mut before_gap = Vec::new();
     let mut max_head_gap = 0.0f64;
+    let (mut aligned_first, mut first_aligned, mut aligned_resume) = (None, None, None);
     for k in 0..(240 * 200u64) {
         let t = k * dt_us;
         if (gap_start_us..gap_end_us).contains(&t) {
@@ -123,9 +130,15 @@ fn run_with(config: EstimatorConfig, seed: u64, imp: Impairments) -> RunResult {
         let meas = model.apply(&ideal, &Default::default(), &gn, &an);
         if let Ok(Some(out)) = est.push_imu(&meas) {
             let tr = truth.at(out.t_us as f64 * 1e-6);
+            let h = est.health();
+            aligned_first.get_or_insert(h.heading_aligned);
+            if h.heading_aligned && first_aligned.is_none() {
+                first_aligned = Some((out.t_us as f64 * 1e-6, h.sigma_att_rad.z.to_degrees()));
+            }
             if out.t_us < gap_start_us {
                 before_gap.push(out);
             } else if resumed.is_none() {
+                aligned_resume = Some(h.heading_aligned);
                 let (_, _, y_true) = euler_from_quat(&tr.q_nb);
                 let (_, _, y_est) = euler_from_quat(&out.q_nb);
                 let head = mavins_core::geodesy::wrap_pi(y_est - y_true).abs();
@@ -198,6 +211,9 @@ fn run_with(config: EstimatorConfig, seed: u64, imp: Impairments) -> RunResult {
         final_horiz_err_m: d.xy().norm(),
         final_att_err_deg: attitude_error_angle(&tr.q_nb, &out.q_nb).to_degrees(),
         max_heading_err_after_60s_deg: max_head,
+        aligned_at_first_output: aligned_first,
+        first_aligned,
+        aligned_at_resume: aligned_resume,
         pos_latency_s: h.gps_pos_latency_s,
         vel_latency_s: h.gps_vel_latency_s,
         resumed_after_gap_s: resumed,
@@ -306,4 +322,13 @@ fn restart_after_a_long_gap_starts_from_the_autopilots_attitude() {
     );
     assert!(after_restart.max_heading_err_after_gap_deg < 6.0);
     assert!(after_restart.final_horiz_err_m < 1.0);
+    // Heading aligned (what onboard's output gate waits for): not at the
+    // in-motion alignment's start (σ 10°), once its σ is below 3°; at once
+    // after the restart from the autopilot's attitude, not after the
+    // re-alignment.
+    assert_eq!(after_restart.aligned_at_first_output, Some(false));
+    let (t_al, sigma_al) = after_restart.first_aligned.expect("heading aligned");
+    assert!(sigma_al < 3.0 && t_al < 100.0, "{t_al} s, {sigma_al}°");
+    assert_eq!(after_restart.aligned_at_resume, Some(true));
+    assert_eq!(never.aligned_at_resume, Some(false));
 }

@@ -240,7 +240,8 @@ pub fn run_demo(
                     ]
                     .iter()
                     .all(|r| *r < GATE_TEST_RATIO)
-                        && h.sigma_pos_horiz_m < GATE_SIGMA_H_M;
+                        && h.sigma_pos_horiz_m < GATE_SIGMA_H_M
+                        && h.heading_aligned;
                     if o.t_us < next_out || !gate_open {
                         continue;
                     }
@@ -429,7 +430,7 @@ mod tests {
     /// PX4 HIGHRES_IMU every 4 ms request on a 5 ms IMU (every sample),
     /// ArduPilot RAW_IMU at 200 Hz, one GPS solution per 5 Hz epoch (the
     /// ArduPilot repeats dropped), and the estimator aligns and is scored at
-    /// the output rate.
+    /// the output rate once its heading is aligned.
     #[test]
     fn demo_streams_and_scores_both_flavours() {
         let scenario = demo_scenario().expect("demo parses");
@@ -466,8 +467,18 @@ mod tests {
                 first > 5.0,
                 "{flavour}: aligned at {first} s, before take-off"
             );
+            // The gate waits for the heading: the alignment starts the filter
+            // with a heading 1σ of 10°, scoring begins once it is below 3°,
+            // seconds later.
+            let s0 = tr.samples.first().expect("scored within 40 s");
+            assert!(
+                s0.t_s > first + 1.0 && s0.sigma_att_rad.z < 3f64.to_radians(),
+                "{flavour}: first scored at {} s (σ heading {}°), aligned at {first} s",
+                s0.t_s,
+                s0.sigma_att_rad.z.to_degrees()
+            );
             let scored = tr.samples.len() as f64;
-            let expect = (40.0 - first) * OUTPUT_RATE_HZ;
+            let expect = (40.0 - s0.t_s) * OUTPUT_RATE_HZ;
             assert!(
                 scored > 0.8 * expect && scored <= expect + 2.0,
                 "{flavour}: {scored} scored, {expect} expected"

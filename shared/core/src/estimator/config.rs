@@ -257,6 +257,12 @@ pub struct EstimatorConfig {
     /// filter, s (it is carried over that time with the measured body
     /// rate). Default 0.3.
     pub external_attitude_max_age_s: f64,
+    /// Heading 1σ, rad, below which an in-motion alignment counts as done
+    /// ([`super::Health::heading_aligned`]; `mavins-onboard` sends nothing
+    /// to the autopilot before). Default 3°: in the first seconds after the
+    /// alignment the heading still swings by ±2–4° with each GPS update
+    /// (`mavins-sim eval demo`, docs/ACCURACY.md).
+    pub heading_aligned_sigma_rad: f64,
 }
 
 /// When an external attitude may start the filter
@@ -302,6 +308,7 @@ impl Default for EstimatorConfig {
             external_attitude: ExternalAttitude::AfterRestart,
             external_heading_sigma_rad: 10f64.to_radians(),
             external_attitude_max_age_s: 0.3,
+            heading_aligned_sigma_rad: 3f64.to_radians(),
         }
     }
 }

@@ -103,6 +103,12 @@ pub struct Health {
     pub time_since_gps_fusion_s: f64,
     /// No GPS fused for longer than the timeout: the solution is dead reckoning.
     pub dead_reckoning: bool,
+    /// The heading is known (EKF2's `yaw_align`): the filter started from a
+    /// given state or from the autopilot's attitude, or, after an in-motion
+    /// alignment, its heading 1σ has fallen below
+    /// [`super::EstimatorConfig::heading_aligned_sigma_rad`] once. Reset by
+    /// every (re)start that has to find the heading again.
+    pub heading_aligned: bool,
     /// Estimated GPS position latency, s.
     pub gps_pos_latency_s: f64,
     /// Its 1σ, s.
@@ -145,6 +151,7 @@ impl Default for Health {
             sigma_att_rad: Vector3::repeat(std::f64::consts::PI),
             time_since_gps_fusion_s: f64::INFINITY,
             dead_reckoning: false,
+            heading_aligned: false,
             gps_pos_latency_s: 0.0,
             gps_pos_latency_sigma_s: 0.0,
             gps_vel_latency_s: 0.0,

@@ -261,16 +261,22 @@ impl Estimator {
             sigma_att_rad,
             Vector3::repeat(sigma_vel_mps),
             Vector3::repeat(sigma_pos_m),
+            true,
         );
     }
 
+    /// Starts the filter. `heading_known`: the heading came from a source
+    /// (a given state, the autopilot's attitude), not from an alignment whose
+    /// σ must first come down ([`Health::heading_aligned`]).
     fn start_running(
         &mut self,
         state: NavState,
         sigma_att: Vector3<f64>,
         sigma_vel: Vector3<f64>,
         sigma_pos: Vector3<f64>,
+        heading_known: bool,
     ) {
+        self.health.heading_aligned = heading_known;
         self.hover_posterior = None;
         if let Some(h) = self
             .hover
@@ -538,6 +544,7 @@ impl Estimator {
 
     fn restart(&mut self) {
         self.phase = Phase::WaitingForGps;
+        self.health.heading_aligned = false;
         self.strapdown = None;
         self.filter = None;
         self.history.clear();
@@ -835,6 +842,7 @@ impl Estimator {
                         i.pos_m.max(g.h_acc_m),
                         i.pos_m.max(g.v_acc_m),
                     ),
+                    true,
                 );
                 return;
             }
@@ -863,6 +871,7 @@ impl Estimator {
                             i.pos_m.max(g.h_acc_m),
                             i.pos_m.max(g.v_acc_m),
                         ),
+                        false,
                     );
                 }
             }
@@ -890,6 +899,7 @@ impl Estimator {
                             i.pos_m.max(g.h_acc_m),
                             i.pos_m.max(g.v_acc_m),
                         ),
+                        false,
                     );
                 }
             }
@@ -1217,6 +1227,7 @@ impl Estimator {
         h.sigma_vel_horiz_mps = semi_major(3);
         h.sigma_vel_vert_mps = sd(5);
         h.sigma_att_rad = Vector3::new(sd(0), sd(1), sd(2));
+        h.heading_aligned |= sd(2) < self.config.heading_aligned_sigma_rad;
         let lat = |b: Block, nominal: f64| match self.layout.offset(b) {
             Some(o) => (nominal + x[o], sd(o)),
             None => (nominal, 0.0),
