@@ -47,11 +47,11 @@ fn check(flavour: &str) {
     );
     assert_eq!(s["rejected"].as_u64(), Some(0), "{flavour}: {s}");
     assert!(h < 2.0, "{flavour}: horizontal RMS {h} m");
-    // The issue asks < 1°. This run gives 1.00° (PX4) / 1.02° (ArduPilot),
-    // the in-process copy (`mavins-sim eval demo`) the same for this seed
-    // and a median of 0.92° over ten (docs/ACCURACY.md): the bound here is
-    // today's with a margin, a guard against regressions, not the target.
-    assert!(a < 1.2, "{flavour}: attitude RMS {a}°");
+    // The issue's bound. Runs give 0.92–0.95° (PX4) / 0.97–0.98° (ArduPilot),
+    // the in-process copy (`mavins-sim eval demo`) 0.91° / 0.94° for this
+    // seed (docs/ACCURACY.md): the margin is thin. Scored from the first
+    // ODOMETRY, which waits for the heading (`output.wait_for_heading`).
+    assert!(a < 1.0, "{flavour}: attitude RMS {a}°");
     // The outage was flown and scored (the output gate may close during it
     // once σ_h passes its limit), and the error stayed bounded.
     assert!(on > 20, "{flavour}: only {on} estimates during the outage");
