@@ -348,7 +348,8 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
     std::fs::write(
         &cfg_path,
         format!(
-            "[output]\nmode = \"odometry\"\nrate_hz = {}\n[streams]\nrequest_streams = false\n\
+            "[output]\nmode = \"odometry\"\nrate_hz = {}\nwait_for_heading = false\n\
+             [streams]\nrequest_streams = false\n\
              [link]\nrx_batch_ms = {}\n",
             opts.output_hz, opts.rx_batch_ms
         ),

@@ -351,6 +351,11 @@ pub struct OutputConfig {
     /// `estimator.heading_aligned_sigma_rad` (3°); at once after a start from
     /// the autopilot's attitude. Default true.
     pub wait_for_heading: bool,
+    /// Longest wait for the heading, s from the filter's (re)start: after it
+    /// estimates go out with the heading 1σ they have (in a steady turn, a
+    /// loiter, heading and a body-x accelerometer bias cannot be told apart
+    /// and the 1σ may stay above the threshold). Default 30.
+    pub max_heading_wait_s: f64,
     /// Stop sending while dead reckoning (GPS not fused). Default false: the
     /// INS bridging GPS outages is the point.
     pub stop_when_dead_reckoning: bool,
@@ -373,6 +378,7 @@ impl Default for OutputConfig {
             max_sigma_h_m: 5.0,
             max_test_ratio: 1.0,
             wait_for_heading: true,
+            max_heading_wait_s: 30.0,
             stop_when_dead_reckoning: false,
             rate_sigma_radps: 0.01,
             gps_input_satellites: 10,
@@ -510,6 +516,7 @@ impl OnboardConfig {
         positive("streams.rate_window_s", self.streams.rate_window_s)?;
         positive("output.rate_hz", self.output.rate_hz)?;
         positive("output.max_sigma_h_m", self.output.max_sigma_h_m)?;
+        positive("output.max_heading_wait_s", self.output.max_heading_wait_s)?;
         positive(
             "telemetry.estimator_status_hz",
             self.telemetry.estimator_status_hz,

@@ -203,6 +203,9 @@ pub struct Node {
     origin: Option<LocalNed>,
     last_output_us: Option<u64>,
     gate: Gate,
+    /// The filter start the heading wait counts from: its `att_resets`
+    /// count and the first estimate's time, µs.
+    running_since: Option<(u64, u64)>,
     outputs_sent: u64,
     statustexts_sent: u64,
     sensor_rejects_at_status: u64,
@@ -230,6 +233,7 @@ impl Node {
             origin: None,
             last_output_us: None,
             gate: Gate::NotRunning,
+            running_since: None,
             outputs_sent: 0,
             statustexts_sent: 0,
             sensor_rejects_at_status: 0,
@@ -521,7 +525,17 @@ impl Node {
             return;
         }
         let health = *self.pipeline.health();
-        let gate = outputs::gate(&health, &self.cfg.output);
+        // Every (re)start of the filter counts an attitude reset.
+        let starts = health.counters.att_resets;
+        let since_us = match self.running_since {
+            Some((n, t)) if n == starts => t,
+            _ => {
+                self.running_since = Some((starts, nav.t_us));
+                nav.t_us
+            }
+        };
+        let running_for_s = nav.t_us.saturating_sub(since_us) as f64 * 1e-6;
+        let gate = outputs::gate(&health, &self.cfg.output, running_for_s);
         let was_open = self.gate == Gate::Open;
         let open = gate == Gate::Open;
         if open != was_open {

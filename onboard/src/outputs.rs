@@ -46,19 +46,22 @@ pub enum Gate {
     /// Dead reckoning and `stop_when_dead_reckoning`.
     DeadReckoning,
     /// The heading is not known yet (the in-motion alignment's heading 1σ,
-    /// rad, has not come down: [`Health::heading_aligned`]) and
-    /// `wait_for_heading`.
+    /// rad, has not come down: [`Health::heading_aligned`]), with
+    /// `wait_for_heading`, for less than `max_heading_wait_s`.
     HeadingNotAligned(f64),
 }
 
-/// The health gate: running, the heading aligned (if so configured), test
-/// ratios below `max_test_ratio`, σ_h below `max_sigma_h_m` (and not dead
-/// reckoning, if so configured).
-pub fn gate(h: &Health, cfg: &OutputConfig) -> Gate {
+/// The health gate: running, the heading aligned (if so configured, for at
+/// most `max_heading_wait_s` of the `running_for_s` since the filter
+/// started), test ratios below `max_test_ratio`, σ_h below `max_sigma_h_m`
+/// (and not dead reckoning, if so configured).
+pub fn gate(h: &Health, cfg: &OutputConfig, running_for_s: f64) -> Gate {
     if h.phase != Phase::Running {
         return Gate::NotRunning;
     }
-    if cfg.wait_for_heading && !h.heading_aligned {
+    // Written so that a NaN time keeps waiting.
+    let waited_out = running_for_s >= cfg.max_heading_wait_s;
+    if cfg.wait_for_heading && !h.heading_aligned && !waited_out {
         return Gate::HeadingNotAligned(h.sigma_att_rad.z);
     }
     let ratios = [
@@ -251,34 +254,38 @@ mod tests {
     #[test]
     fn gate_requires_running_low_ratios_and_sigma() {
         let cfg = OutputConfig::default();
-        assert_eq!(gate(&Health::default(), &cfg), Gate::NotRunning);
-        assert_eq!(gate(&healthy(), &cfg), Gate::Open);
+        assert_eq!(gate(&Health::default(), &cfg, 0.0), Gate::NotRunning);
+        assert_eq!(gate(&healthy(), &cfg, 0.0), Gate::Open);
         let mut h = healthy();
         h.vel_test_ratio = 1.5;
-        assert_eq!(gate(&h, &cfg), Gate::TestRatio(1.5));
+        assert_eq!(gate(&h, &cfg, 0.0), Gate::TestRatio(1.5));
         let mut h = healthy();
         h.sigma_pos_horiz_m = 6.0;
-        assert_eq!(gate(&h, &cfg), Gate::SigmaH(6.0));
+        assert_eq!(gate(&h, &cfg, 0.0), Gate::SigmaH(6.0));
         let mut h = healthy();
         h.pos_horiz_test_ratio = f64::NAN;
-        assert!(matches!(gate(&h, &cfg), Gate::TestRatio(_)));
+        assert!(matches!(gate(&h, &cfg, 0.0), Gate::TestRatio(_)));
         let mut h = healthy();
         h.heading_aligned = false;
         h.sigma_att_rad.z = 0.1;
-        assert_eq!(gate(&h, &cfg), Gate::HeadingNotAligned(0.1));
+        assert_eq!(gate(&h, &cfg, 0.0), Gate::HeadingNotAligned(0.1));
         let no_wait = OutputConfig {
             wait_for_heading: false,
             ..cfg
         };
-        assert_eq!(gate(&h, &no_wait), Gate::Open);
+        assert_eq!(gate(&h, &no_wait, 0.0), Gate::Open);
+        // The wait is bounded: a steady loiter may never bring it down.
+        assert_eq!(gate(&h, &cfg, 29.9), Gate::HeadingNotAligned(0.1));
+        assert_eq!(gate(&h, &cfg, 30.0), Gate::Open);
+        assert_eq!(gate(&h, &cfg, f64::NAN), Gate::HeadingNotAligned(0.1));
         let mut h = healthy();
         h.dead_reckoning = true;
-        assert_eq!(gate(&h, &cfg), Gate::Open);
+        assert_eq!(gate(&h, &cfg, 0.0), Gate::Open);
         let stop = OutputConfig {
             stop_when_dead_reckoning: true,
             ..cfg
         };
-        assert_eq!(gate(&h, &stop), Gate::DeadReckoning);
+        assert_eq!(gate(&h, &stop, 0.0), Gate::DeadReckoning);
     }
 
     #[test]

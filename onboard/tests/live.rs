@@ -174,6 +174,9 @@ async fn px4_detected_streams_set_odometry_back_and_health_to_the_gcs() {
         o.odometry_types_ok,
         "ODOMETRY frames / estimator type / covariance"
     );
+    let first = o.odometry.first().map_or(f64::NAN, |e| e.0);
+    println!("PX4: first ODOMETRY at {first:.1} s");
+    assert!(first < 25.0, "first ODOMETRY at {first} s");
     let (rms, max) = horizontal_errors(&o, 60);
     let att_max = o.odometry.iter().skip(60).map(|e| e.3).fold(0.0, f64::max);
     let v_max = o.odometry.iter().skip(60).map(|e| e.2).fold(0.0, f64::max);
@@ -222,8 +225,6 @@ async fn ardupilot_refusing_set_interval_gets_request_data_stream_and_a_virtual_
         &gcs_url,
         "--output",
         "gps-input",
-        "--config",
-        &circle_config("live-ardupilot"),
         "--run-for",
         "90",
     ]);
@@ -237,6 +238,16 @@ async fn ardupilot_refusing_set_interval_gets_request_data_stream_and_a_virtual_
     let (status, stderr) = wait_exit(onboard, Duration::from_secs(10)).await;
     eprintln!("{stderr}");
     assert!(status.success(), "exit {status:?}");
+    // Default configuration: on the fake's steady circle the heading 1σ stays
+    // above the 3° the output gate waits for, so the first GPS_INPUT goes out
+    // when the wait runs out, 30 s after the filter's start (the PX4 test,
+    // which does not wait, gets its first ODOMETRY seconds after the start).
+    let first = o.gps_input.first().map_or(f64::NAN, |g| g.0);
+    println!("ArduPilot: first GPS_INPUT at {first:.1} s");
+    assert!(
+        (30.0..50.0).contains(&first),
+        "first GPS_INPUT at {first} s"
+    );
     assert_eq!(
         o.intervals.get(&27),
         Some(&5_000.0),

@@ -43,6 +43,8 @@ const OUTPUT_RATE_HZ: f64 = 30.0;
 const ATTITUDE_RATE_HZ: f64 = 10.0;
 /// `mavins-onboard`'s output gate: σ_h limit, m, and test-ratio limit.
 const GATE_SIGMA_H_M: f64 = 5.0;
+/// `mavins-onboard`'s longest wait for the heading (`output.max_heading_wait_s`), s.
+const GATE_MAX_HEADING_WAIT_S: f64 = 30.0;
 const GATE_TEST_RATIO: f64 = 1.0;
 
 /// One scored estimate.
@@ -231,7 +233,7 @@ pub fn run_demo(
                     if h.phase != Phase::Running {
                         continue;
                     }
-                    trace.running_from_s.get_or_insert(o.t_us as f64 * 1e-6);
+                    let running_from = *trace.running_from_s.get_or_insert(o.t_us as f64 * 1e-6);
                     // Written so that a NaN closes the gate, as onboard's.
                     let gate_open = [
                         h.pos_horiz_test_ratio,
@@ -241,7 +243,8 @@ pub fn run_demo(
                     .iter()
                     .all(|r| *r < GATE_TEST_RATIO)
                         && h.sigma_pos_horiz_m < GATE_SIGMA_H_M
-                        && h.heading_aligned;
+                        && (h.heading_aligned
+                            || o.t_us as f64 * 1e-6 - running_from >= GATE_MAX_HEADING_WAIT_S);
                     if o.t_us < next_out || !gate_open {
                         continue;
                     }
