@@ -301,6 +301,11 @@ pub fn latency(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
     };
     let mut n = fig(&nl_err, true);
     n["runs_within_10_ms"] = json!(ok);
+    n["per_run"] = json!(nl_err
+        .iter()
+        .enumerate()
+        .map(|(i, e)| json!({"seed": opts.seed + i as u64, "pos_latency_err_ms": e.0, "vel_latency_err_ms": e.1}))
+        .collect::<Vec<_>>());
     Ok(SuiteReport {
         suite: "latency".into(),
         pass: ok == opts.runs,
