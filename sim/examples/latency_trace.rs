@@ -1,0 +1,78 @@
+//! The `latency` suite's run for one seed as CSV on stdout, for looking at
+//! how the two GPS latency estimates move:
+//!
+//! ```sh
+//! cargo run --release -p mavins-sim --example latency_trace -- 10 [SCENARIO] [CONFIG.toml] > lat.csv
+//! ```
+//!
+//! SCENARIO: a built-in name or `fixedwing-maneuvers` (the suite's own,
+//! default); 200 s. Columns: time (s), position and velocity latency estimates (ms), their
+//! errors against the simulated 120 / 200 ms (ms), horizontal acceleration
+//! of the truth (m/s²), heading error (°), horizontal position error (m).
+
+use mavins_core::estimator::EstimatorConfig;
+use mavins_sim::eval::run::{run, RunSpec, Start};
+use mavins_sim::Scenario;
+use nalgebra::Vector3;
+
+fn main() -> Result<(), String> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let seed: u64 = args
+        .first()
+        .map_or(Ok(1), |s| s.parse())
+        .map_err(|e| format!("seed: {e}"))?;
+    let scenario = args.get(1).map_or("fixedwing-maneuvers", String::as_str);
+    let config = match args.get(2) {
+        None => EstimatorConfig::default(),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| format!("{p}: {e}"))?;
+            toml::from_str(&text).map_err(|e| format!("{p}: {e}"))?
+        }
+    };
+    // As `mavins_sim::eval::suites::latency`.
+    let mut sc = if scenario == "fixedwing-maneuvers" {
+        mavins_sim::eval::suites::maneuvering_fixedwing()?
+    } else {
+        let mut sc = Scenario::builtin(scenario).map_err(|e| e.to_string())?;
+        sc.gps.outages.clear();
+        sc.gps.glitches.clear();
+        sc.gps.fix_changes.clear();
+        sc
+    };
+    sc.gps.latency_pos_s = 0.120;
+    sc.gps.latency_vel_s = 0.200;
+    let d = |x: f64| x.to_radians();
+    let tr = run(&RunSpec {
+        scenario: sc,
+        seed,
+        config,
+        start: Start::FromTruth {
+            at_s: 1.0,
+            sigma_att_rad: Vector3::new(d(1.0), d(1.0), d(3.0)),
+            prior_att_rad: Vector3::new(d(1.0), d(1.0), d(3.0)),
+            sigma_vel_mps: 0.2,
+            sigma_pos_m: 1.0,
+            heading_offset_rad: 0.0,
+        },
+        ramp: None,
+        duration_s: 200.0,
+        trace_interval_s: 0.5,
+    })?;
+    let (tp, tv) = tr.true_latencies_s;
+    println!("t_s,pos_lat_ms,vel_lat_ms,pos_err_ms,vel_err_ms,accel_h_mps2,heading_deg,horiz_m");
+    for s in &tr.samples {
+        let (p, v) = s.latencies_s;
+        println!(
+            "{:.1},{:.1},{:.1},{:.1},{:.1},{:.2},{:.3},{:.3}",
+            s.t_s,
+            p * 1e3,
+            v * 1e3,
+            (p - tp) * 1e3,
+            (v - tv) * 1e3,
+            s.truth_horiz_accel_mps2,
+            s.heading_err_rad.to_degrees(),
+            s.pos_err_ned_m.xy().norm()
+        );
+    }
+    Ok(())
+}
