@@ -220,11 +220,11 @@ impl ErrorFilter {
     }
 
     /// True when the mean is zero outside the GPS-error block (closed loop,
-    /// after every feedback). Then the Cholesky columns past the attitude
+    /// after every feedback), or the filter is the linear one. Then the Cholesky columns past the attitude
     /// carry no attitude spread, the models are linear along them, and only
     /// the six attitude points need the nonlinear model: the cubature result
     /// is reproduced exactly at a fraction of the cost (see `propagate_fast`).
-    fn attitude_subspace_exact(&self) -> bool {
+    pub fn attitude_subspace_exact(&self) -> bool {
         let keep = self.layout.range(Block::GpsPosBias);
         self.x
             .iter()

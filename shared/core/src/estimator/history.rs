@@ -69,14 +69,29 @@ impl History {
     /// strapdown), so that past snapshots stay consistent with the corrected
     /// present: rotation `dq` of attitude, velocity `dv` and position `dp`
     /// (NED metres converted with the radii at each snapshot).
+    ///
+    /// The metres-to-radians factors are taken once, at the latest snapshot:
+    /// over the buffer's span (seconds: metres to a kilometre) `cos(lat)`
+    /// changes by at most a few parts in 10⁴ per kilometre, so a correction
+    /// of `d` metres is off by ≈ `3·10⁻⁴ d` per kilometre of span (µm for the
+    /// centimetre corrections of a fusion; tested).
     pub fn apply_correction(&mut self, dq: &QuatNb, dv: &Vector3<f64>, dp_ned_m: &Vector3<f64>) {
+        let Some(ref_pos) = self.buf.back().map(|s| s.position) else {
+            return;
+        };
+        let rm = crate::geodesy::meridian_radius_m(ref_pos.lat_rad) + ref_pos.h_m;
+        let rn = crate::geodesy::transverse_radius_m(ref_pos.lat_rad) + ref_pos.h_m;
+        let d_lat = dp_ned_m.x / rm;
+        let d_lon = dp_ned_m.y / (rn * ref_pos.lat_rad.cos());
         let rot: Matrix3<f64> = dq.to_rotation_matrix().into_inner();
         for s in &mut self.buf {
             s.q_nb = dq * s.q_nb;
             s.vel_ned_mps += dv;
             s.accel_ned_mps2 = rot * s.accel_ned_mps2;
             s.specific_force_ned_mps2 = rot * s.specific_force_ned_mps2;
-            s.position = shift_position(&s.position, dp_ned_m);
+            s.position.lat_rad += d_lat;
+            s.position.lon_rad += d_lon;
+            s.position.h_m -= dp_ned_m.z;
         }
     }
 
@@ -178,6 +193,30 @@ mod tests {
         assert!((s.vel_ned_mps.x - 45.5).abs() < 1e-12);
         assert!(h.at(491_000).is_none());
         assert!(h.len() <= 12);
+    }
+
+    /// The correction with the latest snapshot's radii agrees with shifting
+    /// each snapshot with its own, over a 2 s buffer spanning 1 km at 500 m/s.
+    #[test]
+    fn correction_matches_per_snapshot_shift() {
+        let mut h = History::new(2_000_000);
+        let start = Geodetic::from_degrees(60.0, 10.0, 500.0);
+        for k in 0..200u64 {
+            let mut s = snap(k * 10_000, 0.0);
+            s.position = shift_position(&start, &Vector3::new(5.0 * k as f64, 0.0, 0.0));
+            h.push(s);
+        }
+        let before: Vec<Geodetic> = h.buf.iter().map(|s| s.position).collect();
+        let d = Vector3::new(3.0, -2.0, 1.0);
+        h.apply_correction(&QuatNb::identity(), &Vector3::zeros(), &d);
+        let worst = before
+            .iter()
+            .zip(&h.buf)
+            .map(|(b, s)| ned_offset(&shift_position(b, &d), &s.position).norm())
+            .fold(0.0, f64::max);
+        // Δlat 1.6e-4 rad changes cos(60°) by 2.7e-4: 0.5 mm of the 2 m east.
+        assert!(worst < 3e-4 * d.norm(), "{worst} m");
+        assert!(worst > 0.0);
     }
 
     #[test]

@@ -948,6 +948,19 @@ impl Estimator {
 
     fn fuse_gps(&mut self, g: &GpsSample, now_us: u64, t_pos: u64, t_vel: u64) {
         self.flush_segment();
+        // The propagation leaves a small mean (the cubature's second-order
+        // shift). Fed back now, as after every fusion, the mean is zero and
+        // the measurement is predicted by the fast rule (`ErrorFilter::
+        // predict_fast`, exact there) instead of all 2n points: half the cost
+        // of a replay.
+        if self.config.correction != CorrectionScheme::OpenLoop
+            && self
+                .filter
+                .as_ref()
+                .is_some_and(|f| !f.attitude_subspace_exact())
+        {
+            self.feedback(now_us);
+        }
         let (Some((sp, pos_at)), Some((sv, vel_at))) = (
             self.nominal_at(t_pos, now_us),
             self.nominal_at(t_vel, now_us),
@@ -1194,11 +1207,14 @@ impl Estimator {
         }
         // Reset: the new attitude error is Δλ ∘ Δλ̂⁻¹; to first order its
         // covariance transforms with G = I − ½[φ̂×].
+        // G is the identity outside its 3×3 attitude block: only the first
+        // three rows and columns of P change (P₀₀ → G P₀₀ Gᵀ, P₀ⱼ → G P₀ⱼ).
         let n = self.layout.dim();
-        let mut g = DMatrix::<f64>::identity(n, n);
         let gs = nalgebra::Matrix3::identity() - 0.5 * skew(&phi);
-        g.fixed_view_mut::<3, 3>(0, 0).copy_from(&gs);
-        f.p = &g * &f.p * g.transpose();
+        let rows = gs * f.p.fixed_rows::<3>(0);
+        f.p.fixed_rows_mut::<3>(0).copy_from(&rows);
+        let cols = f.p.fixed_columns::<3>(0) * gs.transpose();
+        f.p.fixed_columns_mut::<3>(0).copy_from(&cols);
         // Everything is fed back except the GPS receiver's own error.
         let keep = self.layout.range(Block::GpsPosBias);
         for i in 0..n {
