@@ -139,6 +139,14 @@ enum Command {
         /// noise, initial and GPS settings with its own 15-state linear filter.
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Write each filter's navigation solution with GNSS into this
+        /// folder as `nonlinear.f64` / `baseline.f64`: per IMU sample 11
+        /// little-endian f64 (t s, lat °, lon °, h m, v N E D m/s, quaternion
+        /// w x y z body→NED); numpy: `np.fromfile(f, "<f8").reshape(-1, 11)`.
+        /// The solutions are written inside the timing either way (to a
+        /// sink without this option).
+        #[arg(long)]
+        nav_out: Option<PathBuf>,
     },
 }
 
@@ -341,7 +349,12 @@ fn main() -> Result<()> {
             json,
             filter,
             config,
+            nav_out,
         } => {
+            if let Some(d) = &nav_out {
+                std::fs::create_dir_all(d)
+                    .with_context(|| format!("cannot create the folder {}", d.display()))?;
+            }
             if !dir.is_dir() {
                 bail!(
                     "{} is not a folder: pass the dataset folder, e.g. ../shared/data/drive_0708",
@@ -364,9 +377,15 @@ fn main() -> Result<()> {
                 runs.push(("baseline", nonlinear_cfg.as_baseline()));
             }
             for (name, cfg) in runs {
-                let r = run_protocol(&data, &proto, cfg, &settings, |stage| {
-                    eprintln!("{name}: {stage} …")
-                })
+                let nav_file = nav_out.as_ref().map(|d| d.join(format!("{name}.f64")));
+                let r = run_protocol(
+                    &data,
+                    &proto,
+                    cfg,
+                    &settings,
+                    nav_file.as_deref(),
+                    |stage| eprintln!("{name}: {stage} …"),
+                )
                 .map_err(anyhow::Error::msg)?;
                 summary(name, &r);
                 out.insert(name.to_string(), serde_json::to_value(&r)?);

@@ -7,6 +7,8 @@
 //! (15, 30, 60 s) with GNSS withheld in the three windows; the horizontal
 //! error of the antenna position at the end of each window against RTK.
 
+use std::io::Write;
+use std::path::Path;
 use std::time::Instant;
 
 use mavins_core::estimator::history::{ned_offset, shift_position};
@@ -87,12 +89,45 @@ fn antenna(out: &NavOutput, lever_b_m: &Vector3<f64>) -> mavins_core::geodesy::G
     shift_position(&out.position, &(out.q_nb * lever_b_m))
 }
 
+/// The fields of each record of the navigation solution [`run_protocol`]
+/// writes: 11 little-endian `f64` per IMU sample (IMU position, our time
+/// base), read with e.g. `numpy.fromfile(f, "<f8").reshape(-1, 11)`.
+pub const NAV_RECORD_FIELDS: [&str; 11] = [
+    "t_s", "lat_deg", "lon_deg", "h_m", "vn_mps", "ve_mps", "vd_mps", "qw", "qx", "qy", "qz",
+];
+
+/// One record of the navigation solution. Binary, because formatting text
+/// at the IMU rate (measured: `format!` with precisions halves the replay's
+/// speed, `ryu` still costs a third) costs as much as the filter itself.
+fn write_nav(w: &mut dyn Write, o: &NavOutput) -> std::io::Result<()> {
+    let q = o.q_nb.quaternion();
+    let fields: [f64; 11] = [
+        o.t_us as f64 * 1e-6,
+        o.position.lat_rad.to_degrees(),
+        o.position.lon_rad.to_degrees(),
+        o.position.h_m,
+        o.vel_ned_mps.x,
+        o.vel_ned_mps.y,
+        o.vel_ned_mps.z,
+        q.w,
+        q.i,
+        q.j,
+        q.k,
+    ];
+    let mut rec = [0u8; 88];
+    for (chunk, v) in rec.chunks_exact_mut(8).zip(fields) {
+        chunk.copy_from_slice(&v.to_le_bytes());
+    }
+    w.write_all(&rec)
+}
+
 fn run_once(
     data: &Drive0708,
     proto: &OutageProtocol,
     config: &EstimatorConfig,
     settings: &ReplaySettings,
     outage_len_s: Option<f64>,
+    nav: &mut dyn Write,
 ) -> Result<RunOutput, String> {
     let att = proto
         .initial_attitude(data)
@@ -166,6 +201,9 @@ fn run_once(
         let res = est.push_imu(s);
         out.imu_samples += 1;
         let Ok(Some(o)) = res else { continue };
+        // Every solution is written out (as KF-GINS writes its), inside the
+        // timed loop.
+        write_nav(nav, &o).map_err(|e| format!("writing the solution: {e}"))?;
         if pending_rms.take().is_some() {
             if let Some(truth) = data.rtk_truth_at(o.t_us) {
                 let d = ned_offset(&truth, &antenna(&o, &lever));
@@ -189,17 +227,23 @@ fn run_once(
             }
         });
     }
+    nav.flush()
+        .map_err(|e| format!("writing the solution: {e}"))?;
     out.wall_s = wall.elapsed().as_secs_f64();
     out.recorded_s = data.imu.last().map_or(0.0, |l| (l.t_us - t0) as f64 * 1e-6);
     Ok(out)
 }
 
-/// Runs the whole protocol for one estimator configuration.
+/// Runs the whole protocol for one estimator configuration. Every run
+/// formats and writes its solution at the IMU rate, inside the timing: the
+/// with-GNSS run to `nav_out` ([`NAV_RECORD_FIELDS`]) when given, the
+/// others (and the first without `nav_out`) to a sink.
 pub fn run_protocol(
     data: &Drive0708,
     proto: &OutageProtocol,
     base: EstimatorConfig,
     settings: &ReplaySettings,
+    nav_out: Option<&Path>,
     mut progress: impl FnMut(&str),
 ) -> Result<FilterReport, String> {
     let config = configure(base, data);
@@ -207,12 +251,22 @@ pub fn run_protocol(
     let mut recorded = 0.0;
     let mut wall = 0.0;
     progress("with GNSS");
-    let full = run_once(data, proto, &config, settings, None)?;
+    let mut nav: Box<dyn Write> = match nav_out {
+        Some(p) => {
+            let f = std::fs::File::create(p)
+                .map_err(|e| format!("cannot create {}: {e}", p.display()))?;
+            Box::new(std::io::BufWriter::new(f))
+        }
+        None => Box::new(std::io::BufWriter::new(std::io::sink())),
+    };
+    let full = run_once(data, proto, &config, settings, None, &mut nav)?;
+    drop(nav);
     recorded += full.recorded_s;
     wall += full.wall_s;
     for len in proto.outage_lengths_s {
         progress(&format!("{len:.0} s outages"));
-        let r = run_once(data, proto, &config, settings, Some(len))?;
+        let mut sink = std::io::BufWriter::new(std::io::sink());
+        let r = run_once(data, proto, &config, settings, Some(len), &mut sink)?;
         recorded += r.recorded_s;
         wall += r.wall_s;
         windows.extend(r.window_errors);
@@ -232,4 +286,50 @@ pub fn run_protocol(
         imu_samples: full.imu_samples,
         states: mavins_core::estimator::layout::StateLayout::new(&config.states).dim(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavins_core::geodesy::Geodetic;
+    use nalgebra::UnitQuaternion;
+
+    /// A record reads back as the documented 11 little-endian f64.
+    #[test]
+    fn nav_record_is_eleven_little_endian_doubles() {
+        let q = UnitQuaternion::from_euler_angles(0.1, -0.2, 1.5);
+        let o = NavOutput {
+            t_us: 1_500_000,
+            position: Geodetic::from_degrees(40.5, -105.25, 1600.0),
+            vel_ned_mps: Vector3::new(1.0, -2.0, 0.5),
+            q_nb: q,
+            sigma_pos_ned_m: Vector3::zeros(),
+            sigma_vel_ned_mps: Vector3::zeros(),
+            sigma_att_rad: Vector3::zeros(),
+            omega_b_radps: Vector3::zeros(),
+        };
+        let mut buf = Vec::new();
+        write_nav(&mut buf, &o).expect("write");
+        assert_eq!(buf.len(), 8 * NAV_RECORD_FIELDS.len());
+        let v: Vec<f64> = buf
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+            .collect();
+        let expect = [
+            1.5,
+            40.5,
+            -105.25,
+            1600.0,
+            1.0,
+            -2.0,
+            0.5,
+            q.w,
+            q.i,
+            q.j,
+            q.k,
+        ];
+        for (a, b) in v.iter().zip(expect) {
+            assert!((a - b).abs() < 1e-9, "{v:?}");
+        }
+    }
 }

@@ -65,6 +65,26 @@ pub fn sandwich(f: &DMatrix<f64>, p: &DMatrix<f64>) -> DMatrix<f64> {
     out
 }
 
+/// The first three columns of the lower Cholesky factor of `p` (`n × 3`),
+/// computed from `p`'s first three columns alone: `L₁₁ = chol(P₁₁)`,
+/// `L₂₁ = P₂₁ L₁₁⁻ᵀ`, `O(n)` instead of the full factor's `O(n³)`. `None`
+/// when `P₁₁` is not positive definite.
+pub fn leading_cholesky_columns(p: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let n = p.nrows();
+    if n < 3 {
+        return None;
+    }
+    let l11 = p.fixed_view::<3, 3>(0, 0).into_owned().cholesky()?.l();
+    let l11_inv_t = l11.try_inverse()?.transpose();
+    let mut out = DMatrix::zeros(n, 3);
+    out.fixed_view_mut::<3, 3>(0, 0).copy_from(&l11);
+    for i in 3..n {
+        let row = p.fixed_view::<1, 3>(i, 0) * l11_inv_t;
+        out.fixed_view_mut::<1, 3>(i, 0).copy_from(&row);
+    }
+    Some(out)
+}
+
 /// Predicted residual mean, its covariance without noise, and the
 /// state–measurement cross-covariance.
 type PredictedMeasurement = (DVector<f64>, DMatrix<f64>, DMatrix<f64>);
@@ -359,7 +379,12 @@ impl ErrorFilter {
         model: &dyn MeasurementModel,
     ) -> Result<PredictedMeasurement, FilterError> {
         let n = self.layout.dim();
-        let l = self.cholesky()?;
+        // Only the first three columns of the factor are used; `P` was
+        // checked positive definite by the propagation's full factorisation.
+        let l = match leading_cholesky_columns(&self.p) {
+            Some(l) => l,
+            None => self.cholesky()?.columns(0, 3).into_owned(),
+        };
         let s = (n as f64).sqrt();
         let h = model.jacobian(&self.x);
         let hx = model.predict(&self.x);
@@ -653,6 +678,21 @@ mod tests {
                 && (&pzzf - &pzzu).amax() < 1e-6 * pzzu.amax()
                 && (&pxzf - &pxzu).amax() < 1e-6 * pxzu.amax()
         );
+    }
+
+    #[test]
+    fn leading_cholesky_columns_match_the_full_factor() {
+        let n = 10;
+        let a = DMatrix::from_fn(n, n, |i, j| {
+            ((i * 7 + j * 3) % 5) as f64 - 2.0 + (i == j) as u8 as f64 * 4.0
+        });
+        let p = &a * a.transpose();
+        let full = p.clone().cholesky().expect("pd").l();
+        let lead = leading_cholesky_columns(&p).expect("pd");
+        assert!((lead - full.columns(0, 3)).amax() < 1e-9 * p.amax());
+        let mut bad = p.clone();
+        bad[(1, 1)] = -1.0;
+        assert!(leading_cholesky_columns(&bad).is_none());
     }
 
     #[test]
