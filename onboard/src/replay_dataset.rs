@@ -316,17 +316,7 @@ mod tests {
             .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
             .collect();
         let expect = [
-            1.5,
-            40.5,
-            -105.25,
-            1600.0,
-            1.0,
-            -2.0,
-            0.5,
-            q.w,
-            q.i,
-            q.j,
-            q.k,
+            1.5, 40.5, -105.25, 1600.0, 1.0, -2.0, 0.5, q.w, q.i, q.j, q.k,
         ];
         for (a, b) in v.iter().zip(expect) {
             assert!((a - b).abs() < 1e-9, "{v:?}");
