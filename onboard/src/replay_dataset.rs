@@ -235,7 +235,7 @@ fn run_once(
 }
 
 /// Runs the whole protocol for one estimator configuration. Every run
-/// formats and writes its solution at the IMU rate, inside the timing: the
+/// writes its solution at the IMU rate, inside the timing: the
 /// with-GNSS run to `nav_out` ([`NAV_RECORD_FIELDS`]) when given, the
 /// others (and the first without `nav_out`) to a sink.
 pub fn run_protocol(

@@ -240,7 +240,7 @@ impl ErrorFilter {
     }
 
     /// True when the mean is zero outside the GPS-error block (closed loop,
-    /// after every feedback), or the filter is the linear one. Then the Cholesky columns past the attitude
+    /// after every feedback). Then the Cholesky columns past the attitude
     /// carry no attitude spread, the models are linear along them, and only
     /// the six attitude points need the nonlinear model: the cubature result
     /// is reproduced exactly at a fraction of the cost (see `propagate_fast`).
@@ -379,8 +379,8 @@ impl ErrorFilter {
         model: &dyn MeasurementModel,
     ) -> Result<PredictedMeasurement, FilterError> {
         let n = self.layout.dim();
-        // Only the first three columns of the factor are used; `P` was
-        // checked positive definite by the propagation's full factorisation.
+        // Only the first three columns of the factor are used; the full
+        // factorisation (and repair) of `P` happens at each propagation.
         let l = match leading_cholesky_columns(&self.p) {
             Some(l) => l,
             None => self.cholesky()?.columns(0, 3).into_owned(),

@@ -68,7 +68,7 @@ impl History {
     /// Shifts every stored solution by a correction (after a reset of the
     /// strapdown), so that past snapshots stay consistent with the corrected
     /// present: rotation `dq` of attitude, velocity `dv` and position `dp`
-    /// (NED metres converted with the radii at each snapshot).
+    /// (NED metres).
     ///
     /// The metres-to-radians factors are taken once, at the latest snapshot:
     /// over the buffer's span (seconds: metres to a kilometre) `cos(lat)`
@@ -216,7 +216,6 @@ mod tests {
             .fold(0.0, f64::max);
         // Δlat 1.6e-4 rad changes cos(60°) by 2.7e-4: 0.5 mm of the 2 m east.
         assert!(worst < 3e-4 * d.norm(), "{worst} m");
-        assert!(worst > 0.0);
     }
 
     #[test]

@@ -959,7 +959,7 @@ impl Estimator {
                 .as_ref()
                 .is_some_and(|f| !f.attitude_subspace_exact())
         {
-            self.feedback(now_us);
+            self.feedback(now_us, false);
         }
         let (Some((sp, pos_at)), Some((sv, vel_at))) = (
             self.nominal_at(t_pos, now_us),
@@ -1102,7 +1102,7 @@ impl Estimator {
             c.gps_vel_rejected += 1;
             self.vel_reject_since_us.get_or_insert(now_us);
         }
-        self.feedback(now_us);
+        self.feedback(now_us, true);
         self.recover_from_rejections(g, now_us, t_pos);
         self.refresh_health();
     }
@@ -1170,7 +1170,11 @@ impl Estimator {
     }
 
     /// Feeds the estimates back according to the correction scheme.
-    fn feedback(&mut self, now_us: u64) {
+    /// `integrate`: a regular feedback after a fusion, which also drives the
+    /// two-loop drift-rate integrator over the time since the last one; the
+    /// pre-fusion injection of the propagation's small mean passes false,
+    /// leaving that integrator and its interval alone.
+    fn feedback(&mut self, now_us: u64, integrate: bool) {
         if self.config.correction == CorrectionScheme::OpenLoop {
             return;
         }
@@ -1191,11 +1195,16 @@ impl Estimator {
         s.position = shift_position(&s.position, &dp);
         ins.set_state(s);
         self.history.apply_correction(&dq, &dv, &dp);
-        let since = self
-            .last_feedback_us
-            .map_or(0.0, |t| now_us.saturating_sub(t) as f64 * 1e-6);
+        let since = if integrate {
+            self.last_feedback_us
+                .map_or(0.0, |t| now_us.saturating_sub(t) as f64 * 1e-6)
+        } else {
+            0.0
+        };
         self.corrector.absorb(&self.layout, &x, since);
-        self.last_feedback_us = Some(now_us);
+        if integrate {
+            self.last_feedback_us = Some(now_us);
+        }
         if let Some(o) = self.layout.offset(Block::GpsPosLatency) {
             self.pos_latency_s = (self.pos_latency_s + x[o]).clamp(0.0, 1.0);
         }
