@@ -58,7 +58,7 @@ impl SuiteOptions {
 
 /// A built-in scenario with its scheduled GPS events removed (each suite
 /// schedules its own).
-fn clean_scenario(name: &str) -> Result<Scenario, String> {
+pub fn clean_scenario(name: &str) -> Result<Scenario, String> {
     let mut s = Scenario::builtin(name).map_err(|e| e.to_string())?;
     s.gps.outages.clear();
     s.gps.glitches.clear();

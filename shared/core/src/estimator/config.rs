@@ -231,6 +231,12 @@ pub struct EstimatorConfig {
     /// Horizontal specific-force change needed for heading alignment, m/s
     /// (integrated horizontal velocity change seen by both GPS and IMU).
     pub alignment_min_dv_mps: f64,
+    /// Seconds of input kept before the in-motion alignment and replayed
+    /// through the filter when it completes, the filter starting at their
+    /// beginning with the aligned attitude carried back by the gyro
+    /// ([`super::replay`]). 0: the filter starts at the alignment. Default
+    /// 30 (≈ 2.4 MB at 1 kHz IMU).
+    pub alignment_replay_s: f64,
     /// Measure the gyro bias while the vehicle stands still before it
     /// navigates (see [`super::stillness`]) and start from it.
     pub still_gyro_bias: bool,
@@ -303,6 +309,7 @@ impl Default for EstimatorConfig {
             heading_alignment: true,
             two_loop_rate_time_constant_s: 300.0,
             alignment_min_dv_mps: 3.0,
+            alignment_replay_s: 30.0,
             still_gyro_bias: true,
             hover_accel_bias: false,
             external_attitude: ExternalAttitude::AfterRestart,

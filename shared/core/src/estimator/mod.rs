@@ -20,6 +20,7 @@ pub mod health;
 pub mod history;
 pub mod hover_bias;
 pub mod layout;
+pub mod replay;
 pub mod stillness;
 
 use std::collections::VecDeque;
@@ -38,7 +39,7 @@ use crate::increment::{ImuIncrement, IncrementError, RateIntegrator};
 use crate::sample::{GpsSample, ImuSample};
 use crate::strapdown::{NavState, Strapdown};
 
-use self::align::{levelled_attitude, MotionAligner};
+use self::align::{levelled_attitude, Alignment, MotionAligner};
 pub use self::config::{CorrectionScheme, EstimatorConfig, ExternalAttitude, FilterKind};
 use self::corrector::Corrector;
 use self::error_dynamics::{BiasDecay, Segment};
@@ -48,6 +49,7 @@ pub use self::health::{Counters, Faults, Health, Phase};
 use self::history::{ned_offset, shift_position, History, Snapshot};
 use self::hover_bias::{HoverAccelBias, HoverBiasFit};
 use self::layout::{Block, StateLayout};
+use self::replay::{back_propagate, BackPropagation, Input, InputLog};
 use self::stillness::{StillGyroBias, StillnessConfig, StillnessDetector};
 
 /// Longest IMU gap bridged by holding the last sample; a longer one restarts
@@ -151,6 +153,10 @@ pub struct Estimator {
     imu_dt_ema_s: Option<f64>,
     last_gps_acc_m: Option<(f64, f64)>,
     external_attitude: Option<(u64, QuatNb)>,
+    /// The inputs before the alignment, replayed when it completes.
+    inputs: InputLog,
+    /// Replaying `inputs` (nothing is logged meanwhile).
+    replaying: bool,
     health: Health,
 }
 
@@ -206,6 +212,12 @@ impl Estimator {
             imu_dt_ema_s: None,
             last_gps_acc_m: None,
             external_attitude: None,
+            inputs: InputLog::new(if config.heading_alignment {
+                config.alignment_replay_s
+            } else {
+                0.0
+            }),
+            replaying: false,
             health: Health::default(),
             config,
         }
@@ -278,10 +290,12 @@ impl Estimator {
     ) {
         self.health.heading_aligned = heading_known;
         self.hover_posterior = None;
+        // A replay shows the filter the hover itself: fusing the fit too
+        // would count the same yaw turns twice.
         if let Some(h) = self
             .hover
             .estimate()
-            .filter(|_| self.config.hover_accel_bias)
+            .filter(|_| self.config.hover_accel_bias && !self.replaying)
         {
             if h.sigma_mps2 <= HOVER_BIAS_MAX_SIGMA_MPS2 && self.fuse_hover_fit(&h).is_some() {
                 self.hover_bias = Some(h);
@@ -407,6 +421,9 @@ impl Estimator {
         if !sample.is_finite() {
             self.health.counters.imu_rejected += 1;
             return Err(IncrementError::NonFinite { t_us: sample.t_us }.into());
+        }
+        if self.phase != Phase::Running && !self.replaying {
+            self.inputs.push(Input::Imu(*sample));
         }
         self.observe_stillness(sample);
         let comp = self.corrector.compensate(sample);
@@ -553,6 +570,7 @@ impl Estimator {
         self.level_accel_mps2 = None;
         self.hover.reset();
         self.hover_posterior = None;
+        self.inputs.clear();
         self.health.counters.filter_resets += 1;
     }
 
@@ -787,6 +805,9 @@ impl Estimator {
             sample.t_us,
             sample.vel_ned_mps.xy().norm() < HOLDING_SPEED_MPS,
         ));
+        if self.phase != Phase::Running && !self.replaying {
+            self.inputs.push(Input::Gps(Box::new(*sample)));
+        }
         self.pending_gps.push_back(*sample);
         if let Some(t) = self.integrator.last_sample().map(|s| s.t_us) {
             self.process_pending_gps(t);
@@ -878,33 +899,164 @@ impl Estimator {
             Phase::Aligning => {
                 let grav = normal_gravity_mps2(g.position.lat_rad, g.position.h_m);
                 if let Some(a) = self.aligner.push_gps_velocity(t_vel, &g.vel_ned_mps, grav) {
+                    if self.start_with_replay(&a, now_us) {
+                        return;
+                    }
                     let state = self.state_from_gps(g, a.q_nb, a.t_us.max(now_us), t_pos, t_vel);
-                    let i = self.config.initial;
-                    // The alignment's misfit bounds its accuracy: a misfit of
-                    // r m/s over a horizontal change of Δv m/s is r/Δv rad.
-                    let heading = i
-                        .heading_rad
-                        .max(3.0 * a.residual_mps / a.horizontal_dv_mps.max(1e-3));
                     self.health.counters.att_resets += 1;
-                    self.start_running(
-                        state,
-                        Vector3::new(
-                            i.level_rad,
-                            i.level_rad,
-                            heading.min(std::f64::consts::FRAC_PI_2),
-                        ),
-                        Vector3::repeat(i.vel_mps.max(g.s_acc_mps)),
-                        Vector3::new(
-                            i.pos_m.max(g.h_acc_m),
-                            i.pos_m.max(g.h_acc_m),
-                            i.pos_m.max(g.v_acc_m),
-                        ),
-                        false,
-                    );
+                    let (att, vel, pos) = self.aligned_sigmas(&a, g);
+                    self.start_running(state, att, vel, pos, false);
                 }
             }
             Phase::Running => self.fuse_gps(g, now_us, t_pos, t_vel),
         }
+    }
+
+    /// The 1σ (attitude about N, E, D in rad; velocity, m/s; position, m)
+    /// a filter starting from alignment `a` and GPS solution `g` gets.
+    fn aligned_sigmas(
+        &self,
+        a: &Alignment,
+        g: &GpsSample,
+    ) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+        let i = self.config.initial;
+        // The alignment's misfit bounds its accuracy: a misfit of r m/s
+        // over a horizontal change of Δv m/s is r/Δv rad.
+        let heading = i
+            .heading_rad
+            .max(3.0 * a.residual_mps / a.horizontal_dv_mps.max(1e-3));
+        (
+            Vector3::new(
+                i.level_rad,
+                i.level_rad,
+                heading.min(std::f64::consts::FRAC_PI_2),
+            ),
+            Vector3::repeat(i.vel_mps.max(g.s_acc_mps)),
+            Vector3::new(
+                i.pos_m.max(g.h_acc_m),
+                i.pos_m.max(g.h_acc_m),
+                i.pos_m.max(g.v_acc_m),
+            ),
+        )
+    }
+
+    /// Starts the filter at the beginning of the logged inputs with the
+    /// alignment `a` (valid at the latest IMU sample, `now_us`) carried
+    /// back by the gyro, and replays the log through it ([`replay`]).
+    /// False (nothing changed but the log, which is used up) when the log
+    /// is off or holds less than two seconds before the alignment.
+    fn start_with_replay(&mut self, a: &Alignment, now_us: u64) -> bool {
+        if !self.inputs.enabled() || self.replaying {
+            return false;
+        }
+        let items = self.inputs.take();
+        let Some(t_first) = items.iter().find_map(|i| match i {
+            Input::Imu(s) => Some(s.t_us),
+            Input::Gps(_) => None,
+        }) else {
+            return false;
+        };
+        // Start at the first GPS solution after the first IMU sample, from
+        // the IMU sample just before it.
+        let Some(start) = items
+            .iter()
+            .position(|i| matches!(i, Input::Gps(g) if g.t_us > t_first))
+        else {
+            return false;
+        };
+        let Input::Gps(g0) = &items[start] else {
+            return false;
+        };
+        let g0 = **g0;
+        if now_us.saturating_sub(g0.t_us) < 2_000_000 {
+            return false;
+        }
+        let seed = items
+            .range(..start)
+            .rposition(|i| matches!(i, Input::Imu(_)))
+            .unwrap_or(0);
+        let imu: Vec<ImuSample> = items
+            .iter()
+            .skip(seed)
+            .filter_map(|i| match i {
+                Input::Imu(s) if s.t_us <= a.t_us => Some(*s),
+                _ => None,
+            })
+            .collect();
+        let Some(t0) = imu.first().map(|s| s.t_us) else {
+            return false;
+        };
+        let Some(bp) = back_propagate(&imu, &self.corrector, self.config.imu, &a.q_nb) else {
+            return false;
+        };
+        drop(imu);
+        let t_pos = g0
+            .t_us
+            .saturating_sub((self.latency_s(Block::GpsPosLatency) * 1e6) as u64);
+        let t_vel = g0
+            .t_us
+            .saturating_sub((self.latency_s(Block::GpsVelLatency) * 1e6) as u64);
+        let state = self.state_from_gps(&g0, bp.q_nb, t0, t_pos, t_vel);
+        let (att, vel, pos) = self.aligned_sigmas(a, &g0);
+        self.health.counters.att_resets += 1;
+        self.replaying = true;
+        self.integrator.reset();
+        self.start_running(state, att, vel, pos, false);
+        self.carry_back_covariance(&bp);
+        let pending = std::mem::take(&mut self.pending_gps);
+        let last_gps = self.last_gps_us.take();
+        let counters = self.health.counters;
+        for (k, item) in items.iter().enumerate().skip(seed) {
+            match item {
+                Input::Imu(s) if s.t_us <= now_us => {
+                    let _ = self.push_imu(s);
+                }
+                Input::Gps(g) if k > start && g.t_us <= now_us => {
+                    let _ = self.push_gps(g);
+                }
+                _ => {}
+            }
+        }
+        self.replaying = false;
+        self.pending_gps.extend(pending);
+        self.last_gps_us = last_gps.max(self.last_gps_us);
+        // The replayed inputs were counted when they first arrived.
+        let c = &mut self.health.counters;
+        c.imu_samples = counters.imu_samples;
+        c.imu_rejected = counters.imu_rejected;
+        c.imu_gaps = counters.imu_gaps;
+        c.gps_received = counters.gps_received;
+        c.gps_invalid = counters.gps_invalid;
+        true
+    }
+
+    /// Adds to the starting covariance what carrying the attitude back
+    /// leaves: `φ(t₀) = φ(T) + G x_gyro` ([`BackPropagation`]), i.e. the
+    /// covariance `T P Tᵀ` with `T = I + E_att G`.
+    fn carry_back_covariance(&mut self, bp: &BackPropagation) {
+        let n = self.layout.dim();
+        let (Some(oa), Some(f)) = (self.layout.offset(Block::Attitude), self.filter.as_mut()) else {
+            return;
+        };
+        let mut t = DMatrix::<f64>::identity(n, n);
+        let mut put = |b: Block, g: &dyn Fn(usize, usize) -> f64, cols: usize| {
+            if let Some(o) = self.layout.offset(b) {
+                for r in 0..3 {
+                    for c in 0..cols {
+                        t[(oa + r, o + c)] = g(r, c);
+                    }
+                }
+            }
+        };
+        put(Block::GyroBias, &|r, c| bp.g_bias_s[(r, c)], 3);
+        put(Block::GyroScale, &|r, c| bp.g_scale_rad[(r, c)], 3);
+        put(
+            Block::GyroMisalignment,
+            &|r, c| bp.g_misalignment_rad[(r, c)],
+            6,
+        );
+        let p = &t * &f.p * t.transpose();
+        f.p = (&p + p.transpose()) * 0.5;
     }
 
     /// A navigation state at `now_us` from a GPS solution valid earlier.
