@@ -40,7 +40,9 @@ fn main() -> Result<(), String> {
         duration_s: 150.0,
         trace_interval_s: 0.5,
     })?;
-    println!("t_s,heading_err_deg,sigma_heading_deg,att_n_deg,att_e_deg,att_d_deg,horiz_accel_mps2");
+    println!(
+        "t_s,heading_err_deg,sigma_heading_deg,att_n_deg,att_e_deg,att_d_deg,horiz_accel_mps2"
+    );
     for s in &tr.samples {
         let a = s.att_err_rad.map(f64::to_degrees);
         println!(
@@ -66,5 +68,12 @@ fn main() -> Result<(), String> {
         "{name} seed {seed}: first horizontal acceleration > 1 m/s² at {t0:?} s, first estimate at {:?} s, worst heading error 30–60 s after it {worst:?}°",
         tr.samples.first().map(|s| s.t_s)
     );
+    if std::env::var_os("HEADING_TRACE_TRUTH").is_some() {
+        let sim =
+            mavins_sim::Simulation::new(&clean_scenario(name)?, seed).map_err(|e| e.to_string())?;
+        let e = sim.sensor_errors();
+        eprintln!("true gyro model: {:?}", e.imu_model.gyro);
+        eprintln!("true accel model: {:?}", e.imu_model.accel);
+    }
     Ok(())
 }

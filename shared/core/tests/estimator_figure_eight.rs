@@ -64,6 +64,8 @@ struct RunResult {
     first_aligned: Option<(f64, f64)>,
     /// `heading_aligned` at the first output after the gap.
     aligned_at_resume: Option<bool>,
+    /// IMU samples pushed, and the estimator's count of accepted ones.
+    imu_pushed_counted: (u64, u64),
 }
 
 /// A run's impairments: an IMU + GPS gap (start, length, s), and the
@@ -110,11 +112,13 @@ fn run_with(config: EstimatorConfig, seed: u64, imp: Impairments) -> RunResult {
     let mut before_gap = Vec::new();
     let mut max_head_gap = 0.0f64;
     let (mut aligned_first, mut first_aligned, mut aligned_resume) = (None, None, None);
+    let mut pushed = 0u64;
     for k in 0..(240 * 200u64) {
         let t = k * dt_us;
         if (gap_start_us..gap_end_us).contains(&t) {
             continue;
         }
+        pushed += 1;
         if let Some(dyaw) = imp.external_heading_error_rad {
             if t % 100_000 == 0 {
                 let (r, p, y) = euler_from_quat(&truth.at(t as f64 * 1e-6).q_nb);
@@ -219,6 +223,7 @@ fn run_with(config: EstimatorConfig, seed: u64, imp: Impairments) -> RunResult {
         resumed_after_gap_s: resumed,
         before_gap,
         max_heading_err_after_gap_deg: max_head_gap,
+        imu_pushed_counted: (pushed, h.counters.imu_samples),
     }
 }
 
@@ -247,6 +252,9 @@ fn nonlinear_filter_aligns_and_tracks_from_unknown_heading() {
             assert!(r.final_horiz_err_m < 1.0);
             assert!(r.final_att_err_deg < 2.5);
             assert!(r.max_heading_err_after_60s_deg < 6.0);
+            // Every sample but the first (it only starts the integration)
+            // is counted once.
+            assert_eq!(r.imu_pushed_counted.0, r.imu_pushed_counted.1 + 1);
             // Latencies 120 ms / 200 ms, estimated from a 100 ms prior.
             assert!((r.pos_latency_s - 0.12).abs() < 0.06, "{}", r.pos_latency_s);
             assert!((r.vel_latency_s - 0.20).abs() < 0.06, "{}", r.vel_latency_s);

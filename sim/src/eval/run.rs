@@ -3,7 +3,7 @@
 
 use mavins_core::attitude::{quat_from_rotation_vector, rotation_vector_from_quat};
 use mavins_core::estimator::history::ned_offset;
-use mavins_core::estimator::{Estimator, EstimatorConfig, Phase};
+use mavins_core::estimator::{Counters, Estimator, EstimatorConfig, Phase};
 use mavins_core::geodesy::wrap_pi;
 use mavins_core::strapdown::NavState;
 use nalgebra::{Matrix3, Vector3};
@@ -98,6 +98,8 @@ pub struct RunTrace {
     pub true_latencies_s: (f64, f64),
     /// First time the truth's horizontal acceleration exceeded 1 m/s², s.
     pub first_horiz_accel_s: Option<f64>,
+    /// The estimator's counters at the end.
+    pub counters: Counters,
 }
 
 fn normal(rng: &mut ChaCha8Rng) -> f64 {
@@ -210,6 +212,7 @@ pub fn run(spec: &RunSpec) -> Result<RunTrace, String> {
             truth_horiz_accel_mps2: k.acc_l_mps2.xy().norm(),
         });
     }
+    out.counters = est.health().counters;
     let e = sim.sensor_errors();
     out.true_latencies_s = (e.gps_latency_pos_s, e.gps_latency_vel_s);
     Ok(out)

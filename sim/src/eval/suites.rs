@@ -526,3 +526,72 @@ mod latency_scenario_tests {
         assert!(traj.duration_s() > 125.0);
     }
 }
+
+#[cfg(test)]
+mod alignment_replay_tests {
+    use super::*;
+    use mavins_core::estimator::Counters;
+
+    /// The heading suite's judgement for one run: largest heading error 30–60 s
+    /// after the first horizontal acceleration above 1 m/s², deg.
+    fn worst_heading_deg(scenario: &str, seed: u64, replay_s: f64) -> (f64, Counters) {
+        let config = EstimatorConfig {
+            alignment_replay_s: replay_s,
+            ..EstimatorConfig::default()
+        };
+        let t = run(&RunSpec {
+            scenario: clean_scenario(scenario).expect("built-in"),
+            seed,
+            config,
+            start: Start::Own,
+            ramp: None,
+            duration_s: 100.0,
+            trace_interval_s: 0.5,
+        })
+        .expect("runs");
+        let t0 = t.first_horiz_accel_s.expect("accelerates");
+        let worst = t
+            .samples
+            .iter()
+            .filter(|s| s.t_s >= t0 + 30.0 && s.t_s <= t0 + 60.0)
+            .map(|s| s.heading_err_rad.abs().to_degrees())
+            .fold(f64::NAN, f64::max);
+        (worst, t.counters)
+    }
+
+    /// GIVEN survey seed 79 (an IMU whose tilt error after the in-motion
+    /// alignment, 3.6°, is balanced by an accelerometer bias the filter
+    /// cannot yet tell from it) WHEN the filter starts at the alignment THEN
+    /// the heading walks off by 30° on the first straight leg; WHEN it
+    /// replays the 30 s before (standing still, hover yaw turns) THEN the
+    /// heading stays within 3°.
+    #[test]
+    fn replaying_the_inputs_before_the_alignment_keeps_the_heading() {
+        let (at_alignment, c0) = worst_heading_deg("survey", 79, 0.0);
+        let (replayed, c1) = worst_heading_deg("survey", 79, 30.0);
+        println!("survey seed 79: worst heading {at_alignment:.1}° from the alignment, {replayed:.1}° with the replay");
+        assert!(at_alignment > 10.0, "{at_alignment}");
+        assert!(replayed < 3.0, "{replayed}");
+        // The same inputs, each counted once, whether replayed or not; the
+        // replay started the filter once (one attitude reset, no restart).
+        assert_eq!(
+            (
+                c1.imu_samples,
+                c1.gps_received,
+                c1.imu_rejected,
+                c1.gps_invalid
+            ),
+            (
+                c0.imu_samples,
+                c0.gps_received,
+                c0.imu_rejected,
+                c0.gps_invalid
+            )
+        );
+        assert_eq!((c1.att_resets, c1.filter_resets), (1, 0));
+        assert!(
+            c1.gps_vel_fused > c0.gps_vel_fused,
+            "the replay fuses the 30 s before"
+        );
+    }
+}

@@ -235,7 +235,9 @@ pub struct EstimatorConfig {
     /// through the filter when it completes, the filter starting at their
     /// beginning with the aligned attitude carried back by the gyro
     /// ([`super::replay`]). 0: the filter starts at the alignment. Default
-    /// 30 (≈ 2.4 MB at 1 kHz IMU).
+    /// 30 (≈ 2.4 MB at 1 kHz IMU): the `heading` suite's raw consumer IMU
+    /// passes 80/100 with it, 48/100 without; 0 in
+    /// [`Self::for_autopilot_imu`].
     pub alignment_replay_s: f64,
     /// Measure the gyro bias while the vehicle stands still before it
     /// navigates (see [`super::stillness`]) and start from it.
@@ -336,6 +338,13 @@ impl EstimatorConfig {
         c.initial.accel_scale = Some(0.002);
         c.initial.accel_misalignment_rad = Some(0.2f64.to_radians());
         c.hover_accel_bias = true;
+        // With accelerometer-calibrated data the alignment's own window is
+        // the better start: the replay through the hover yaw turns lets the
+        // gyro misalignment (1°, uncalibrated) leak into the horizontal
+        // accelerometer bias and from it into the heading (`eval demo`:
+        // median 0.80° / 0.77° without, 0.82° / 0.87° with; seed 1, the
+        // end-to-end test's, 0.91° → 1.44°; docs/ACCURACY.md).
+        c.alignment_replay_s = 0.0;
         c
     }
 

@@ -54,6 +54,13 @@ use self::stillness::{StillGyroBias, StillnessConfig, StillnessDetector};
 
 /// Longest IMU gap bridged by holding the last sample; a longer one restarts
 /// the estimator, s.
+/// Shortest stretch before the alignment worth replaying, s. The aligner's
+/// own window is up to 8 s long: a replay of no more than that shows the
+/// filter nothing new but starts it less certain (the figure-eight test,
+/// which aligns 6 s after starting to move: largest heading error after
+/// 60 s 3.7° without the replay, 6.6° with it).
+pub const MIN_REPLAY_S: f64 = 10.0;
+
 const MAX_BRIDGED_GAP_S: f64 = 1.0;
 
 /// Largest σ of a hover accelerometer-bias fit that is applied, m/s².
@@ -944,7 +951,7 @@ impl Estimator {
     /// alignment `a` (valid at the latest IMU sample, `now_us`) carried
     /// back by the gyro, and replays the log through it ([`replay`]).
     /// False (nothing changed but the log, which is used up) when the log
-    /// is off or holds less than two seconds before the alignment.
+    /// is off or holds less than [`MIN_REPLAY_S`] before the alignment.
     fn start_with_replay(&mut self, a: &Alignment, now_us: u64) -> bool {
         if !self.inputs.enabled() || self.replaying {
             return false;
@@ -968,7 +975,7 @@ impl Estimator {
             return false;
         };
         let g0 = **g0;
-        if now_us.saturating_sub(g0.t_us) < 2_000_000 {
+        if now_us.saturating_sub(g0.t_us) < (MIN_REPLAY_S * 1e6) as u64 {
             return false;
         }
         let seed = items
@@ -1035,7 +1042,8 @@ impl Estimator {
     /// covariance `T P Tᵀ` with `T = I + E_att G`.
     fn carry_back_covariance(&mut self, bp: &BackPropagation) {
         let n = self.layout.dim();
-        let (Some(oa), Some(f)) = (self.layout.offset(Block::Attitude), self.filter.as_mut()) else {
+        let (Some(oa), Some(f)) = (self.layout.offset(Block::Attitude), self.filter.as_mut())
+        else {
             return;
         };
         let mut t = DMatrix::<f64>::identity(n, n);

@@ -72,7 +72,11 @@ impl InputLog {
         }
         let t = input.t_us();
         self.items.push_back(input);
-        while self.items.front().is_some_and(|f| t.saturating_sub(f.t_us()) > self.span_us) {
+        while self
+            .items
+            .front()
+            .is_some_and(|f| t.saturating_sub(f.t_us()) > self.span_us)
+        {
             self.items.pop_front();
         }
     }
@@ -203,11 +207,19 @@ mod tests {
         let w = Vector3::new(0.02, -0.05, 0.3);
         let samples: Vec<_> = (0..=1000u64).map(|k| sample(k * 10_000, w)).collect();
         let q_end = quat_from_euler(0.1, -0.05, 1.2);
-        let none = Corrector::new(TriadCalibration::default(), TriadCalibration::default(), None);
+        let none = Corrector::new(
+            TriadCalibration::default(),
+            TriadCalibration::default(),
+            None,
+        );
         let bp = back_propagate(&samples, &none, RateIntegratorConfig::default(), &q_end)
             .expect("enough samples");
         let expect = q_end * quat_from_rotation_vector(&(w * 10.0)).inverse();
-        assert!(bp.q_nb.angle_to(&expect) < 1e-9, "{}", bp.q_nb.angle_to(&expect));
+        assert!(
+            bp.q_nb.angle_to(&expect) < 1e-9,
+            "{}",
+            bp.q_nb.angle_to(&expect)
+        );
         // A gyro-bias estimate off by δ (true − estimated = δ): the
         // compensated rate is w − δ_est… the carry-back with the bias
         // estimate `e` differs from the one without by φ(t₀) change G·(−e)
