@@ -7,7 +7,8 @@
 //! ```
 //!
 //! Arguments: seed (default 1; odd seeds fly `survey`, even `fixedwing`, as
-//! in the suite), optionally an estimator configuration TOML. Columns: time
+//! in the suite), optionally an estimator configuration TOML (`-`: the
+//! default) and a scenario TOML in place of the built-in one. Columns: time
 //! (s), heading error (°, estimate − truth), heading 1σ (°), attitude error
 //! N E D (°), true horizontal acceleration (m/s²). The first horizontal
 //! acceleration above 1 m/s² and the suite's verdict go to stderr.
@@ -22,8 +23,8 @@ fn main() -> Result<(), String> {
         .first()
         .map_or(Ok(1), |s| s.parse())
         .map_err(|e| format!("seed: {e}"))?;
-    let config = match args.get(1) {
-        None => EstimatorConfig::default(),
+    let config = match args.get(1).map(String::as_str) {
+        None | Some("-") => EstimatorConfig::default(),
         Some(p) => {
             let text = std::fs::read_to_string(p).map_err(|e| format!("{p}: {e}"))?;
             toml::from_str(&text).map_err(|e| format!("{p}: {e}"))?
@@ -31,8 +32,20 @@ fn main() -> Result<(), String> {
     };
     // The suite's run i uses seed 1 + i and flies survey for even i.
     let name = if seed % 2 == 1 { "survey" } else { "fixedwing" };
+    let scenario = match args.get(2) {
+        // A variant of the scenario (its GPS events are cleared as the suite does).
+        Some(p) => {
+            let mut s = mavins_sim::Scenario::from_file(std::path::Path::new(p))
+                .map_err(|e| e.to_string())?;
+            s.gps.outages.clear();
+            s.gps.glitches.clear();
+            s.gps.fix_changes.clear();
+            s
+        }
+        None => clean_scenario(name)?,
+    };
     let tr = run(&RunSpec {
-        scenario: clean_scenario(name)?,
+        scenario,
         seed,
         config,
         start: Start::Own,
