@@ -10,7 +10,8 @@
 //! in the suite), optionally an estimator configuration TOML (`-`: the
 //! default) and a scenario TOML in place of the built-in one. Columns: time
 //! (s), heading error (°, estimate − truth), heading 1σ (°), attitude error
-//! N E D (°), true horizontal acceleration (m/s²). The first horizontal
+//! N E D (°), true horizontal acceleration (m/s²), the filter's z-gyro bias
+//! 1σ (°/s). The first horizontal
 //! acceleration above 1 m/s² and the suite's verdict go to stderr.
 
 use mavins_core::estimator::EstimatorConfig;
@@ -59,14 +60,15 @@ fn main() -> Result<(), String> {
     for s in &tr.samples {
         let a = s.att_err_rad.map(f64::to_degrees);
         println!(
-            "{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{:.2}",
+            "{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{:.2},{:.4}",
             s.t_s,
             s.heading_err_rad.to_degrees(),
             s.att_cov_rad2[(2, 2)].max(0.0).sqrt().to_degrees(),
             a.x,
             a.y,
             a.z,
-            s.truth_horiz_accel_mps2
+            s.truth_horiz_accel_mps2,
+            s.gyro_bias_sigma_radps.z.to_degrees()
         );
     }
     let t0 = tr.first_horiz_accel_s;

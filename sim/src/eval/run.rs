@@ -3,6 +3,7 @@
 
 use mavins_core::attitude::{quat_from_rotation_vector, rotation_vector_from_quat};
 use mavins_core::estimator::history::ned_offset;
+use mavins_core::estimator::layout::Block;
 use mavins_core::estimator::{Counters, Estimator, EstimatorConfig, Phase};
 use mavins_core::geodesy::wrap_pi;
 use mavins_core::strapdown::NavState;
@@ -87,6 +88,9 @@ pub struct TraceSample {
     pub latencies_s: (f64, f64),
     /// Truth horizontal acceleration magnitude, m/s².
     pub truth_horiz_accel_mps2: f64,
+    /// The filter's 1σ of the gyro bias, body FRD, rad/s (zero when not
+    /// estimated).
+    pub gyro_bias_sigma_radps: Vector3<f64>,
 }
 
 /// The result of a run.
@@ -210,6 +214,12 @@ pub fn run(spec: &RunSpec) -> Result<RunTrace, String> {
             dead_reckoning: h.dead_reckoning,
             latencies_s: (h.gps_pos_latency_s, h.gps_vel_latency_s),
             truth_horiz_accel_mps2: k.acc_l_mps2.xy().norm(),
+            gyro_bias_sigma_radps: est
+                .layout()
+                .offset(Block::GyroBias)
+                .map_or(Vector3::zeros(), |o| {
+                    Vector3::from_fn(|i, _| p[(o + i, o + i)].max(0.0).sqrt())
+                }),
         });
     }
     out.counters = est.health().counters;

@@ -122,44 +122,58 @@ pub fn heading(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
             trace_interval_s: 0.5,
         })
     })?;
-    let judge = |traces: &[RunTrace]| -> (usize, Vec<f64>) {
+    // Per run: largest heading error 30–60 s after the first horizontal
+    // acceleration, deg, and the filter's own heading 1σ then, deg.
+    let judge = |traces: &[RunTrace]| -> (usize, Vec<(f64, f64)>) {
         let mut fails = 0;
         let mut worst = Vec::new();
         for t in traces {
             let Some(t0) = t.first_horiz_accel_s else {
                 fails += 1;
-                worst.push(f64::NAN);
+                worst.push((f64::NAN, f64::NAN));
                 continue;
             };
-            let w: Vec<f64> = t
+            let w = t
                 .samples
                 .iter()
                 .filter(|s| s.t_s >= t0 + 30.0 && s.t_s <= t0 + 60.0)
-                .map(|s| s.heading_err_rad.abs().to_degrees())
-                .collect();
-            let m = w.iter().copied().fold(f64::NAN, f64::max);
-            if w.is_empty() || m.is_nan() || m >= 2.0 {
+                .map(|s| {
+                    (
+                        s.heading_err_rad.abs().to_degrees(),
+                        s.att_cov_rad2[(2, 2)].max(0.0).sqrt().to_degrees(),
+                    )
+                })
+                .fold((f64::NAN, f64::NAN), |a, b| if a.0 >= b.0 { a } else { b });
+            if w.0.is_nan() || w.0 >= 2.0 {
                 fails += 1;
             }
-            worst.push(m);
+            worst.push(w);
         }
         (fails, worst)
     };
     let (nf, nw) = judge(&nl);
     let (bf, bw) = judge(&bl);
-    let fig = |fails: usize, w: &[f64]| {
+    let fig = |fails: usize, w: &[(f64, f64)]| {
         let per_run: Vec<_> = w
             .iter()
             .enumerate()
-            .map(|(i, m)| {
+            .map(|(i, (m, sd))| {
                 json!({"seed": opts.seed + i as u64,
                        "scenario": if i % 2 == 0 { "survey" } else { "fixedwing" },
-                       "worst_heading_err_deg": m})
+                       "worst_heading_err_deg": m, "heading_sigma_then_deg": sd})
             })
             .collect();
+        let errs: Vec<f64> = w.iter().map(|x| x.0).collect();
+        // Failures the filter itself expected: the error within 2σ of its
+        // own heading uncertainty (information-limited, not a wrong answer).
+        let within_2_sigma = w
+            .iter()
+            .filter(|(m, sd)| !(*m < 2.0) && *m <= 2.0 * sd)
+            .count();
         json!({"runs": opts.runs, "failures": fails, "passes": opts.runs - fails,
-               "median_worst_heading_err_deg": median(w), "p95_worst_heading_err_deg": percentile(w, 95.0),
-               "max_worst_heading_err_deg": w.iter().copied().fold(f64::NAN, f64::max),
+               "failures_within_2_sigma": within_2_sigma,
+               "median_worst_heading_err_deg": median(&errs), "p95_worst_heading_err_deg": percentile(&errs, 95.0),
+               "max_worst_heading_err_deg": errs.iter().copied().fold(f64::NAN, f64::max),
                "per_run": per_run})
     };
     Ok(SuiteReport {

@@ -25,6 +25,14 @@ pub const BLOCK_S: f64 = 0.5;
 /// bias).
 const EARTH_RATE_RADPS: f64 = 7.292_115e-5;
 
+/// Largest difference between the mean specific-force magnitude and 9.8
+/// m/s² in a still block, m/s². An uncalibrated consumer accelerometer
+/// reads gravity off by its z bias plus scale (prior 1σ 0.2 m/s² and 0.5 %
+/// of g, so ±0.5 m/s² is a 2σ case: survey seed 29 reads 10.33 m/s² at
+/// rest and was never found still); a vehicle accelerating vertically by
+/// more moves too much for the spread and step tests anyway.
+pub const MAX_GRAVITY_OFFSET_MPS2: f64 = 1.0;
+
 /// Thresholds of the stillness test.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StillnessConfig {
@@ -151,7 +159,7 @@ impl StillnessDetector {
         let (mg, ma) = (b.mean_g(), b.mean_a());
         let still = b.std(&b.g, &b.g2) < self.cfg.max_gyro_std_radps
             && b.std(&b.a, &b.a2) < self.cfg.max_accel_std_mps2
-            && (ma.norm() - 9.8).abs() < 0.5
+            && (ma.norm() - 9.8).abs() < MAX_GRAVITY_OFFSET_MPS2
             && mg.norm() < 0.2;
         let continues = self.last_block.is_some_and(|(g0, a0)| {
             (mg - g0).amax() < self.cfg.max_gyro_step_radps
@@ -279,5 +287,22 @@ mod tests {
         }
         let est = d.latest().expect("the finite samples form a run");
         assert!(est.bias_radps.iter().all(|v| v.is_finite()));
+    }
+
+    /// GIVEN an uncalibrated accelerometer reading 10.33 m/s² at rest (z bias
+    /// −0.45 m/s² and +0.8 % scale, survey seed 29) THEN the run is still
+    /// found; a block 1.5 m/s² off gravity (a vertical acceleration) is not.
+    #[test]
+    fn an_uncalibrated_accelerometer_off_gravity_by_half_a_metre_still_counts() {
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let bias = Vector3::new(0.0003, -0.0027, -0.0050);
+        for (fz, still) in [(-10.33, true), (-11.3, false)] {
+            let mut d = StillnessDetector::new(StillnessConfig::default());
+            for _ in 0..(3.0 / DT) as usize {
+                let a = Vector3::new(-0.02, -0.06, fz) + noisy(&mut rng, 7e-3);
+                d.push(DT, &(bias + noisy(&mut rng, 5e-4)), &a);
+            }
+            assert_eq!(d.latest().is_some(), still, "f_z {fz}");
+        }
     }
 }
