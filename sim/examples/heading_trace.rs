@@ -11,7 +11,8 @@
 //! default) and a scenario TOML in place of the built-in one. Columns: time
 //! (s), heading error (°, estimate − truth), heading 1σ (°), attitude error
 //! N E D (°), true horizontal acceleration (m/s²), the filter's z-gyro bias
-//! 1σ (°/s). The first horizontal
+//! 1σ (°/s), the heading's posterior/prior variance ratio over the
+//! observability window (1: not learnt). The first horizontal
 //! acceleration above 1 m/s² and the suite's verdict go to stderr.
 
 use mavins_core::estimator::EstimatorConfig;
@@ -60,7 +61,7 @@ fn main() -> Result<(), String> {
     for s in &tr.samples {
         let a = s.att_err_rad.map(f64::to_degrees);
         println!(
-            "{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{:.2},{:.4}",
+            "{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{:.2},{:.4},{:.3}",
             s.t_s,
             s.heading_err_rad.to_degrees(),
             s.att_cov_rad2[(2, 2)].max(0.0).sqrt().to_degrees(),
@@ -68,7 +69,8 @@ fn main() -> Result<(), String> {
             a.y,
             a.z,
             s.truth_horiz_accel_mps2,
-            s.gyro_bias_sigma_radps.z.to_degrees()
+            s.gyro_bias_sigma_radps.z.to_degrees(),
+            s.observability.heading
         );
     }
     let t0 = tr.first_horiz_accel_s;

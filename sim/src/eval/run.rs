@@ -4,7 +4,7 @@
 use mavins_core::attitude::{quat_from_rotation_vector, rotation_vector_from_quat};
 use mavins_core::estimator::history::ned_offset;
 use mavins_core::estimator::layout::Block;
-use mavins_core::estimator::{Counters, Estimator, EstimatorConfig, Phase};
+use mavins_core::estimator::{Counters, Estimator, EstimatorConfig, Observability, Phase};
 use mavins_core::geodesy::wrap_pi;
 use mavins_core::strapdown::NavState;
 use nalgebra::{Matrix3, Vector3};
@@ -91,6 +91,8 @@ pub struct TraceSample {
     /// The filter's 1σ of the gyro bias, body FRD, rad/s (zero when not
     /// estimated).
     pub gyro_bias_sigma_radps: Vector3<f64>,
+    /// What the filter learnt over its observability window.
+    pub observability: Observability,
 }
 
 /// The result of a run.
@@ -214,6 +216,7 @@ pub fn run(spec: &RunSpec) -> Result<RunTrace, String> {
             dead_reckoning: h.dead_reckoning,
             latencies_s: (h.gps_pos_latency_s, h.gps_vel_latency_s),
             truth_horiz_accel_mps2: k.acc_l_mps2.xy().norm(),
+            observability: h.observability,
             gyro_bias_sigma_radps: est
                 .layout()
                 .offset(Block::GyroBias)

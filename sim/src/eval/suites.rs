@@ -609,3 +609,72 @@ mod alignment_replay_tests {
         );
     }
 }
+
+#[cfg(test)]
+mod observability_tests {
+    use super::*;
+
+    /// Information the heading gained from the measurements between two
+    /// trace samples (nats): the monitor's window forgets with e^{−Δt/W},
+    /// so `−ln ρ(t₂) + ln ρ(t₁)·e^{−Δt/W}`.
+    fn gained(
+        a: &super::super::run::TraceSample,
+        b: &super::super::run::TraceSample,
+        w: f64,
+    ) -> f64 {
+        let k = (-(b.t_s - a.t_s) / w).exp();
+        -b.observability.heading.ln() + a.observability.heading.ln() * k
+    }
+
+    /// GIVEN the survey flown from a known start WHEN it holds a straight,
+    /// unaccelerated leg THEN the monitor shows the heading learning
+    /// (almost) nothing — heading is unobservable without horizontal
+    /// acceleration — and WHEN it turns THEN it learns; the turn teaches at
+    /// least ten times as much per second.
+    #[test]
+    fn the_monitor_sees_heading_learnt_in_turns_and_not_on_straight_legs() {
+        let config = EstimatorConfig::default();
+        let t = run(&RunSpec {
+            scenario: clean_scenario("survey").expect("built-in"),
+            seed: 3,
+            config,
+            start: start_from_truth(0.0, deg(3.0)),
+            ramp: None,
+            duration_s: 160.0,
+            trace_interval_s: 0.5,
+        })
+        .expect("runs");
+        // Longest stretches after 40 s with the truth straight (< 0.05 m/s²)
+        // and turning (> 1.2 m/s²).
+        let stretch = |pick: &dyn Fn(f64) -> bool| {
+            let mut best: Option<(usize, usize)> = None;
+            let mut start = None;
+            for (i, s) in t.samples.iter().enumerate() {
+                if s.t_s > 40.0 && pick(s.truth_horiz_accel_mps2) {
+                    let a = *start.get_or_insert(i);
+                    if best.is_none_or(|(b0, b1)| i - a > b1 - b0) {
+                        best = Some((a, i));
+                    }
+                } else {
+                    start = None;
+                }
+            }
+            best.expect("found")
+        };
+        let (s0, s1) = stretch(&|a| a < 0.05);
+        let (u0, u1) = stretch(&|a| a > 1.2);
+        let w = config.observability_window_s;
+        let per_s = |i: usize, j: usize| {
+            gained(&t.samples[i], &t.samples[j], w) / (t.samples[j].t_s - t.samples[i].t_s)
+        };
+        let (straight, turn) = (per_s(s0, s1), per_s(u0, u1));
+        println!(
+            "heading information gained: straight {:.0}–{:.0} s {straight:.4}/s, turn {:.0}–{:.0} s {turn:.4}/s",
+            t.samples[s0].t_s, t.samples[s1].t_s, t.samples[u0].t_s, t.samples[u1].t_s
+        );
+        assert!(t.samples[s1].t_s - t.samples[s0].t_s > 20.0);
+        assert!(t.samples[u1].t_s - t.samples[u0].t_s > 8.0);
+        assert!(turn > 0.02, "{turn}");
+        assert!(straight < 0.1 * turn, "{straight} vs {turn}");
+    }
+}

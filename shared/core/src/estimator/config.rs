@@ -239,6 +239,10 @@ pub struct EstimatorConfig {
     /// passes 80/100 with it, 48/100 without; 0 in
     /// [`Self::for_autopilot_imu`].
     pub alignment_replay_s: f64,
+    /// Forgetting time constant of the observability monitor, s
+    /// ([`super::observability`], [`super::Health::observability`]).
+    /// Default 30 (the paper's 10–50 s bias correlation times).
+    pub observability_window_s: f64,
     /// Measure the gyro bias while the vehicle stands still before it
     /// navigates (see [`super::stillness`]) and start from it.
     pub still_gyro_bias: bool,
@@ -312,6 +316,7 @@ impl Default for EstimatorConfig {
             two_loop_rate_time_constant_s: 300.0,
             alignment_min_dv_mps: 3.0,
             alignment_replay_s: 30.0,
+            observability_window_s: 30.0,
             still_gyro_bias: true,
             hover_accel_bias: false,
             external_attitude: ExternalAttitude::AfterRestart,

@@ -131,6 +131,42 @@ pub struct Health {
     pub faults: Faults,
     /// Counters.
     pub counters: Counters,
+    /// How much the weakly observable states were learnt over the
+    /// observability window ([`super::observability`]).
+    pub observability: Observability,
+}
+
+/// Products of the posterior/prior variance ratios over the observability
+/// window ([`super::EstimatorConfig::observability_window_s`]): 1 = not
+/// learnt at all in the window, → 0 = measured well. States not estimated
+/// read 1.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Observability {
+    /// Heading (attitude error about D).
+    pub heading: f64,
+    /// Gyro bias, body x y z.
+    pub gyro_bias: Vector3<f64>,
+    /// Accelerometer bias, body x y z.
+    pub accel_bias: Vector3<f64>,
+    /// Gyro scale factors, body x y z.
+    pub gyro_scale: Vector3<f64>,
+    /// GPS position latency.
+    pub gps_pos_latency: f64,
+    /// GPS velocity latency.
+    pub gps_vel_latency: f64,
+}
+
+impl Default for Observability {
+    fn default() -> Self {
+        Self {
+            heading: 1.0,
+            gyro_bias: Vector3::repeat(1.0),
+            accel_bias: Vector3::repeat(1.0),
+            gyro_scale: Vector3::repeat(1.0),
+            gps_pos_latency: 1.0,
+            gps_vel_latency: 1.0,
+        }
+    }
 }
 
 impl Default for Health {
@@ -163,6 +199,7 @@ impl Default for Health {
             imu_rate_hz: 0.0,
             faults: Faults::default(),
             counters: Counters::default(),
+            observability: Observability::default(),
         }
     }
 }

@@ -20,6 +20,7 @@ pub mod health;
 pub mod history;
 pub mod hover_bias;
 pub mod layout;
+pub mod observability;
 pub mod replay;
 pub mod stillness;
 
@@ -45,10 +46,11 @@ use self::corrector::Corrector;
 use self::error_dynamics::{BiasDecay, Segment};
 use self::filter::{ErrorFilter, FilterError};
 use self::gps::{GpsModel, GpsParts, NominalAt};
-pub use self::health::{Counters, Faults, Health, Phase};
+pub use self::health::{Counters, Faults, Health, Observability, Phase};
 use self::history::{ned_offset, shift_position, History, Snapshot};
 use self::hover_bias::{HoverAccelBias, HoverBiasFit};
 use self::layout::{Block, StateLayout};
+use self::observability::ObservabilityMonitor;
 use self::replay::{back_propagate, BackPropagation, Input, InputLog};
 use self::stillness::{StillGyroBias, StillnessConfig, StillnessDetector};
 
@@ -164,6 +166,8 @@ pub struct Estimator {
     inputs: InputLog,
     /// Replaying `inputs` (nothing is logged meanwhile).
     replaying: bool,
+    /// What the measurements teach each state.
+    observability: ObservabilityMonitor,
     health: Health,
 }
 
@@ -225,6 +229,10 @@ impl Estimator {
                 0.0
             }),
             replaying: false,
+            observability: ObservabilityMonitor::new(
+                StateLayout::new(&config.states).dim(),
+                config.observability_window_s,
+            ),
             health: Health::default(),
             config,
         }
@@ -258,6 +266,11 @@ impl Estimator {
     /// The sensor compensation in force.
     pub fn corrector(&self) -> &Corrector {
         &self.corrector
+    }
+
+    /// The observability monitor (since the filter's latest start).
+    pub fn observability(&self) -> &ObservabilityMonitor {
+        &self.observability
     }
 
     /// Health at the latest output.
@@ -322,6 +335,8 @@ impl Estimator {
             self.layout.clone(),
             p0,
         ));
+        self.observability =
+            ObservabilityMonitor::new(self.layout.dim(), self.config.observability_window_s);
         self.strapdown = Some(Strapdown::new(self.config.mechanisation, state));
         self.segment = Segment::default();
         self.history.clear();
@@ -1235,8 +1250,10 @@ impl Estimator {
         if !idx.is_empty() {
             let y = DVector::from_iterator(idx.len(), idx.iter().map(|&i| y_all[i]));
             let r = DVector::from_iterator(idx.len(), idx.iter().map(|&i| r_all[i]));
+            let prior = filter.p.clone();
             match filter.update_rows(&pred, &idx, &y, &r) {
                 Ok(o) => {
+                    self.observability.record_update(now_us, &prior, &filter.p);
                     self.health.nis = o.nis;
                     self.health.nis_dof = idx.len() as u32;
                     self.last_fusion_us = Some(now_us);
@@ -1429,6 +1446,22 @@ impl Estimator {
         h.accel_bias_mps2 = v3(Block::AccelBias, self.corrector.accel().bias);
         h.gyro_scale = v3(Block::GyroScale, self.corrector.gyro().scale_factor);
         h.accel_scale = v3(Block::AccelScale, self.corrector.accel().scale_factor);
+        let now = self.strapdown.as_ref().map_or(0, |s| s.state().t_us);
+        let mon = &self.observability;
+        let ratio = |b: Block, k: usize| {
+            self.layout
+                .offset(b)
+                .map_or(1.0, |o| mon.variance_ratio(o + k, now))
+        };
+        let r3 = |b: Block| Vector3::new(ratio(b, 0), ratio(b, 1), ratio(b, 2));
+        h.observability = Observability {
+            heading: ratio(Block::Attitude, 2),
+            gyro_bias: r3(Block::GyroBias),
+            accel_bias: r3(Block::AccelBias),
+            gyro_scale: r3(Block::GyroScale),
+            gps_pos_latency: ratio(Block::GpsPosLatency, 0),
+            gps_vel_latency: ratio(Block::GpsVelLatency, 0),
+        };
     }
 
     /// The corrected solution at the latest IMU time.
