@@ -110,7 +110,7 @@ pub fn time_to_limit_s(h: &Health, limit_m: f64) -> f64 {
 
 /// The NAMED_VALUE_FLOAT names, in send order, with their meaning (also in
 /// `docs/TELEMETRY.md`). Every name is ≤ 10 characters.
-pub const NAMED_VALUES: [(&str, &str); 15] = [
+pub const NAMED_VALUES: [(&str, &str); 16] = [
     ("PHASE", "0 waiting for GPS, 1 aligning, 2 navigating"),
     (
         "GPS_LOSS_S",
@@ -144,6 +144,10 @@ pub const NAMED_VALUES: [(&str, &str); 15] = [
         "estimator resets so far (ODOMETRY reset_counter before wrapping)",
     ),
     ("REBOOTS", "autopilot reboots detected so far"),
+    (
+        "OBS_HDG",
+        "heading learnt over the observability window: posterior/prior variance ratio, 1 = not learnt (straight flight), near 0 = well learnt",
+    ),
 ];
 
 /// The NAMED_VALUE_FLOAT values for `s`, in [`NAMED_VALUES`] order.
@@ -175,6 +179,7 @@ pub fn named_values(s: &Snapshot<'_>, limit_sigma_h_m: f64) -> Vec<(&'static str
         s.gps_rate_hz,
         h.counters.reset_total() as f64,
         s.reboots as f64,
+        h.observability.heading,
     ];
     NAMED_VALUES
         .iter()
