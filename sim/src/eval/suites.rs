@@ -168,7 +168,7 @@ pub fn heading(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
         // own heading uncertainty (information-limited, not a wrong answer).
         let within_2_sigma = w
             .iter()
-            .filter(|(m, sd)| !(*m < 2.0) && *m <= 2.0 * sd)
+            .filter(|(m, sd)| (m.is_nan() || *m >= 2.0) && *m <= 2.0 * sd)
             .count();
         json!({"runs": opts.runs, "failures": fails, "passes": opts.runs - fails,
                "failures_within_2_sigma": within_2_sigma,

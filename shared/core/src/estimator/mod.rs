@@ -21,6 +21,7 @@ pub mod history;
 pub mod hover_bias;
 pub mod layout;
 pub mod observability;
+pub mod planning;
 pub mod replay;
 pub mod stillness;
 

@@ -225,8 +225,10 @@ mod tests {
         // estimate `e` differs from the one without by φ(t₀) change G·(−e)
         // in the error convention φ = rotation computed → true.
         let e = Vector3::new(2e-4, -1e-4, 3e-4);
-        let mut gyro = TriadCalibration::default();
-        gyro.bias = e;
+        let gyro = TriadCalibration {
+            bias: e,
+            ..TriadCalibration::default()
+        };
         let biased = Corrector::new(gyro, TriadCalibration::default(), None);
         let bp2 = back_propagate(&samples, &biased, RateIntegratorConfig::default(), &q_end)
             .expect("enough samples");

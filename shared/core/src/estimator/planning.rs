@@ -1,0 +1,224 @@
+//! Covariance prediction along a candidate trajectory: what a testing
+//! maneuver would teach the filter, before flying it (issue 6's planner).
+//!
+//! [`predict_along`] runs a *copy* of the estimator over the candidate's
+//! ideal IMU samples and over GPS solutions that agree with them, so every
+//! innovation is (near) zero and only the geometry speaks: the copy's
+//! covariance after the candidate is the prediction, computed by exactly the
+//! propagation, delayed fusion and gating the estimator itself uses. The
+//! estimator is not touched. [`Maneuver`] holds the first candidates
+//! (straight, a constant-rate level turn, a yaw turn on the spot), each
+//! starting from the estimator's current velocity and attitude.
+
+use nalgebra::{DMatrix, UnitQuaternion, Vector3};
+use thiserror::Error;
+
+use crate::imu_error::TriadErrorModel;
+use crate::kinematics::{TangentKinematics, TangentTrajectory, TruthModel};
+use crate::sample::{GpsFixType, GpsSample};
+
+use super::{Estimator, Phase};
+
+/// Why no prediction was made.
+#[derive(Debug, Clone, Copy, PartialEq, Error)]
+pub enum PlanError {
+    /// The estimator is not navigating yet.
+    #[error("the estimator is not navigating: nothing to predict from")]
+    NotRunning,
+    /// The copy restarted or reset its filter along the candidate (the
+    /// candidate is outside what the estimator accepts, e.g. an IMU rate
+    /// below its minimum).
+    #[error("the estimator copy restarted along the candidate")]
+    Restarted,
+    /// Bad arguments (non-positive duration or rates).
+    #[error("bad prediction arguments: {0}")]
+    BadArguments(&'static str),
+}
+
+/// The GPS the prediction assumes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GpsGeometry {
+    /// Solution rate, Hz.
+    pub rate_hz: f64,
+    /// Horizontal position accuracy, m.
+    pub h_acc_m: f64,
+    /// Vertical position accuracy, m.
+    pub v_acc_m: f64,
+    /// Speed accuracy, m/s.
+    pub s_acc_mps: f64,
+}
+
+impl Default for GpsGeometry {
+    /// A 5 Hz u-blox-class receiver.
+    fn default() -> Self {
+        Self {
+            rate_hz: 5.0,
+            h_acc_m: 1.0,
+            v_acc_m: 1.5,
+            s_acc_mps: 0.2,
+        }
+    }
+}
+
+/// The covariance before and after a candidate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prediction {
+    /// Error-state covariance now.
+    pub p_before: DMatrix<f64>,
+    /// Predicted error-state covariance at the candidate's end.
+    pub p_after: DMatrix<f64>,
+    /// Length of the candidate, s.
+    pub duration_s: f64,
+}
+
+impl Prediction {
+    /// Predicted posterior/prior variance ratio of state `i` (< 1: learnt).
+    pub fn variance_ratio(&self, i: usize) -> f64 {
+        self.p_after[(i, i)] / self.p_before[(i, i)]
+    }
+}
+
+/// A candidate maneuver from the current state: velocity `vel0_ned_mps`
+/// and attitude `q0_nb` at its start (take them from the estimator's
+/// output).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Maneuver {
+    /// Constant velocity and attitude.
+    Straight {
+        /// Velocity at the start, NED, m/s.
+        vel0_ned_mps: Vector3<f64>,
+        /// Attitude at the start, body → NED.
+        q0_nb: UnitQuaternion<f64>,
+    },
+    /// Constant-rate turn about the vertical at constant speed: velocity
+    /// and body turn together (positive: to the right).
+    LevelTurn {
+        /// Velocity at the start, NED, m/s.
+        vel0_ned_mps: Vector3<f64>,
+        /// Attitude at the start, body → NED.
+        q0_nb: UnitQuaternion<f64>,
+        /// Turn rate, rad/s.
+        rate_radps: f64,
+    },
+}
+
+impl TangentTrajectory for Maneuver {
+    fn kinematics(&self, t: f64) -> TangentKinematics {
+        let (v0, q0, w) = match *self {
+            Maneuver::Straight {
+                vel0_ned_mps,
+                q0_nb,
+            } => (vel0_ned_mps, q0_nb, 0.0),
+            Maneuver::LevelTurn {
+                vel0_ned_mps,
+                q0_nb,
+                rate_radps,
+            } => (vel0_ned_mps, q0_nb, rate_radps),
+        };
+        let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), w * t);
+        let vel = rot * v0;
+        let z = Vector3::new(0.0, 0.0, w);
+        // Position: ∫ R_z(wτ) v0 dτ, closed form (the straight line for w = 0).
+        let pos = if w.abs() < 1e-12 {
+            v0 * t
+        } else {
+            let (s, c) = (w * t).sin_cos();
+            Vector3::new(
+                (s * v0.x - (1.0 - c) * v0.y) / w,
+                ((1.0 - c) * v0.x + s * v0.y) / w,
+                v0.z * t,
+            )
+        };
+        let q = rot * q0;
+        TangentKinematics {
+            pos_l_m: pos,
+            vel_l_mps: vel,
+            acc_l_mps2: z.cross(&vel),
+            q_lb: q,
+            omega_lb_b_radps: q.inverse() * z,
+        }
+    }
+}
+
+/// Predicts the covariance after flying `trajectory` (its time 0 = the
+/// estimator's latest output, its tangent frame at the estimator's
+/// position) for `duration_s` seconds, with IMU samples at `imu_rate_hz` and
+/// GPS as `gps` describes, at the estimator's current latency estimates.
+pub fn predict_along<T: TangentTrajectory>(
+    est: &Estimator,
+    trajectory: T,
+    duration_s: f64,
+    imu_rate_hz: f64,
+    gps: GpsGeometry,
+) -> Result<Prediction, PlanError> {
+    if !(duration_s > 0.0 && imu_rate_hz > 0.0 && gps.rate_hz > 0.0) {
+        return Err(PlanError::BadArguments(
+            "duration, IMU and GPS rates must be positive",
+        ));
+    }
+    if est.phase() != Phase::Running {
+        return Err(PlanError::NotRunning);
+    }
+    let mut copy = est.clone();
+    let start = copy.output().ok_or(PlanError::NotRunning)?;
+    let p_before = est.covariance().ok_or(PlanError::NotRunning)?.clone();
+    let resets = est.health().counters.reset_total();
+    let earth = est.config().mechanisation.earth_rate;
+    let truth = TruthModel::new(trajectory, start.position, earth);
+    // Raw samples the copy's corrector turns back into the ideal ones.
+    let gyro = TriadErrorModel {
+        calibration: *copy.corrector().gyro(),
+        ..TriadErrorModel::default()
+    };
+    let accel = TriadErrorModel {
+        calibration: *copy.corrector().accel(),
+        ..TriadErrorModel::default()
+    };
+    let zero = Vector3::zeros();
+    let imu_dt_us = (1e6 / imu_rate_hz).round().max(1.0) as u64;
+    let gps_dt_us = (1e6 / gps.rate_hz).round().max(1.0) as u64;
+    let end_us = (duration_s * 1e6) as u64;
+    let (mut t, mut next_gps) = (imu_dt_us, gps_dt_us);
+    while t <= end_us {
+        let ideal = truth.imu_sample(t);
+        let raw = crate::sample::ImuSample {
+            t_us: start.t_us + t,
+            gyro_radps: gyro.apply(&ideal.gyro_radps, None, &zero, &zero),
+            accel_mps2: accel.apply(&ideal.accel_mps2, None, &zero, &zero),
+            temperature_c: None,
+        };
+        let _ = copy.push_imu(&raw);
+        if t >= next_gps {
+            next_gps += gps_dt_us;
+            let h = copy.health();
+            let lat_p = (h.gps_pos_latency_s * 1e6) as u64;
+            let lat_v = (h.gps_vel_latency_s * 1e6) as u64;
+            if t > lat_p.max(lat_v) {
+                let at_pos = truth.at((t - lat_p) as f64 * 1e-6);
+                let at_vel = truth.at((t - lat_v) as f64 * 1e-6);
+                let lever = at_pos.q_nb * copy.lever_arm_b_m;
+                let _ = copy.push_gps(&GpsSample {
+                    t_us: start.t_us + t,
+                    position: super::history::shift_position(&at_pos.position, &lever),
+                    vel_ned_mps: at_vel.vel_ned_mps,
+                    vel_down_valid: true,
+                    h_acc_m: gps.h_acc_m,
+                    v_acc_m: gps.v_acc_m,
+                    s_acc_mps: gps.s_acc_mps,
+                    fix_type: GpsFixType::Fix3d,
+                    num_sats: 12,
+                });
+            }
+        }
+        t += imu_dt_us;
+    }
+    if copy.phase() != Phase::Running || copy.health().counters.reset_total() != resets {
+        return Err(PlanError::Restarted);
+    }
+    let p_after = copy.covariance().ok_or(PlanError::Restarted)?.clone();
+    Ok(Prediction {
+        p_before,
+        p_after,
+        duration_s,
+    })
+}
