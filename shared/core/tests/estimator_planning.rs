@@ -7,7 +7,10 @@
 //! real measurements) within 30 %.
 
 use mavins_core::attitude::quat_from_euler;
-use mavins_core::estimator::planning::{predict_along, GpsGeometry, Maneuver, PlanError};
+use mavins_core::estimator::layout::Block;
+use mavins_core::estimator::planning::{
+    choose, flagged_states, predict_along, state_name, Candidate, GpsGeometry, Maneuver, PlanError,
+};
 use mavins_core::estimator::{Estimator, EstimatorConfig};
 use mavins_core::geodesy::{Geodetic, LocalNed};
 use mavins_core::imu_error::{white_noise_sample, ImuErrorModel};
@@ -139,6 +142,38 @@ fn a_turn_is_predicted_to_teach_heading_and_does() {
             )
             .expect("predicts");
             at_turn = heading_var(&est);
+            // The monitor flags the heading after a minute of straight
+            // flight, and the planner picks the turn.
+            let flagged = flagged_states(&est, 0.5);
+            assert!(flagged.contains(&2), "heading not flagged: {flagged:?}");
+            let cands = [
+                Candidate {
+                    name: "straight on".into(),
+                    maneuver: Maneuver::Straight {
+                        vel0_ned_mps: out.vel_ned_mps,
+                        q0_nb: out.q_nb,
+                    },
+                    duration_s: 20.0,
+                    deviation_m: 0.0,
+                },
+                Candidate {
+                    name: "right turn 0.15 rad/s".into(),
+                    maneuver: Maneuver::LevelTurn {
+                        vel0_ned_mps: out.vel_ned_mps,
+                        q0_nb: out.q_nb,
+                        rate_radps: RATE,
+                    },
+                    duration_s: 20.0,
+                    deviation_m: 2.0 * 12.0 / RATE,
+                },
+            ];
+            let choice = choose(&est, &cands, &flagged, 200.0, gps).expect("chooses");
+            println!("planner: {}", choice.explanation);
+            assert_eq!(choice.index, 1);
+            assert!(
+                choice.explanation.starts_with("right turn")
+                    && choice.explanation.contains("heading σ")
+            );
             predicted = Some((straight, turn));
         }
         actual = heading_var(&est);
@@ -179,4 +214,109 @@ fn prediction_needs_a_running_estimator_and_sane_arguments() {
         predict_along(&est, m, 0.0, 200.0, GpsGeometry::default()),
         Err(PlanError::BadArguments(_))
     ));
+}
+
+/// GIVEN a multirotor hovering for 30 s (horizontal accelerometer bias and
+/// tilt give the same reading, only their sum is known) WHEN the planner
+/// compares holding still with a yaw turn on the spot THEN it predicts the
+/// yaw turn to teach the horizontal bias (the body-fixed bias turns against
+/// the Earth-fixed tilt) and holding still to teach it nothing, and picks
+/// the yaw turn. (Prints, on this machine: hold 0.963, yaw turn 0.676.)
+#[test]
+fn a_yaw_turn_on_the_spot_is_predicted_to_teach_the_horizontal_accelerometer_bias() {
+    let q0 = quat_from_euler(0.0, 0.0, 0.3);
+    let truth = TruthModel::new(
+        Maneuver::Straight {
+            vel0_ned_mps: Vector3::zeros(),
+            q0_nb: q0,
+        },
+        Geodetic::from_degrees(47.0, 8.0, 400.0),
+        true,
+    );
+    let frame = LocalNed::new(truth.at(0.0).position);
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let mut model = ImuErrorModel::default();
+    model.accel.calibration.bias = Vector3::new(0.06, -0.04, 0.05);
+    model.gyro.noise.white_noise_density = Vector3::repeat(2.8e-3f64.to_radians());
+    model.accel.noise.white_noise_density = Vector3::repeat(70e-6 * 9.81);
+    let mut est = Estimator::new(EstimatorConfig::default());
+    let tr0 = truth.at(0.0);
+    est.initialise(
+        NavState {
+            t_us: 0,
+            position: tr0.position,
+            vel_ned_mps: tr0.vel_ned_mps,
+            q_nb: tr0.q_nb,
+        },
+        Vector3::new(1.0, 1.0, 3.0).map(f64::to_radians),
+        0.2,
+        1.0,
+    );
+    let dt_us = 5_000u64;
+    for k in 1..=(30 * 200u64) {
+        let t = k * dt_us;
+        let ideal = truth.imu_sample(t);
+        let gn = white_noise_sample(&model.gyro.noise, dt_us as f64 * 1e-6, &mut rng);
+        let an = white_noise_sample(&model.accel.noise, dt_us as f64 * 1e-6, &mut rng);
+        let _ = est.push_imu(&model.apply(&ideal, &Default::default(), &gn, &an));
+        if t % 200_000 == 0 {
+            let tp = truth.at(t as f64 * 1e-6);
+            let _ = est.push_gps(&GpsSample {
+                t_us: t,
+                position: frame.ned_to_geodetic(&frame.geodetic_to_ned(&tp.position)),
+                vel_ned_mps: tp.vel_ned_mps,
+                vel_down_valid: true,
+                h_acc_m: 0.5,
+                v_acc_m: 0.8,
+                s_acc_mps: 0.1,
+                fix_type: GpsFixType::Fix3d,
+                num_sats: 12,
+            });
+        }
+    }
+    let out = est.output().expect("navigating");
+    let ob = est.layout().offset(Block::AccelBias).expect("estimated");
+    let (bx, by) = (ob, ob + 1);
+    assert_eq!(state_name(est.layout(), bx), "AccelBias x");
+    let cands = [
+        Candidate {
+            name: "hold".into(),
+            maneuver: Maneuver::Straight {
+                vel0_ned_mps: Vector3::zeros(),
+                q0_nb: out.q_nb,
+            },
+            duration_s: 10.0,
+            deviation_m: 0.0,
+        },
+        Candidate {
+            name: "yaw turn on the spot".into(),
+            maneuver: Maneuver::YawOnSpot {
+                q0_nb: out.q_nb,
+                rate_radps: 0.4,
+            },
+            duration_s: 10.0,
+            deviation_m: 0.0,
+        },
+    ];
+    let gps = GpsGeometry {
+        rate_hz: 5.0,
+        h_acc_m: 0.5,
+        v_acc_m: 0.8,
+        s_acc_mps: 0.1,
+    };
+    let choice = choose(&est, &cands, &[bx, by], 200.0, gps).expect("chooses");
+    let (hold, yaw) = (&choice.predictions[0], &choice.predictions[1]);
+    println!(
+        "planner: {}; accel bias x variance ratio hold {:.3}, yaw turn {:.3}",
+        choice.explanation,
+        hold.variance_ratio(bx),
+        yaw.variance_ratio(bx)
+    );
+    assert_eq!(choice.index, 1);
+    // Holding still teaches the bias nothing new. The yaw turn separates it
+    // from the tilt, not from the accelerometer's misalignment towards z
+    // (with f_z = −g constant both are a body-fixed offset, 1° ≈ 0.17 m/s²
+    // of prior): its variance falls by about a third, not to zero.
+    assert!(hold.variance_ratio(bx) > 0.9 && hold.variance_ratio(by) > 0.9);
+    assert!(yaw.variance_ratio(bx) < 0.75 && yaw.variance_ratio(by) < 0.75);
 }

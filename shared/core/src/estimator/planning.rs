@@ -8,7 +8,9 @@
 //! propagation, delayed fusion and gating the estimator itself uses. The
 //! estimator is not touched. [`Maneuver`] holds the first candidates
 //! (straight, a constant-rate level turn, a yaw turn on the spot), each
-//! starting from the estimator's current velocity and attitude.
+//! starting from the estimator's current velocity and attitude, and
+//! [`choose`] ranks candidates by what they teach the states the
+//! observability monitor flags, per second, and says why in one line.
 
 use nalgebra::{DMatrix, UnitQuaternion, Vector3};
 use thiserror::Error;
@@ -17,6 +19,7 @@ use crate::imu_error::TriadErrorModel;
 use crate::kinematics::{TangentKinematics, TangentTrajectory, TruthModel};
 use crate::sample::{GpsFixType, GpsSample};
 
+use super::layout::{Block, StateLayout};
 use super::{Estimator, Phase};
 
 /// Why no prediction was made.
@@ -100,10 +103,29 @@ pub enum Maneuver {
         /// Turn rate, rad/s.
         rate_radps: f64,
     },
+    /// A multirotor's yaw turn on the spot: position held, the body turning
+    /// about the vertical at a constant rate (positive: to the right).
+    YawOnSpot {
+        /// Attitude at the start, body → NED.
+        q0_nb: UnitQuaternion<f64>,
+        /// Yaw rate, rad/s.
+        rate_radps: f64,
+    },
 }
 
 impl TangentTrajectory for Maneuver {
     fn kinematics(&self, t: f64) -> TangentKinematics {
+        if let Maneuver::YawOnSpot { q0_nb, rate_radps } = *self {
+            let z = Vector3::new(0.0, 0.0, rate_radps);
+            let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rate_radps * t) * q0_nb;
+            return TangentKinematics {
+                pos_l_m: Vector3::zeros(),
+                vel_l_mps: Vector3::zeros(),
+                acc_l_mps2: Vector3::zeros(),
+                q_lb: q,
+                omega_lb_b_radps: q.inverse() * z,
+            };
+        }
         let (v0, q0, w) = match *self {
             Maneuver::Straight {
                 vel0_ned_mps,
@@ -114,6 +136,7 @@ impl TangentTrajectory for Maneuver {
                 q0_nb,
                 rate_radps,
             } => (vel0_ned_mps, q0_nb, rate_radps),
+            Maneuver::YawOnSpot { q0_nb, .. } => (Vector3::zeros(), q0_nb, 0.0),
         };
         let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), w * t);
         let vel = rot * v0;
@@ -220,5 +243,171 @@ pub fn predict_along<T: TangentTrajectory>(
         p_before,
         p_after,
         duration_s,
+    })
+}
+
+/// One candidate for [`choose`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    /// Name for the explanation (e.g. "right turn 0.15 rad/s").
+    pub name: String,
+    /// The maneuver.
+    pub maneuver: Maneuver,
+    /// How long it is flown, s.
+    pub duration_s: f64,
+    /// Largest deviation from the mission it causes, m.
+    pub deviation_m: f64,
+}
+
+/// The planner's choice.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Choice {
+    /// Index of the chosen candidate.
+    pub index: usize,
+    /// Information gained on the flagged states per candidate, nats
+    /// (`½ Σ ln(P⁻ᵢᵢ / P⁺ᵢᵢ)`; negative when they grow), in candidate order.
+    pub gain_nats: Vec<f64>,
+    /// The predictions, in candidate order.
+    pub predictions: Vec<Prediction>,
+    /// One line: what was chosen and why.
+    pub explanation: String,
+}
+
+/// The name of state `i` of `layout` (block and component), for messages.
+pub fn state_name(layout: &StateLayout, i: usize) -> String {
+    const AXES: [&str; 3] = ["x", "y", "z"];
+    const NED: [&str; 3] = ["N", "E", "D"];
+    for b in layout.blocks() {
+        if let Some(r) = layout.range(b).filter(|r| r.contains(&i)) {
+            let c = i - r.start;
+            return match b {
+                Block::Attitude if c == 2 => "heading".into(),
+                Block::Attitude => format!("tilt {}", NED[c]),
+                Block::Velocity | Block::Position | Block::GpsPosBias => {
+                    format!("{b:?} {}", NED[c])
+                }
+                Block::GpsPosLatency | Block::GpsVelLatency => format!("{b:?}"),
+                Block::GyroMisalignment | Block::AccelMisalignment => {
+                    const M: [&str; 6] = ["01", "02", "10", "12", "20", "21"];
+                    format!("{b:?} m{}", M[c])
+                }
+                _ => format!("{b:?} {}", AXES[c]),
+            };
+        }
+    }
+    format!("state {i}")
+}
+
+/// The states to teach: those whose variance ratio over the observability
+/// window is above `max_ratio` (learnt too little), among the heading and
+/// the sensor-error, lever-arm and latency blocks.
+pub fn flagged_states(est: &Estimator, max_ratio: f64) -> Vec<usize> {
+    let layout = est.layout();
+    let now = est.strapdown.as_ref().map_or(0, |s| s.state().t_us);
+    let mon = est.observability();
+    let mut out = Vec::new();
+    for b in layout.blocks() {
+        let Some(r) = layout.range(b) else { continue };
+        for i in r {
+            let weak_kind = match b {
+                Block::Attitude => i - layout.offset(b).unwrap_or(0) == 2,
+                Block::Velocity | Block::Position | Block::GpsPosBias => false,
+                _ => true,
+            };
+            if weak_kind && mon.variance_ratio(i, now) > max_ratio {
+                out.push(i);
+            }
+        }
+    }
+    out
+}
+
+/// Predicts every candidate and picks the one that teaches the `flagged`
+/// states most per second (ties: the smaller deviation), with a one-line
+/// explanation. Candidates the estimator copy cannot fly are skipped; an
+/// error only when none can be predicted.
+pub fn choose(
+    est: &Estimator,
+    candidates: &[Candidate],
+    flagged: &[usize],
+    imu_rate_hz: f64,
+    gps: GpsGeometry,
+) -> Result<Choice, PlanError> {
+    let mut predictions = Vec::with_capacity(candidates.len());
+    let mut gains = Vec::with_capacity(candidates.len());
+    let mut best: Option<(usize, f64)> = None;
+    let mut last_err = PlanError::BadArguments("no candidates");
+    for (k, c) in candidates.iter().enumerate() {
+        let p = match predict_along(est, c.maneuver, c.duration_s, imu_rate_hz, gps) {
+            Ok(p) => p,
+            Err(e) => {
+                last_err = e;
+                gains.push(f64::NAN);
+                predictions.push(Prediction {
+                    p_before: DMatrix::zeros(0, 0),
+                    p_after: DMatrix::zeros(0, 0),
+                    duration_s: c.duration_s,
+                });
+                continue;
+            }
+        };
+        let gain: f64 = flagged
+            .iter()
+            .map(|&i| 0.5 * (p.p_before[(i, i)] / p.p_after[(i, i)]).ln())
+            .sum();
+        let rate = gain / c.duration_s;
+        let better = match best {
+            None => true,
+            Some((b, r)) => {
+                rate > r + 1e-12
+                    || ((rate - r).abs() <= 1e-12 && c.deviation_m < candidates[b].deviation_m)
+            }
+        };
+        if better && rate.is_finite() {
+            best = Some((k, rate));
+        }
+        gains.push(gain);
+        predictions.push(p);
+    }
+    let (index, rate) = best.ok_or(last_err)?;
+    let p = &predictions[index];
+    let layout = est.layout();
+    // The two flagged states it improves most, as σ before → after.
+    let mut gained: Vec<(usize, f64)> = flagged
+        .iter()
+        .map(|&i| (i, p.p_before[(i, i)] / p.p_after[(i, i)]))
+        .collect();
+    gained.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let parts: Vec<String> = gained
+        .iter()
+        .take(2)
+        .map(|&(i, _)| {
+            let (a, b) = (p.p_before[(i, i)].sqrt(), p.p_after[(i, i)].sqrt());
+            let name = state_name(layout, i);
+            if name == "heading" || name.starts_with("tilt") {
+                format!("{name} σ {:.1}° → {:.1}°", a.to_degrees(), b.to_degrees())
+            } else {
+                format!("{name} σ {a:.2e} → {b:.2e}")
+            }
+        })
+        .collect();
+    let c = &candidates[index];
+    let explanation = format!(
+        "{}: {} ({:.3} nats/s, {:.3} nats/m; best of {})",
+        c.name,
+        if parts.is_empty() {
+            "no state flagged".to_string()
+        } else {
+            parts.join(", ")
+        },
+        rate,
+        gains[index] / c.deviation_m.max(1.0),
+        candidates.len()
+    );
+    Ok(Choice {
+        index,
+        gain_nats: gains,
+        predictions,
+        explanation,
     })
 }
