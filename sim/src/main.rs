@@ -52,13 +52,15 @@ enum Command {
     /// (JSON on stdout, summary on stderr).
     ///
     /// Suites: heading, consistency, latency, astatism, outage, demo (the
-    /// end-to-end demo through the emulated autopilots' MAVLink, in process).
+    /// end-to-end demo through the emulated autopilots' MAVLink, in process),
+    /// maneuvers (testing maneuvers against straight flight for the
+    /// misalignments and scale factors).
     /// Example: `mavins-sim eval outage --runs 50 --seed 1 --json`
     Eval {
         /// The suite.
         suite: String,
         /// Number of seeded runs (default: the suite's figure — 100 for
-        /// heading, 50 for consistency and outage, 10 otherwise).
+        /// heading, 50 for consistency, outage and maneuvers, 10 otherwise).
         #[arg(long)]
         runs: Option<usize>,
         /// First seed (run i uses seed + i).

@@ -3,6 +3,7 @@
 //! and the linear baseline on the same seeded runs.
 
 pub mod demo;
+pub mod maneuvers;
 pub mod run;
 pub mod stats;
 pub mod suites;
@@ -10,20 +11,21 @@ pub mod suites;
 pub use suites::{SuiteOptions, SuiteReport};
 
 /// The suites, by name.
-pub const SUITES: [&str; 6] = [
+pub const SUITES: [&str; 7] = [
     "heading",
     "consistency",
     "latency",
     "astatism",
     "outage",
     "demo",
+    "maneuvers",
 ];
 
 /// Default number of runs of each suite (the figures).
 pub fn default_runs(suite: &str) -> usize {
     match suite {
         "heading" => 100,
-        "consistency" | "outage" => 50,
+        "consistency" | "outage" | "maneuvers" => 50,
         _ => 10,
     }
 }
@@ -41,6 +43,7 @@ pub fn run_suite(
         "astatism" => suites::astatism(opts, progress),
         "outage" => suites::outage(opts, progress),
         "demo" => demo::demo(opts, progress),
+        "maneuvers" => maneuvers::maneuvers(opts, progress),
         other => Err(format!(
             "unknown suite '{other}': use one of {}",
             SUITES.join(", ")

@@ -6,6 +6,7 @@ use mavins_core::estimator::history::ned_offset;
 use mavins_core::estimator::layout::Block;
 use mavins_core::estimator::{Counters, Estimator, EstimatorConfig, Observability, Phase};
 use mavins_core::geodesy::wrap_pi;
+use mavins_core::imu_error::TriadCalibration;
 use mavins_core::strapdown::NavState;
 use nalgebra::{Matrix3, Vector3};
 use rand_chacha::ChaCha8Rng;
@@ -106,6 +107,11 @@ pub struct RunTrace {
     pub first_horiz_accel_s: Option<f64>,
     /// The estimator's counters at the end.
     pub counters: Counters,
+    /// The estimator's sensor calibration (gyro, accelerometer) at the end:
+    /// its compensation plus the filter's mean.
+    pub calibration: (TriadCalibration, TriadCalibration),
+    /// The simulated IMU's calibration errors (gyro, accelerometer).
+    pub true_calibration: (TriadCalibration, TriadCalibration),
 }
 
 fn normal(rng: &mut ChaCha8Rng) -> f64 {
@@ -226,7 +232,37 @@ pub fn run(spec: &RunSpec) -> Result<RunTrace, String> {
         });
     }
     out.counters = est.health().counters;
+    out.calibration = (*est.corrector().gyro(), *est.corrector().accel());
+    if let Some(x) = est.error_mean() {
+        // Open loop keeps the estimate in the mean: add it (sensor errors
+        // are true − estimated, so the estimate of the error grows by x).
+        let l = est.layout();
+        let add = |c: &mut TriadCalibration, scale: Block, mis: Block| {
+            if let Some(o) = l.offset(scale) {
+                for i in 0..3 {
+                    c.scale_factor[i] += x[o + i];
+                }
+            }
+            if let Some(o) = l.offset(mis) {
+                let idx = [(0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1)];
+                for (k, (r, cc)) in idx.iter().enumerate() {
+                    c.misalignment[(*r, *cc)] += x[o + k];
+                }
+            }
+        };
+        add(
+            &mut out.calibration.0,
+            Block::GyroScale,
+            Block::GyroMisalignment,
+        );
+        add(
+            &mut out.calibration.1,
+            Block::AccelScale,
+            Block::AccelMisalignment,
+        );
+    }
     let e = sim.sensor_errors();
+    out.true_calibration = (e.imu_model.gyro.calibration, e.imu_model.accel.calibration);
     out.true_latencies_s = (e.gps_latency_pos_s, e.gps_latency_vel_s);
     Ok(out)
 }

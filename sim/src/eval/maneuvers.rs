@@ -1,0 +1,280 @@
+//! `maneuvers`: what testing maneuvers do for the weakly observable sensor
+//! errors (issue 6). A consumer IMU with misalignments drawn with σ 2° and
+//! scale factors with σ 1 % (both triads), the filter's priors set to the
+//! same, flies either `fixedwing`'s testing maneuvers
+//! ([`super::suites::maneuvering_fixedwing`]: S-turns, figure-eight, roll and
+//! pitch doublets) or straight and level for the same time; then a 60 s GPS
+//! outage. Reported side by side: misalignment and scale-factor errors at
+//! the end of the sequence (before the outage) and the outage's horizontal
+//! error. Target (issue 6): with maneuvers every misalignment within 0.2°
+//! and every scale factor within 0.2 %.
+//!
+//! The maneuvers are the scenario's fixed sequence, not yet the planner's
+//! choice (`mavins_core::estimator::planning`), and not flown over MAVLink.
+
+use mavins_core::estimator::EstimatorConfig;
+use mavins_core::imu_error::TriadCalibration;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde_json::{json, Value};
+
+use super::run::{run, RunSpec, RunTrace, Start};
+use super::stats::{median, percentile};
+use super::suites::{clean_scenario, maneuvering_fixedwing, SuiteOptions, SuiteReport};
+use crate::scenario::{Axes, Outage};
+use crate::segment::Segment;
+use crate::Scenario;
+
+/// 1σ of the drawn misalignments, rad.
+pub const MISALIGNMENT_SIGMA_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
+/// 1σ of the drawn scale factors.
+pub const SCALE_SIGMA: f64 = 0.01;
+/// End of the calibration sequence (start of the outage), s.
+pub const SEQUENCE_S: f64 = 180.0;
+/// Outage length, s.
+pub const OUTAGE_S: f64 = 60.0;
+/// Targets: largest misalignment error, rad, and scale-factor error.
+pub const TARGET_MISALIGNMENT_RAD: f64 = 0.2 * std::f64::consts::PI / 180.0;
+/// Target scale-factor error.
+pub const TARGET_SCALE: f64 = 0.002;
+
+/// The drawn sensor errors of run `seed` written into `sc`'s overrides.
+fn with_drawn_errors(mut sc: Scenario, seed: u64) -> Scenario {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6d61_6e65_7576);
+    let mis = Normal::new(0.0, MISALIGNMENT_SIGMA_RAD).expect("σ > 0");
+    let sf = Normal::new(0.0, SCALE_SIGMA).expect("σ > 0");
+    for t in [&mut sc.imu.gyro, &mut sc.imu.accel] {
+        let mut m = [[0.0; 3]; 3];
+        for (r, row) in m.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                if r != c {
+                    *v = mis.sample(&mut rng);
+                }
+            }
+        }
+        t.misalignment = Some(m);
+        t.scale_factor = Some(Axes::PerAxis([
+            sf.sample(&mut rng),
+            sf.sample(&mut rng),
+            sf.sample(&mut rng),
+        ]));
+    }
+    sc
+}
+
+/// `fixedwing` flying straight and level for `len_s` seconds.
+fn straight_and_level(len_s: f64) -> Result<Scenario, String> {
+    let mut sc = clean_scenario("fixedwing")?;
+    sc.name = "fixedwing-straight".into();
+    sc.segments = vec![Segment::Straight {
+        duration_s: Some(len_s),
+        distance_m: None,
+    }];
+    sc.segment_lines.clear();
+    Ok(sc)
+}
+
+/// The maneuvering scenario, padded with straight flight to `len_s`.
+fn with_maneuvers(len_s: f64) -> Result<Scenario, String> {
+    let mut sc = maneuvering_fixedwing()?;
+    let have = sc.trajectory().map_err(|e| e.to_string())?.duration_s();
+    if have < len_s {
+        sc.segments.push(Segment::Straight {
+            duration_s: Some(len_s - have + 1.0),
+            distance_m: None,
+        });
+    }
+    Ok(sc)
+}
+
+/// Largest absolute misalignment error (rad) and scale-factor error over
+/// both triads.
+fn calibration_errors(t: &RunTrace) -> (f64, f64) {
+    let pair = |e: &TriadCalibration, tr: &TriadCalibration| {
+        let m = (e.misalignment - tr.misalignment).amax();
+        let s = (e.scale_factor - tr.scale_factor).amax();
+        (m, s)
+    };
+    let (gm, gs) = pair(&t.calibration.0, &t.true_calibration.0);
+    let (am, as_) = pair(&t.calibration.1, &t.true_calibration.1);
+    (gm.max(am), gs.max(as_))
+}
+
+/// Median over runs of the largest error of each group (gyro and
+/// accelerometer misalignment in °, scale factors in %).
+fn per_triad(calib: &[RunTrace]) -> Value {
+    let pick = |f: &dyn Fn(&RunTrace) -> f64| -> f64 {
+        let v: Vec<f64> = calib.iter().map(f).collect();
+        median(&v)
+    };
+    json!({
+        "gyro_misalignment_deg": pick(&|t| (t.calibration.0.misalignment - t.true_calibration.0.misalignment).amax().to_degrees()),
+        "accel_misalignment_deg": pick(&|t| (t.calibration.1.misalignment - t.true_calibration.1.misalignment).amax().to_degrees()),
+        "gyro_scale_pct": pick(&|t| (t.calibration.0.scale_factor - t.true_calibration.0.scale_factor).amax() * 100.0),
+        "accel_scale_pct": pick(&|t| (t.calibration.1.scale_factor - t.true_calibration.1.scale_factor).amax() * 100.0),
+        "prior_misalignment_deg": MISALIGNMENT_SIGMA_RAD.to_degrees(),
+        "prior_scale_pct": SCALE_SIGMA * 100.0,
+    })
+}
+
+fn figures(calib: &[RunTrace], outage: &[RunTrace]) -> Value {
+    let errs: Vec<(f64, f64)> = calib.iter().map(calibration_errors).collect();
+    let mis: Vec<f64> = errs.iter().map(|e| e.0.to_degrees()).collect();
+    let sc: Vec<f64> = errs.iter().map(|e| e.1 * 100.0).collect();
+    let within = errs
+        .iter()
+        .filter(|(m, s)| *m <= TARGET_MISALIGNMENT_RAD && *s <= TARGET_SCALE)
+        .count();
+    let end: Vec<f64> = outage
+        .iter()
+        .filter_map(|t| {
+            t.samples
+                .iter()
+                .find(|s| s.t_s >= SEQUENCE_S + OUTAGE_S)
+                .map(|s| s.pos_err_ned_m.xy().norm())
+        })
+        .collect();
+    json!({
+        "runs": calib.len(),
+        "runs_within_targets": within,
+        "max_misalignment_err_deg": {"median": median(&mis), "p95": percentile(&mis, 95.0),
+                                     "max": mis.iter().copied().fold(f64::NAN, f64::max)},
+        "max_scale_err_pct": {"median": median(&sc), "p95": percentile(&sc, 95.0),
+                              "max": sc.iter().copied().fold(f64::NAN, f64::max)},
+        "outage_horiz_err_m": {"median": median(&end), "p95": percentile(&end, 95.0)},
+        "median_of_largest_error": per_triad(calib),
+    })
+}
+
+/// The suite.
+pub fn maneuvers(
+    opts: SuiteOptions,
+    mut progress: impl FnMut(usize),
+) -> Result<SuiteReport, String> {
+    let mut config: EstimatorConfig = opts.config;
+    config.initial.misalignment_rad = MISALIGNMENT_SIGMA_RAD;
+    config.initial.accel_misalignment_rad = None;
+    config.initial.scale = SCALE_SIGMA;
+    config.initial.accel_scale = None;
+    let baseline = config.as_baseline();
+    let arms: [(&str, Scenario); 2] = [
+        ("with_maneuvers", with_maneuvers(SEQUENCE_S + OUTAGE_S)?),
+        (
+            "straight_and_level",
+            straight_and_level(SEQUENCE_S + OUTAGE_S + 1.0)?,
+        ),
+    ];
+    let mut out = serde_json::Map::new();
+    let mut base = Value::Null;
+    let mut pass = false;
+    for (name, sc) in &arms {
+        let mut calib = Vec::new();
+        let mut outage = Vec::new();
+        let mut base_outage = Vec::new();
+        for i in 0..opts.runs {
+            progress(i);
+            let seed = opts.seed + i as u64;
+            let drawn = with_drawn_errors(sc.clone(), seed);
+            let spec = |duration_s: f64, cfg: EstimatorConfig, with_outage: bool| {
+                let mut scenario = drawn.clone();
+                if with_outage {
+                    scenario.gps.outages.push(Outage {
+                        start_s: SEQUENCE_S,
+                        duration_s: OUTAGE_S,
+                    });
+                }
+                RunSpec {
+                    scenario,
+                    seed,
+                    config: cfg,
+                    start: Start::FromTruth {
+                        at_s: 1.0,
+                        sigma_att_rad: nalgebra::Vector3::new(1.0, 1.0, 3.0).map(f64::to_radians),
+                        prior_att_rad: nalgebra::Vector3::new(1.0, 1.0, 3.0).map(f64::to_radians),
+                        sigma_vel_mps: 0.2,
+                        sigma_pos_m: 1.0,
+                        heading_offset_rad: 0.0,
+                    },
+                    ramp: None,
+                    duration_s,
+                    trace_interval_s: 0.5,
+                }
+            };
+            calib.push(run(&spec(SEQUENCE_S, config, false))?);
+            outage.push(run(&spec(SEQUENCE_S + OUTAGE_S + 0.5, config, true))?);
+            if *name == "with_maneuvers" {
+                base_outage.push(run(&spec(SEQUENCE_S + OUTAGE_S + 0.5, baseline, true))?);
+            }
+        }
+        let f = figures(&calib, &outage);
+        if *name == "with_maneuvers" {
+            pass = f["runs_within_targets"].as_u64() == Some(opts.runs as u64);
+            let end: Vec<f64> = base_outage
+                .iter()
+                .filter_map(|t| {
+                    t.samples
+                        .iter()
+                        .find(|s| s.t_s >= SEQUENCE_S + OUTAGE_S)
+                        .map(|s| s.pos_err_ned_m.xy().norm())
+                })
+                .collect();
+            base = json!({"runs": end.len(), "note": "15-state EKF (no scale or misalignment states), with the maneuvers",
+                          "outage_horiz_err_m": {"median": median(&end), "p95": percentile(&end, 95.0)}});
+        }
+        out.insert((*name).into(), f);
+    }
+    out.insert(
+        "targets".into(),
+        json!({"max_misalignment_err_deg": TARGET_MISALIGNMENT_RAD.to_degrees(),
+               "max_scale_err_pct": TARGET_SCALE * 100.0}),
+    );
+    Ok(SuiteReport {
+        suite: "maneuvers".into(),
+        pass,
+        nonlinear: Value::Object(out),
+        baseline: base,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The drawn errors reach the simulated IMU, and the maneuvers teach
+    /// the gyro scale factors that straight and level flight leaves at its
+    /// prior (two seeds; the full figures are `mavins-sim eval maneuvers`).
+    #[test]
+    fn maneuvers_teach_the_gyro_scale_and_straight_flight_does_not() {
+        let opts = SuiteOptions {
+            runs: 2,
+            seed: 1,
+            config: EstimatorConfig::default(),
+        };
+        let r = maneuvers(opts, |_| {}).expect("runs");
+        let g = |arm: &str| {
+            r.nonlinear[arm]["median_of_largest_error"]["gyro_scale_pct"]
+                .as_f64()
+                .expect("figure")
+        };
+        let (m, s) = (g("with_maneuvers"), g("straight_and_level"));
+        println!("largest gyro scale error: maneuvers {m:.2} %, straight {s:.2} %");
+        assert!(m < 0.5 * s, "{m} vs {s}");
+        assert!(s > 0.5, "straight flight should leave the 1 % prior: {s}");
+        // The drawn misalignment is what the simulator applies.
+        let sc = with_drawn_errors(straight_and_level(10.0).expect("builds"), 7);
+        let t = run(&RunSpec {
+            scenario: sc.clone(),
+            seed: 7,
+            config: EstimatorConfig::default(),
+            start: Start::Own,
+            ramp: None,
+            duration_s: 2.0,
+            trace_interval_s: 1.0,
+        })
+        .expect("runs");
+        let drawn = sc.imu.gyro.misalignment.expect("set");
+        assert!((t.true_calibration.0.misalignment[(0, 1)] - drawn[0][1]).abs() < 1e-15);
+        assert!(drawn[0][1].abs() > 0.0);
+    }
+}
