@@ -11,6 +11,7 @@ use mavins_core::estimator::EstimatorConfig;
 use mavins_link::decode::{GpsSampleOptions, HeightSource};
 use serde::{Deserialize, Serialize};
 
+use crate::advice::ManeuverConfig;
 use crate::clock::ClockConfig;
 
 /// Why a configuration could not be loaded.
@@ -65,6 +66,8 @@ pub struct OnboardConfig {
     pub telemetry: TelemetryConfig,
     /// MCAP recording.
     pub record: RecordConfig,
+    /// Testing-maneuver advice ([`crate::advice`]).
+    pub maneuvers: ManeuverConfig,
     /// The estimator (mavins-core `EstimatorConfig`). Default:
     /// [`EstimatorConfig::for_autopilot_imu`] (the autopilot streams
     /// accelerometer-calibrated IMU data).
@@ -81,6 +84,7 @@ impl Default for OnboardConfig {
             output: OutputConfig::default(),
             telemetry: TelemetryConfig::default(),
             record: RecordConfig::default(),
+            maneuvers: ManeuverConfig::default(),
             estimator: EstimatorConfig::for_autopilot_imu(),
         }
     }
@@ -503,6 +507,18 @@ impl OnboardConfig {
             }
         }
         positive("streams.imu_rate_hz", self.streams.imu_rate_hz)?;
+        let m = &self.maneuvers;
+        positive("maneuvers.interval_s", m.interval_s)?;
+        positive("maneuvers.duration_s", m.duration_s)?;
+        positive("maneuvers.turn_rate_radps", m.turn_rate_radps)?;
+        positive("maneuvers.yaw_rate_radps", m.yaw_rate_radps)?;
+        if !(m.flag_ratio > 0.0 && m.flag_ratio < 1.0) {
+            return Err(ConfigError::Invalid {
+                field: "maneuvers.flag_ratio",
+                value: m.flag_ratio.to_string(),
+                why: "must be between 0 and 1 (exclusive)",
+            });
+        }
         positive("streams.gps_rate_hz", self.streams.gps_rate_hz)?;
         let att = self.streams.attitude_rate_hz;
         if !(att.is_finite() && (0.0..=1000.0).contains(&att)) {
@@ -587,6 +603,21 @@ mod tests {
     }
 
     #[test]
+    fn maneuver_settings_are_checked() {
+        let cfg = OnboardConfig::from_toml("[maneuvers]\nmode = \"advise\"\n", Path::new("x"))
+            .expect("parses");
+        assert_eq!(cfg.maneuvers.mode, crate::advice::ManeuverMode::Advise);
+        let err = OnboardConfig::from_toml("[maneuvers]\nmode = \"fly\"\n", Path::new("x"))
+            .expect_err("fly is not built")
+            .to_string();
+        assert!(err.contains("fly") && err.contains("advise"), "{err}");
+        let err = OnboardConfig::from_toml("[maneuvers]\nflag_ratio = 1.5\n", Path::new("x"))
+            .expect_err("out of range")
+            .to_string();
+        assert!(err.contains("maneuvers.flag_ratio"), "{err}");
+    }
+
+    #[test]
     fn toml_round_trip_is_exact() {
         let mut cfg = OnboardConfig::default();
         cfg.link.gcs = vec!["udpout:127.0.0.1:14550".into()];
@@ -645,6 +676,7 @@ mod tests {
             "[output]",
             "[telemetry]",
             "[record]",
+            "[maneuvers]",
             "[estimator]",
         ] {
             assert!(text.contains(section), "{section} missing");

@@ -26,6 +26,7 @@
 //! * [`replay_dataset`] — the outage protocol run on that drive, nonlinear
 //!   filter and baseline side by side.
 
+pub mod advice;
 pub mod autopilot;
 pub mod bench;
 pub mod clock;

@@ -81,6 +81,12 @@ enum Command {
         /// accept only frames signed with it.
         #[arg(long, value_name = "FILE")]
         signing_key: Option<PathBuf>,
+        /// Testing maneuvers: `off`, or `advise` (STATUSTEXT `INS: try …`
+        /// and NAMED_VALUE_FLOAT `MNV_GAIN` when a maneuver would teach the
+        /// weakly observable states; nothing is commanded). Default from
+        /// the config: off.
+        #[arg(long, value_enum)]
+        maneuvers: Option<mavins_onboard::advice::ManeuverMode>,
     },
     /// Measure the live program over UDP loopback: starts `mavins-onboard
     /// run --output odometry` as a child, feeds it HIGHRES_IMU (1 kHz) and
@@ -232,6 +238,7 @@ fn run_command(
     compid: Option<u8>,
     run_for: Option<f64>,
     signing_key: Option<PathBuf>,
+    maneuvers: Option<mavins_onboard::advice::ManeuverMode>,
 ) -> Result<()> {
     let mut cfg = match &config {
         Some(p) => OnboardConfig::load(p)?,
@@ -257,6 +264,9 @@ fn run_command(
     }
     if signing_key.is_some() {
         cfg.link.signing_key_file = signing_key;
+    }
+    if let Some(m) = maneuvers {
+        cfg.maneuvers.mode = m;
     }
     cfg.validate()?;
     let run_for = match run_for {
@@ -296,6 +306,7 @@ fn main() -> Result<()> {
             compid,
             run_for,
             signing_key,
+            maneuvers,
         } => run_command(
             autopilot,
             gcs,
@@ -306,6 +317,7 @@ fn main() -> Result<()> {
             compid,
             run_for,
             signing_key,
+            maneuvers,
         )?,
         Command::Replay { file, quiet } => replay_command(file, quiet)?,
         Command::Bench {

@@ -12,6 +12,7 @@ use std::fmt;
 use std::future::Future;
 use std::time::Duration;
 
+use mavins_core::estimator::planning::GpsGeometry;
 use mavins_core::estimator::{NavOutput, Phase};
 use mavins_core::geodesy::LocalNed;
 use mavins_link::decode::{DecodeStats, RawImuScaling};
@@ -23,6 +24,7 @@ use tokio::sync::mpsc;
 use tokio::time::MissedTickBehavior;
 use tracing::{debug, info, warn};
 
+use crate::advice::{Advisor, ADVICE_IMU_RATE_HZ};
 use crate::autopilot::{Autopilot, StreamAction, StreamSupervisor};
 use crate::clock::ClockStats;
 use crate::config::{OnboardConfig, OutputMode};
@@ -211,6 +213,7 @@ pub struct Node {
     sensor_rejects_at_status: u64,
     record_failed: bool,
     pacer: Option<RxPacer>,
+    advisor: Advisor,
 }
 
 impl Node {
@@ -223,6 +226,7 @@ impl Node {
         recorder: Option<Recorder>,
     ) -> Self {
         Self {
+            advisor: Advisor::new(cfg.maneuvers, ADVICE_IMU_RATE_HZ, GpsGeometry::default()),
             pipeline: Pipeline::new(&cfg),
             events: EventMonitor::new(cfg.telemetry),
             cfg,
@@ -721,6 +725,34 @@ impl Node {
         };
         for ev in self.events.update(&snap) {
             self.statustext(now, ev, false);
+        }
+        self.advise(now);
+    }
+
+    /// Testing-maneuver advice, when enabled and due ([`crate::advice`]).
+    fn advise(&mut self, now_us: u64) {
+        if let Some(g) = self.pipeline.last_gps() {
+            self.advisor.set_gps(GpsGeometry {
+                rate_hz: self.cfg.streams.gps_rate_hz.clamp(1.0, 10.0),
+                h_acc_m: g.h_acc_m,
+                v_acc_m: g.v_acc_m,
+                s_acc_mps: g.s_acc_mps,
+            });
+        }
+        let Some(a) = self.advisor.tick(now_us, self.pipeline.estimator()) else {
+            return;
+        };
+        info!("maneuver advice: {}", a.explanation);
+        let ev = Event {
+            kind: EventKind::Maneuver,
+            severity: MavSeverity::MAV_SEVERITY_INFO,
+            text: a.text,
+        };
+        self.statustext(now_us, ev, true);
+        if let Ok(m) =
+            outbound::named_value_float((now_us / 1000) as u32, "MNV_GAIN", a.gain_per_s as f32)
+        {
+            self.broadcast(&m);
         }
     }
 

@@ -215,6 +215,8 @@ pub enum EventKind {
     EstimatorRestart,
     /// A stream delivers less than asked.
     RateLow,
+    /// A testing maneuver is advised ([`crate::advice`]).
+    Maneuver,
 }
 
 /// One STATUSTEXT event.
