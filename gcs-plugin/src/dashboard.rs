@@ -17,6 +17,34 @@ use crate::lines::phase_name;
 use crate::tracker::{ratio_band, HealthTracker, RatioBand, Vehicle};
 use mavins_link::gcs::Severity;
 
+/// The testing-maneuver line: the advice of the last minute, else how much
+/// the heading is being learnt (`OBS_HDG`).
+fn maneuver_line(ob: &crate::tracker::OnboardState, t_s: f64) -> Line<'static> {
+    match ob.advice.as_ref().filter(|a| t_s - a.t_s <= ADVICE_SHOWN_S) {
+        Some(a) => Line::from(vec![
+            Span::styled("TRY ", Style::default().fg(Color::Black).bg(Color::Cyan)),
+            Span::styled(
+                a.what.clone(),
+                Style::default()
+                    .fg(Color::Cyan)
+                    .add_modifier(Modifier::BOLD),
+            ),
+            Span::raw(format!(
+                "  {} nats/s, {:.0} s ago",
+                num(a.gain_per_s, 2),
+                t_s - a.t_s
+            )),
+        ]),
+        None => Line::from(format!(
+            "heading learnt: variance ratio {} over the window (1 = not learnt)",
+            num(ob.heading_learnt_ratio, 2)
+        )),
+    }
+}
+
+/// How long an advice stays on the dashboard, s.
+pub const ADVICE_SHOWN_S: f64 = 60.0;
+
 /// Mission Planner's amber.
 pub const AMBER: Color = Color::Rgb(255, 176, 0);
 
@@ -135,7 +163,7 @@ fn draw_vehicle(f: &mut Frame<'_>, tr: &HealthTracker, v: &Vehicle, t_s: f64, ar
         .split(inner);
     let left = Layout::default()
         .direction(Direction::Vertical)
-        .constraints([Constraint::Length(5), Constraint::Min(3)])
+        .constraints([Constraint::Length(6), Constraint::Min(3)])
         .split(cols[0]);
 
     let ob = &v.onboard;
@@ -256,6 +284,7 @@ fn draw_vehicle(f: &mut Frame<'_>, tr: &HealthTracker, v: &Vehicle, t_s: f64, ar
             ttl_line,
             ratios_ins,
             Line::from(ekf),
+            maneuver_line(ob, t_s),
         ]),
         left[0],
     );

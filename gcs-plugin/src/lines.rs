@@ -42,7 +42,7 @@ pub fn status_line(v: &Vehicle, t_s: f64) -> String {
     };
     let ap = &v.autopilot.ratios;
     format!(
-        "t={:>7.1} sys={} {} gps={} outage={} sigma_h={}m sigma_v={}m ttl_fit={} ttl_onb={}s ratios(vel,pos,hgt)={},{},{} nis={} ap={},{},{}",
+        "t={:>7.1} sys={} {} gps={} outage={} sigma_h={}m sigma_v={}m ttl_fit={} ttl_onb={}s ratios(vel,pos,hgt)={},{},{} nis={} ap={},{},{} hdg_learnt={}",
         t_s,
         v.system_id,
         if v.has_onboard { phase_name(ob.phase) } else { "NO-INS" },
@@ -59,6 +59,7 @@ pub fn status_line(v: &Vehicle, t_s: f64) -> String {
         f(ap.vel, 2),
         f(ap.pos_h, 2),
         f(ap.pos_v, 2),
+        f(ob.heading_learnt_ratio, 2),
     )
 }
 

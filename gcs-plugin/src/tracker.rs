@@ -217,6 +217,23 @@ pub struct OnboardState {
     pub ratios: Ratios,
     /// HEARTBEAT `system_status`.
     pub system_status: u8,
+    /// `OBS_HDG`: the heading's posterior/prior variance ratio over the
+    /// onboard observability window (1: not learnt; NaN: not reported).
+    pub heading_learnt_ratio: f64,
+    /// The latest testing maneuver advised (`INS: try …`, `MNV_GAIN`).
+    pub advice: Option<ManeuverAdvice>,
+}
+
+/// A testing maneuver the onboard estimator advised.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ManeuverAdvice {
+    /// When it arrived, local s.
+    pub t_s: f64,
+    /// What to fly (the STATUSTEXT after `INS: try `).
+    pub what: String,
+    /// Information it would give the weak states, nats/s (`MNV_GAIN`; NaN
+    /// until it arrives).
+    pub gain_per_s: f64,
 }
 
 impl Default for OnboardState {
@@ -233,6 +250,8 @@ impl Default for OnboardState {
             ttl_onboard_s: f64::NAN,
             nis: f64::NAN,
             ratios: Ratios::default(),
+            heading_learnt_ratio: f64::NAN,
+            advice: None,
             system_status: 0,
         }
     }
@@ -1150,6 +1169,12 @@ fn on_onboard(
                 "SIG_VH_MS" => v.onboard.sigma_vh_mps = x,
                 "HDG_SIG_D" => v.onboard.heading_sigma_deg = x,
                 "TTL_S" => v.onboard.ttl_onboard_s = x,
+                "OBS_HDG" => v.onboard.heading_learnt_ratio = x,
+                "MNV_GAIN" => {
+                    if let Some(a) = v.onboard.advice.as_mut() {
+                        a.gain_per_s = x;
+                    }
+                }
                 "NIS" => {
                     if x != v.onboard.nis {
                         push_bounded(
@@ -1177,6 +1202,13 @@ fn on_onboard(
                 },
                 cfg.max_events,
             );
+            if let Some(what) = text.strip_prefix("INS: try ") {
+                v.onboard.advice = Some(ManeuverAdvice {
+                    t_s,
+                    what: what.to_string(),
+                    gain_per_s: f64::NAN,
+                });
+            }
             if (text.starts_with("INS: GPS lost") || text.starts_with("INS: dead reckoning"))
                 && v.outage.is_none()
                 && v.nav_fused

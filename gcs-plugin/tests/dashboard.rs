@@ -101,6 +101,19 @@ fn tracker() -> (HealthTracker, f64) {
                 },
             ),
         );
+        if (t - 35.0).abs() < 1e-9 {
+            tr.observe(
+                t,
+                &ob(
+                    191,
+                    Ob::StatusText {
+                        severity: Severity::Info,
+                        text: "INS: try left turn 9 deg/s 20s".into(),
+                    },
+                ),
+            );
+            tr.observe(t, &nv("MNV_GAIN", 0.22));
+        }
         tr.tick(t);
         t += 0.5;
     }
@@ -172,6 +185,11 @@ fn dashboard_shows_every_field() {
     assert_eq!(colour_of(&buf, &lines, "EKF vel", "0.55"), Some(AMBER));
     assert_eq!(colour_of(&buf, &lines, "EKF vel", "0.85"), Some(Color::Red));
     assert!(all.contains("NIS 3.20"), "{all}");
+    // the testing maneuver advised 7 s ago, with its gain
+    assert!(
+        all.contains("TRY left turn 9 deg/s 20s  0.22 nats/s, 7 s ago"),
+        "{all}"
+    );
     // the chart against the limit
     assert!(all.contains("1σ h (m) vs s since GPS loss #1"), "{all}");
     assert!(all.contains("limit"), "{all}");

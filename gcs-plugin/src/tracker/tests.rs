@@ -425,3 +425,29 @@ fn outage_samples_are_decimated_not_unbounded() {
     assert!(o.samples[0].t_s <= 0.1);
     assert!(o.samples.last().map(|s| s.t_s) > Some(999.0));
 }
+
+#[test]
+fn maneuver_advice_and_heading_learning_are_tracked() {
+    // GIVEN the onboard's advice (STATUSTEXT, then its gain) and OBS_HDG
+    let mut tr = HealthTracker::new(TrackerConfig::default());
+    tr.observe(1.0, &nv(1, "OBS_HDG", 0.85));
+    assert!(tr.vehicles()[&1].onboard.advice.is_none());
+    tr.observe(
+        2.0,
+        &onboard(
+            1,
+            Ob::StatusText {
+                severity: Severity::Info,
+                text: "INS: try yaw right 23 deg/s 20s".into(),
+            },
+        ),
+    );
+    tr.observe(2.0, &nv(1, "MNV_GAIN", 0.31));
+    // THEN both are kept for the dashboard and the report
+    let ob = &tr.vehicles()[&1].onboard;
+    assert_relative_eq!(ob.heading_learnt_ratio, 0.85);
+    let a = ob.advice.as_ref().expect("advice kept");
+    assert_eq!(a.what, "yaw right 23 deg/s 20s");
+    assert_relative_eq!(a.t_s, 2.0);
+    assert_relative_eq!(a.gain_per_s, 0.31, epsilon = 1e-12);
+}
