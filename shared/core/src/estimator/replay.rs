@@ -44,19 +44,31 @@ impl Input {
     }
 }
 
-/// The inputs of the last `span_s` seconds, in push order.
+/// Most inputs kept per second of span (a 2 kHz IMU and its GPS), so that a
+/// stream whose time stamps keep jumping back cannot grow the log.
+pub const MAX_INPUTS_PER_S: f64 = 2_100.0;
+
+/// The inputs of the last `span_s` seconds, in push order (at most
+/// [`MAX_INPUTS_PER_S`] per second of span: the oldest go first).
 #[derive(Debug, Clone, Default)]
 pub struct InputLog {
     items: VecDeque<Input>,
     span_us: u64,
+    max_len: usize,
 }
 
 impl InputLog {
     /// A log keeping `span_s` seconds (0: keeps nothing).
     pub fn new(span_s: f64) -> Self {
+        let span_s = if span_s.is_finite() {
+            span_s.max(0.0)
+        } else {
+            0.0
+        };
         Self {
             items: VecDeque::new(),
-            span_us: (span_s.max(0.0) * 1e6) as u64,
+            span_us: (span_s * 1e6) as u64,
+            max_len: (span_s * MAX_INPUTS_PER_S).ceil() as usize,
         }
     }
 
@@ -72,10 +84,11 @@ impl InputLog {
         }
         let t = input.t_us();
         self.items.push_back(input);
-        while self
-            .items
-            .front()
-            .is_some_and(|f| t.saturating_sub(f.t_us()) > self.span_us)
+        while self.items.len() > self.max_len
+            || self
+                .items
+                .front()
+                .is_some_and(|f| t.saturating_sub(f.t_us()) > self.span_us)
         {
             self.items.pop_front();
         }
@@ -196,6 +209,20 @@ mod tests {
         let mut off = InputLog::new(0.0);
         off.push(Input::Imu(sample(0, Vector3::zeros())));
         assert!(off.is_empty() && !off.enabled());
+        let mut nan = InputLog::new(f64::NAN);
+        nan.push(Input::Imu(sample(0, Vector3::zeros())));
+        assert!(nan.is_empty());
+    }
+
+    /// Time stamps that keep jumping back never trim by age: the count cap
+    /// bounds the log.
+    #[test]
+    fn time_stamps_jumping_back_cannot_grow_the_log() {
+        let mut log = InputLog::new(1.0);
+        for k in 0..100_000u64 {
+            log.push(Input::Imu(sample(1_000_000_000 - k, Vector3::zeros())));
+        }
+        assert_eq!(log.len(), MAX_INPUTS_PER_S as usize);
     }
 
     /// A constant body rate for 10 s: the start attitude is the end one
