@@ -726,6 +726,10 @@ impl Node {
         for ev in self.events.update(&snap) {
             self.statustext(now, ev, false);
         }
+        if let Some(rec) = self.recorder.as_mut() {
+            let r = rec.health(now, &health);
+            self.record_result(r);
+        }
         self.advise(now);
     }
 

@@ -10,6 +10,7 @@
 //! | `/mavins/location` | `foxglove.LocationFix` | position with ENU covariance |
 //! | `/mavins/pose` | `foxglove.PoseInFrame` | pose in the local NED frame of the first fix (frame `ned_first_fix`) |
 //! | `/mavins/log` | `foxglove.Log` | the STATUSTEXT events |
+//! | `/mavins/health` | `mavins.Health` | the estimator's `Health` (serde; non-finite numbers as null) once a second: innovations, test ratios, 1σ, latencies, biases, counters and the observability monitor's variance ratios |
 //!
 //! `log_time` = Unix time of program start + the local receive time (ns),
 //! so the local µs time stamp the pipeline used is recovered exactly.
@@ -48,6 +49,8 @@ pub const TOPIC_LOCATION: &str = "/mavins/location";
 pub const TOPIC_POSE: &str = "/mavins/pose";
 /// Topic of the Foxglove log.
 pub const TOPIC_LOG: &str = "/mavins/log";
+/// The estimator's health, once a second.
+pub const TOPIC_HEALTH: &str = "/mavins/health";
 
 /// Why recording failed.
 #[derive(Debug, thiserror::Error)]
@@ -69,6 +72,7 @@ pub enum RecordError {
 const SCHEMA_LOCATION_FIX: &str = r#"{"title":"foxglove.LocationFix","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"frame_id":{"type":"string"},"latitude":{"type":"number"},"longitude":{"type":"number"},"altitude":{"type":"number"},"position_covariance":{"type":"array","items":{"type":"number"},"minItems":9,"maxItems":9},"position_covariance_type":{"type":"integer","description":"0 unknown, 1 approximated, 2 diagonal known, 3 known"}}}"#;
 const SCHEMA_POSE_IN_FRAME: &str = r#"{"title":"foxglove.PoseInFrame","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"frame_id":{"type":"string"},"pose":{"type":"object","properties":{"position":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"orientation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}}}"#;
 const SCHEMA_LOG: &str = r#"{"title":"foxglove.Log","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"level":{"type":"integer","description":"0 unknown, 1 debug, 2 info, 3 warning, 4 error, 5 fatal"},"message":{"type":"string"},"name":{"type":"string"},"file":{"type":"string"},"line":{"type":"integer","minimum":0}}}"#;
+const SCHEMA_HEALTH: &str = r#"{"title":"mavins.Health","type":"object","description":"mavins_core estimator Health (serde): phase, innovations, test ratios, NIS, 1-sigma, time since GPS fusion, dead reckoning, heading_aligned, latencies, biases, scale factors, faults, counters, observability (posterior/prior variance ratios over the window: 1 = not learnt)"}"#;
 const SCHEMA_ESTIMATE: &str = r#"{"title":"mavins.Estimate","type":"object","description":"mavins_core NavOutput: t_us (µs, local base), position (lat_rad, lon_rad, h_m), vel_ned_mps, q_nb ([x,y,z,w]), 1-sigma position/velocity (NED) and attitude (about N,E,D), omega_b_radps"}"#;
 const SCHEMA_MAVLINK: &str = r#"{"title":"mavins.MavlinkMessage","type":"object","properties":{"link":{"type":"string"},"sysid":{"type":"integer"},"compid":{"type":"integer"},"seq":{"type":"integer"},"msgid":{"type":"integer"},"name":{"type":"string"},"decoded":{"type":"object"},"text":{"type":"string"}}}"#;
 const SCHEMA_CONFIG: &str = r#"{"title":"mavins.Config","type":"object","properties":{"toml":{"type":"string"},"version":{"type":"string"}}}"#;
@@ -94,6 +98,7 @@ pub struct Recorder {
     location: u16,
     pose: u16,
     log: u16,
+    health: u16,
     start_unix_ns: u64,
     seq: u32,
     messages: u64,
@@ -171,6 +176,8 @@ impl Recorder {
         let location = w.add_channel(s_loc, TOPIC_LOCATION, "json", &none)?;
         let pose = w.add_channel(s_pose, TOPIC_POSE, "json", &none)?;
         let log = w.add_channel(s_log, TOPIC_LOG, "json", &none)?;
+        let s_health = w.add_schema("mavins.Health", js, SCHEMA_HEALTH.as_bytes())?;
+        let health = w.add_channel(s_health, TOPIC_HEALTH, "json", &none)?;
         let mut r = Self {
             w,
             raw,
@@ -180,6 +187,7 @@ impl Recorder {
             location,
             pose,
             log,
+            health,
             start_unix_ns,
             seq: 0,
             messages: 0,
@@ -343,6 +351,17 @@ impl Recorder {
         });
         let ch = self.log;
         self.put(ch, local_us, body.to_string().as_bytes())
+    }
+
+    /// Records the estimator's health at `local_us`.
+    pub fn health(
+        &mut self,
+        local_us: u64,
+        health: &mavins_core::estimator::Health,
+    ) -> Result<(), RecordError> {
+        let body = serde_json::to_vec(health).unwrap_or_else(|_| b"{}".to_vec());
+        let ch = self.health;
+        self.put(ch, local_us, &body)
     }
 
     /// Closes the current chunk and writes it to the OS.

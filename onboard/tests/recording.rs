@@ -91,9 +91,13 @@ async fn sigterm_finishes_the_file_and_replay_is_bit_exact() {
     let mut topics = BTreeSet::new();
     let mut schemas = BTreeSet::new();
     let mut n = 0usize;
+    let mut last_health: Option<serde_json::Value> = None;
     for m in mcap::read::MessageStream::new(&bytes).expect("mcap") {
         let m = m.expect("strictly readable");
         topics.insert(m.channel.topic.clone());
+        if m.channel.topic == "/mavins/health" {
+            last_health = Some(serde_json::from_slice(&m.data).expect("health is JSON"));
+        }
         if let Some(s) = &m.channel.schema {
             schemas.insert(s.name.clone());
         }
@@ -119,9 +123,16 @@ async fn sigterm_finishes_the_file_and_replay_is_bit_exact() {
         "/mavins/location",
         "/mavins/pose",
         "/mavins/log",
+        "/mavins/health",
     ] {
         assert!(topics.contains(t), "{t} missing: {topics:?}");
     }
+    // The last health record, navigating: the observability monitor's
+    // heading ratio is a number in (0, 1].
+    let h = last_health.expect("health recorded");
+    assert_eq!(h["phase"], "Running", "{h}");
+    let r = h["observability"]["heading"].as_f64().expect("a number");
+    assert!(r > 0.0 && r <= 1.0, "{h}");
     for s in [
         "foxglove.LocationFix",
         "foxglove.PoseInFrame",
