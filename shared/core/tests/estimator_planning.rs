@@ -305,7 +305,9 @@ fn a_yaw_turn_on_the_spot_is_predicted_to_teach_the_horizontal_accelerometer_bia
         s_acc_mps: 0.1,
     };
     let choice = choose(&est, &cands, &[bx, by], 200.0, gps).expect("chooses");
-    let (hold, yaw) = (&choice.predictions[0], &choice.predictions[1]);
+    let (Some(hold), Some(yaw)) = (&choice.predictions[0], &choice.predictions[1]) else {
+        panic!("both candidates predicted");
+    };
     println!(
         "planner: {}; accel bias x variance ratio hold {:.3}, yaw turn {:.3}",
         choice.explanation,

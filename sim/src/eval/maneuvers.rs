@@ -21,7 +21,9 @@ use serde_json::{json, Value};
 
 use super::run::{run, RunSpec, RunTrace, Start};
 use super::stats::{median, percentile};
-use super::suites::{clean_scenario, maneuvering_fixedwing, SuiteOptions, SuiteReport};
+use super::suites::{
+    clean_scenario, horiz_err_at, maneuvering_fixedwing, SuiteOptions, SuiteReport,
+};
 use crate::scenario::{Axes, Outage};
 use crate::segment::Segment;
 use crate::Scenario;
@@ -126,15 +128,7 @@ fn figures(calib: &[RunTrace], outage: &[RunTrace]) -> Value {
         .iter()
         .filter(|(m, s)| *m <= TARGET_MISALIGNMENT_RAD && *s <= TARGET_SCALE)
         .count();
-    let end: Vec<f64> = outage
-        .iter()
-        .filter_map(|t| {
-            t.samples
-                .iter()
-                .find(|s| s.t_s >= SEQUENCE_S + OUTAGE_S)
-                .map(|s| s.pos_err_ned_m.xy().norm())
-        })
-        .collect();
+    let end = horiz_err_at(outage, SEQUENCE_S + OUTAGE_S);
     json!({
         "runs": calib.len(),
         "runs_within_targets": within,
@@ -210,15 +204,7 @@ pub fn maneuvers(
         let f = figures(&calib, &outage);
         if *name == "with_maneuvers" {
             pass = f["runs_within_targets"].as_u64() == Some(opts.runs as u64);
-            let end: Vec<f64> = base_outage
-                .iter()
-                .filter_map(|t| {
-                    t.samples
-                        .iter()
-                        .find(|s| s.t_s >= SEQUENCE_S + OUTAGE_S)
-                        .map(|s| s.pos_err_ned_m.xy().norm())
-                })
-                .collect();
+            let end = horiz_err_at(&base_outage, SEQUENCE_S + OUTAGE_S);
             base = json!({"runs": end.len(), "note": "15-state EKF (no scale or misalignment states), with the maneuvers",
                           "outage_horiz_err_m": {"median": median(&end), "p95": percentile(&end, 95.0)}});
         }

@@ -232,35 +232,13 @@ pub fn run(spec: &RunSpec) -> Result<RunTrace, String> {
         });
     }
     out.counters = est.health().counters;
-    out.calibration = (*est.corrector().gyro(), *est.corrector().accel());
+    // The compensation plus what the filter's mean still holds (non-zero
+    // in open loop), absorbed as a feedback would.
+    let mut corr = est.corrector().clone();
     if let Some(x) = est.error_mean() {
-        // Open loop keeps the estimate in the mean: add it (sensor errors
-        // are true − estimated, so the estimate of the error grows by x).
-        let l = est.layout();
-        let add = |c: &mut TriadCalibration, scale: Block, mis: Block| {
-            if let Some(o) = l.offset(scale) {
-                for i in 0..3 {
-                    c.scale_factor[i] += x[o + i];
-                }
-            }
-            if let Some(o) = l.offset(mis) {
-                let idx = [(0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1)];
-                for (k, (r, cc)) in idx.iter().enumerate() {
-                    c.misalignment[(*r, *cc)] += x[o + k];
-                }
-            }
-        };
-        add(
-            &mut out.calibration.0,
-            Block::GyroScale,
-            Block::GyroMisalignment,
-        );
-        add(
-            &mut out.calibration.1,
-            Block::AccelScale,
-            Block::AccelMisalignment,
-        );
+        corr.absorb(est.layout(), x, 0.0);
     }
+    out.calibration = (*corr.gyro(), *corr.accel());
     let e = sim.sensor_errors();
     out.true_calibration = (e.imu_model.gyro.calibration, e.imu_model.accel.calibration);
     out.true_latencies_s = (e.gps_latency_pos_s, e.gps_latency_vel_s);

@@ -234,6 +234,20 @@ fn consistency_figures(traces: &[RunTrace], from_s: f64, to_s: f64) -> Value {
            "pass": p_avg >= lo && p_avg <= hi && a_avg >= lo && a_avg <= hi && contain >= 0.99})
 }
 
+/// Per run, the horizontal error at the first trace sample at or after
+/// `t_s`, m (runs that never reach it are left out).
+pub fn horiz_err_at(traces: &[RunTrace], t_s: f64) -> Vec<f64> {
+    traces
+        .iter()
+        .filter_map(|t| {
+            t.samples
+                .iter()
+                .find(|s| s.t_s >= t_s)
+                .map(|s| s.pos_err_ned_m.xy().norm())
+        })
+        .collect()
+}
+
 fn outage_scenario(start_s: f64, len_s: f64) -> Result<Scenario, String> {
     let mut s = clean_scenario("survey")?;
     s.gps.outages.push(Outage {
@@ -485,18 +499,7 @@ pub fn outage(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Sui
             trace_interval_s: 0.5,
         })
     })?;
-    let end_err = |traces: &[RunTrace]| -> Vec<f64> {
-        traces
-            .iter()
-            .filter_map(|t| {
-                t.samples
-                    .iter()
-                    .find(|s| s.t_s >= 240.0)
-                    .map(|s| s.pos_err_ned_m.xy().norm())
-            })
-            .collect()
-    };
-    let (n, b) = (end_err(&nl), end_err(&bl));
+    let (n, b) = (horiz_err_at(&nl, 240.0), horiz_err_at(&bl, 240.0));
     let fig = |v: &[f64]| json!({"runs": v.len(), "median_horiz_err_m": median(v), "p95_horiz_err_m": percentile(v, 95.0), "max_horiz_err_m": v.iter().copied().fold(f64::NAN, f64::max)});
     let pass = median(&n) <= 0.7 * median(&b) && percentile(&n, 95.0) <= 0.7 * percentile(&b, 95.0);
     let mut nf = fig(&n);

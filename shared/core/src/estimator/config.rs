@@ -236,7 +236,7 @@ pub struct EstimatorConfig {
     /// beginning with the aligned attitude carried back by the gyro
     /// ([`super::replay`]). 0: the filter starts at the alignment. Default
     /// 30 (≈ 2.4 MB at 1 kHz IMU): the `heading` suite's raw consumer IMU
-    /// passes 80/100 with it, 48/100 without; 0 in
+    /// passes 80/100 with it, 48/100 before it; 0 in
     /// [`Self::for_autopilot_imu`].
     pub alignment_replay_s: f64,
     /// Forgetting time constant of the observability monitor, s

@@ -55,8 +55,6 @@ use self::observability::ObservabilityMonitor;
 use self::replay::{back_propagate, BackPropagation, Input, InputLog};
 use self::stillness::{StillGyroBias, StillnessConfig, StillnessDetector};
 
-/// Longest IMU gap bridged by holding the last sample; a longer one restarts
-/// the estimator, s.
 /// Shortest stretch before the alignment worth replaying, s. The aligner's
 /// own window is up to 8 s long: a replay of no more than that shows the
 /// filter nothing new but starts it less certain (the figure-eight test,
@@ -64,6 +62,8 @@ use self::stillness::{StillGyroBias, StillnessConfig, StillnessDetector};
 /// 60 s 3.7° without the replay, 6.6° with it).
 pub const MIN_REPLAY_S: f64 = 10.0;
 
+/// Longest IMU gap bridged by holding the last sample; a longer one restarts
+/// the estimator, s.
 const MAX_BRIDGED_GAP_S: f64 = 1.0;
 
 /// Largest σ of a hover accelerometer-bias fit that is applied, m/s².
@@ -193,8 +193,10 @@ impl Estimator {
             CorrectionScheme::TwoLoop => Some(config.two_loop_rate_time_constant_s),
             _ => None,
         };
+        let layout = StateLayout::new(&config.states);
         Self {
-            layout: StateLayout::new(&config.states),
+            observability: ObservabilityMonitor::new(layout.dim(), config.observability_window_s),
+            layout,
             phase: Phase::WaitingForGps,
             integrator: RateIntegrator::new(config.imu),
             corrector: Corrector::new(gyro, accel, rate_tc),
@@ -230,10 +232,6 @@ impl Estimator {
                 0.0
             }),
             replaying: false,
-            observability: ObservabilityMonitor::new(
-                StateLayout::new(&config.states).dim(),
-                config.observability_window_s,
-            ),
             health: Health::default(),
             config,
         }
@@ -861,13 +859,15 @@ impl Estimator {
         (nominal + err).clamp(0.0, 1.0)
     }
 
+    /// Times of validity (position, velocity) of a GPS solution that
+    /// arrived at `t_us`, at the current latency estimates, µs.
+    fn gps_valid_times(&self, t_us: u64) -> (u64, u64) {
+        let back = |b: Block| t_us.saturating_sub((self.latency_s(b) * 1e6) as u64);
+        (back(Block::GpsPosLatency), back(Block::GpsVelLatency))
+    }
+
     fn process_gps(&mut self, g: &GpsSample, now_us: u64) {
-        let t_pos = g
-            .t_us
-            .saturating_sub((self.latency_s(Block::GpsPosLatency) * 1e6) as u64);
-        let t_vel = g
-            .t_us
-            .saturating_sub((self.latency_s(Block::GpsVelLatency) * 1e6) as u64);
+        let (t_pos, t_vel) = self.gps_valid_times(g.t_us);
         if self.phase != Phase::Running {
             if let Some(q) = self.usable_external_attitude(now_us) {
                 let state = self.state_from_gps(g, q, now_us, t_pos, t_vel);
@@ -1013,12 +1013,7 @@ impl Estimator {
             return false;
         };
         drop(imu);
-        let t_pos = g0
-            .t_us
-            .saturating_sub((self.latency_s(Block::GpsPosLatency) * 1e6) as u64);
-        let t_vel = g0
-            .t_us
-            .saturating_sub((self.latency_s(Block::GpsVelLatency) * 1e6) as u64);
+        let (t_pos, t_vel) = self.gps_valid_times(g0.t_us);
         let state = self.state_from_gps(&g0, bp.q_nb, t0, t_pos, t_vel);
         let (att, vel, pos) = self.aligned_sigmas(a, &g0);
         self.health.counters.att_resets += 1;

@@ -267,8 +267,9 @@ pub struct Choice {
     /// Information gained on the flagged states per candidate, nats
     /// (`½ Σ ln(P⁻ᵢᵢ / P⁺ᵢᵢ)`; negative when they grow), in candidate order.
     pub gain_nats: Vec<f64>,
-    /// The predictions, in candidate order.
-    pub predictions: Vec<Prediction>,
+    /// The predictions, in candidate order (None: the candidate could not
+    /// be predicted, see [`predict_along`]'s errors).
+    pub predictions: Vec<Option<Prediction>>,
     /// One line: what was chosen and why.
     pub explanation: String,
 }
@@ -343,11 +344,7 @@ pub fn choose(
             Err(e) => {
                 last_err = e;
                 gains.push(f64::NAN);
-                predictions.push(Prediction {
-                    p_before: DMatrix::zeros(0, 0),
-                    p_after: DMatrix::zeros(0, 0),
-                    duration_s: c.duration_s,
-                });
+                predictions.push(None);
                 continue;
             }
         };
@@ -367,10 +364,12 @@ pub fn choose(
             best = Some((k, rate));
         }
         gains.push(gain);
-        predictions.push(p);
+        predictions.push(Some(p));
     }
     let (index, rate) = best.ok_or(last_err)?;
-    let p = &predictions[index];
+    let Some(p) = &predictions[index] else {
+        return Err(last_err);
+    };
     let layout = est.layout();
     // The two flagged states it improves most, as σ before → after.
     let mut gained: Vec<(usize, f64)> = flagged
