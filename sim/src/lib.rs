@@ -11,19 +11,18 @@
 //! units inside, degrees only in scenario files and messages.
 
 pub mod allan;
-pub mod attitude_law;
+/// The flight and manoeuvre library lives in `mavins-core` (the onboard
+/// planner uses the same one); re-exported under its old paths.
+pub use mavins_core::maneuver::{attitude_law, profile, segment, trajectory};
 pub mod autopilot;
 pub mod eval;
 pub mod offline;
-pub mod profile;
 pub mod record;
 pub mod runner;
 pub mod scenario;
 pub mod score;
-pub mod segment;
 pub mod sensors;
 pub mod simulation;
-pub mod trajectory;
 
 pub use scenario::{Scenario, ScenarioError, BUILTIN_NAMES};
 pub use segment::{PulseAxis, Segment, VehicleKind, YawMode};

@@ -15,5 +15,6 @@ pub mod geodesy;
 pub mod imu_error;
 pub mod increment;
 pub mod kinematics;
+pub mod maneuver;
 pub mod sample;
 pub mod strapdown;

@@ -5,9 +5,9 @@ use std::f64::consts::TAU;
 use nalgebra::Vector3;
 
 use super::{unwrap_near, Motion, Piece, YawLaw};
-use crate::attitude_law::NOMINAL_GRAVITY_MPS2;
-use crate::profile::SMOOTHSTEP_PEAK_SLOPE;
-use crate::segment::{PulseAxis, Segment, VehicleKind, YawMode};
+use crate::maneuver::attitude_law::NOMINAL_GRAVITY_MPS2;
+use crate::maneuver::profile::SMOOTHSTEP_PEAK_SLOPE;
+use crate::maneuver::segment::{PulseAxis, Segment, VehicleKind, YawMode};
 
 /// Below this horizontal speed (m/s) the vehicle counts as not moving: the
 /// course is undefined and the yaw is held.

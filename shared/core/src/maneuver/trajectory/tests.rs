@@ -1,6 +1,6 @@
 use super::*;
-use crate::segment::PulseAxis;
-use mavins_core::attitude::rotation_vector_from_quat;
+use crate::attitude::rotation_vector_from_quat;
+use crate::maneuver::segment::PulseAxis;
 
 fn start(speed: f64, height: f64) -> StartState {
     StartState {
@@ -355,8 +355,7 @@ fn given_maneuvers_when_flown_then_velocity_is_restored_and_amplitudes_are_as_as
     .expect("builds");
     let peak = (0..800)
         .map(|i| {
-            let (r, _, _) =
-                mavins_core::attitude::euler_from_quat(&t.kinematics(i as f64 * 0.01).q_lb);
+            let (r, _, _) = crate::attitude::euler_from_quat(&t.kinematics(i as f64 * 0.01).q_lb);
             r.abs()
         })
         .fold(0.0, f64::max);

@@ -4,10 +4,10 @@
 //! analytic derivatives (jerk, yaw rate) by the chain rule, so
 //! `ω_lb^b = vee(Cᵀ Ċ)` is consistent with the attitude to rounding.
 
-use mavins_core::imu_error::STANDARD_GRAVITY_MPS2;
+use crate::imu_error::STANDARD_GRAVITY_MPS2;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
-use crate::segment::VehicleKind;
+use crate::maneuver::segment::VehicleKind;
 
 /// Nominal gravity the attitude laws tilt against, m/s², down. The truth's
 /// specific force uses the full WGS-84 normal gravity; this only shapes a
@@ -97,7 +97,7 @@ pub fn attitude(kind: VehicleKind, f: &Flat) -> (UnitQuaternion<f64>, Vector3<f6
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavins_core::attitude::euler_from_quat;
+    use crate::attitude::euler_from_quat;
 
     fn hover(yaw: f64) -> Flat {
         Flat {

@@ -6,19 +6,19 @@
 //! `h` around a junction the trajectory is `(1 − s) A + s B` of the two
 //! pieces' analytic extensions, `s` the septic smoothstep, so position is C³
 //! (continuous acceleration and jerk) and the attitude laws of
-//! [`crate::attitude_law`] give a continuous body rate. All derivatives are
+//! [`crate::maneuver::attitude_law`] give a continuous body rate. All derivatives are
 //! analytic (product rule through the blend), never finite differences.
 //!
 //! Run-time insertion of manoeuvres: [`Trajectory::insert_after`].
 
-use mavins_core::geodesy::wrap_pi;
-use mavins_core::kinematics::{TangentKinematics, TangentTrajectory};
+use crate::geodesy::wrap_pi;
+use crate::kinematics::{TangentKinematics, TangentTrajectory};
 use nalgebra::Vector3;
 use thiserror::Error;
 
-use crate::attitude_law::{attitude, Flat};
-use crate::profile::{smoothstep, smoothstep_integral};
-use crate::segment::{Segment, VehicleKind, YawMode};
+use crate::maneuver::attitude_law::{attitude, Flat};
+use crate::maneuver::profile::{smoothstep, smoothstep_integral};
+use crate::maneuver::segment::{Segment, VehicleKind, YawMode};
 
 mod builder;
 
@@ -502,7 +502,7 @@ impl Trajectory {
                 });
             }
             if self.vehicle == VehicleKind::Multirotor {
-                let up = crate::attitude_law::NOMINAL_GRAVITY_MPS2 - f.acc_mps2.z;
+                let up = crate::maneuver::attitude_law::NOMINAL_GRAVITY_MPS2 - f.acc_mps2.z;
                 if up < 0.1 * f.acc_mps2.xy().norm().max(1.0) {
                     return Err(TrajectoryError::Degenerate {
                         t_s: t,

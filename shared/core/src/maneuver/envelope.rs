@@ -1,0 +1,272 @@
+//! The envelope of a stretch of trajectory: what flying it asks of the
+//! vehicle and of the airspace (speed, bank, distance from the start, height
+//! band, duration, deviation from the mission), measured on the trajectory
+//! itself rather than declared per manoeuvre kind, so a candidate can be
+//! checked against the operator's limits whatever segments it is made of.
+
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use crate::kinematics::TangentTrajectory;
+
+/// Samples per second of [`Envelope::of`] (the library's fastest features,
+/// 2 s acceleration halves and 4 s yaw turns, are resolved to < 1 %).
+const SAMPLES_PER_S: f64 = 20.0;
+
+/// Limits of one stretch of a trajectory, relative to its start.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Envelope {
+    /// Duration of the stretch, s.
+    pub duration_s: f64,
+    /// Lowest and highest horizontal ground speed, m/s.
+    pub speed_min_mps: f64,
+    /// Highest horizontal ground speed, m/s.
+    pub speed_max_mps: f64,
+    /// Largest tilt of the body's z axis from the vertical (a fixed-wing's
+    /// bank/pitch, a multirotor's lean), rad.
+    pub tilt_max_rad: f64,
+    /// Largest horizontal distance from the starting point, m (the geofence
+    /// radius the stretch needs around where it starts).
+    pub radius_max_m: f64,
+    /// Lowest height relative to the start, m (≤ 0; positive up).
+    pub height_min_m: f64,
+    /// Highest height relative to the start, m (≥ 0; positive up).
+    pub height_max_m: f64,
+    /// Largest horizontal distance from where the vehicle would have been
+    /// flying straight on at its starting velocity, m: the deviation from
+    /// the mission that the stretch costs.
+    pub deviation_max_m: f64,
+}
+
+impl Envelope {
+    /// The envelope of `trajectory` over `[t0_s, t1_s]`, sampled at 20 Hz
+    /// plus both ends. Returns `None` when the span is empty or not finite.
+    pub fn of<T: TangentTrajectory>(trajectory: &T, t0_s: f64, t1_s: f64) -> Option<Self> {
+        if !(t0_s.is_finite() && t1_s.is_finite() && t1_s > t0_s) {
+            return None;
+        }
+        let k0 = trajectory.kinematics(t0_s);
+        let p0 = k0.pos_l_m;
+        let v0 = Vector3::new(k0.vel_l_mps.x, k0.vel_l_mps.y, 0.0);
+        let n = ((t1_s - t0_s) * SAMPLES_PER_S).ceil().max(1.0) as usize;
+        let mut env = Self {
+            duration_s: t1_s - t0_s,
+            speed_min_mps: f64::INFINITY,
+            speed_max_mps: 0.0,
+            tilt_max_rad: 0.0,
+            radius_max_m: 0.0,
+            height_min_m: 0.0,
+            height_max_m: 0.0,
+            deviation_max_m: 0.0,
+        };
+        for i in 0..=n {
+            let tau = (t1_s - t0_s) * i as f64 / n as f64;
+            let k = trajectory.kinematics(t0_s + tau);
+            let speed = k.vel_l_mps.xy().norm();
+            env.speed_min_mps = env.speed_min_mps.min(speed);
+            env.speed_max_mps = env.speed_max_mps.max(speed);
+            let z_body_in_l = k.q_lb * Vector3::z();
+            env.tilt_max_rad = env.tilt_max_rad.max(z_body_in_l.z.clamp(-1.0, 1.0).acos());
+            let d = k.pos_l_m - p0;
+            env.radius_max_m = env.radius_max_m.max(d.xy().norm());
+            env.height_min_m = env.height_min_m.min(-d.z);
+            env.height_max_m = env.height_max_m.max(-d.z);
+            env.deviation_max_m = env.deviation_max_m.max((d - v0 * tau).xy().norm());
+        }
+        let finite = [
+            env.speed_min_mps,
+            env.speed_max_mps,
+            env.tilt_max_rad,
+            env.radius_max_m,
+            env.height_min_m,
+            env.height_max_m,
+            env.deviation_max_m,
+        ]
+        .iter()
+        .all(|v| v.is_finite());
+        finite.then_some(env)
+    }
+
+    /// The first limit of `limits` this envelope exceeds, as a sentence for
+    /// the operator, or `None` when it fits.
+    pub fn exceeds(&self, limits: &EnvelopeLimits) -> Option<String> {
+        let checks = [
+            (
+                self.duration_s > limits.max_duration_s,
+                format!(
+                    "lasts {:.0} s > {:.0} s",
+                    self.duration_s, limits.max_duration_s
+                ),
+            ),
+            (
+                self.speed_max_mps > limits.max_speed_mps,
+                format!(
+                    "{:.1} m/s > {:.1} m/s",
+                    self.speed_max_mps, limits.max_speed_mps
+                ),
+            ),
+            (
+                self.tilt_max_rad > limits.max_tilt_rad,
+                format!(
+                    "tilts {:.0}° > {:.0}°",
+                    self.tilt_max_rad.to_degrees(),
+                    limits.max_tilt_rad.to_degrees()
+                ),
+            ),
+            (
+                self.radius_max_m > limits.max_radius_m,
+                format!(
+                    "goes {:.0} m from its start > {:.0} m",
+                    self.radius_max_m, limits.max_radius_m
+                ),
+            ),
+            (
+                self.height_max_m > limits.max_climb_m || -self.height_min_m > limits.max_descent_m,
+                format!(
+                    "height band {:+.0}..{:+.0} m outside −{:.0}..+{:.0} m",
+                    self.height_min_m, self.height_max_m, limits.max_descent_m, limits.max_climb_m
+                ),
+            ),
+            (
+                self.deviation_max_m > limits.max_deviation_m,
+                format!(
+                    "deviates {:.0} m from the mission > {:.0} m",
+                    self.deviation_max_m, limits.max_deviation_m
+                ),
+            ),
+        ];
+        checks.into_iter().find(|(bad, _)| *bad).map(|(_, why)| why)
+    }
+}
+
+/// The operator's limits on a manoeuvre, relative to where it starts.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EnvelopeLimits {
+    /// Longest manoeuvre, s.
+    pub max_duration_s: f64,
+    /// Highest horizontal ground speed, m/s.
+    pub max_speed_mps: f64,
+    /// Largest tilt (bank, lean), rad.
+    pub max_tilt_rad: f64,
+    /// Largest horizontal distance from the start, m.
+    pub max_radius_m: f64,
+    /// Largest climb above the start, m.
+    pub max_climb_m: f64,
+    /// Largest descent below the start, m.
+    pub max_descent_m: f64,
+    /// Largest deviation from the straight continuation, m.
+    pub max_deviation_m: f64,
+}
+
+impl Default for EnvelopeLimits {
+    /// Conservative limits for a small drone: 60 s, 20 m/s, 35°, 300 m,
+    /// ±20 m, 300 m deviation.
+    fn default() -> Self {
+        Self {
+            max_duration_s: 60.0,
+            max_speed_mps: 20.0,
+            max_tilt_rad: 35f64.to_radians(),
+            max_radius_m: 300.0,
+            max_climb_m: 20.0,
+            max_descent_m: 20.0,
+            max_deviation_m: 300.0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::maneuver::{Segment, StartState, Trajectory, VehicleKind, YawMode};
+
+    fn fixedwing(segments: &[Segment]) -> Trajectory {
+        let start = StartState {
+            pos_m: Vector3::zeros(),
+            vel_mps: Vector3::new(15.0, 0.0, 0.0),
+            yaw_rad: 0.0,
+        };
+        Trajectory::build(
+            VehicleKind::Fixedwing,
+            YawMode::Course,
+            start,
+            segments,
+            0.5,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_full_circle_has_its_diameter_bank_and_deviation() {
+        // 360° at 30 m radius, 15 m/s: ω = 0.5 rad/s, bank atan(V ω / g).
+        let t = fixedwing(&[
+            Segment::Straight {
+                duration_s: Some(5.0),
+                distance_m: None,
+            },
+            Segment::Turn {
+                angle_deg: 360.0,
+                rate_dps: None,
+                radius_m: Some(30.0),
+                bank_deg: None,
+            },
+            Segment::Straight {
+                duration_s: Some(5.0),
+                distance_m: None,
+            },
+        ]);
+        let (a, b) = t.segment_spans()[1];
+        let env = Envelope::of(&t, a, b).unwrap();
+        assert!((env.duration_s - std::f64::consts::TAU * 2.0).abs() < 1e-6);
+        // The blend at each end shortens the circle a little: within 2 m.
+        assert!((env.radius_max_m - 60.0).abs() < 2.0, "{env:?}");
+        // Mid-turn the bank is the coordinated turn's atan(V ω / g); the
+        // envelope's maximum includes the entry blend's roll-in on top.
+        let bank = (15.0 * 0.5 / 9.80665f64).atan();
+        let mid = Envelope::of(&t, 0.5 * (a + b), 0.5 * (a + b) + 0.01).unwrap();
+        assert!((mid.tilt_max_rad - bank).abs() < 1e-3, "{mid:?} vs {bank}");
+        assert!(
+            env.tilt_max_rad >= bank && env.tilt_max_rad < bank + 0.15,
+            "{env:?}"
+        );
+        // The blends of the radius change the speed by ~0.1 %.
+        assert!((env.speed_max_mps - 15.0).abs() < 0.05 && (env.speed_min_mps - 15.0).abs() < 0.05);
+        // Straight on it would have gone 15 · 4π = 188 m: the deviation is
+        // at least that minus the circle's diameter.
+        assert!(env.deviation_max_m > 188.0 - 60.0, "{env:?}");
+        assert!(env.height_min_m.abs() < 1e-9 && env.height_max_m.abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_straight_leg_deviates_nowhere_and_a_climb_has_its_band() {
+        let t = fixedwing(&[
+            Segment::Straight {
+                duration_s: Some(10.0),
+                distance_m: None,
+            },
+            Segment::Climb {
+                height_m: 12.0,
+                duration_s: 10.0,
+            },
+            Segment::Straight {
+                duration_s: Some(10.0),
+                distance_m: None,
+            },
+        ]);
+        let straight = Envelope::of(&t, 0.5, 9.0).unwrap();
+        assert!(straight.deviation_max_m < 1e-9 && straight.tilt_max_rad < 1e-9);
+        assert!((straight.radius_max_m - 15.0 * 8.5).abs() < 1e-6);
+        let (a, b) = t.segment_spans()[1];
+        let climb = Envelope::of(&t, a, b + 1.0).unwrap();
+        assert!((climb.height_max_m - 12.0).abs() < 1e-6, "{climb:?}");
+        assert!(climb.height_min_m.abs() < 1e-9);
+        let limits = EnvelopeLimits {
+            max_climb_m: 10.0,
+            ..EnvelopeLimits::default()
+        };
+        let why = climb.exceeds(&limits).unwrap();
+        assert!(why.contains("height band"), "{why}");
+        assert!(climb.exceeds(&EnvelopeLimits::default()).is_none());
+        assert!(Envelope::of(&t, 3.0, 3.0).is_none());
+        assert!(Envelope::of(&t, f64::NAN, 3.0).is_none());
+    }
+}
