@@ -1,19 +1,20 @@
 //! Testing-maneuver advice (`[maneuvers] mode = "advise"`, `--maneuvers
 //! advise`): every `interval_s` the observability monitor's weak states
 //! are checked and, when there are any, the planner
-//! ([`mavins_core::estimator::planning::choose`]) ranks a few candidates from
-//! the current state by what they would teach; a candidate better than
-//! carrying on is advised by STATUSTEXT (`INS: try …`) and the
-//! `MNV_GAIN` NAMED_VALUE_FLOAT (nats/s). Nothing is ever commanded: the
-//! `fly` mode of issue 6 is not built.
+//! ([`mavins_core::estimator::planning::choose`]) ranks the manoeuvre
+//! library's candidates from the current state
+//! ([`mavins_core::maneuver::catalogue`]: the trajectories the simulator
+//! flies) inside the operator's `[maneuvers.limits]` by what they would
+//! teach; a candidate better than carrying on is advised by STATUSTEXT
+//! (`INS: try …`) and the `MNV_GAIN` NAMED_VALUE_FLOAT (nats/s). Advice
+//! commands nothing; the `fly` mode ([`crate::fly`]) flies the chosen one.
 //!
-//! Candidates: moving (> 1 m/s) — straight on, level turns left and right at
-//! `turn_rate_radps`; hovering — hold, yaw turns on the spot at
-//! `yaw_rate_radps`. Predicted at 100 Hz IMU (covariance analysis needs no
-//! more) with the latest GPS solution's accuracies.
+//! Predicted at 100 Hz IMU (covariance analysis needs no more) with the
+//! latest GPS solution's accuracies.
 
-use mavins_core::estimator::planning::{choose, flagged_states, Candidate, GpsGeometry, Maneuver};
+use mavins_core::estimator::planning::{choose, flagged_states, start_state, GpsGeometry};
 use mavins_core::estimator::{Estimator, Phase};
+use mavins_core::maneuver::{catalogue, Candidate, CatalogueParams, EnvelopeLimits, VehicleKind};
 use serde::{Deserialize, Serialize};
 
 /// IMU rate the predictions run at, Hz.
@@ -28,25 +29,93 @@ pub enum ManeuverMode {
     Off,
     /// Recommend maneuvers to the pilot / GCS (STATUSTEXT, NAMED_VALUE_FLOAT).
     Advise,
+    /// Fly the recommended maneuvers through GUIDED / OFFBOARD setpoints —
+    /// only with `[maneuvers.fly] enabled = true` as well, and inside its
+    /// safety checks (docs/SAFETY.md).
+    Fly,
+}
+
+/// `[maneuvers.limits]`: what a manoeuvre may ask, relative to where it
+/// starts (the operator's envelope; degrees here, radians inside).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LimitsConfig {
+    /// Longest manoeuvre, s.
+    pub max_duration_s: f64,
+    /// Highest horizontal ground speed, m/s.
+    pub max_speed_mps: f64,
+    /// Largest bank / lean, degrees.
+    pub max_tilt_deg: f64,
+    /// Largest horizontal distance from where it starts, m.
+    pub max_radius_m: f64,
+    /// Largest climb above where it starts, m.
+    pub max_climb_m: f64,
+    /// Largest descent below where it starts, m.
+    pub max_descent_m: f64,
+    /// Largest horizontal deviation from flying straight on, m.
+    pub max_deviation_m: f64,
+}
+
+impl Default for LimitsConfig {
+    fn default() -> Self {
+        let d = EnvelopeLimits::default();
+        Self {
+            max_duration_s: d.max_duration_s,
+            max_speed_mps: d.max_speed_mps,
+            max_tilt_deg: d.max_tilt_rad.to_degrees(),
+            max_radius_m: d.max_radius_m,
+            max_climb_m: d.max_climb_m,
+            max_descent_m: d.max_descent_m,
+            max_deviation_m: d.max_deviation_m,
+        }
+    }
+}
+
+impl LimitsConfig {
+    /// The planner's limits.
+    pub fn envelope(&self) -> EnvelopeLimits {
+        EnvelopeLimits {
+            max_duration_s: self.max_duration_s,
+            max_speed_mps: self.max_speed_mps,
+            max_tilt_rad: self.max_tilt_deg.to_radians(),
+            max_radius_m: self.max_radius_m,
+            max_climb_m: self.max_climb_m,
+            max_descent_m: self.max_descent_m,
+            max_deviation_m: self.max_deviation_m,
+        }
+    }
+
+    /// Every limit as `(field, value)`, for validation.
+    pub fn fields(&self) -> [(&'static str, f64); 7] {
+        [
+            ("maneuvers.limits.max_duration_s", self.max_duration_s),
+            ("maneuvers.limits.max_speed_mps", self.max_speed_mps),
+            ("maneuvers.limits.max_tilt_deg", self.max_tilt_deg),
+            ("maneuvers.limits.max_radius_m", self.max_radius_m),
+            ("maneuvers.limits.max_climb_m", self.max_climb_m),
+            ("maneuvers.limits.max_descent_m", self.max_descent_m),
+            ("maneuvers.limits.max_deviation_m", self.max_deviation_m),
+        ]
+    }
 }
 
 /// `[maneuvers]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ManeuverConfig {
-    /// Off or advise.
+    /// Off, advise or fly.
     pub mode: ManeuverMode,
     /// How often the advice is reconsidered, s.
     pub interval_s: f64,
     /// A state is weak when its posterior/prior variance ratio over the
     /// observability window is above this (1: nothing learnt).
     pub flag_ratio: f64,
-    /// Length of each candidate, s.
-    pub duration_s: f64,
-    /// Turn rate of the level-turn candidates, rad/s.
-    pub turn_rate_radps: f64,
-    /// Yaw rate of the yaw-on-the-spot candidates, rad/s.
-    pub yaw_rate_radps: f64,
+    /// `[maneuvers.catalogue]`: the amplitudes the candidates are flown at.
+    pub catalogue: CatalogueParams,
+    /// `[maneuvers.limits]`: the operator's envelope.
+    pub limits: LimitsConfig,
+    /// `[maneuvers.fly]`: flying them (docs/SAFETY.md).
+    pub fly: crate::fly::FlyConfig,
 }
 
 impl Default for ManeuverConfig {
@@ -55,9 +124,9 @@ impl Default for ManeuverConfig {
             mode: ManeuverMode::Off,
             interval_s: 10.0,
             flag_ratio: 0.5,
-            duration_s: 20.0,
-            turn_rate_radps: 0.15,
-            yaw_rate_radps: 0.4,
+            catalogue: CatalogueParams::default(),
+            limits: LimitsConfig::default(),
+            fly: crate::fly::FlyConfig::default(),
         }
     }
 }
@@ -71,6 +140,9 @@ pub struct Advice {
     pub explanation: String,
     /// Information gained on the weak states, nats/s.
     pub gain_per_s: f64,
+    /// The chosen manoeuvre (its trajectory starts at the estimator's
+    /// output the advice was computed from).
+    pub candidate: Candidate,
 }
 
 /// Decides when to advise what.
@@ -99,9 +171,9 @@ impl Advisor {
     }
 
     /// Called periodically with our time: advice when it is due, there are
-    /// weak states and a candidate teaches them more per second than
-    /// carrying on.
-    pub fn tick(&mut self, now_us: u64, est: &Estimator) -> Option<Advice> {
+    /// weak states and a candidate for a `vehicle` inside the limits teaches
+    /// them more per second than carrying on.
+    pub fn tick(&mut self, now_us: u64, est: &Estimator, vehicle: VehicleKind) -> Option<Advice> {
         if self.cfg.mode == ManeuverMode::Off || est.phase() != Phase::Running {
             return None;
         }
@@ -116,57 +188,14 @@ impl Advisor {
         if flagged.is_empty() {
             return None;
         }
-        let mut copy = est.clone();
-        let out = copy.output()?;
-        let speed = out.vel_ned_mps.xy().norm();
-        let (d, w, y) = (
-            self.cfg.duration_s,
-            self.cfg.turn_rate_radps,
-            self.cfg.yaw_rate_radps,
-        );
-        let mut cands = Vec::new();
-        let carry_on = |name: &str| Candidate {
-            name: name.into(),
-            maneuver: Maneuver::Straight {
-                vel0_ned_mps: out.vel_ned_mps,
-                q0_nb: out.q_nb,
-            },
-            duration_s: d,
-            deviation_m: 0.0,
-        };
-        cands.push(carry_on(if speed > 1.0 { "straight on" } else { "hold" }));
-        if speed > 1.0 {
-            for (name, rate) in [("right turn", w), ("left turn", -w)] {
-                cands.push(Candidate {
-                    name: format!("{name} {:.0} deg/s", rate.abs().to_degrees()),
-                    maneuver: Maneuver::LevelTurn {
-                        vel0_ned_mps: out.vel_ned_mps,
-                        q0_nb: out.q_nb,
-                        rate_radps: rate,
-                    },
-                    duration_s: d,
-                    deviation_m: 2.0 * speed / w,
-                });
-            }
-        }
-        if speed <= 1.0 {
-            for (name, rate) in [("yaw right", y), ("yaw left", -y)] {
-                cands.push(Candidate {
-                    name: format!("{name} {:.0} deg/s", rate.abs().to_degrees()),
-                    maneuver: Maneuver::YawOnSpot {
-                        q0_nb: out.q_nb,
-                        rate_radps: rate,
-                    },
-                    duration_s: d,
-                    deviation_m: 0.0,
-                });
-            }
-        }
-        let choice = choose(est, &cands, &flagged, self.imu_rate_hz, self.gps).ok()?;
+        let start = start_state(est)?;
+        let cands = catalogue(vehicle, start, &self.cfg.catalogue);
+        let limits = self.cfg.limits.envelope();
+        let choice = choose(est, &cands, &flagged, &limits, self.imu_rate_hz, self.gps).ok()?;
         if choice.index == 0 {
             return None;
         }
-        let c = &cands[choice.index];
+        let c = cands.into_iter().nth(choice.index)?;
         let gain_per_s = choice.gain_nats[choice.index] / c.duration_s;
         let mut text = format!("INS: try {} {:.0}s", c.name, c.duration_s);
         text.truncate(50);
@@ -174,6 +203,7 @@ impl Advisor {
             text,
             explanation: choice.explanation,
             gain_per_s,
+            candidate: c,
         })
     }
 }
@@ -181,10 +211,10 @@ impl Advisor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavins_core::attitude::quat_from_euler;
     use mavins_core::estimator::EstimatorConfig;
     use mavins_core::geodesy::{Geodetic, LocalNed};
     use mavins_core::kinematics::TruthModel;
+    use mavins_core::maneuver::{Segment, StartState, Trajectory, YawMode};
     use mavins_core::sample::{GpsFixType, GpsSample};
     use mavins_core::strapdown::NavState;
     use nalgebra::Vector3;
@@ -192,14 +222,24 @@ mod tests {
     /// An estimator after `secs` of straight flight east at 12 m/s with a
     /// perfect IMU and GPS, started with a 3° heading 1σ.
     fn straight_estimator(secs: u64) -> Estimator {
-        let truth = TruthModel::new(
-            Maneuver::Straight {
-                vel0_ned_mps: Vector3::new(0.0, 12.0, 0.0),
-                q0_nb: quat_from_euler(0.0, 0.0, std::f64::consts::FRAC_PI_2),
-            },
-            Geodetic::from_degrees(47.0, 8.0, 400.0),
-            true,
-        );
+        let start = StartState {
+            pos_m: Vector3::zeros(),
+            vel_mps: Vector3::new(0.0, 12.0, 0.0),
+            yaw_rad: std::f64::consts::FRAC_PI_2,
+        };
+        let straight = [Segment::Straight {
+            duration_s: Some(secs as f64 + 10.0),
+            distance_m: None,
+        }];
+        let traj = Trajectory::build(
+            VehicleKind::Fixedwing,
+            YawMode::Course,
+            start,
+            &straight,
+            0.5,
+        )
+        .expect("flyable");
+        let truth = TruthModel::new(traj, Geodetic::from_degrees(47.0, 8.0, 400.0), true);
         let frame = LocalNed::new(truth.at(0.0).position);
         let mut est = Estimator::new(EstimatorConfig::default());
         let t0 = truth.at(0.0);
@@ -236,8 +276,10 @@ mod tests {
     }
 
     /// GIVEN a minute of straight flight (heading unobservable, flagged)
-    /// WHEN advice is on THEN a turn is advised, in ≤ 50 bytes, once per
-    /// interval; WHEN it is off THEN nothing.
+    /// WHEN advice is on THEN a manoeuvre that teaches the heading is
+    /// advised, in ≤ 50 bytes, once per interval, inside the limits; WHEN it
+    /// is off THEN nothing; WHEN the limits leave only carrying on THEN
+    /// nothing.
     #[test]
     fn a_turn_is_advised_after_straight_flight_once_per_interval() {
         let est = straight_estimator(60);
@@ -246,24 +288,40 @@ mod tests {
             ..ManeuverConfig::default()
         };
         let mut adv = Advisor::new(cfg, ADVICE_IMU_RATE_HZ, GpsGeometry::default());
-        let a = adv.tick(60_000_000, &est).expect("advice");
+        let fw = VehicleKind::Fixedwing;
+        let a = adv.tick(60_000_000, &est, fw).expect("advice");
         println!("{} — {}", a.text, a.explanation);
-        assert!(
-            a.text.starts_with("INS: try ") && a.text.contains("turn"),
-            "{a:?}"
-        );
+        assert!(a.text.starts_with("INS: try "), "{a:?}");
         assert!(a.text.len() <= 50);
         assert!(a.explanation.contains("heading"), "{a:?}");
         assert!(a.gain_per_s > 0.0);
-        assert!(adv.tick(65_000_000, &est).is_none(), "not due yet");
+        assert!(a
+            .candidate
+            .envelope
+            .exceeds(&cfg.limits.envelope())
+            .is_none());
+        assert!(adv.tick(65_000_000, &est, fw).is_none(), "not due yet");
+        // Nothing may leave the straight line by a metre, nor its height by
+        // half a metre: carrying on is all there is.
+        let boxed = ManeuverConfig {
+            limits: LimitsConfig {
+                max_deviation_m: 1.0,
+                max_climb_m: 0.5,
+                max_descent_m: 0.5,
+                ..LimitsConfig::default()
+            },
+            ..cfg
+        };
+        let mut none = Advisor::new(boxed, ADVICE_IMU_RATE_HZ, GpsGeometry::default());
+        assert!(none.tick(60_000_000, &est, fw).is_none());
         let mut off = Advisor::new(
             ManeuverConfig::default(),
             ADVICE_IMU_RATE_HZ,
             GpsGeometry::default(),
         );
-        assert!(off.tick(60_000_000, &est).is_none());
+        assert!(off.tick(60_000_000, &est, fw).is_none());
         // Before the filter runs: nothing.
         let idle = Estimator::new(EstimatorConfig::default());
-        assert!(adv.tick(90_000_000, &idle).is_none());
+        assert!(adv.tick(90_000_000, &idle, fw).is_none());
     }
 }

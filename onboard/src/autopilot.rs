@@ -70,6 +70,19 @@ pub struct Autopilot {
 }
 
 impl Autopilot {
+    /// The manoeuvre library's vehicle kind for its HEARTBEAT `type`:
+    /// fixed-wing (1) flies the fixed-wing catalogue, ground rovers and
+    /// boats (10, 11) the rover's, everything else (multirotors, helicopters,
+    /// VTOLs, which hover) the multirotor's.
+    pub fn vehicle_kind(&self) -> mavins_core::maneuver::VehicleKind {
+        use mavins_core::maneuver::VehicleKind;
+        match self.mav_type {
+            1 => VehicleKind::Fixedwing,
+            10 | 11 => VehicleKind::Rover,
+            _ => VehicleKind::Multirotor,
+        }
+    }
+
     /// The `autopilot` field value for decoding (RAW_IMU scaling).
     pub fn mav_autopilot(&self) -> MavAutopilot {
         match self.kind {

@@ -509,9 +509,21 @@ impl OnboardConfig {
         positive("streams.imu_rate_hz", self.streams.imu_rate_hz)?;
         let m = &self.maneuvers;
         positive("maneuvers.interval_s", m.interval_s)?;
-        positive("maneuvers.duration_s", m.duration_s)?;
-        positive("maneuvers.turn_rate_radps", m.turn_rate_radps)?;
-        positive("maneuvers.yaw_rate_radps", m.yaw_rate_radps)?;
+        let c = &m.catalogue;
+        for (field, v) in [
+            ("maneuvers.catalogue.reference_s", c.reference_s),
+            ("maneuvers.catalogue.turn_rate_dps", c.turn_rate_dps),
+            ("maneuvers.catalogue.yaw_rate_dps", c.yaw_rate_dps),
+            ("maneuvers.catalogue.pulse_speed_mps", c.pulse_speed_mps),
+            ("maneuvers.catalogue.pulse_s", c.pulse_s),
+            ("maneuvers.catalogue.climb_m", c.climb_m),
+            ("maneuvers.catalogue.roll_deg", c.roll_deg),
+        ] {
+            positive(field, v)?;
+        }
+        for (field, v) in m.limits.fields() {
+            positive(field, v)?;
+        }
         if !(m.flag_ratio > 0.0 && m.flag_ratio < 1.0) {
             return Err(ConfigError::Invalid {
                 field: "maneuvers.flag_ratio",
@@ -607,10 +619,23 @@ mod tests {
         let cfg = OnboardConfig::from_toml("[maneuvers]\nmode = \"advise\"\n", Path::new("x"))
             .expect("parses");
         assert_eq!(cfg.maneuvers.mode, crate::advice::ManeuverMode::Advise);
-        let err = OnboardConfig::from_toml("[maneuvers]\nmode = \"fly\"\n", Path::new("x"))
-            .expect_err("fly is not built")
+        let cfg = OnboardConfig::from_toml("[maneuvers]\nmode = \"fly\"\n", Path::new("x"))
+            .expect("parses");
+        assert_eq!(cfg.maneuvers.mode, crate::advice::ManeuverMode::Fly);
+        let err = OnboardConfig::from_toml("[maneuvers]\nmode = \"loop\"\n", Path::new("x"))
+            .expect_err("no such mode")
             .to_string();
         assert!(err.contains("fly") && err.contains("advise"), "{err}");
+        let err =
+            OnboardConfig::from_toml("[maneuvers.limits]\nmax_tilt_deg = -3\n", Path::new("x"))
+                .expect_err("negative tilt")
+                .to_string();
+        assert!(err.contains("maneuvers.limits.max_tilt_deg"), "{err}");
+        let err =
+            OnboardConfig::from_toml("[maneuvers.catalogue]\nturn_rate_dps = 0\n", Path::new("x"))
+                .expect_err("zero rate")
+                .to_string();
+        assert!(err.contains("maneuvers.catalogue.turn_rate_dps"), "{err}");
         let err = OnboardConfig::from_toml("[maneuvers]\nflag_ratio = 1.5\n", Path::new("x"))
             .expect_err("out of range")
             .to_string();
@@ -677,6 +702,9 @@ mod tests {
             "[telemetry]",
             "[record]",
             "[maneuvers]",
+            "[maneuvers.catalogue]",
+            "[maneuvers.limits]",
+            "[maneuvers.fly]",
             "[estimator]",
         ] {
             assert!(text.contains(section), "{section} missing");

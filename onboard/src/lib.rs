@@ -32,6 +32,7 @@ pub mod bench;
 pub mod clock;
 pub mod config;
 pub mod dataset;
+pub mod fly;
 pub mod links;
 pub mod node;
 pub mod outputs;

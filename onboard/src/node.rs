@@ -743,7 +743,16 @@ impl Node {
                 s_acc_mps: g.s_acc_mps,
             });
         }
-        let Some(a) = self.advisor.tick(now_us, self.pipeline.estimator()) else {
+        let vehicle = self
+            .pipeline
+            .autopilot()
+            .map_or(mavins_core::maneuver::VehicleKind::Multirotor, |a| {
+                a.vehicle_kind()
+            });
+        let Some(a) = self
+            .advisor
+            .tick(now_us, self.pipeline.estimator(), vehicle)
+        else {
             return;
         };
         info!("maneuver advice: {}", a.explanation);

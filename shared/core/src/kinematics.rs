@@ -49,6 +49,14 @@ pub trait TangentTrajectory {
     fn kinematics(&self, t_s: f64) -> TangentKinematics;
 }
 
+/// A borrowed trajectory is one too (the planner predicts along candidates
+/// it keeps).
+impl<T: TangentTrajectory + ?Sized> TangentTrajectory for &T {
+    fn kinematics(&self, t_s: f64) -> TangentKinematics {
+        (**self).kinematics(t_s)
+    }
+}
+
 /// The navigation truth at one instant, in the mechanisation's terms.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NavTruth {

@@ -9,11 +9,13 @@
 //! segment fields (human-facing plan and scenario files).
 
 pub mod attitude_law;
+pub mod catalogue;
 pub mod envelope;
 pub mod profile;
 pub mod segment;
 pub mod trajectory;
 
-pub use envelope::Envelope;
+pub use catalogue::{catalogue, Candidate, CatalogueParams};
+pub use envelope::{Envelope, EnvelopeLimits};
 pub use segment::{PulseAxis, Segment, VehicleKind, YawMode};
 pub use trajectory::{StartState, Trajectory, TrajectoryError};

@@ -6,15 +6,18 @@
 //! filter reaches when the vehicle then really flies it (noisy sensors,
 //! real measurements) within 30 %.
 
-use mavins_core::attitude::quat_from_euler;
 use mavins_core::estimator::layout::Block;
 use mavins_core::estimator::planning::{
-    choose, flagged_states, predict_along, state_name, Candidate, GpsGeometry, Maneuver, PlanError,
+    choose, flagged_states, predict_along, start_state, state_name, GpsGeometry, PlanError,
 };
 use mavins_core::estimator::{Estimator, EstimatorConfig};
 use mavins_core::geodesy::{Geodetic, LocalNed};
 use mavins_core::imu_error::{white_noise_sample, ImuErrorModel};
-use mavins_core::kinematics::{TangentKinematics, TangentTrajectory, TruthModel};
+use mavins_core::kinematics::TruthModel;
+use mavins_core::maneuver::{
+    catalogue, CatalogueParams, EnvelopeLimits, Segment, StartState, Trajectory, VehicleKind,
+    YawMode,
+};
 use mavins_core::sample::{GpsFixType, GpsSample};
 use mavins_core::strapdown::NavState;
 use nalgebra::Vector3;
@@ -22,38 +25,48 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 const TURN_AT_S: f64 = 60.0;
-const RATE: f64 = 0.15;
+/// Turn rate, °/s (0.15 rad/s).
+const RATE_DPS: f64 = 8.594;
 
-/// East at 12 m/s, body level along the track; from `TURN_AT_S` a level turn
-/// to the right at `RATE`.
-struct StraightThenTurn;
-
-impl TangentTrajectory for StraightThenTurn {
-    fn kinematics(&self, t: f64) -> TangentKinematics {
-        let v0 = Vector3::new(0.0, 12.0, 0.0);
-        let q0 = quat_from_euler(0.0, 0.0, std::f64::consts::FRAC_PI_2);
-        if t <= TURN_AT_S {
-            return Maneuver::Straight {
-                vel0_ned_mps: v0,
-                q0_nb: q0,
-            }
-            .kinematics(t);
-        }
-        let mut k = Maneuver::LevelTurn {
-            vel0_ned_mps: v0,
-            q0_nb: q0,
-            rate_radps: RATE,
-        }
-        .kinematics(t - TURN_AT_S);
-        k.pos_l_m += v0 * TURN_AT_S;
-        k
-    }
+/// A fixed-wing east at 12 m/s; at `TURN_AT_S` a coordinated 180° turn to
+/// the right at `RATE_DPS` — the manoeuvre library's, as the simulator
+/// flies it.
+fn straight_then_turn() -> Trajectory {
+    let start = StartState {
+        pos_m: Vector3::zeros(),
+        vel_mps: Vector3::new(0.0, 12.0, 0.0),
+        yaw_rad: std::f64::consts::FRAC_PI_2,
+    };
+    let segments = [
+        Segment::Straight {
+            duration_s: Some(TURN_AT_S),
+            distance_m: None,
+        },
+        Segment::Turn {
+            angle_deg: 180.0,
+            rate_dps: Some(RATE_DPS),
+            radius_m: None,
+            bank_deg: None,
+        },
+        Segment::Straight {
+            duration_s: Some(60.0),
+            distance_m: None,
+        },
+    ];
+    Trajectory::build(
+        VehicleKind::Fixedwing,
+        YawMode::Course,
+        start,
+        &segments,
+        0.5,
+    )
+    .expect("flyable")
 }
 
 #[test]
 fn a_turn_is_predicted_to_teach_heading_and_does() {
     let truth = TruthModel::new(
-        StraightThenTurn,
+        straight_then_turn(),
         Geodetic::from_degrees(47.0, 8.0, 400.0),
         true,
     );
@@ -71,7 +84,10 @@ fn a_turn_is_predicted_to_teach_heading_and_does() {
     let heading_var = |e: &Estimator| e.covariance().map_or(f64::NAN, |p| p[(2, 2)]);
     let mut at_turn = f64::NAN;
     let mut actual = f64::NAN;
-    for k in 200..((TURN_AT_S + 20.0) * 200.0) as u64 {
+    // Plan where the truth's turn begins to roll in (its blend's start).
+    let plan_us = ((TURN_AT_S - 0.5) * 1e6) as u64;
+    let mut reach_us = u64::MAX;
+    for k in 200..((TURN_AT_S + 30.0) * 200.0) as u64 {
         let t = k * dt_us;
         if k == 200 {
             est.initialise(
@@ -109,74 +125,88 @@ fn a_turn_is_predicted_to_teach_heading_and_does() {
                 num_sats: 12,
             });
         }
-        if t == (TURN_AT_S * 1e6) as u64 {
+        if t == plan_us {
             // Plan from the estimator's own state: no truth.
-            let out = est.output().expect("navigating");
             let gps = GpsGeometry {
                 rate_hz: 5.0,
                 h_acc_m: 0.5,
                 v_acc_m: 0.8,
                 s_acc_mps: 0.1,
             };
-            let straight = predict_along(
-                &est,
-                Maneuver::Straight {
-                    vel0_ned_mps: out.vel_ned_mps,
-                    q0_nb: out.q_nb,
-                },
-                20.0,
-                200.0,
-                gps,
-            )
-            .expect("predicts");
-            let turn = predict_along(
-                &est,
-                Maneuver::LevelTurn {
-                    vel0_ned_mps: out.vel_ned_mps,
-                    q0_nb: out.q_nb,
-                    rate_radps: RATE,
-                },
-                20.0,
-                200.0,
-                gps,
-            )
-            .expect("predicts");
+            let start = start_state(&est).expect("navigating");
+            let params = CatalogueParams {
+                turn_rate_dps: RATE_DPS,
+                ..CatalogueParams::default()
+            };
+            let cands = catalogue(VehicleKind::Fixedwing, start, &params);
+            assert_eq!(cands[0].name, "straight on");
+            let turn_at = cands
+                .iter()
+                .position(|c| c.name == "right turn 180 deg")
+                .expect("a right turn in the catalogue");
+            let straight =
+                predict_along(&est, &cands[0].trajectory, 20.0, 200.0, gps).expect("predicts");
+            let turn_c = &cands[turn_at];
+            let turn = predict_along(&est, &turn_c.trajectory, turn_c.duration_s, 200.0, gps)
+                .expect("predicts");
+            reach_us = plan_us + (turn_c.duration_s * 1e6) as u64;
             at_turn = heading_var(&est);
             // The monitor flags the heading after a minute of straight
-            // flight, and the planner picks the turn.
-            let flagged = flagged_states(&est, 0.5);
+            // flight, and the planner picks a manoeuvre that teaches it.
+            // (The heading's ratio over the window is ≈ 0.50 here: the
+            // first seconds after the start still taught it a little.)
+            let flagged = flagged_states(&est, 0.4);
             assert!(flagged.contains(&2), "heading not flagged: {flagged:?}");
-            let cands = [
-                Candidate {
-                    name: "straight on".into(),
-                    maneuver: Maneuver::Straight {
-                        vel0_ned_mps: out.vel_ned_mps,
-                        q0_nb: out.q_nb,
-                    },
-                    duration_s: 20.0,
-                    deviation_m: 0.0,
-                },
-                Candidate {
-                    name: "right turn 0.15 rad/s".into(),
-                    maneuver: Maneuver::LevelTurn {
-                        vel0_ned_mps: out.vel_ned_mps,
-                        q0_nb: out.q_nb,
-                        rate_radps: RATE,
-                    },
-                    duration_s: 20.0,
-                    deviation_m: 2.0 * 12.0 / RATE,
-                },
-            ];
-            let choice = choose(&est, &cands, &flagged, 200.0, gps).expect("chooses");
+            let limits = EnvelopeLimits::default();
+            let choice = choose(&est, &cands, &flagged, &limits, 200.0, gps).expect("chooses");
             println!("planner: {}", choice.explanation);
-            assert_eq!(choice.index, 1);
+            for (c, (g, r)) in cands
+                .iter()
+                .zip(choice.gain_nats.iter().zip(&choice.refused))
+            {
+                println!(
+                    "  {:<22} {:>5.1} s  {:>7.3} nats/s  {}",
+                    c.name,
+                    c.duration_s,
+                    g / c.duration_s,
+                    r.as_deref().unwrap_or("")
+                );
+            }
+            assert_ne!(choice.index, 0, "carrying on teaches nothing");
             assert!(
-                choice.explanation.starts_with("right turn")
-                    && choice.explanation.contains("heading σ")
+                choice.explanation.contains("heading σ"),
+                "{}",
+                choice.explanation
             );
+            // A 180° turn reverses the course: 340 m from the straight
+            // continuation at its end, past the default 300 m.
+            assert!(choice.refused[turn_at]
+                .as_deref()
+                .unwrap_or("")
+                .contains("deviates"));
+            assert!(choice.refused[0].is_none());
+            // A tight limit on the horizontal deviation leaves the carry-on
+            // and the vertical manoeuvres, and says why the rest were refused.
+            let tight = EnvelopeLimits {
+                max_deviation_m: 1.0,
+                ..limits
+            };
+            let only = choose(&est, &cands, &flagged, &tight, 200.0, gps).expect("chooses");
+            println!("within 1 m of the mission: {}", only.explanation);
+            assert!(cands[only.index].envelope.deviation_max_m <= 1.0);
+            assert!(
+                cands[only.index].name.starts_with("climb")
+                    || cands[only.index].name.starts_with("pitch")
+            );
+            assert!(only.refused[turn_at]
+                .as_deref()
+                .unwrap_or("")
+                .contains("deviates"));
             predicted = Some((straight, turn));
         }
-        actual = heading_var(&est);
+        if t <= reach_us {
+            actual = heading_var(&est);
+        }
     }
     let (straight, turn) = predicted.expect("planned at the turn");
     let (rs, rt) = (straight.variance_ratio(2), turn.variance_ratio(2));
@@ -199,19 +229,35 @@ fn a_turn_is_predicted_to_teach_heading_and_does() {
     );
 }
 
+/// A multirotor hovering for `secs` with its nose 0.3 rad east of north.
+fn hover(secs: f64) -> Trajectory {
+    let start = StartState {
+        pos_m: Vector3::zeros(),
+        vel_mps: Vector3::zeros(),
+        yaw_rad: 0.3,
+    };
+    let segments = [Segment::Hover { duration_s: secs }];
+    Trajectory::build(
+        VehicleKind::Multirotor,
+        YawMode::Hold,
+        start,
+        &segments,
+        0.5,
+    )
+    .expect("flyable")
+}
+
 #[test]
 fn prediction_needs_a_running_estimator_and_sane_arguments() {
     let est = Estimator::new(EstimatorConfig::default());
-    let m = Maneuver::Straight {
-        vel0_ned_mps: Vector3::zeros(),
-        q0_nb: nalgebra::UnitQuaternion::identity(),
-    };
+    let m = hover(10.0);
     assert_eq!(
-        predict_along(&est, m, 10.0, 200.0, GpsGeometry::default()),
+        predict_along(&est, &m, 10.0, 200.0, GpsGeometry::default()),
         Err(PlanError::NotRunning)
     );
+    assert!(start_state(&est).is_none());
     assert!(matches!(
-        predict_along(&est, m, 0.0, 200.0, GpsGeometry::default()),
+        predict_along(&est, &m, 0.0, 200.0, GpsGeometry::default()),
         Err(PlanError::BadArguments(_))
     ));
 }
@@ -224,15 +270,7 @@ fn prediction_needs_a_running_estimator_and_sane_arguments() {
 /// the yaw turn. (Prints, on this machine: hold 0.963, yaw turn 0.676.)
 #[test]
 fn a_yaw_turn_on_the_spot_is_predicted_to_teach_the_horizontal_accelerometer_bias() {
-    let q0 = quat_from_euler(0.0, 0.0, 0.3);
-    let truth = TruthModel::new(
-        Maneuver::Straight {
-            vel0_ned_mps: Vector3::zeros(),
-            q0_nb: q0,
-        },
-        Geodetic::from_degrees(47.0, 8.0, 400.0),
-        true,
-    );
+    let truth = TruthModel::new(hover(60.0), Geodetic::from_degrees(47.0, 8.0, 400.0), true);
     let frame = LocalNed::new(truth.at(0.0).position);
     let mut rng = ChaCha8Rng::seed_from_u64(12);
     let mut model = ImuErrorModel::default();
@@ -274,38 +312,29 @@ fn a_yaw_turn_on_the_spot_is_predicted_to_teach_the_horizontal_accelerometer_bia
             });
         }
     }
-    let out = est.output().expect("navigating");
     let ob = est.layout().offset(Block::AccelBias).expect("estimated");
     let (bx, by) = (ob, ob + 1);
     assert_eq!(state_name(est.layout(), bx), "AccelBias x");
-    let cands = [
-        Candidate {
-            name: "hold".into(),
-            maneuver: Maneuver::Straight {
-                vel0_ned_mps: Vector3::zeros(),
-                q0_nb: out.q_nb,
-            },
-            duration_s: 10.0,
-            deviation_m: 0.0,
-        },
-        Candidate {
-            name: "yaw turn on the spot".into(),
-            maneuver: Maneuver::YawOnSpot {
-                q0_nb: out.q_nb,
-                rate_radps: 0.4,
-            },
-            duration_s: 10.0,
-            deviation_m: 0.0,
-        },
-    ];
+    let start = start_state(&est).expect("navigating");
+    let params = CatalogueParams {
+        reference_s: 10.0,
+        ..CatalogueParams::default()
+    };
+    let cands = catalogue(VehicleKind::Multirotor, start, &params);
+    assert_eq!(cands[0].name, "hold");
+    let yaw_at = cands
+        .iter()
+        .position(|c| c.name == "yaw right 180 deg")
+        .expect("a yaw turn in the catalogue");
     let gps = GpsGeometry {
         rate_hz: 5.0,
         h_acc_m: 0.5,
         v_acc_m: 0.8,
         s_acc_mps: 0.1,
     };
-    let choice = choose(&est, &cands, &[bx, by], 200.0, gps).expect("chooses");
-    let (Some(hold), Some(yaw)) = (&choice.predictions[0], &choice.predictions[1]) else {
+    let limits = EnvelopeLimits::default();
+    let choice = choose(&est, &cands, &[bx, by], &limits, 200.0, gps).expect("chooses");
+    let (Some(hold), Some(yaw)) = (&choice.predictions[0], &choice.predictions[yaw_at]) else {
         panic!("both candidates predicted");
     };
     println!(
@@ -314,7 +343,7 @@ fn a_yaw_turn_on_the_spot_is_predicted_to_teach_the_horizontal_accelerometer_bia
         hold.variance_ratio(bx),
         yaw.variance_ratio(bx)
     );
-    assert_eq!(choice.index, 1);
+    assert_ne!(choice.index, 0, "holding still teaches nothing");
     // Holding still teaches the bias nothing new. The yaw turn separates it
     // from the tilt, not from the accelerometer's misalignment towards z
     // (with f_z = −g constant both are a body-fixed offset, 1° ≈ 0.17 m/s²

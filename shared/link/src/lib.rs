@@ -54,6 +54,7 @@
 //! ```
 
 pub mod autopilot;
+pub mod command;
 pub mod connection;
 pub mod decode;
 pub mod estimate;

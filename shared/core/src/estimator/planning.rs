@@ -6,17 +6,21 @@
 //! innovation is (near) zero and only the geometry speaks: the copy's
 //! covariance after the candidate is the prediction, computed by exactly the
 //! propagation, delayed fusion and gating the estimator itself uses. The
-//! estimator is not touched. [`Maneuver`] holds the first candidates
-//! (straight, a constant-rate level turn, a yaw turn on the spot), each
-//! starting from the estimator's current velocity and attitude, and
-//! [`choose`] ranks candidates by what they teach the states the
-//! observability monitor flags, per second, and says why in one line.
+//! estimator is not touched. The candidates are the manoeuvre library's
+//! ([`crate::maneuver::catalogue`]), built from the estimator's current
+//! velocity and yaw ([`start_state`]) into the same trajectories the
+//! simulator flies and the executor turns into setpoints; [`choose`] ranks
+//! those inside the operator's [`EnvelopeLimits`] by what they teach the
+//! states the observability monitor flags, per second (and per metre of
+//! deviation from the mission), and says why in one line.
 
 use nalgebra::{DMatrix, UnitQuaternion, Vector3};
 use thiserror::Error;
 
+use crate::attitude::euler_from_quat;
 use crate::imu_error::TriadErrorModel;
 use crate::kinematics::{TangentKinematics, TangentTrajectory, TruthModel};
+use crate::maneuver::{Candidate, EnvelopeLimits, StartState};
 use crate::sample::{GpsFixType, GpsSample};
 
 use super::layout::{Block, StateLayout};
@@ -81,84 +85,38 @@ impl Prediction {
     }
 }
 
-/// A candidate maneuver from the current state: velocity `vel0_ned_mps`
-/// and attitude `q0_nb` at its start (take them from the estimator's
-/// output).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Maneuver {
-    /// Constant velocity and attitude.
-    Straight {
-        /// Velocity at the start, NED, m/s.
-        vel0_ned_mps: Vector3<f64>,
-        /// Attitude at the start, body → NED.
-        q0_nb: UnitQuaternion<f64>,
-    },
-    /// Constant-rate turn about the vertical at constant speed: velocity
-    /// and body turn together (positive: to the right).
-    LevelTurn {
-        /// Velocity at the start, NED, m/s.
-        vel0_ned_mps: Vector3<f64>,
-        /// Attitude at the start, body → NED.
-        q0_nb: UnitQuaternion<f64>,
-        /// Turn rate, rad/s.
-        rate_radps: f64,
-    },
-    /// A multirotor's yaw turn on the spot: position held, the body turning
-    /// about the vertical at a constant rate (positive: to the right).
-    YawOnSpot {
-        /// Attitude at the start, body → NED.
-        q0_nb: UnitQuaternion<f64>,
-        /// Yaw rate, rad/s.
-        rate_radps: f64,
-    },
+/// Where a candidate starts: the estimator's latest output as a
+/// [`StartState`] of the manoeuvre library (position 0 of a tangent frame
+/// at the estimator's position, its velocity, its yaw). `None` before it
+/// navigates.
+pub fn start_state(est: &Estimator) -> Option<StartState> {
+    let out = est.clone().output()?;
+    let (_, _, yaw) = euler_from_quat(&out.q_nb);
+    Some(StartState {
+        pos_m: Vector3::zeros(),
+        vel_mps: out.vel_ned_mps,
+        yaw_rad: yaw,
+    })
 }
 
-impl TangentTrajectory for Maneuver {
-    fn kinematics(&self, t: f64) -> TangentKinematics {
-        if let Maneuver::YawOnSpot { q0_nb, rate_radps } = *self {
-            let z = Vector3::new(0.0, 0.0, rate_radps);
-            let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rate_radps * t) * q0_nb;
-            return TangentKinematics {
-                pos_l_m: Vector3::zeros(),
-                vel_l_mps: Vector3::zeros(),
-                acc_l_mps2: Vector3::zeros(),
-                q_lb: q,
-                omega_lb_b_radps: q.inverse() * z,
-            };
-        }
-        let (v0, q0, w) = match *self {
-            Maneuver::Straight {
-                vel0_ned_mps,
-                q0_nb,
-            } => (vel0_ned_mps, q0_nb, 0.0),
-            Maneuver::LevelTurn {
-                vel0_ned_mps,
-                q0_nb,
-                rate_radps,
-            } => (vel0_ned_mps, q0_nb, rate_radps),
-            Maneuver::YawOnSpot { q0_nb, .. } => (Vector3::zeros(), q0_nb, 0.0),
-        };
-        let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), w * t);
-        let vel = rot * v0;
-        let z = Vector3::new(0.0, 0.0, w);
-        // Position: ∫ R_z(wτ) v0 dτ, closed form (the straight line for w = 0).
-        let pos = if w.abs() < 1e-12 {
-            v0 * t
-        } else {
-            let (s, c) = (w * t).sin_cos();
-            Vector3::new(
-                (s * v0.x - (1.0 - c) * v0.y) / w,
-                ((1.0 - c) * v0.x + s * v0.y) / w,
-                v0.z * t,
-            )
-        };
-        let q = rot * q0;
+/// A trajectory whose body frame is turned by a constant `q_off` so that
+/// its attitude at time 0 is the estimator's: the prediction linearises
+/// about what the filter believes (after a minute of straight flight its
+/// heading may be 20° off the course; a truth with the nose on the course
+/// would read as a 20° attitude error and trip the copy's gates in the
+/// first turn).
+struct Anchored<T> {
+    inner: T,
+    q_off: UnitQuaternion<f64>,
+}
+
+impl<T: TangentTrajectory> TangentTrajectory for Anchored<T> {
+    fn kinematics(&self, t_s: f64) -> TangentKinematics {
+        let k = self.inner.kinematics(t_s);
         TangentKinematics {
-            pos_l_m: pos,
-            vel_l_mps: vel,
-            acc_l_mps2: z.cross(&vel),
-            q_lb: q,
-            omega_lb_b_radps: q.inverse() * z,
+            q_lb: k.q_lb * self.q_off,
+            omega_lb_b_radps: self.q_off.inverse() * k.omega_lb_b_radps,
+            ..k
         }
     }
 }
@@ -167,6 +125,8 @@ impl TangentTrajectory for Maneuver {
 /// estimator's latest output, its tangent frame at the estimator's
 /// position) for `duration_s` seconds, with IMU samples at `imu_rate_hz` and
 /// GPS as `gps` describes, at the estimator's current latency estimates.
+/// The body frame is turned (by a constant rotation) so that the
+/// trajectory's attitude at time 0 is the estimator's.
 pub fn predict_along<T: TangentTrajectory>(
     est: &Estimator,
     trajectory: T,
@@ -187,7 +147,15 @@ pub fn predict_along<T: TangentTrajectory>(
     let p_before = est.covariance().ok_or(PlanError::NotRunning)?.clone();
     let resets = est.health().counters.reset_total();
     let earth = est.config().mechanisation.earth_rate;
-    let truth = TruthModel::new(trajectory, start.position, earth);
+    let q_off = trajectory.kinematics(0.0).q_lb.inverse() * start.q_nb;
+    let truth = TruthModel::new(
+        Anchored {
+            inner: trajectory,
+            q_off,
+        },
+        start.position,
+        earth,
+    );
     // Raw samples the copy's corrector turns back into the ideal ones.
     let gyro = TriadErrorModel {
         calibration: *copy.corrector().gyro(),
@@ -246,19 +214,6 @@ pub fn predict_along<T: TangentTrajectory>(
     })
 }
 
-/// One candidate for [`choose`].
-#[derive(Debug, Clone, PartialEq)]
-pub struct Candidate {
-    /// Name for the explanation (e.g. "right turn 0.15 rad/s").
-    pub name: String,
-    /// The maneuver.
-    pub maneuver: Maneuver,
-    /// How long it is flown, s.
-    pub duration_s: f64,
-    /// Largest deviation from the mission it causes, m.
-    pub deviation_m: f64,
-}
-
 /// The planner's choice.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Choice {
@@ -267,9 +222,11 @@ pub struct Choice {
     /// Information gained on the flagged states per candidate, nats
     /// (`½ Σ ln(P⁻ᵢᵢ / P⁺ᵢᵢ)`; negative when they grow), in candidate order.
     pub gain_nats: Vec<f64>,
-    /// The predictions, in candidate order (None: the candidate could not
-    /// be predicted, see [`predict_along`]'s errors).
+    /// The predictions, in candidate order (None: the candidate is outside
+    /// the limits or could not be predicted, see [`predict_along`]'s errors).
     pub predictions: Vec<Option<Prediction>>,
+    /// Why a candidate was not considered, in candidate order (None: it was).
+    pub refused: Vec<Option<String>>,
     /// One line: what was chosen and why.
     pub explanation: String,
 }
@@ -323,31 +280,43 @@ pub fn flagged_states(est: &Estimator, max_ratio: f64) -> Vec<usize> {
     out
 }
 
-/// Predicts every candidate and picks the one that teaches the `flagged`
-/// states most per second (ties: the smaller deviation), with a one-line
-/// explanation. Candidates the estimator copy cannot fly are skipped; an
-/// error only when none can be predicted.
+/// Predicts every candidate inside `limits` and picks the one that teaches
+/// the `flagged` states most per second (ties: the smaller deviation from
+/// the mission), with a one-line explanation. Candidates outside the limits
+/// or that the estimator copy cannot fly are skipped (`refused` says why);
+/// an error only when none can be predicted.
 pub fn choose(
     est: &Estimator,
     candidates: &[Candidate],
     flagged: &[usize],
+    limits: &EnvelopeLimits,
     imu_rate_hz: f64,
     gps: GpsGeometry,
 ) -> Result<Choice, PlanError> {
     let mut predictions = Vec::with_capacity(candidates.len());
     let mut gains = Vec::with_capacity(candidates.len());
+    let mut refused = Vec::with_capacity(candidates.len());
     let mut best: Option<(usize, f64)> = None;
     let mut last_err = PlanError::BadArguments("no candidates");
     for (k, c) in candidates.iter().enumerate() {
-        let p = match predict_along(est, c.maneuver, c.duration_s, imu_rate_hz, gps) {
+        if let Some(why) = c.envelope.exceeds(limits) {
+            last_err = PlanError::BadArguments("every candidate is outside the limits");
+            gains.push(f64::NAN);
+            predictions.push(None);
+            refused.push(Some(why));
+            continue;
+        }
+        let p = match predict_along(est, &c.trajectory, c.duration_s, imu_rate_hz, gps) {
             Ok(p) => p,
             Err(e) => {
                 last_err = e;
                 gains.push(f64::NAN);
                 predictions.push(None);
+                refused.push(Some(e.to_string()));
                 continue;
             }
         };
+        refused.push(None);
         let gain: f64 = flagged
             .iter()
             .map(|&i| 0.5 * (p.p_before[(i, i)] / p.p_after[(i, i)]).ln())
@@ -357,7 +326,8 @@ pub fn choose(
             None => true,
             Some((b, r)) => {
                 rate > r + 1e-12
-                    || ((rate - r).abs() <= 1e-12 && c.deviation_m < candidates[b].deviation_m)
+                    || ((rate - r).abs() <= 1e-12
+                        && c.envelope.deviation_max_m < candidates[b].envelope.deviation_max_m)
             }
         };
         if better && rate.is_finite() {
@@ -391,8 +361,9 @@ pub fn choose(
         })
         .collect();
     let c = &candidates[index];
+    let considered = refused.iter().filter(|r| r.is_none()).count();
     let explanation = format!(
-        "{}: {} ({:.3} nats/s, {:.3} nats/m; best of {})",
+        "{}: {} ({:.3} nats/s, {:.4} nats/m over {:.0} m off the mission; best of {}{})",
         c.name,
         if parts.is_empty() {
             "no state flagged".to_string()
@@ -400,13 +371,23 @@ pub fn choose(
             parts.join(", ")
         },
         rate,
-        gains[index] / c.deviation_m.max(1.0),
-        candidates.len()
+        gains[index] / c.envelope.deviation_max_m.max(1.0),
+        c.envelope.deviation_max_m,
+        considered,
+        if considered < candidates.len() {
+            format!(
+                ", {} outside the limits or unflyable",
+                candidates.len() - considered
+            )
+        } else {
+            String::new()
+        }
     );
     Ok(Choice {
         index,
         gain_nats: gains,
         predictions,
+        refused,
         explanation,
     })
 }

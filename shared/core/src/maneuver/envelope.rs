@@ -192,7 +192,7 @@ mod tests {
             segments,
             0.5,
         )
-        .unwrap()
+        .expect("test data")
     }
 
     #[test]
@@ -215,14 +215,14 @@ mod tests {
             },
         ]);
         let (a, b) = t.segment_spans()[1];
-        let env = Envelope::of(&t, a, b).unwrap();
+        let env = Envelope::of(&t, a, b).expect("test data");
         assert!((env.duration_s - std::f64::consts::TAU * 2.0).abs() < 1e-6);
         // The blend at each end shortens the circle a little: within 2 m.
         assert!((env.radius_max_m - 60.0).abs() < 2.0, "{env:?}");
         // Mid-turn the bank is the coordinated turn's atan(V ω / g); the
         // envelope's maximum includes the entry blend's roll-in on top.
         let bank = (15.0 * 0.5 / 9.80665f64).atan();
-        let mid = Envelope::of(&t, 0.5 * (a + b), 0.5 * (a + b) + 0.01).unwrap();
+        let mid = Envelope::of(&t, 0.5 * (a + b), 0.5 * (a + b) + 0.01).expect("test data");
         assert!((mid.tilt_max_rad - bank).abs() < 1e-3, "{mid:?} vs {bank}");
         assert!(
             env.tilt_max_rad >= bank && env.tilt_max_rad < bank + 0.15,
@@ -252,18 +252,18 @@ mod tests {
                 distance_m: None,
             },
         ]);
-        let straight = Envelope::of(&t, 0.5, 9.0).unwrap();
+        let straight = Envelope::of(&t, 0.5, 9.0).expect("test data");
         assert!(straight.deviation_max_m < 1e-9 && straight.tilt_max_rad < 1e-9);
         assert!((straight.radius_max_m - 15.0 * 8.5).abs() < 1e-6);
         let (a, b) = t.segment_spans()[1];
-        let climb = Envelope::of(&t, a, b + 1.0).unwrap();
+        let climb = Envelope::of(&t, a, b + 1.0).expect("test data");
         assert!((climb.height_max_m - 12.0).abs() < 1e-6, "{climb:?}");
         assert!(climb.height_min_m.abs() < 1e-9);
         let limits = EnvelopeLimits {
             max_climb_m: 10.0,
             ..EnvelopeLimits::default()
         };
-        let why = climb.exceeds(&limits).unwrap();
+        let why = climb.exceeds(&limits).expect("test data");
         assert!(why.contains("height band"), "{why}");
         assert!(climb.exceeds(&EnvelopeLimits::default()).is_none());
         assert!(Envelope::of(&t, 3.0, 3.0).is_none());

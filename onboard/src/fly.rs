@@ -1,0 +1,611 @@
+//! Flying testing manoeuvres (`--maneuvers fly` *and* `[maneuvers.fly]
+//! enabled = true`): the chosen candidate's trajectory streamed to the
+//! autopilot as SET_POSITION_TARGET_GLOBAL_INT setpoints, inside the safety
+//! model of docs/SAFETY.md. Pure (no I/O, no clock): the node feeds it the
+//! autopilot's HEARTBEAT, RC_CHANNELS, GCS commands and the estimator's
+//! output, and sends what it returns.
+//!
+//! A manoeuvre starts only when every check passes: enabled twice (config
+//! and command line), a HEARTBEAT from the autopilot younger than
+//! `heartbeat_timeout_s` (on a signed command path only signed frames
+//! arrive), armed, in GUIDED (ArduPilot) / OFFBOARD (PX4), the estimator
+//! navigating with GPS and σ_h ≤ `max_sigma_h_m`, the candidate inside the
+//! envelope limits, and its whole trajectory inside the geofence (radius
+//! around home, height band). It aborts on a mode change, disarming, a stick
+//! moved by more than `rc_deadband_us` from where it was at the start, an
+//! RC_CHANNELS_OVERRIDE from anyone, the HEARTBEAT timing out, the vehicle
+//! leaving the fence or band, the estimator degrading, or a GCS command
+//! (MAV_CMD_DO_PAUSE_CONTINUE with param1 = 0 to our component, or a
+//! MAV_CMD_DO_SET_MODE from a GCS). One manoeuvre per engagement: after it,
+//! or after an abort, nothing more is sent until the vehicle has left
+//! GUIDED/OFFBOARD and the pilot engages it again.
+//!
+//! Hand-back: a manoeuvre that ends, or an abort we decide (fence, estimator,
+//! GCS command), switches the vehicle to its hold mode (ArduPilot LOITER /
+//! Rover HOLD, PX4 Hold); an abort the pilot caused (mode change, stick,
+//! override, disarm) sends nothing; on a link loss nothing can be sent and
+//! the autopilot's own setpoint-timeout failsafe acts.
+
+use mavins_core::attitude::euler_from_quat;
+use mavins_core::estimator::{Health, NavOutput, Phase};
+use mavins_core::geodesy::{Geodetic, LocalNed};
+use mavins_core::kinematics::TangentTrajectory;
+use mavins_core::maneuver::{Candidate, EnvelopeLimits};
+use mavins_link::autopilot::{Airframe, Stack};
+use mavins_link::command::{self, GlobalSetpoint};
+use mavins_link::dialect::MavSeverity;
+use mavins_link::MavMessage;
+use serde::{Deserialize, Serialize};
+
+/// Period of the fence check along a candidate's trajectory, s.
+const FENCE_CHECK_STEP_S: f64 = 0.5;
+
+/// `[maneuvers.fly]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FlyConfig {
+    /// The operator's consent in the config file; `--maneuvers fly` on the
+    /// command line is needed as well.
+    pub enabled: bool,
+    /// Geofence: largest horizontal distance from home, m.
+    pub fence_radius_m: f64,
+    /// Lowest height above home, m (negative: below home).
+    pub min_height_m: f64,
+    /// Highest height above home, m.
+    pub max_height_m: f64,
+    /// Home `[lat_deg, lon_deg, alt_m]` (altitude as the estimator's, MSL
+    /// with `gps.geoid_undulation_m` = 0); unset: the first position the
+    /// estimator navigated at.
+    pub home: Option<[f64; 3]>,
+    /// Setpoint rate, Hz (PX4 leaves OFFBOARD below 2 Hz).
+    pub setpoint_rate_hz: f64,
+    /// The autopilot's HEARTBEAT older than this is a link loss, s.
+    pub heartbeat_timeout_s: f64,
+    /// A roll, pitch or yaw stick (RC channels 1, 2, 4) this far from where
+    /// it was at the start is the pilot taking over, µs.
+    pub rc_deadband_us: f64,
+    /// Fly only while the estimator's horizontal 1σ is below this, m.
+    pub max_sigma_h_m: f64,
+}
+
+impl Default for FlyConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            fence_radius_m: 300.0,
+            min_height_m: -30.0,
+            max_height_m: 120.0,
+            home: None,
+            setpoint_rate_hz: 10.0,
+            heartbeat_timeout_s: 3.0,
+            rc_deadband_us: 100.0,
+            max_sigma_h_m: 3.0,
+        }
+    }
+}
+
+/// Why a manoeuvre was not started.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+pub enum Refusal {
+    /// Not enabled both in the config and on the command line.
+    NotEnabled,
+    /// No HEARTBEAT from the autopilot within the timeout (on a signed
+    /// command path: no correctly signed one).
+    NoHeartbeat,
+    /// Disarmed.
+    NotArmed,
+    /// Not in GUIDED / OFFBOARD.
+    NotGuided,
+    /// The estimator is not good enough to fly on.
+    Estimator(String),
+    /// The candidate asks more than the envelope limits allow.
+    Envelope(String),
+    /// The candidate would leave the geofence or the height band.
+    Fence(String),
+    /// Already flown or aborted in this engagement: leave GUIDED/OFFBOARD
+    /// and engage again.
+    Latched,
+}
+
+impl Refusal {
+    /// STATUSTEXT (≤ 50 bytes).
+    pub fn text(&self) -> String {
+        let why = match self {
+            Refusal::NotEnabled => "not enabled (config + --maneuvers fly)".to_string(),
+            Refusal::NoHeartbeat => "no autopilot HEARTBEAT".to_string(),
+            Refusal::NotArmed => "not armed".to_string(),
+            Refusal::NotGuided => "not in GUIDED/OFFBOARD".to_string(),
+            Refusal::Estimator(w) | Refusal::Envelope(w) | Refusal::Fence(w) => w.clone(),
+            Refusal::Latched => "re-engage GUIDED/OFFBOARD first".to_string(),
+        };
+        let mut t = format!("INS: fly refused: {why}");
+        truncate(&mut t);
+        t
+    }
+
+    /// A short name for counters.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Refusal::NotEnabled => "not_enabled",
+            Refusal::NoHeartbeat => "no_heartbeat",
+            Refusal::NotArmed => "not_armed",
+            Refusal::NotGuided => "not_guided",
+            Refusal::Estimator(_) => "estimator",
+            Refusal::Envelope(_) => "envelope",
+            Refusal::Fence(_) => "fence",
+            Refusal::Latched => "latched",
+        }
+    }
+}
+
+/// Why a manoeuvre in flight was stopped.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub enum Abort {
+    /// The vehicle left GUIDED / OFFBOARD.
+    ModeChange,
+    /// Disarmed.
+    Disarmed,
+    /// A stick moved, or someone sent RC_CHANNELS_OVERRIDE.
+    RcOverride,
+    /// The autopilot's HEARTBEAT timed out.
+    LinkLost,
+    /// The vehicle left the geofence or the height band.
+    Fence(String),
+    /// The estimator degraded.
+    Estimator(String),
+    /// A GCS asked (pause or mode command).
+    GcsCommand,
+}
+
+impl Abort {
+    /// True when we decide the hand-back (a hold-mode command follows);
+    /// false when the pilot or the link did.
+    fn we_hand_back(&self) -> bool {
+        matches!(
+            self,
+            Abort::Fence(_) | Abort::Estimator(_) | Abort::GcsCommand
+        )
+    }
+
+    fn name(&self) -> &'static str {
+        match self {
+            Abort::ModeChange => "mode change",
+            Abort::Disarmed => "disarmed",
+            Abort::RcOverride => "RC override",
+            Abort::LinkLost => "link lost",
+            Abort::Fence(_) => "fence",
+            Abort::Estimator(_) => "estimator",
+            Abort::GcsCommand => "GCS command",
+        }
+    }
+}
+
+/// What the node must do.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FlyAction {
+    /// Send to the autopilot.
+    Send(Box<MavMessage>),
+    /// STATUSTEXT to the GCS (and the log).
+    Report(MavSeverity, String),
+}
+
+/// Counters for the run summary.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct FlyCounters {
+    /// Setpoints sent.
+    pub setpoints_sent: u64,
+    /// Manoeuvres started.
+    pub started: u64,
+    /// Manoeuvres flown to their end.
+    pub completed: u64,
+    /// Refusals, by reason.
+    pub refused: std::collections::BTreeMap<&'static str, u64>,
+    /// Aborts, by reason.
+    pub aborted: std::collections::BTreeMap<&'static str, u64>,
+}
+
+/// The vehicle as its messages describe it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct VehicleState {
+    armed: bool,
+    custom_mode: u32,
+    heartbeat_us: Option<u64>,
+    /// RC channels 1, 2, 4 (roll, pitch, yaw), µs.
+    sticks: Option<[u16; 3]>,
+    override_seen: bool,
+}
+
+/// A manoeuvre in flight.
+#[derive(Debug, Clone)]
+struct Active {
+    candidate: Candidate,
+    frame: LocalNed,
+    start_us: u64,
+    next_setpoint_us: u64,
+    sticks0: Option<[u16; 3]>,
+}
+
+/// The executor: start gate, setpoint stream, aborts.
+#[derive(Debug, Clone)]
+pub struct Executor {
+    cfg: FlyConfig,
+    on_command_line: bool,
+    limits: EnvelopeLimits,
+    stack: Stack,
+    airframe: Airframe,
+    target: (u8, u8),
+    geoid_undulation_m: f64,
+    vehicle: VehicleState,
+    home: Option<Geodetic>,
+    active: Option<Active>,
+    latched: bool,
+    gcs_abort: bool,
+    counters: FlyCounters,
+}
+
+impl Executor {
+    /// An executor for the autopilot `stack` / `airframe` at (`target_system`,
+    /// `target_component`). `on_command_line`: `--maneuvers fly` was given.
+    pub fn new(
+        cfg: FlyConfig,
+        on_command_line: bool,
+        limits: EnvelopeLimits,
+        stack: Stack,
+        airframe: Airframe,
+        target: (u8, u8),
+        geoid_undulation_m: f64,
+    ) -> Self {
+        let home = cfg
+            .home
+            .map(|[lat, lon, alt]| Geodetic::from_degrees(lat, lon, alt));
+        Self {
+            cfg,
+            on_command_line,
+            limits,
+            stack,
+            airframe,
+            target,
+            geoid_undulation_m,
+            vehicle: VehicleState::default(),
+            home,
+            active: None,
+            latched: false,
+            gcs_abort: false,
+            counters: FlyCounters::default(),
+        }
+    }
+
+    /// True while a manoeuvre is flown.
+    pub fn flying(&self) -> bool {
+        self.active.is_some()
+    }
+
+    /// The counters.
+    pub fn counters(&self) -> &FlyCounters {
+        &self.counters
+    }
+
+    /// The autopilot's HEARTBEAT at our time `now_us`.
+    pub fn on_heartbeat(&mut self, now_us: u64, armed: bool, custom_mode: u32) {
+        self.vehicle.armed = armed;
+        self.vehicle.custom_mode = custom_mode;
+        self.vehicle.heartbeat_us = Some(now_us);
+        if !self.guided() && self.active.is_none() {
+            // The pilot left GUIDED/OFFBOARD: the next engagement may fly.
+            self.latched = false;
+        }
+    }
+
+    /// The autopilot's RC_CHANNELS: channels 1, 2 and 4, µs (0 or
+    /// `u16::MAX`: not received).
+    pub fn on_rc_channels(&mut self, roll_us: u16, pitch_us: u16, yaw_us: u16) {
+        let valid = |c: u16| c != 0 && c != u16::MAX;
+        if valid(roll_us) && valid(pitch_us) && valid(yaw_us) {
+            self.vehicle.sticks = Some([roll_us, pitch_us, yaw_us]);
+        }
+    }
+
+    /// Someone (not us) sent RC_CHANNELS_OVERRIDE.
+    pub fn on_rc_override(&mut self) {
+        self.vehicle.override_seen = true;
+    }
+
+    /// A GCS asked to stop (pause, or a mode command).
+    pub fn on_gcs_abort(&mut self) {
+        self.gcs_abort = true;
+    }
+
+    fn guided(&self) -> bool {
+        command::is_guided(self.stack, self.airframe, self.vehicle.custom_mode)
+    }
+
+    fn heartbeat_fresh(&self, now_us: u64) -> bool {
+        self.vehicle
+            .heartbeat_us
+            .is_some_and(|t| now_us.saturating_sub(t) as f64 * 1e-6 <= self.cfg.heartbeat_timeout_s)
+    }
+
+    fn estimator_problem(&self, health: &Health) -> Option<String> {
+        if health.phase != Phase::Running {
+            return Some("estimator not navigating".into());
+        }
+        if health.dead_reckoning {
+            return Some("no GPS fused (dead reckoning)".into());
+        }
+        if health.sigma_pos_horiz_m.is_nan() || health.sigma_pos_horiz_m > self.cfg.max_sigma_h_m {
+            return Some(format!(
+                "sigma_h {:.1} m > {:.1} m",
+                health.sigma_pos_horiz_m, self.cfg.max_sigma_h_m
+            ));
+        }
+        None
+    }
+
+    /// Horizontal distance from home and height above it of `p`.
+    fn fence_problem(&self, p: &Geodetic) -> Option<String> {
+        let home = self.home?;
+        let d = LocalNed::new(home).geodetic_to_ned(p);
+        let (r, h) = (d.xy().norm(), -d.z);
+        if r > self.cfg.fence_radius_m {
+            return Some(format!(
+                "{r:.0} m from home > {:.0} m",
+                self.cfg.fence_radius_m
+            ));
+        }
+        if h < self.cfg.min_height_m || h > self.cfg.max_height_m {
+            return Some(format!(
+                "height {h:.0} m outside {:.0}..{:.0} m",
+                self.cfg.min_height_m, self.cfg.max_height_m
+            ));
+        }
+        None
+    }
+
+    /// Every start check for `candidate` from `nav`, in the order of
+    /// docs/SAFETY.md.
+    pub fn check(
+        &self,
+        now_us: u64,
+        candidate: &Candidate,
+        nav: &NavOutput,
+        health: &Health,
+    ) -> Result<(), Refusal> {
+        if !(self.cfg.enabled && self.on_command_line) {
+            return Err(Refusal::NotEnabled);
+        }
+        if !self.heartbeat_fresh(now_us) {
+            return Err(Refusal::NoHeartbeat);
+        }
+        if !self.vehicle.armed {
+            return Err(Refusal::NotArmed);
+        }
+        if !self.guided() {
+            return Err(Refusal::NotGuided);
+        }
+        if self.latched {
+            return Err(Refusal::Latched);
+        }
+        if let Some(w) = self.estimator_problem(health) {
+            return Err(Refusal::Estimator(w));
+        }
+        if let Some(w) = candidate.envelope.exceeds(&self.limits) {
+            return Err(Refusal::Envelope(w));
+        }
+        if self.home.is_none() {
+            return Err(Refusal::Fence("no home yet".into()));
+        }
+        let frame = LocalNed::new(nav.position);
+        let n = (candidate.duration_s / FENCE_CHECK_STEP_S).ceil() as usize;
+        for i in 0..=n {
+            let t = (i as f64 * FENCE_CHECK_STEP_S).min(candidate.duration_s);
+            let p = frame.ned_to_geodetic(&candidate.trajectory.kinematics(t).pos_l_m);
+            if let Some(w) = self.fence_problem(&p) {
+                return Err(Refusal::Fence(format!("would go {w}")));
+            }
+        }
+        Ok(())
+    }
+
+    /// Offers the planner's `candidate` (built from `nav`): starts it when
+    /// every check passes, else reports why not.
+    pub fn offer(
+        &mut self,
+        now_us: u64,
+        candidate: &Candidate,
+        nav: &NavOutput,
+        health: &Health,
+    ) -> Vec<FlyAction> {
+        self.observe_home(nav);
+        if self.active.is_some() {
+            return Vec::new();
+        }
+        match self.check(now_us, candidate, nav, health) {
+            Err(r) => {
+                *self.counters.refused.entry(r.name()).or_default() += 1;
+                vec![FlyAction::Report(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    r.text(),
+                )]
+            }
+            Ok(()) => {
+                self.counters.started += 1;
+                self.gcs_abort = false;
+                self.vehicle.override_seen = false;
+                self.active = Some(Active {
+                    candidate: candidate.clone(),
+                    frame: LocalNed::new(nav.position),
+                    start_us: now_us,
+                    next_setpoint_us: now_us,
+                    sticks0: self.vehicle.sticks,
+                });
+                let mut t = format!(
+                    "INS: flying {} {:.0}s",
+                    candidate.name, candidate.duration_s
+                );
+                truncate(&mut t);
+                let mut out = vec![FlyAction::Report(MavSeverity::MAV_SEVERITY_NOTICE, t)];
+                out.extend(self.tick(now_us, Some(nav), health));
+                out
+            }
+        }
+    }
+
+    fn observe_home(&mut self, nav: &NavOutput) {
+        if self.home.is_none() {
+            self.home = Some(nav.position);
+        }
+    }
+
+    /// Called with every estimator output (`nav`) and periodically without
+    /// one: the abort checks, then the setpoint when one is due, then the
+    /// hand-back at the end.
+    pub fn tick(
+        &mut self,
+        now_us: u64,
+        nav: Option<&NavOutput>,
+        health: &Health,
+    ) -> Vec<FlyAction> {
+        if let Some(n) = nav {
+            self.observe_home(n);
+        }
+        let Some(active) = &self.active else {
+            return Vec::new();
+        };
+        if let Some(abort) = self.abort_reason(now_us, nav, health, active) {
+            return self.abort(abort);
+        }
+        let t_s = now_us.saturating_sub(active.start_us) as f64 * 1e-6;
+        if t_s >= active.candidate.duration_s {
+            return self.complete();
+        }
+        if now_us < active.next_setpoint_us {
+            return Vec::new();
+        }
+        let period_us = (1e6 / self.cfg.setpoint_rate_hz.max(2.0)) as u64;
+        let sp = self.setpoint(active, t_s);
+        let time_boot_ms = (now_us / 1000) as u32;
+        let msg =
+            command::set_position_target_global(time_boot_ms, self.target.0, self.target.1, &sp);
+        if let Some(a) = self.active.as_mut() {
+            a.next_setpoint_us = now_us + period_us;
+        }
+        match msg {
+            Ok(m) => {
+                self.counters.setpoints_sent += 1;
+                vec![FlyAction::Send(Box::new(m))]
+            }
+            Err(_) => self.abort(Abort::Estimator("setpoint not finite".into())),
+        }
+    }
+
+    fn abort_reason(
+        &self,
+        now_us: u64,
+        nav: Option<&NavOutput>,
+        health: &Health,
+        active: &Active,
+    ) -> Option<Abort> {
+        if !self.heartbeat_fresh(now_us) {
+            return Some(Abort::LinkLost);
+        }
+        if !self.vehicle.armed {
+            return Some(Abort::Disarmed);
+        }
+        if !self.guided() {
+            return Some(Abort::ModeChange);
+        }
+        if self.vehicle.override_seen {
+            return Some(Abort::RcOverride);
+        }
+        if let (Some(s0), Some(s)) = (active.sticks0, self.vehicle.sticks) {
+            let moved = s0
+                .iter()
+                .zip(s)
+                .any(|(a, b)| (f64::from(*a) - f64::from(b)).abs() > self.cfg.rc_deadband_us);
+            if moved {
+                return Some(Abort::RcOverride);
+            }
+        }
+        if self.gcs_abort {
+            return Some(Abort::GcsCommand);
+        }
+        if let Some(w) = self.estimator_problem(health) {
+            return Some(Abort::Estimator(w));
+        }
+        if let Some(w) = nav.and_then(|n| self.fence_problem(&n.position)) {
+            return Some(Abort::Fence(w));
+        }
+        None
+    }
+
+    fn setpoint(&self, active: &Active, t_s: f64) -> GlobalSetpoint {
+        let k = active.candidate.trajectory.kinematics(t_s);
+        let p = active.frame.ned_to_geodetic(&k.pos_l_m);
+        let (_, _, yaw) = euler_from_quat(&k.q_lb);
+        let yaw_rate = (k.q_lb * k.omega_lb_b_radps).z;
+        GlobalSetpoint {
+            lat_deg: p.lat_rad.to_degrees(),
+            lon_deg: p.lon_rad.to_degrees(),
+            alt_amsl_m: p.h_m - self.geoid_undulation_m,
+            vel_ned_mps: [k.vel_l_mps.x, k.vel_l_mps.y, k.vel_l_mps.z],
+            acc_ned_mps2: [k.acc_l_mps2.x, k.acc_l_mps2.y, k.acc_l_mps2.z],
+            yaw_rad: yaw,
+            yaw_rate_radps: yaw_rate,
+        }
+    }
+
+    fn hand_back(&self) -> FlyAction {
+        let mode = command::hold_mode(self.stack, self.airframe);
+        FlyAction::Send(Box::new(command::set_mode(
+            self.stack,
+            self.target.0,
+            self.target.1,
+            mode,
+        )))
+    }
+
+    fn complete(&mut self) -> Vec<FlyAction> {
+        let Some(a) = self.active.take() else {
+            return Vec::new();
+        };
+        self.counters.completed += 1;
+        self.latched = true;
+        let mut t = format!("INS: {} done, hold", a.candidate.name);
+        truncate(&mut t);
+        vec![
+            self.hand_back(),
+            FlyAction::Report(MavSeverity::MAV_SEVERITY_NOTICE, t),
+        ]
+    }
+
+    fn abort(&mut self, why: Abort) -> Vec<FlyAction> {
+        self.active = None;
+        self.latched = true;
+        self.gcs_abort = false;
+        *self.counters.aborted.entry(why.name()).or_default() += 1;
+        let detail = match &why {
+            Abort::Fence(w) | Abort::Estimator(w) => format!(": {w}"),
+            _ => String::new(),
+        };
+        let mut t = format!("INS: maneuver aborted ({}){detail}", why.name());
+        truncate(&mut t);
+        let mut out = Vec::new();
+        if why.we_hand_back() {
+            out.push(self.hand_back());
+        }
+        out.push(FlyAction::Report(MavSeverity::MAV_SEVERITY_WARNING, t));
+        out
+    }
+}
+
+/// Truncates a STATUSTEXT to 50 bytes at a character boundary.
+fn truncate(t: &mut String) {
+    let mut end = t.len().min(50);
+    while !t.is_char_boundary(end) {
+        end -= 1;
+    }
+    t.truncate(end);
+}
+
+#[cfg(test)]
+mod tests;

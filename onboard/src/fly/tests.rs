@@ -1,0 +1,461 @@
+//! The safety model of docs/SAFETY.md, one rule per test: no setpoint
+//! unless every start check passes, every abort reason stops the stream at
+//! once, hand-back only when we decided it, one manoeuvre per engagement.
+
+use super::*;
+use mavins_core::maneuver::{catalogue, CatalogueParams, StartState, VehicleKind};
+use mavins_link::command::{guided_mode, hold_mode};
+use nalgebra::{UnitQuaternion, Vector3};
+
+const SYS: (u8, u8) = (1, 1);
+const S: u64 = 1_000_000;
+
+fn nav_at(p: Geodetic, t_us: u64) -> NavOutput {
+    NavOutput {
+        t_us,
+        position: p,
+        vel_ned_mps: Vector3::new(15.0, 0.0, 0.0),
+        q_nb: UnitQuaternion::identity(),
+        sigma_pos_ned_m: Vector3::repeat(0.5),
+        sigma_vel_ned_mps: Vector3::repeat(0.1),
+        sigma_att_rad: Vector3::repeat(0.01),
+        omega_b_radps: Vector3::zeros(),
+    }
+}
+
+fn home() -> Geodetic {
+    Geodetic::from_degrees(47.0, 8.0, 500.0)
+}
+
+fn healthy() -> Health {
+    Health {
+        phase: Phase::Running,
+        sigma_pos_horiz_m: 0.8,
+        ..Health::default()
+    }
+}
+
+/// The fixed-wing "S-turns 45 deg" candidate at 15 m/s north.
+fn s_turns() -> Candidate {
+    let start = StartState {
+        pos_m: Vector3::zeros(),
+        vel_mps: Vector3::new(15.0, 0.0, 0.0),
+        yaw_rad: 0.0,
+    };
+    catalogue(VehicleKind::Fixedwing, start, &CatalogueParams::default())
+        .into_iter()
+        .find(|c| c.name == "S-turns 45 deg")
+        .expect("in the catalogue")
+}
+
+fn cfg() -> FlyConfig {
+    FlyConfig {
+        enabled: true,
+        ..FlyConfig::default()
+    }
+}
+
+fn executor(cfg: FlyConfig, cli: bool, stack: Stack) -> Executor {
+    Executor::new(
+        cfg,
+        cli,
+        EnvelopeLimits::default(),
+        stack,
+        Airframe::FixedWing,
+        SYS,
+        0.0,
+    )
+}
+
+/// An executor that has seen home and an armed, guided HEARTBEAT at `t`.
+fn ready(stack: Stack, t: u64) -> Executor {
+    let mut e = executor(cfg(), true, stack);
+    e.on_heartbeat(t, true, guided_mode(stack, Airframe::FixedWing));
+    let _ = e.tick(t, Some(&nav_at(home(), t)), &healthy());
+    e
+}
+
+fn setpoints(actions: &[FlyAction]) -> usize {
+    actions
+        .iter()
+        .filter(|a| {
+            matches!(a, FlyAction::Send(m)
+                if matches!(**m, MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_)))
+        })
+        .count()
+}
+
+fn reports(actions: &[FlyAction]) -> Vec<String> {
+    actions
+        .iter()
+        .filter_map(|a| match a {
+            FlyAction::Report(_, t) => Some(t.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+fn sends_hold(actions: &[FlyAction], stack: Stack) -> bool {
+    let want = hold_mode(stack, Airframe::FixedWing);
+    actions.iter().any(|a| match a {
+        FlyAction::Send(m) => match &**m {
+            MavMessage::COMMAND_LONG(c) => {
+                c.command == mavins_link::dialect::MavCmd::MAV_CMD_DO_SET_MODE
+                    && match stack {
+                        Stack::ArduPilot => c.param2 as u32 == want,
+                        Stack::Px4 => c.param2 as u32 == (want >> 16) & 0xFF,
+                    }
+            }
+            _ => false,
+        },
+        _ => false,
+    })
+}
+
+/// Flies `e` from `t0` for `secs` at 50 Hz outputs along the candidate's
+/// own trajectory; returns every action.
+fn fly_for(e: &mut Executor, c: &Candidate, t0: u64, secs: f64, heartbeat: bool) -> Vec<FlyAction> {
+    let frame = LocalNed::new(home());
+    let mut out = Vec::new();
+    let n = (secs * 50.0) as u64;
+    for i in 1..=n {
+        let t = t0 + i * 20_000;
+        if heartbeat && i % 50 == 0 {
+            e.on_heartbeat(t, true, guided_mode(Stack::ArduPilot, Airframe::FixedWing));
+        }
+        let tau = (t - t0) as f64 * 1e-6;
+        let p = frame.ned_to_geodetic(&c.trajectory.kinematics(tau.min(c.duration_s)).pos_l_m);
+        out.extend(e.tick(t, Some(&nav_at(p, t)), &healthy()));
+    }
+    out
+}
+
+#[test]
+fn every_start_check_refuses_with_its_reason_and_sends_nothing() {
+    let c = s_turns();
+    let t = 10 * S;
+    let nav = nav_at(home(), t);
+    let h = healthy();
+    let g = guided_mode(Stack::ArduPilot, Airframe::FixedWing);
+    // Not enabled in the config, or not on the command line.
+    for (enabled, cli) in [(false, true), (true, false), (false, false)] {
+        let mut e = executor(FlyConfig { enabled, ..cfg() }, cli, Stack::ArduPilot);
+        e.on_heartbeat(t, true, g);
+        let a = e.offer(t, &c, &nav, &h);
+        assert_eq!(setpoints(&a), 0);
+        assert!(reports(&a)[0].contains("not enabled"), "{a:?}");
+    }
+    // No heartbeat at all, or a stale one.
+    let mut e = executor(cfg(), true, Stack::ArduPilot);
+    let a = e.offer(t, &c, &nav, &h);
+    assert!(
+        setpoints(&a) == 0 && reports(&a)[0].contains("HEARTBEAT"),
+        "{a:?}"
+    );
+    e.on_heartbeat(t - 4 * S, true, g);
+    let a = e.offer(t, &c, &nav, &h);
+    assert!(
+        setpoints(&a) == 0 && reports(&a)[0].contains("HEARTBEAT"),
+        "{a:?}"
+    );
+    // Disarmed.
+    e.on_heartbeat(t, false, g);
+    let a = e.offer(t, &c, &nav, &h);
+    assert!(
+        setpoints(&a) == 0 && reports(&a)[0].contains("not armed"),
+        "{a:?}"
+    );
+    // Armed in AUTO.
+    e.on_heartbeat(t, true, 10);
+    let a = e.offer(t, &c, &nav, &h);
+    assert!(
+        setpoints(&a) == 0 && reports(&a)[0].contains("GUIDED"),
+        "{a:?}"
+    );
+    // Estimator: dead reckoning, σ too large, not running.
+    e.on_heartbeat(t, true, g);
+    for bad in [
+        Health {
+            dead_reckoning: true,
+            ..h
+        },
+        Health {
+            sigma_pos_horiz_m: 7.0,
+            ..h
+        },
+        Health {
+            phase: Phase::Aligning,
+            ..h
+        },
+    ] {
+        let a = e.offer(t, &c, &nav, &bad);
+        assert_eq!(setpoints(&a), 0, "{bad:?}");
+    }
+    // Envelope: a 10° tilt limit refuses the 30°-banked S-turns.
+    let mut tight = Executor::new(
+        cfg(),
+        true,
+        EnvelopeLimits {
+            max_tilt_rad: 10f64.to_radians(),
+            ..EnvelopeLimits::default()
+        },
+        Stack::ArduPilot,
+        Airframe::FixedWing,
+        SYS,
+        0.0,
+    );
+    tight.on_heartbeat(t, true, g);
+    let a = tight.offer(t, &c, &nav, &h);
+    assert!(
+        setpoints(&a) == 0 && reports(&a)[0].contains("tilts"),
+        "{a:?}"
+    );
+    // Geofence: 150 m radius, and the S-turns go ≈ 190 m north of home.
+    let mut fenced = executor(
+        FlyConfig {
+            fence_radius_m: 150.0,
+            ..cfg()
+        },
+        true,
+        Stack::ArduPilot,
+    );
+    fenced.on_heartbeat(t, true, g);
+    let a = fenced.offer(t, &c, &nav, &h);
+    assert!(
+        setpoints(&a) == 0 && reports(&a)[0].contains("from home"),
+        "{a:?}"
+    );
+    // Height band: home 30 m above the vehicle, band from −20 m.
+    let mut low = executor(
+        FlyConfig {
+            home: Some([47.0, 8.0, 530.0]),
+            min_height_m: -20.0,
+            ..cfg()
+        },
+        true,
+        Stack::ArduPilot,
+    );
+    low.on_heartbeat(t, true, g);
+    let a = low.offer(t, &c, &nav, &h);
+    assert!(
+        setpoints(&a) == 0 && reports(&a)[0].contains("height"),
+        "{a:?}"
+    );
+    // Every refusal is ≤ 50 bytes and counted.
+    assert!(e.counters().refused.values().sum::<u64>() >= 6);
+    for r in [Refusal::NotEnabled, Refusal::Fence("x".repeat(80))] {
+        assert!(r.text().len() <= 50);
+    }
+}
+
+#[test]
+fn a_manoeuvre_streams_setpoints_along_its_trajectory_and_hands_back_in_hold() {
+    let c = s_turns();
+    let t0 = 10 * S;
+    let mut e = ready(Stack::ArduPilot, t0);
+    let a = e.offer(t0, &c, &nav_at(home(), t0), &healthy());
+    assert!(reports(&a)[0].starts_with("INS: flying S-turns"), "{a:?}");
+    assert_eq!(setpoints(&a), 1);
+    let a = fly_for(&mut e, &c, t0, c.duration_s + 1.0, true);
+    // 10 Hz over the manoeuvre.
+    let n = setpoints(&a) + 1;
+    let want = (c.duration_s * 10.0).round() as usize;
+    assert!(n.abs_diff(want) <= 2, "{n} setpoints vs {want}");
+    // The setpoints are the trajectory: the first 5 s of them 75 m north.
+    let frame = LocalNed::new(home());
+    let sp: Vec<_> = a
+        .iter()
+        .filter_map(|x| match x {
+            FlyAction::Send(m) => match &**m {
+                MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => Some(m.clone()),
+                _ => None,
+            },
+            _ => None,
+        })
+        .collect();
+    let at = |m: &mavins_link::dialect::SET_POSITION_TARGET_GLOBAL_INT_DATA| {
+        frame.geodetic_to_ned(&Geodetic::from_degrees(
+            f64::from(m.lat_int) * 1e-7,
+            f64::from(m.lon_int) * 1e-7,
+            f64::from(m.alt),
+        ))
+    };
+    for m in &sp {
+        let tau = f64::from(m.time_boot_ms) * 1e-3 - t0 as f64 * 1e-6;
+        let want = c.trajectory.kinematics(tau).pos_l_m;
+        assert!(
+            (at(m) - want).xy().norm() < 0.05,
+            "at {tau}: {:?} vs {want:?}",
+            at(m)
+        );
+        assert!((f64::from(m.vx) - c.trajectory.kinematics(tau).vel_l_mps.x).abs() < 1e-3);
+    }
+    assert!(sends_hold(&a, Stack::ArduPilot), "hand-back in LOITER");
+    assert!(
+        reports(&a).iter().any(|r| r.contains("done")),
+        "{:?}",
+        reports(&a)
+    );
+    assert_eq!(e.counters().completed, 1);
+    assert!(!e.flying());
+    // One per engagement: still GUIDED → refused until the pilot leaves it.
+    let t1 = t0 + 40 * S;
+    let g = guided_mode(Stack::ArduPilot, Airframe::FixedWing);
+    e.on_heartbeat(t1, true, g);
+    let a = e.offer(t1, &c, &nav_at(home(), t1), &healthy());
+    assert!(
+        setpoints(&a) == 0 && reports(&a)[0].contains("re-engage"),
+        "{a:?}"
+    );
+    e.on_heartbeat(
+        t1 + S,
+        true,
+        hold_mode(Stack::ArduPilot, Airframe::FixedWing),
+    );
+    e.on_heartbeat(t1 + 2 * S, true, g);
+    let a = e.offer(t1 + 2 * S, &c, &nav_at(home(), t1 + 2 * S), &healthy());
+    assert_eq!(setpoints(&a), 1, "{a:?}");
+}
+
+/// Starts a manoeuvre, flies 2 s, applies `disturb`, and returns what the
+/// next tick at +2.1 s did.
+fn abort_after(
+    disturb: impl FnOnce(&mut Executor, u64),
+    health: Health,
+    stack: Stack,
+) -> (Executor, Vec<FlyAction>) {
+    let c = s_turns();
+    let t0 = 10 * S;
+    let mut e = ready(stack, t0);
+    let a = e.offer(t0, &c, &nav_at(home(), t0), &healthy());
+    assert_eq!(setpoints(&a), 1);
+    let _ = fly_for(&mut e, &c, t0, 2.0, false);
+    let t = t0 + 2_100_000;
+    disturb(&mut e, t);
+    let frame = LocalNed::new(home());
+    let p = frame.ned_to_geodetic(&c.trajectory.kinematics(2.1).pos_l_m);
+    let a = e.tick(t, Some(&nav_at(p, t)), &health);
+    (e, a)
+}
+
+#[test]
+fn every_abort_stops_the_stream_and_only_ours_hand_back() {
+    let g = guided_mode(Stack::ArduPilot, Airframe::FixedWing);
+    type Disturb = Box<dyn FnOnce(&mut Executor, u64)>;
+    let cases: Vec<(&str, Disturb, Health, bool)> = vec![
+        (
+            "mode change",
+            Box::new(move |e, t| e.on_heartbeat(t, true, 10)),
+            healthy(),
+            false,
+        ),
+        (
+            "disarmed",
+            Box::new(move |e, t| e.on_heartbeat(t, false, g)),
+            healthy(),
+            false,
+        ),
+        (
+            "RC override",
+            Box::new(|e, _| e.on_rc_override()),
+            healthy(),
+            false,
+        ),
+        (
+            "GCS command",
+            Box::new(|e, _| e.on_gcs_abort()),
+            healthy(),
+            true,
+        ),
+        (
+            "estimator",
+            Box::new(|_, _| {}),
+            Health {
+                dead_reckoning: true,
+                ..healthy()
+            },
+            true,
+        ),
+        ("link lost", Box::new(|_, _| {}), healthy(), false),
+    ];
+    for (name, disturb, health, hands_back) in cases {
+        let stale = name == "link lost";
+        let (mut e, a) = abort_after(
+            move |e, t| {
+                if !stale {
+                    e.on_heartbeat(t, true, g);
+                }
+                disturb(e, t);
+            },
+            health,
+            Stack::ArduPilot,
+        );
+        // For "link lost" the heartbeat at 10 s is now 2.1 s old: wait on.
+        let a = if stale {
+            e.tick(14 * S, None, &healthy())
+        } else {
+            a
+        };
+        assert_eq!(setpoints(&a), 0, "{name}: {a:?}");
+        assert!(
+            reports(&a)
+                .iter()
+                .any(|r| r.contains("aborted") && r.contains(name)),
+            "{name}: {a:?}"
+        );
+        assert_eq!(
+            sends_hold(&a, Stack::ArduPilot),
+            hands_back,
+            "{name}: {a:?}"
+        );
+        assert!(!e.flying(), "{name}");
+        // Nothing more afterwards.
+        e.on_heartbeat(15 * S, true, g);
+        let later = e.tick(15 * S, Some(&nav_at(home(), 15 * S)), &healthy());
+        assert!(later.is_empty(), "{name}: {later:?}");
+        assert_eq!(e.counters().aborted.values().sum::<u64>(), 1, "{name}");
+    }
+}
+
+#[test]
+fn a_stick_moved_past_the_deadband_aborts_and_a_small_one_does_not() {
+    let c = s_turns();
+    let t0 = 10 * S;
+    let mut e = ready(Stack::Px4, t0);
+    e.on_rc_channels(1500, 1500, 1500);
+    let _ = e.offer(t0, &c, &nav_at(home(), t0), &healthy());
+    e.on_rc_channels(1560, 1450, 1500);
+    let a = e.tick(
+        t0 + 200_000,
+        Some(&nav_at(home(), t0 + 200_000)),
+        &healthy(),
+    );
+    assert_eq!(setpoints(&a), 1, "within the 100 µs deadband: {a:?}");
+    e.on_rc_channels(1500, 1500, 1650);
+    let a = e.tick(
+        t0 + 400_000,
+        Some(&nav_at(home(), t0 + 400_000)),
+        &healthy(),
+    );
+    assert_eq!(setpoints(&a), 0);
+    assert!(reports(&a)[0].contains("RC override"), "{a:?}");
+    assert!(!sends_hold(&a, Stack::Px4), "the pilot has it");
+}
+
+#[test]
+fn leaving_the_fence_in_flight_aborts_and_holds() {
+    let (e, a) = abort_after(
+        |e, t| {
+            e.on_heartbeat(t, true, guided_mode(Stack::Px4, Airframe::FixedWing));
+        },
+        healthy(),
+        Stack::Px4,
+    );
+    assert_eq!(setpoints(&a), 1);
+    let mut e = e;
+    let far = LocalNed::new(home()).ned_to_geodetic(&Vector3::new(400.0, 0.0, 0.0));
+    let a = e.tick(13 * S, Some(&nav_at(far, 13 * S)), &healthy());
+    assert_eq!(setpoints(&a), 0);
+    assert!(reports(&a)[0].contains("fence"), "{a:?}");
+    assert!(sends_hold(&a, Stack::Px4), "we decided: PX4 Hold");
+}

@@ -1,0 +1,324 @@
+//! The planner's candidates: the library's testing manoeuvres instantiated
+//! from the vehicle's current state, each built into the same analytic
+//! [`Trajectory`] the simulator flies and the executor turns into setpoints,
+//! with its [`Envelope`].
+//!
+//! The first candidate is always "carry on" (straight on at the current
+//! velocity, or hold the hover) over the reference duration: what the
+//! others are compared with.
+
+use serde::{Deserialize, Serialize};
+
+use super::envelope::Envelope;
+use super::segment::{PulseAxis, Segment, VehicleKind, YawMode};
+use super::trajectory::{StartState, Trajectory};
+
+/// Below this horizontal speed, m/s, the vehicle counts as stationary (the
+/// hover catalogue).
+pub const MOVING_MPS: f64 = 1.0;
+
+/// Settling time after each manoeuvre, s: flown (so the closing blend is
+/// part of the candidate) and counted in its duration.
+const SETTLE_S: f64 = 2.0;
+
+/// Blend half-width of candidate trajectories, s (the simulator's default).
+const BLEND_S: f64 = 0.5;
+
+/// The amplitudes the catalogue's manoeuvres are flown at.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CatalogueParams {
+    /// Duration of the "carry on" reference, s.
+    pub reference_s: f64,
+    /// Rate of level turns, S-turns and the figure-eight, °/s.
+    pub turn_rate_dps: f64,
+    /// Yaw rate of yaw turns on the spot, °/s.
+    pub yaw_rate_dps: f64,
+    /// Speed change of acceleration pulses, m/s.
+    pub pulse_speed_mps: f64,
+    /// Duration of each half of a pulse or doublet, s.
+    pub pulse_s: f64,
+    /// Height change of the climb-and-descend manoeuvre, m.
+    pub climb_m: f64,
+    /// Peak roll of the roll doublet, degrees.
+    pub roll_deg: f64,
+}
+
+impl Default for CatalogueParams {
+    fn default() -> Self {
+        Self {
+            reference_s: 20.0,
+            turn_rate_dps: 9.0,
+            yaw_rate_dps: 23.0,
+            pulse_speed_mps: 3.0,
+            pulse_s: 3.0,
+            climb_m: 10.0,
+            roll_deg: 15.0,
+        }
+    }
+}
+
+/// One candidate manoeuvre, built from the current state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    /// Short name for the operator (≤ 30 bytes, e.g. "left turn 180 deg").
+    pub name: String,
+    /// The segments, as a plan or scenario file would write them.
+    pub segments: Vec<Segment>,
+    /// The trajectory from the current state (time 0 = now, tangent frame
+    /// at the current position, `L` NED).
+    pub trajectory: Trajectory,
+    /// Length of the candidate, s (the manoeuvre and its settling).
+    pub duration_s: f64,
+    /// What flying it asks, over `[0, duration_s]`.
+    pub envelope: Envelope,
+}
+
+impl Candidate {
+    /// Builds the candidate `segments` from `start` (a settling segment is
+    /// appended); `None` when the vehicle cannot fly them from there.
+    pub fn build(
+        name: impl Into<String>,
+        vehicle: VehicleKind,
+        start: StartState,
+        mut segments: Vec<Segment>,
+    ) -> Option<Self> {
+        let moving = start.vel_mps.xy().norm() > MOVING_MPS;
+        segments.push(if moving || vehicle == VehicleKind::Fixedwing {
+            Segment::Straight {
+                duration_s: Some(SETTLE_S),
+                distance_m: None,
+            }
+        } else {
+            Segment::Hover {
+                duration_s: SETTLE_S,
+            }
+        });
+        let yaw_mode = if moving {
+            YawMode::Course
+        } else {
+            YawMode::Hold
+        };
+        let trajectory = Trajectory::build(vehicle, yaw_mode, start, &segments, BLEND_S).ok()?;
+        let duration_s = trajectory.duration_s();
+        let envelope = Envelope::of(&trajectory, 0.0, duration_s)?;
+        Some(Self {
+            name: name.into(),
+            segments,
+            trajectory,
+            duration_s,
+            envelope,
+        })
+    }
+}
+
+/// The catalogue from `start` for a `vehicle`: "carry on" first, then every
+/// manoeuvre of the library the vehicle can fly from there (moving: turns
+/// both ways, S-turns, figure-eight, speed pulse, climb and descend, roll
+/// and pitch doublets; a stationary multirotor: yaw turns both ways, pulses
+/// forward, right and down, doublets). Candidates that cannot be built
+/// (e.g. a fixed-wing pulse below its minimum speed) are left out.
+pub fn catalogue(vehicle: VehicleKind, start: StartState, p: &CatalogueParams) -> Vec<Candidate> {
+    let moving = start.vel_mps.xy().norm() > MOVING_MPS || vehicle == VehicleKind::Fixedwing;
+    // A stationary vehicle's estimated velocity is a few cm/s of noise: the
+    // hover manoeuvres start from rest.
+    let start = if moving {
+        start
+    } else {
+        StartState {
+            vel_mps: nalgebra::Vector3::zeros(),
+            ..start
+        }
+    };
+    let rate = Some(p.turn_rate_dps);
+    let mut list: Vec<(String, Vec<Segment>)> = Vec::new();
+    let pulse = |axis, dv: f64| Segment::AccelPulse {
+        delta_speed_mps: dv,
+        duration_s: p.pulse_s,
+        axis,
+    };
+    if moving {
+        list.push((
+            "straight on".into(),
+            vec![Segment::Straight {
+                duration_s: Some(p.reference_s),
+                distance_m: None,
+            }],
+        ));
+        for (side, sign) in [("right", 1.0), ("left", -1.0)] {
+            list.push((
+                format!("{side} turn 180 deg"),
+                vec![Segment::Turn {
+                    angle_deg: sign * 180.0,
+                    rate_dps: rate,
+                    radius_m: None,
+                    bank_deg: None,
+                }],
+            ));
+        }
+        list.push((
+            "S-turns 45 deg".into(),
+            vec![Segment::STurn {
+                angle_deg: 45.0,
+                count: 1,
+                rate_dps: rate,
+                radius_m: None,
+                bank_deg: None,
+            }],
+        ));
+        list.push((
+            "figure eight".into(),
+            vec![Segment::FigureEight {
+                rate_dps: Some(2.0 * p.turn_rate_dps),
+                radius_m: None,
+                bank_deg: None,
+            }],
+        ));
+        list.push((
+            format!("speed pulse +{:.0} m/s", p.pulse_speed_mps),
+            vec![pulse(PulseAxis::Forward, p.pulse_speed_mps)],
+        ));
+        list.push((
+            format!("climb {:.0} m and back", p.climb_m),
+            vec![
+                Segment::Climb {
+                    height_m: p.climb_m,
+                    duration_s: 2.0 * p.pulse_s,
+                },
+                Segment::Climb {
+                    height_m: -p.climb_m,
+                    duration_s: 2.0 * p.pulse_s,
+                },
+            ],
+        ));
+    } else {
+        list.push((
+            "hold".into(),
+            vec![Segment::Hover {
+                duration_s: p.reference_s,
+            }],
+        ));
+        let yaw_s = 180.0 / p.yaw_rate_dps.max(1e-3);
+        for (side, sign) in [("right", 1.0), ("left", -1.0)] {
+            list.push((
+                format!("yaw {side} 180 deg"),
+                vec![Segment::YawTurn {
+                    angle_deg: sign * 180.0,
+                    duration_s: yaw_s,
+                }],
+            ));
+        }
+        for (name, axis) in [
+            ("forward", PulseAxis::Forward),
+            ("right", PulseAxis::Right),
+            ("down", PulseAxis::Down),
+        ] {
+            list.push((
+                format!("{name} pulse {:.0} m/s", p.pulse_speed_mps),
+                vec![pulse(axis, p.pulse_speed_mps)],
+            ));
+        }
+    }
+    list.push((
+        format!("roll doublet {:.0} deg", p.roll_deg),
+        vec![Segment::RollDoublet {
+            roll_deg: p.roll_deg,
+            duration_s: p.pulse_s,
+        }],
+    ));
+    list.push((
+        format!("pitch doublet {:.0} deg", 0.6 * p.roll_deg),
+        vec![Segment::PitchDoublet {
+            pitch_deg: 0.6 * p.roll_deg,
+            duration_s: p.pulse_s,
+        }],
+    ));
+    list.into_iter()
+        .filter_map(|(name, segs)| Candidate::build(name, vehicle, start, segs))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kinematics::TangentTrajectory;
+    use nalgebra::Vector3;
+
+    fn start(v: Vector3<f64>) -> StartState {
+        StartState {
+            pos_m: Vector3::zeros(),
+            vel_mps: v,
+            yaw_rad: v.y.atan2(v.x),
+        }
+    }
+
+    #[test]
+    fn a_fixedwing_gets_the_moving_catalogue_that_starts_where_it_is() {
+        let s = start(Vector3::new(0.0, 15.0, 0.0));
+        let c = catalogue(VehicleKind::Fixedwing, s, &CatalogueParams::default());
+        let names: Vec<&str> = c.iter().map(|c| c.name.as_str()).collect();
+        assert_eq!(names[0], "straight on");
+        for want in [
+            "right turn 180 deg",
+            "left turn 180 deg",
+            "figure eight",
+            "climb 10 m and back",
+        ] {
+            assert!(names.contains(&want), "{names:?}");
+        }
+        for cand in &c {
+            let k = cand.trajectory.kinematics(0.0);
+            assert!(k.pos_l_m.norm() < 1e-9, "{}", cand.name);
+            assert!((k.vel_l_mps - s.vel_mps).norm() < 1e-9, "{}", cand.name);
+            assert!(cand.name.len() <= 30);
+        }
+        // A 180° turn at 9 °/s: 20 s, plus the settling.
+        let turn = c
+            .iter()
+            .find(|c| c.name == "left turn 180 deg")
+            .expect("test data");
+        assert!(
+            (turn.duration_s - (20.0 + SETTLE_S)).abs() < 1e-6,
+            "{}",
+            turn.duration_s
+        );
+        // Radius V / ω = 15 / 0.157 = 95.5 m: the vehicle ends ≈ 191 m to the side.
+        assert!(
+            (turn.envelope.radius_max_m - 191.0).abs() < 20.0,
+            "{:?}",
+            turn.envelope
+        );
+        let climb = c
+            .iter()
+            .find(|c| c.name.starts_with("climb"))
+            .expect("test data");
+        assert!(
+            (climb.envelope.height_max_m - 10.0).abs() < 1e-6,
+            "{:?}",
+            climb.envelope
+        );
+    }
+
+    #[test]
+    fn a_hovering_multirotor_gets_yaw_turns_and_pulses() {
+        let s = start(Vector3::new(0.03, -0.02, 0.01));
+        let c = catalogue(VehicleKind::Multirotor, s, &CatalogueParams::default());
+        let names: Vec<&str> = c.iter().map(|c| c.name.as_str()).collect();
+        assert_eq!(names[0], "hold");
+        assert!(
+            names.contains(&"yaw left 180 deg") && names.contains(&"down pulse 3 m/s"),
+            "{names:?}"
+        );
+        assert!(!names.iter().any(|n| n.contains("turn 180")), "{names:?}");
+        let yaw = c
+            .iter()
+            .find(|c| c.name == "yaw right 180 deg")
+            .expect("test data");
+        let end = yaw.trajectory.kinematics(yaw.duration_s);
+        assert!(end.pos_l_m.norm() < 1e-6 && yaw.envelope.radius_max_m < 1e-6);
+        // The nose has turned by 180° from the start's yaw.
+        let x = end.q_lb * Vector3::x();
+        let x0 = Vector3::new(s.yaw_rad.cos(), s.yaw_rad.sin(), 0.0);
+        assert!((x + x0).norm() < 1e-6, "{x:?} vs {x0:?}");
+    }
+}
