@@ -81,10 +81,13 @@ enum Command {
         /// accept only frames signed with it.
         #[arg(long, value_name = "FILE")]
         signing_key: Option<PathBuf>,
-        /// Testing maneuvers: `off`, or `advise` (STATUSTEXT `INS: try …`
-        /// and NAMED_VALUE_FLOAT `MNV_GAIN` when a maneuver would teach the
-        /// weakly observable states; nothing is commanded). Default from
-        /// the config: off.
+        /// Testing maneuvers: `off`; `advise` (STATUSTEXT `INS: try …` and
+        /// NAMED_VALUE_FLOAT `MNV_GAIN` when a maneuver would teach the
+        /// weakly observable states; nothing is commanded); `fly` (also
+        /// fly it with GUIDED / OFFBOARD setpoints — only with
+        /// `[maneuvers.fly] enabled = true` in the config as well, and only
+        /// inside the checks of docs/SAFETY.md). Default from the config:
+        /// off (and `mode = "fly"` in the config alone never flies).
         #[arg(long, value_enum)]
         maneuvers: Option<mavins_onboard::advice::ManeuverMode>,
     },
@@ -281,7 +284,14 @@ fn run_command(
         .enable_all()
         .build()
         .context("cannot start the async runtime")?;
-    let summary = rt.block_on(run(cfg, RunOptions { run_for }))?;
+    let fly_on_command_line = maneuvers == Some(mavins_onboard::advice::ManeuverMode::Fly);
+    let summary = rt.block_on(run(
+        cfg,
+        RunOptions {
+            run_for,
+            fly_on_command_line,
+        },
+    ))?;
     eprint!("{summary}");
     Ok(())
 }

@@ -25,6 +25,8 @@ use tokio::time::MissedTickBehavior;
 use tracing::{debug, info, warn};
 
 use crate::advice::{Advisor, ADVICE_IMU_RATE_HZ};
+
+mod flying;
 use crate::autopilot::{Autopilot, StreamAction, StreamSupervisor};
 use crate::clock::ClockStats;
 use crate::config::{OnboardConfig, OutputMode};
@@ -110,6 +112,8 @@ pub struct RunSummary {
     pub last_estimate: Option<NavOutput>,
     /// Phase at the end.
     pub phase: Phase,
+    /// Fly mode's counters (fly mode only).
+    pub fly: Option<crate::fly::FlyCounters>,
 }
 
 impl fmt::Display for RunSummary {
@@ -173,6 +177,13 @@ impl fmt::Display for RunSummary {
         if let Some(n) = self.recorded {
             writeln!(f, "  recorded {n} MCAP messages")?;
         }
+        if let Some(c) = &self.fly {
+            writeln!(
+                f,
+                "  fly: {} manoeuvres started, {} completed, {} setpoints; refused {:?}; aborted {:?}",
+                c.started, c.completed, c.setpoints_sent, c.refused, c.aborted
+            )?;
+        }
         if let Some(e) = &self.last_estimate {
             writeln!(
                 f,
@@ -214,6 +225,10 @@ pub struct Node {
     record_failed: bool,
     pacer: Option<RxPacer>,
     advisor: Advisor,
+    /// The fly-mode executor, once the autopilot is known (fly mode only).
+    fly: Option<crate::fly::Executor>,
+    /// `--maneuvers fly` was given on the command line.
+    fly_on_command_line: bool,
 }
 
 impl Node {
@@ -243,7 +258,16 @@ impl Node {
             sensor_rejects_at_status: 0,
             record_failed: false,
             pacer: None,
+            fly: None,
+            fly_on_command_line: false,
         }
+    }
+
+    /// `--maneuvers fly` was given on the command line: the second consent
+    /// fly mode needs besides `[maneuvers.fly] enabled` (docs/SAFETY.md).
+    pub fn with_fly_consent(mut self, on_command_line: bool) -> Self {
+        self.fly_on_command_line = on_command_line;
+        self
     }
 
     /// Paces the autopilot link's reads with `pacer` ([`crate::pacing`]).
@@ -328,7 +352,8 @@ impl Node {
                     stats: l.total(),
                     connections: l.ups,
                     dropped_outbound: l.dropped_outbound,
-                    signed: l.spec.role == Role::Gcs && self.cfg.link.signing_key_file.is_some(),
+                    signed: self.cfg.link.signing_key_file.is_some()
+                        && (l.spec.role == Role::Gcs || self.fly_signed()),
                 })
                 .collect(),
             ingress: self.pipeline.counters(),
@@ -339,6 +364,7 @@ impl Node {
             recorded,
             last_estimate: self.pipeline.last_estimate().copied(),
             phase: h.phase,
+            fly: self.fly_counters(),
         }
     }
 
@@ -470,7 +496,9 @@ impl Node {
             let actions = sup.tick(local_us);
             self.supervisor = Some(sup);
             self.apply_stream_actions(actions);
+            self.fly_on_autopilot(ap);
         }
+        self.fly_on_frame(role, local_us, header, msg);
         if step.from_autopilot {
             if let Some(sup) = self.supervisor.as_mut() {
                 sup.on_message(message_id(msg), local_us);
@@ -507,6 +535,7 @@ impl Node {
                 self.record_result(r);
             }
             self.maybe_output(&nav);
+            self.fly_tick(self.clock.now_us(), Some(&nav));
         }
         if role == Role::Autopilot {
             let due = self.next_output_due_us();
@@ -707,6 +736,7 @@ impl Node {
 
     fn supervise(&mut self) {
         let now = self.clock.now_us();
+        self.fly_tick(now, None);
         if let Some(sup) = self.supervisor.as_mut() {
             let actions = sup.tick(now);
             self.apply_stream_actions(actions);
@@ -749,6 +779,9 @@ impl Node {
             .map_or(mavins_core::maneuver::VehicleKind::Multirotor, |a| {
                 a.vehicle_kind()
             });
+        if self.fly_busy() {
+            return;
+        }
         let Some(a) = self
             .advisor
             .tick(now_us, self.pipeline.estimator(), vehicle)
@@ -766,6 +799,9 @@ impl Node {
             outbound::named_value_float((now_us / 1000) as u32, "MNV_GAIN", a.gain_per_s as f32)
         {
             self.broadcast(&m);
+        }
+        if self.fly_wanted() {
+            self.fly_offer(now_us, &a.candidate);
         }
     }
 

@@ -48,6 +48,9 @@ pub enum RunError {
 pub struct RunOptions {
     /// Stop after this long (tests, benchmarks); `None` runs until a signal.
     pub run_for: Option<Duration>,
+    /// `--maneuvers fly` was given on the command line (fly mode's second
+    /// consent, besides `[maneuvers.fly] enabled`).
+    pub fly_on_command_line: bool,
 }
 
 fn parse(url: &str) -> Result<LinkUrl, RunError> {
@@ -102,6 +105,9 @@ pub async fn run(cfg: OnboardConfig, opts: RunOptions) -> Result<RunSummary, Run
         Some(path) => Some(SigningKey::load(path)?),
         None => None,
     };
+    let fly_signed = cfg.maneuvers.mode == crate::advice::ManeuverMode::Fly
+        && cfg.maneuvers.fly.enabled
+        && opts.fly_on_command_line;
     let options = LinkOptions {
         connect_timeout: Duration::from_secs_f64(cfg.link.connect_timeout_s.max(0.1)),
         accept_mavlink1: cfg.link.accept_mavlink1,
@@ -114,8 +120,9 @@ pub async fn run(cfg: OnboardConfig, opts: RunOptions) -> Result<RunSummary, Run
     for (spec, _, _) in specs {
         let (tx, rx) = mpsc::channel(OUTBOUND_QUEUE);
         let mut options = options.clone();
-        if spec.role == Role::Gcs {
-            // Link ids: 0 is the (unsigned) autopilot link, GCS links 1, 2, …
+        // Link ids: 0 is the autopilot link, GCS links 1, 2, … The autopilot
+        // link is signed too when fly mode can command (docs/SAFETY.md).
+        if spec.role == Role::Gcs || (spec.role == Role::Autopilot && fly_signed) {
             options.signing = key.as_ref().map(|key| LinkSigning {
                 key: key.clone(),
                 link_id: u8::try_from(spec.id).unwrap_or(u8::MAX),
@@ -134,7 +141,9 @@ pub async fn run(cfg: OnboardConfig, opts: RunOptions) -> Result<RunSummary, Run
     }
     drop(ev_tx);
     let pacer = RxPacer::new(cfg.link.pacing(), pacing);
-    let node = Node::new(cfg, clock, node_links, recorder).with_pacer(pacer);
+    let node = Node::new(cfg, clock, node_links, recorder)
+        .with_pacer(pacer)
+        .with_fly_consent(opts.fly_on_command_line);
     let summary = node.run(ev_rx, shutdown_signal(), opts.run_for).await;
     for t in tasks {
         t.abort();

@@ -217,6 +217,10 @@ pub enum EventKind {
     RateLow,
     /// A testing maneuver is advised ([`crate::advice`]).
     Maneuver,
+    /// Fly mode started, finished or aborted a manoeuvre ([`crate::fly`]).
+    Fly,
+    /// Fly mode refused to start one (rate-limited: repeats with the advice).
+    FlyRefused,
 }
 
 /// One STATUSTEXT event.

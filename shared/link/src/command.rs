@@ -88,6 +88,24 @@ pub fn set_mode(
     })
 }
 
+/// COMMAND_ACK for `command` with `result` to (`target_system`,
+/// `target_component`), no progress or extra result.
+pub fn command_ack(
+    command: MavCmd,
+    result: apm::MavResult,
+    target_system: u8,
+    target_component: u8,
+) -> MavMessage {
+    MavMessage::COMMAND_ACK(apm::COMMAND_ACK_DATA {
+        command,
+        result,
+        progress: 0,
+        result_param2: 0,
+        target_system,
+        target_component,
+    })
+}
+
 /// A full position target: where the vehicle should be, how fast, with
 /// which acceleration and yaw, at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]

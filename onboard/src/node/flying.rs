@@ -1,0 +1,200 @@
+//! The node's side of `--maneuvers fly`: builds the [`Executor`] when the
+//! autopilot is known, feeds it the messages the safety checks read, offers
+//! it the advisor's choice, and sends what it returns.
+
+use mavins_core::maneuver::{Candidate, VehicleKind};
+use mavins_link::autopilot::{Airframe, Stack};
+use mavins_link::command;
+use mavins_link::dialect::{MavCmd, MavModeFlag, MavResult};
+use mavins_link::outbound::{self, MessageInterval};
+use mavins_link::{MavHeader, MavMessage};
+use tracing::{info, warn};
+
+use super::Node;
+use crate::advice::ManeuverMode;
+use crate::autopilot::{Autopilot, AutopilotKind};
+use crate::fly::{Executor, FlyAction};
+use crate::pipeline::Role;
+use crate::telemetry::{Event, EventKind};
+
+/// RC_CHANNELS (65) is asked for at this rate in fly mode, Hz: the stick
+/// takeover check reads it.
+const RC_CHANNELS_HZ: f64 = 5.0;
+/// RC_CHANNELS' message id.
+const RC_CHANNELS_ID: u32 = 65;
+
+impl Node {
+    /// True when `--maneuvers fly` was given and the config asks for it.
+    pub(super) fn fly_wanted(&self) -> bool {
+        self.cfg.maneuvers.mode == ManeuverMode::Fly
+    }
+
+    /// The autopilot link is signed: fly mode with both consents and a
+    /// signing key (the command path must be authenticated).
+    pub(super) fn fly_signed(&self) -> bool {
+        self.fly_wanted()
+            && self.cfg.maneuvers.fly.enabled
+            && self.fly_on_command_line
+            && self.cfg.link.signing_key_file.is_some()
+    }
+
+    /// The autopilot was detected: the executor for it (PX4 or ArduPilot
+    /// only), and RC_CHANNELS for the stick check.
+    pub(super) fn fly_on_autopilot(&mut self, ap: Autopilot) {
+        if !self.fly_wanted() {
+            return;
+        }
+        let stack = match ap.kind {
+            AutopilotKind::Px4 => Stack::Px4,
+            AutopilotKind::ArduPilot => Stack::ArduPilot,
+            AutopilotKind::Other(_) => {
+                warn!("fly mode needs a PX4 or ArduPilot autopilot; advising only");
+                return;
+            }
+        };
+        let airframe = match ap.vehicle_kind() {
+            VehicleKind::Multirotor => Airframe::Multirotor,
+            VehicleKind::Fixedwing => Airframe::FixedWing,
+            VehicleKind::Rover => Airframe::Rover,
+        };
+        self.fly = Some(Executor::new(
+            self.cfg.maneuvers.fly,
+            self.fly_on_command_line,
+            self.cfg.maneuvers.limits.envelope(),
+            stack,
+            airframe,
+            (ap.system_id, ap.component_id),
+            self.cfg.gps.geoid_undulation_m,
+        ));
+        info!(
+            enabled = self.cfg.maneuvers.fly.enabled,
+            on_command_line = self.fly_on_command_line,
+            "fly mode: executor ready"
+        );
+        if let Ok(m) = outbound::set_message_interval(
+            ap.system_id,
+            ap.component_id,
+            RC_CHANNELS_ID,
+            MessageInterval::from_hz(RC_CHANNELS_HZ),
+        ) {
+            self.send_autopilot(m);
+        }
+    }
+
+    /// Every frame: what the safety checks read (the autopilot's HEARTBEAT
+    /// and RC_CHANNELS; anyone's RC_CHANNELS_OVERRIDE; a GCS's pause or mode
+    /// command).
+    pub(super) fn fly_on_frame(
+        &mut self,
+        role: Role,
+        local_us: u64,
+        header: &MavHeader,
+        msg: &MavMessage,
+    ) {
+        let Some(ap) = self.pipeline.autopilot().copied() else {
+            return;
+        };
+        let our_sysid = self.our_header().system_id as u8;
+        let our_compid = self.cfg.link.compid;
+        let Some(fly) = self.fly.as_mut() else {
+            return;
+        };
+        let from_autopilot = role == Role::Autopilot
+            && header.system_id == u32::from(ap.system_id)
+            && header.component_id == ap.component_id;
+        match msg {
+            MavMessage::HEARTBEAT(hb) if from_autopilot => fly.on_heartbeat(
+                local_us,
+                hb.base_mode
+                    .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
+                hb.custom_mode,
+            ),
+            MavMessage::RC_CHANNELS(rc) if from_autopilot => {
+                fly.on_rc_channels(rc.chan1_raw, rc.chan2_raw, rc.chan4_raw)
+            }
+            MavMessage::RC_CHANNELS_OVERRIDE(_) => fly.on_rc_override(),
+            MavMessage::COMMAND_LONG(c) if role == Role::Gcs => {
+                let pause = c.command == MavCmd::MAV_CMD_DO_PAUSE_CONTINUE
+                    && c.param1 == 0.0
+                    && c.target_system == our_sysid
+                    && c.target_component == our_compid;
+                if pause || c.command == MavCmd::MAV_CMD_DO_SET_MODE {
+                    let was_flying = fly.flying();
+                    fly.on_gcs_abort();
+                    if pause {
+                        let ack = command::command_ack(
+                            c.command,
+                            MavResult::MAV_RESULT_ACCEPTED,
+                            header.system_id as u8,
+                            header.component_id,
+                        );
+                        self.broadcast(&ack);
+                    }
+                    info!(pause, was_flying, "fly: GCS command");
+                    let now = self.clock.now_us();
+                    self.fly_tick(now, None);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// The advisor chose `candidate`: offer it to the executor.
+    pub(super) fn fly_offer(&mut self, now_us: u64, candidate: &Candidate) {
+        let Some(nav) = self.pipeline.last_estimate().copied() else {
+            return;
+        };
+        let health = *self.pipeline.health();
+        let Some(fly) = self.fly.as_mut() else {
+            return;
+        };
+        let actions = fly.offer(now_us, candidate, &nav, &health);
+        self.fly_apply(now_us, actions);
+    }
+
+    /// With each estimate (`nav`) and from the periodic supervision (None).
+    pub(super) fn fly_tick(
+        &mut self,
+        now_us: u64,
+        nav: Option<&mavins_core::estimator::NavOutput>,
+    ) {
+        let health = *self.pipeline.health();
+        let Some(fly) = self.fly.as_mut() else {
+            return;
+        };
+        let actions = fly.tick(now_us, nav, &health);
+        self.fly_apply(now_us, actions);
+    }
+
+    /// True while a manoeuvre is flown (the advisor waits).
+    pub(super) fn fly_busy(&self) -> bool {
+        self.fly.as_ref().is_some_and(Executor::flying)
+    }
+
+    fn fly_apply(&mut self, now_us: u64, actions: Vec<FlyAction>) {
+        for a in actions {
+            match a {
+                FlyAction::Send(m) => self.send_autopilot(*m),
+                FlyAction::Report(severity, text) => {
+                    // Refusals repeat with every advice: rate-limited.
+                    let refusal = text.contains("refused");
+                    let ev = Event {
+                        kind: if refusal {
+                            EventKind::FlyRefused
+                        } else {
+                            EventKind::Fly
+                        },
+                        severity,
+                        text,
+                    };
+                    self.statustext(now_us, ev, refusal);
+                }
+            }
+        }
+    }
+
+    /// The fly counters for the run summary.
+    pub(super) fn fly_counters(&self) -> Option<crate::fly::FlyCounters> {
+        self.fly.as_ref().map(|f| f.counters().clone())
+    }
+}
