@@ -9,8 +9,14 @@
 //! error. Target (issue 6): with maneuvers every misalignment within 0.2°
 //! and every scale factor within 0.2 %.
 //!
-//! The maneuvers are the scenario's fixed sequence, not yet the planner's
-//! choice (`mavins_core::estimator::planning`), and not flown over MAVLink.
+//! Three arms: `with_maneuvers`, the scenario's fixed sequence;
+//! `planned`, straight and level with the planner in the loop
+//! ([`super::planned`]: every 5 s while nothing is flown it picks from the
+//! manoeuvre library's catalogue inside the default envelope limits, and the
+//! simulator flies it); `straight_and_level`. The planned arm also reports
+//! the planner's predicted information gain against the achieved one per
+//! manoeuvre, and for every arm when both GPS latency estimates came within
+//! 5 ms of the truth to stay.
 
 use mavins_core::estimator::EstimatorConfig;
 use mavins_core::imu_error::TriadCalibration;
@@ -19,7 +25,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde_json::{json, Value};
 
-use super::run::{run, RunSpec, RunTrace, Start};
+use super::planned::{PlannedManeuver, Planning};
+use super::run::{run, run_planned, RunSpec, RunTrace, Start};
 use super::stats::{median, percentile};
 use super::suites::{
     clean_scenario, horiz_err_at, maneuvering_fixedwing, SuiteOptions, SuiteReport,
@@ -40,6 +47,83 @@ pub const OUTAGE_S: f64 = 60.0;
 pub const TARGET_MISALIGNMENT_RAD: f64 = 0.2 * std::f64::consts::PI / 180.0;
 /// Target scale-factor error.
 pub const TARGET_SCALE: f64 = 0.002;
+/// Latency target after the manoeuvres, s.
+pub const TARGET_LATENCY_S: f64 = 0.005;
+/// The planner's first decision, s (after a monitor window of flight).
+pub const PLAN_FROM_S: f64 = 30.0;
+/// No planned manoeuvre starts later than this before the outage, s.
+pub const PLAN_MARGIN_S: f64 = 25.0;
+
+/// The planner's settings for the planned arm.
+fn planning() -> Planning {
+    Planning {
+        from_s: PLAN_FROM_S,
+        until_s: SEQUENCE_S - PLAN_MARGIN_S,
+        interval_s: 5.0,
+        flag_ratio: 0.5,
+        catalogue: mavins_core::maneuver::CatalogueParams::default(),
+        limits: mavins_core::maneuver::EnvelopeLimits::default(),
+        vehicle: mavins_core::maneuver::VehicleKind::Fixedwing,
+        gps_rate_hz: 5.0,
+    }
+}
+
+/// First time from which both latency estimates stay within
+/// [`TARGET_LATENCY_S`] of the truth until the end of the trace, s (None:
+/// not reached).
+fn latency_settled_s(t: &RunTrace) -> Option<f64> {
+    let (tp, tv) = t.true_latencies_s;
+    let ok = |s: &super::run::TraceSample| {
+        (s.latencies_s.0 - tp).abs() <= TARGET_LATENCY_S
+            && (s.latencies_s.1 - tv).abs() <= TARGET_LATENCY_S
+    };
+    let last_bad = t.samples.iter().rposition(|s| !ok(s));
+    match last_bad {
+        None => t.samples.first().map(|s| s.t_s),
+        Some(i) => t.samples.get(i + 1).map(|s| s.t_s),
+    }
+}
+
+/// Latency figures of an arm: runs within 5 ms at the end of the sequence,
+/// and the median time it took (runs that never settled count as the
+/// sequence's length).
+fn latency_figures(calib: &[RunTrace]) -> Value {
+    let settled: Vec<Option<f64>> = calib.iter().map(latency_settled_s).collect();
+    let n = settled.iter().filter(|s| s.is_some()).count();
+    let times: Vec<f64> = settled.iter().map(|s| s.unwrap_or(SEQUENCE_S)).collect();
+    json!({"runs_within_5ms_at_end": n, "median_time_to_5ms_s": median(&times)})
+}
+
+/// The planner's prediction against what the filter achieved: per run the
+/// median of `|achieved / predicted − 1|` over its manoeuvres, then the
+/// median over runs; what was flown.
+fn planner_figures(plans: &[Vec<PlannedManeuver>]) -> Value {
+    let mut per_run = Vec::new();
+    let mut counts = std::collections::BTreeMap::<String, u64>::new();
+    let mut n = Vec::new();
+    for p in plans {
+        let errs: Vec<f64> = p
+            .iter()
+            .filter(|m| m.achieved_gain_nats.is_finite() && m.predicted_gain_nats > 0.0)
+            .map(|m| (m.achieved_gain_nats / m.predicted_gain_nats - 1.0).abs())
+            .collect();
+        if !errs.is_empty() {
+            per_run.push(median(&errs));
+        }
+        n.push(p.len() as f64);
+        for m in p {
+            *counts.entry(m.name.clone()).or_default() += 1;
+        }
+    }
+    json!({
+        "maneuvers_per_run_median": median(&n),
+        "flown": counts,
+        "prediction_rel_err_median": median(&per_run),
+        "prediction_rel_err_p95": percentile(&per_run, 95.0),
+        "target_prediction_rel_err": 0.3,
+        "first_run": plans.first().map(|p| p.iter().map(|m| format!("{:.0}-{:.0} s {} (predicted {:.2} nats, achieved {:.2})", m.start_s, m.end_s, m.name, m.predicted_gain_nats, m.achieved_gain_nats)).collect::<Vec<_>>()),
+    })
+}
 
 /// The drawn sensor errors of run `seed` written into `sc`'s overrides.
 fn with_drawn_errors(mut sc: Scenario, seed: u64) -> Scenario {
@@ -152,8 +236,9 @@ pub fn maneuvers(
     config.initial.scale = SCALE_SIGMA;
     config.initial.accel_scale = None;
     let baseline = config.as_baseline();
-    let arms: [(&str, Scenario); 2] = [
+    let arms: [(&str, Scenario); 3] = [
         ("with_maneuvers", with_maneuvers(SEQUENCE_S + OUTAGE_S)?),
+        ("planned", straight_and_level(SEQUENCE_S + OUTAGE_S + 1.0)?),
         (
             "straight_and_level",
             straight_and_level(SEQUENCE_S + OUTAGE_S + 1.0)?,
@@ -166,6 +251,7 @@ pub fn maneuvers(
         let mut calib = Vec::new();
         let mut outage = Vec::new();
         let mut base_outage = Vec::new();
+        let mut plans = Vec::new();
         for i in 0..opts.runs {
             progress(i);
             let seed = opts.seed + i as u64;
@@ -195,15 +281,36 @@ pub fn maneuvers(
                     trace_interval_s: 0.5,
                 }
             };
-            calib.push(run(&spec(SEQUENCE_S, config, false))?);
-            outage.push(run(&spec(SEQUENCE_S + OUTAGE_S + 0.5, config, true))?);
+            if *name == "planned" {
+                let (c, p) = run_planned(&spec(SEQUENCE_S, config, false), planning())?;
+                let (o, _) =
+                    run_planned(&spec(SEQUENCE_S + OUTAGE_S + 0.5, config, true), planning())?;
+                calib.push(c);
+                outage.push(o);
+                plans.push(p);
+            } else {
+                calib.push(run(&spec(SEQUENCE_S, config, false))?);
+                outage.push(run(&spec(SEQUENCE_S + OUTAGE_S + 0.5, config, true))?);
+            }
             if *name == "with_maneuvers" {
                 base_outage.push(run(&spec(SEQUENCE_S + OUTAGE_S + 0.5, baseline, true))?);
             }
         }
-        let f = figures(&calib, &outage);
+        let mut f = figures(&calib, &outage);
+        f["latency"] = latency_figures(&calib);
+        if *name == "planned" {
+            f["planner"] = planner_figures(&plans);
+        }
+        if *name == "planned" {
+            // Issue 6: calibration targets after the planned manoeuvres,
+            // the prediction within 30 %, both latencies within 5 ms.
+            pass = f["runs_within_targets"].as_u64() == Some(opts.runs as u64)
+                && f["planner"]["prediction_rel_err_median"]
+                    .as_f64()
+                    .is_some_and(|e| e <= 0.3)
+                && f["latency"]["runs_within_5ms_at_end"].as_u64() == Some(opts.runs as u64);
+        }
         if *name == "with_maneuvers" {
-            pass = f["runs_within_targets"].as_u64() == Some(opts.runs as u64);
             let end = horiz_err_at(&base_outage, SEQUENCE_S + OUTAGE_S);
             base = json!({"runs": end.len(), "note": "15-state EKF (no scale or misalignment states), with the maneuvers",
                           "outage_horiz_err_m": {"median": median(&end), "p95": percentile(&end, 95.0)}});

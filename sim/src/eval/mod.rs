@@ -4,6 +4,7 @@
 
 pub mod demo;
 pub mod maneuvers;
+pub mod planned;
 pub mod run;
 pub mod stats;
 pub mod suites;

@@ -120,6 +120,24 @@ fn normal(rng: &mut ChaCha8Rng) -> f64 {
 
 /// Runs one specification.
 pub fn run(spec: &RunSpec) -> Result<RunTrace, String> {
+    run_with(spec, None)
+}
+
+/// Runs one specification with the planner in the loop
+/// ([`super::planned`]): the trace and what was planned.
+pub fn run_planned(
+    spec: &RunSpec,
+    planning: super::planned::Planning,
+) -> Result<(RunTrace, Vec<super::planned::PlannedManeuver>), String> {
+    let mut planner = super::planned::LoopPlanner::new(planning);
+    let trace = run_with(spec, Some(&mut planner))?;
+    Ok((trace, planner.flown))
+}
+
+fn run_with(
+    spec: &RunSpec,
+    mut planner: Option<&mut super::planned::LoopPlanner>,
+) -> Result<RunTrace, String> {
     let mut sim = Simulation::new(&spec.scenario, spec.seed).map_err(|e| e.to_string())?;
     let mut est = Estimator::new(spec.config);
     let mut rng: ChaCha8Rng = rand::SeedableRng::seed_from_u64(spec.seed ^ 0x5eed_e5a1);
@@ -191,6 +209,9 @@ pub fn run(spec: &RunSpec) -> Result<RunTrace, String> {
             }
             SimEvent::Gps(g) => {
                 let _ = est.push_gps(&g);
+                if let Some(p) = planner.as_deref_mut() {
+                    p.step(t, &est, &mut sim, &g);
+                }
                 None
             }
             SimEvent::Baro(_) => None,

@@ -24,6 +24,12 @@ const SETTLE_S: f64 = 2.0;
 /// Blend half-width of candidate trajectories, s (the simulator's default).
 const BLEND_S: f64 = 0.5;
 
+/// Lead-in before each manoeuvre, s: flown as it is now (straight on or
+/// hovering), so the manoeuvre's entry blend lies inside the candidate and
+/// its start is the current state (a first segment's motion would
+/// otherwise extend back to time 0: a turn would start already banked).
+const LEAD_IN_S: f64 = 2.0 * BLEND_S;
+
 /// The amplitudes the catalogue's manoeuvres are flown at.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -75,8 +81,9 @@ pub struct Candidate {
 }
 
 impl Candidate {
-    /// Builds the candidate `segments` from `start` (a settling segment is
-    /// appended); `None` when the vehicle cannot fly them from there.
+    /// Builds the candidate `segments` from `start` (a lead-in and a
+    /// settling segment are added); `None` when the vehicle cannot fly them
+    /// from there.
     pub fn build(
         name: impl Into<String>,
         vehicle: VehicleKind,
@@ -84,16 +91,18 @@ impl Candidate {
         mut segments: Vec<Segment>,
     ) -> Option<Self> {
         let moving = start.vel_mps.xy().norm() > MOVING_MPS;
-        segments.push(if moving || vehicle == VehicleKind::Fixedwing {
-            Segment::Straight {
-                duration_s: Some(SETTLE_S),
-                distance_m: None,
+        let hold = |d: f64| {
+            if moving || vehicle == VehicleKind::Fixedwing {
+                Segment::Straight {
+                    duration_s: Some(d),
+                    distance_m: None,
+                }
+            } else {
+                Segment::Hover { duration_s: d }
             }
-        } else {
-            Segment::Hover {
-                duration_s: SETTLE_S,
-            }
-        });
+        };
+        segments.insert(0, hold(LEAD_IN_S));
+        segments.push(hold(SETTLE_S));
         let yaw_mode = if moving {
             YawMode::Course
         } else {
@@ -272,13 +281,19 @@ mod tests {
             assert!((k.vel_l_mps - s.vel_mps).norm() < 1e-9, "{}", cand.name);
             assert!(cand.name.len() <= 30);
         }
-        // A 180° turn at 9 °/s: 20 s, plus the settling.
+        // A 180° turn at 9 °/s: 20 s, plus the lead-in and the settling;
+        // level and straight at its start.
         let turn = c
             .iter()
             .find(|c| c.name == "left turn 180 deg")
             .expect("test data");
+        let k0 = turn.trajectory.kinematics(0.0);
         assert!(
-            (turn.duration_s - (20.0 + SETTLE_S)).abs() < 1e-6,
+            (k0.q_lb * Vector3::z()).z > 1.0 - 1e-9,
+            "level at the start"
+        );
+        assert!(
+            (turn.duration_s - (LEAD_IN_S + 20.0 + SETTLE_S)).abs() < 1e-6,
             "{}",
             turn.duration_s
         );
