@@ -1,10 +1,12 @@
 //! GIVEN a vehicle that has flown straight for a minute (heading unobservable,
 //! its 1σ grown) with a consumer IMU and 5 Hz GPS
-//! WHEN the planner predicts two candidates by covariance analysis alone
-//! THEN straight flight teaches the heading nothing and a level turn
+//! WHEN the planner predicts the manoeuvre library's candidates by covariance
+//! analysis alone
+//! THEN straight flight teaches the heading nothing and a coordinated turn
 //! most of it, AND the turn's predicted heading variance matches what the
 //! filter reaches when the vehicle then really flies it (noisy sensors,
-//! real measurements) within 30 %.
+//! real measurements) within 30 % (prints 1.57° predicted, 1.43° reached),
+//! AND the envelope limits decide which candidates may be chosen.
 
 use mavins_core::estimator::layout::Block;
 use mavins_core::estimator::planning::{
@@ -267,7 +269,9 @@ fn prediction_needs_a_running_estimator_and_sane_arguments() {
 /// compares holding still with a yaw turn on the spot THEN it predicts the
 /// yaw turn to teach the horizontal bias (the body-fixed bias turns against
 /// the Earth-fixed tilt) and holding still to teach it nothing, and picks
-/// the yaw turn. (Prints, on this machine: hold 0.963, yaw turn 0.676.)
+/// a manoeuvre over holding. (Prints, on this machine: hold 0.955, yaw turn
+/// 0.667; the planner's pick over the whole hover catalogue is the down
+/// pulse, which also teaches the vertical bias.)
 #[test]
 fn a_yaw_turn_on_the_spot_is_predicted_to_teach_the_horizontal_accelerometer_bias() {
     let truth = TruthModel::new(hover(60.0), Geodetic::from_degrees(47.0, 8.0, 400.0), true);
