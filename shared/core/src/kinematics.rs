@@ -102,6 +102,12 @@ impl<T: TangentTrajectory> TruthModel<T> {
         &self.trajectory
     }
 
+    /// The trajectory, to change it (e.g. re-plan its future; the frame
+    /// stays).
+    pub fn trajectory_mut(&mut self) -> &mut T {
+        &mut self.trajectory
+    }
+
     /// Navigation truth at `t_s`.
     pub fn at(&self, t_s: f64) -> NavTruth {
         let k = self.trajectory.kinematics(t_s);

@@ -10,6 +10,9 @@
 //! analytic (product rule through the blend), never finite differences.
 //!
 //! Run-time insertion of manoeuvres: [`Trajectory::insert_after`].
+//! Following setpoints (guided / offboard flight): [`Trajectory::follow_from`],
+//! which replaces the plan from a time on by analytic following pieces
+//! (module `follow`).
 
 use crate::geodesy::wrap_pi;
 use crate::kinematics::{TangentKinematics, TangentTrajectory};
@@ -21,8 +24,12 @@ use crate::maneuver::profile::{smoothstep, smoothstep_integral};
 use crate::maneuver::segment::{Segment, VehicleKind, YawMode};
 
 mod builder;
+mod follow;
 
 pub use builder::StartState;
+pub use follow::{
+    FollowLimits, FollowTarget, Followed, ResponsePeaks, YawTarget, MIN_OMEGA_RADPS, RESPONSE,
+};
 
 /// Why a trajectory could not be built or changed.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -62,6 +69,27 @@ pub enum TrajectoryError {
     NoInsertionPoint {
         /// Requested time, s.
         t_s: f64,
+    },
+    /// The plan has been left for setpoints; manoeuvres can no longer be
+    /// inserted into it.
+    #[error("the vehicle follows setpoints since t = {since_s:.3} s; the plan is no longer flown")]
+    Following {
+        /// Start of the first following piece, s.
+        since_s: f64,
+    },
+    /// A fixed-wing was commanded a speed below its minimum.
+    #[error("a fixed-wing cannot fly at {speed_mps:.2} m/s: the minimum is {min_mps:.2} m/s")]
+    BelowMinSpeed {
+        /// Commanded (or flown) speed, m/s.
+        speed_mps: f64,
+        /// Minimum, m/s.
+        min_mps: f64,
+    },
+    /// A commanded value is not a finite number.
+    #[error("the setpoint's {what} is not a finite number")]
+    NonFinite {
+        /// Which value.
+        what: &'static str,
     },
 }
 
@@ -246,6 +274,9 @@ pub struct Trajectory {
     half_widths: Vec<f64>,
     /// `(start, end)` time of each scenario segment, s.
     segment_spans: Vec<(f64, f64)>,
+    /// Following pieces by start time; from the first one's start on they
+    /// replace the plan (empty while the plan is flown).
+    follow: Vec<follow::TrackPiece>,
 }
 
 /// Samples per piece of [`Trajectory`]'s degeneracy check.
@@ -294,6 +325,7 @@ impl Trajectory {
             half_widths: Vec::new(),
             pieces,
             segment_spans,
+            follow: Vec::new(),
         };
         traj.recompute_half_widths(0);
         traj.check(0.0)?;
@@ -327,6 +359,7 @@ impl Trajectory {
             }
         }
         v.push(self.duration_s());
+        v.extend(self.follow.iter().map(|p| p.t0));
         v.sort_by(f64::total_cmp);
         v.dedup();
         v
@@ -334,6 +367,15 @@ impl Trajectory {
 
     /// Translational motion and yaw at `t_s`.
     pub fn flat(&self, t_s: f64) -> Flat {
+        let k = self.follow.partition_point(|p| p.t0 <= t_s);
+        if k > 0 {
+            return self.follow[k - 1].flat(t_s);
+        }
+        self.plan_flat(t_s)
+    }
+
+    /// The plan's motion at `t_s` (ignoring any following pieces).
+    fn plan_flat(&self, t_s: f64) -> Flat {
         let n = self.pieces.len();
         let i = self
             .pieces
@@ -365,6 +407,9 @@ impl Trajectory {
     pub fn insert_after(&mut self, t_s: f64, segments: &[Segment]) -> Result<f64, TrajectoryError> {
         if segments.is_empty() {
             return Err(TrajectoryError::Empty);
+        }
+        if let Some(since_s) = self.following_since_s() {
+            return Err(TrajectoryError::Following { since_s });
         }
         let earliest = t_s + self.blend_s;
         let (i, t_cut) = self
@@ -490,43 +535,40 @@ impl Trajectory {
         times.extend(self.breakpoints());
         times.retain(|&t| t >= from_s);
         for t in times {
-            let f = self.flat(t);
-            if self.vehicle == VehicleKind::Fixedwing && f.vel_mps.norm() < 1.0 {
+            if let Some(reason) = self.degenerate_at(t) {
                 return Err(TrajectoryError::Degenerate {
                     t_s: t,
                     segment: self.segment_at(t),
-                    reason: format!(
-                        "a fixed-wing needs a speed of at least 1 m/s, has {:.3} m/s",
-                        f.vel_mps.norm()
-                    ),
-                });
-            }
-            if self.vehicle == VehicleKind::Multirotor {
-                let up = crate::maneuver::attitude_law::NOMINAL_GRAVITY_MPS2 - f.acc_mps2.z;
-                if up < 0.1 * f.acc_mps2.xy().norm().max(1.0) {
-                    return Err(TrajectoryError::Degenerate {
-                        t_s: t,
-                        segment: self.segment_at(t),
-                        reason: format!(
-                            "a multirotor cannot follow this: it would tilt past ~84° or need downward thrust (acceleration {:.2?} m/s²)",
-                            f.acc_mps2.as_slice()
-                        ),
-                    });
-                }
-            }
-            let k = self.kinematics(t);
-            let finite = k.pos_l_m.iter().all(|v| v.is_finite())
-                && k.q_lb.coords.iter().all(|v| v.is_finite())
-                && k.omega_lb_b_radps.iter().all(|v| v.is_finite());
-            if !finite {
-                return Err(TrajectoryError::Degenerate {
-                    t_s: t,
-                    segment: self.segment_at(t),
-                    reason: "non-finite kinematics".into(),
+                    reason,
                 });
             }
         }
         Ok(())
+    }
+
+    /// Why the motion at `t_s` defeats the attitude law, if it does.
+    fn degenerate_at(&self, t_s: f64) -> Option<String> {
+        let f = self.flat(t_s);
+        if self.vehicle == VehicleKind::Fixedwing && f.vel_mps.norm() < 1.0 {
+            return Some(format!(
+                "a fixed-wing needs a speed of at least 1 m/s, has {:.3} m/s",
+                f.vel_mps.norm()
+            ));
+        }
+        if self.vehicle == VehicleKind::Multirotor {
+            let up = crate::maneuver::attitude_law::NOMINAL_GRAVITY_MPS2 - f.acc_mps2.z;
+            if up < 0.1 * f.acc_mps2.xy().norm().max(1.0) {
+                return Some(format!(
+                    "a multirotor cannot follow this: it would tilt past ~84° or need downward thrust (acceleration {:.2?} m/s²)",
+                    f.acc_mps2.as_slice()
+                ));
+            }
+        }
+        let k = self.kinematics(t_s);
+        let finite = k.pos_l_m.iter().all(|v| v.is_finite())
+            && k.q_lb.coords.iter().all(|v| v.is_finite())
+            && k.omega_lb_b_radps.iter().all(|v| v.is_finite());
+        (!finite).then(|| "non-finite kinematics".into())
     }
 }
 
