@@ -282,6 +282,9 @@ fn run_command(a: RunArgs) -> Result<()> {
         if report.stopped { ", stopped" } else { "" },
         report.score.one_line()
     );
+    if !report.guidance.is_empty() {
+        eprintln!("{}", report.guidance.one_line());
+    }
     let json = report.score.to_json();
     if let Some(path) = &a.score_json {
         std::fs::write(path, &json).with_context(|| format!("cannot write {}", path.display()))?;

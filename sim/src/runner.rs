@@ -34,6 +34,7 @@ use mavins_link::{LinkError, LinkOptions, LinkStats, LinkUrl, MavHeader, MavLink
 use tokio::sync::{mpsc, oneshot, watch};
 use tracing::{info, warn};
 
+use crate::autopilot::guidance::GuidanceCounters;
 use crate::autopilot::{Autopilot, AutopilotConfig, Note};
 use crate::record::{LogLevel, RecordError, RecordOptions, Recorder};
 use crate::scenario::Scenario;
@@ -95,6 +96,9 @@ pub struct RunReport {
     pub stopped: bool,
     /// Records written per topic / file.
     pub recorded: BTreeMap<&'static str, u64>,
+    /// Setpoints received / executed / ignored / rejected, timeouts, holds,
+    /// mode changes (see [`GuidanceCounters`]).
+    pub guidance: GuidanceCounters,
 }
 
 /// Why a run failed.
@@ -193,6 +197,10 @@ impl Engine {
                     warn!("{why}");
                     self.rec.log(self.now_us, LogLevel::Warning, &why)?;
                 }
+                Note::Guidance(what) => {
+                    info!("{what}");
+                    self.rec.log(self.now_us, LogLevel::Info, &what)?;
+                }
                 Note::Estimate(s) => {
                     self.rec
                         .estimate(s.t_us, s.position.as_ref(), s.q_nb.as_ref())?;
@@ -205,7 +213,7 @@ impl Engine {
     async fn inbound(&mut self, item: Inbound) -> Result<(), RunError> {
         let (h, m) = item?;
         self.ap
-            .on_message(&h, &m, self.now_us, &self.sim, &mut self.out);
+            .on_message(&h, &m, self.now_us, &mut self.sim, &mut self.out);
         self.notes()?;
         self.flush_out().await
     }
@@ -229,7 +237,8 @@ impl Engine {
                 self.rec.maybe_flush()?;
             }
         }
-        self.ap.on_event(&ev, &self.sim, &mut self.out);
+        self.ap.on_event(&ev, &mut self.sim, &mut self.out);
+        self.notes()?;
         self.flush_out().await
     }
 }
@@ -397,6 +406,7 @@ fn empty_report(score: Score) -> RunReport {
         udp_send_errors: 0,
         stopped: true,
         recorded: BTreeMap::new(),
+        guidance: GuidanceCounters::default(),
     }
 }
 
@@ -412,6 +422,7 @@ fn finish(mut eng: Engine, start: Instant, stopped: bool) -> Result<RunReport, R
         udp_send_errors: eng.udp_send_errors,
         stopped,
         recorded: eng.rec.counts().clone(),
+        guidance: *eng.ap.guidance_counters(),
     })
 }
 

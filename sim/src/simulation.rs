@@ -9,12 +9,13 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::attitude_law::Flat;
 use crate::scenario::Scenario;
 use crate::segment::Segment;
 use crate::sensors::{
     sensor_rng, BaroSensor, GpsSensor, GpsTruth, ImuLimits, ImuSensor, RngStream,
 };
-use crate::trajectory::{Trajectory, TrajectoryError};
+use crate::trajectory::{FollowLimits, FollowTarget, Followed, Trajectory, TrajectoryError};
 
 /// One sensor output, stamped with its arrival time `t_us` (µs from the
 /// start of the run).
@@ -224,6 +225,65 @@ impl Simulation {
             gps_clock_offset_s: cfg.clock_offset_s,
             baro_drift_m: self.baro.as_ref().map(BaroSensor::drift_m),
         }
+    }
+
+    /// Motion and yaw of the truth at `t_s` (s), tangent frame.
+    pub fn flat_at(&self, t_s: f64) -> Flat {
+        self.truth.trajectory().flat(t_s)
+    }
+
+    /// Earliest time the truth can still be changed at for a request
+    /// arriving at `after_us`, s: no earlier than any truth already used by
+    /// delivered or pending samples (the pending GPS fix was computed
+    /// ahead, so this can be up to a GPS period past `after_us`).
+    pub fn changeable_from_s(&self, after_us: u64) -> f64 {
+        (after_us as f64 * 1e-6).max(self.truth_used_until_s)
+    }
+
+    /// Re-plans the truth from [`Simulation::changeable_from_s`] on toward
+    /// `target` ([`Trajectory::follow_from`]); the run's length is
+    /// unchanged. Deterministic: a pure function of the calls and their
+    /// times.
+    ///
+    /// # Errors
+    ///
+    /// [`SimError::Trajectory`]; the simulation is unchanged on error.
+    pub fn follow(
+        &mut self,
+        after_us: u64,
+        target: &FollowTarget,
+        limits: &FollowLimits,
+        horizon_s: f64,
+    ) -> Result<Followed, SimError> {
+        let t_s = self.changeable_from_s(after_us);
+        Ok(self
+            .truth
+            .trajectory_mut()
+            .follow_from(t_s, target, limits, horizon_s)?)
+    }
+
+    /// Re-plans the truth into the stack's hold ([`FollowTarget::hold`]:
+    /// a multirotor or rover stops, a fixed-wing flies straight and level)
+    /// from [`Simulation::changeable_from_s`] on. Returns the hold target
+    /// (to re-plan it again) and what the re-plan did.
+    ///
+    /// # Errors
+    ///
+    /// [`SimError::Trajectory`]; the simulation is unchanged on error.
+    pub fn hold(
+        &mut self,
+        after_us: u64,
+        limits: &FollowLimits,
+        horizon_s: f64,
+    ) -> Result<(FollowTarget, Followed), SimError> {
+        let t_s = self.changeable_from_s(after_us);
+        let traj = self.truth.trajectory();
+        let target = FollowTarget::hold(traj.vehicle(), t_s, &traj.flat(t_s));
+        let f = self
+            .truth
+            .trajectory_mut()
+            .follow_from(t_s, &target, limits, horizon_s)?;
+        Ok((target, f))
     }
 
     /// Inserts velocity-preserving manoeuvres (`Segment::is_maneuver`) into

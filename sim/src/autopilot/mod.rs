@@ -11,21 +11,29 @@
 //!
 //! | | `px4` | `ardupilot` |
 //! |---|---|---|
-//! | HEARTBEAT | `MAV_AUTOPILOT_PX4`, AUTO.MISSION, 1 Hz | `MAV_AUTOPILOT_ARDUPILOTMEGA`, AUTO, 1 Hz |
+//! | HEARTBEAT | `MAV_AUTOPILOT_PX4`, armed, AUTO.MISSION at start, 1 Hz | `MAV_AUTOPILOT_ARDUPILOTMEGA`, armed, AUTO at start, 1 Hz |
 //! | streams at start | HIGHRES_IMU 50 Hz, ATTITUDE 100 Hz, GPS_RAW_INT every fix, SYSTEM_TIME 1 Hz, TIMESYNC 10 Hz | none |
 //! | IMU | HIGHRES_IMU: `time_usec` = sample time; temperature = the barometer's | RAW_IMU (`time_usec`), SCALED_IMU / SCALED_IMU2 (`time_boot_ms`) = send time; counts truncated toward zero |
 //! | GPS_RAW_INT | each new fix once, `time_usec` = arrival (µs) | at the stream rate, repeating the last fix (same `time_usec` = arrival ms × 1000) |
 //! | also | ATTITUDE (truth + the autopilot's own attitude error, `attitude_error_rpy_rad`) | ATTITUDE (the same), SIMSTATE (truth), SYSTEM_TIME, EKF_STATUS_REPORT |
 //! | rate rule | [`streams::Rule::Px4`] | [`streams::Rule::ArduPilot`], ≤ 200 Hz |
 //! | requests | SET_MESSAGE_INTERVAL, REQUEST_MESSAGE | + REQUEST_DATA_STREAM |
+//! | flight | DO_SET_MODE / SET_MODE (AUTO.MISSION, AUTO.LOITER, OFFBOARD), ARM_DISARM, setpoints in OFFBOARD | the same (AUTO, LOITER / HOLD, GUIDED), setpoints in GUIDED |
 //!
 //! Both answer TIMESYNC requests (`tc1` = boot clock in ns, `ts1` echoed)
 //! and score ODOMETRY / VISION_POSITION_ESTIMATE / GPS_INPUT against the
 //! truth ([`crate::score`]). The simulator has one IMU: ArduPilot's
 //! SCALED_IMU2 (its second IMU) repeats IMU 0's sample.
+//!
+//! Flight modes, arming and SET_POSITION_TARGET_LOCAL_NED /
+//! SET_POSITION_TARGET_GLOBAL_INT setpoints: [`guidance`] (what the vehicle
+//! does), [`modes`] (the stacks' mode numbers), [`setpoint`] (decoding).
 
 pub mod ardupilot;
+pub mod guidance;
+pub mod modes;
 pub mod px4;
+pub mod setpoint;
 pub mod streams;
 
 use std::collections::BTreeMap;
@@ -34,6 +42,8 @@ use std::fmt;
 use std::str::FromStr;
 
 use mavins_core::attitude::euler_from_quat;
+use mavins_core::geodesy::LocalNed;
+use mavins_core::maneuver::trajectory::FollowLimits;
 use mavins_core::sample::{BaroSample, GpsSample, ImuSample};
 use mavins_link::autopilot::{
     self as ap, Airframe, EkfStatus, GpsRawFix, HighresBaro, Quantise, Request, SimState, Stack,
@@ -49,6 +59,8 @@ use crate::scenario::Scenario;
 use crate::score::{Score, Scored, Scorer};
 use crate::segment::VehicleKind;
 use crate::simulation::{SimEvent, Simulation};
+use guidance::{Guidance, GuidanceCounters};
+use modes::FlightMode;
 use streams::{Interval, Msg, Rule, Streams};
 
 /// Which autopilot to emulate.
@@ -175,6 +187,8 @@ pub enum Note {
     Refused(String),
     /// An estimate, scored.
     Estimate(Scored),
+    /// A flight-mode, arming or hold event.
+    Guidance(String),
 }
 
 /// Helper: GPS age after which ArduPilot's EKF loses absolute position, µs.
@@ -187,7 +201,8 @@ const ARDUPILOT_GPS_TIMEOUT_US: u64 = 4_000_000;
 pub struct Autopilot {
     cfg: AutopilotConfig,
     airframe: Airframe,
-    custom_mode: u32,
+    guidance: Guidance,
+    frame: LocalNed,
     streams: Streams,
     scorer: Scorer,
     last_imu: Option<ImuSample>,
@@ -206,12 +221,13 @@ impl Autopilot {
             VehicleKind::Fixedwing => Airframe::FixedWing,
             VehicleKind::Rover => Airframe::Rover,
         };
-        let custom_mode = match cfg.flavour {
-            Flavour::Px4 => {
-                ap::px4_custom_mode(ap::PX4_MAIN_MODE_AUTO, ap::PX4_SUB_MODE_AUTO_MISSION)
-            }
-            Flavour::ArduPilot => ap::ardupilot_auto_mode(airframe),
-        };
+        let mut limits = FollowLimits::for_vehicle(scenario.vehicle);
+        if scenario.vehicle == VehicleKind::Fixedwing
+            && scenario.initial.speed_mps >= limits.min_speed_mps
+        {
+            limits.cruise_speed_mps = scenario.initial.speed_mps;
+        }
+        let guidance = Guidance::new(cfg.flavour, airframe, scenario.vehicle, limits);
         let mut streams = Streams::new(cfg.flavour.rule());
         match cfg.flavour {
             Flavour::Px4 => px4::default_streams(&mut streams),
@@ -220,7 +236,8 @@ impl Autopilot {
         Self {
             cfg,
             airframe,
-            custom_mode,
+            guidance,
+            frame: LocalNed::new(scenario.origin_geodetic()),
             streams,
             scorer: Scorer::new(
                 scenario.origin_geodetic(),
@@ -267,6 +284,21 @@ impl Autopilot {
         &self.sent
     }
 
+    /// What happened to setpoints and mode requests so far.
+    pub fn guidance_counters(&self) -> &GuidanceCounters {
+        self.guidance.counters()
+    }
+
+    /// True when armed.
+    pub fn armed(&self) -> bool {
+        self.guidance.armed()
+    }
+
+    /// The flight mode.
+    pub fn flight_mode(&self) -> FlightMode {
+        self.guidance.mode()
+    }
+
     /// The interval of `msg` now.
     pub fn interval(&self, msg: Msg) -> Interval {
         self.streams.interval(msg)
@@ -294,12 +326,14 @@ impl Autopilot {
     }
 
     /// Handles one simulation event, appending what the autopilot sends at
-    /// its time to `out`.
-    pub fn on_event(&mut self, ev: &SimEvent, sim: &Simulation, out: &mut Vec<MavMessage>) {
+    /// its time to `out`. At IMU samples (its main-loop ticks) the guidance
+    /// checks its timeouts and re-plans, which may change the truth's future.
+    pub fn on_event(&mut self, ev: &SimEvent, sim: &mut Simulation, out: &mut Vec<MavMessage>) {
         self.now_us = self.now_us.max(ev.t_us());
         match ev {
             SimEvent::Imu(s) => {
                 self.last_imu = Some(*s);
+                self.guidance.tick(s.t_us, sim, &mut self.notes);
                 self.tick(s.t_us, sim, out);
             }
             SimEvent::Gps(g) => {
@@ -343,8 +377,8 @@ impl Autopilot {
             Msg::Heartbeat => ap::autopilot_heartbeat(
                 self.cfg.flavour.stack(),
                 self.airframe,
-                self.custom_mode,
-                true,
+                self.guidance.custom_mode(),
+                self.guidance.armed(),
             ),
             Msg::SystemTime => ap::system_time(self.cfg.unix_time_at_start_us + t_us, ms),
             Msg::Timesync => ap::timesync(0, (boot * 1000) as i64, 0, 0),
@@ -440,19 +474,23 @@ impl Autopilot {
     }
 
     /// Handles one message from the companion at simulation time `now_us`
-    /// (the autopilot's "now": time answers and scoring use it), appending
-    /// the answers to `out`.
+    /// (the autopilot's "now": time answers, scoring and setpoints use it),
+    /// appending the answers to `out`. Setpoints and mode changes may
+    /// change the truth's future (never what samples already used).
     pub fn on_message(
         &mut self,
         from: &MavHeader,
         msg: &MavMessage,
         now_us: u64,
-        sim: &Simulation,
+        sim: &mut Simulation,
         out: &mut Vec<MavMessage>,
     ) {
         self.now_us = self.now_us.max(now_us);
         let now_us = self.now_us;
         let (sys, comp) = (from.system_id as u8, from.component_id);
+        if self.on_flight_message(msg, now_us, sim, sys, comp, out) {
+            return;
+        }
         if let Some(est) = decode_estimate(msg) {
             match est {
                 Ok(e) => self.on_estimate(&e, now_us, sim),
@@ -574,6 +612,64 @@ impl Autopilot {
         self.streams.set(msg, iv);
         self.notes.push(Note::StreamChanged { msg, interval: iv });
         MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// Setpoints, SET_MODE, DO_SET_MODE and ARM_DISARM; false for others.
+    // SET_MODE is deprecated in common.xml but still sent and honoured.
+    #[allow(deprecated)]
+    fn on_flight_message(
+        &mut self,
+        msg: &MavMessage,
+        now_us: u64,
+        sim: &mut Simulation,
+        sys: u8,
+        comp: u8,
+        out: &mut Vec<MavMessage>,
+    ) -> bool {
+        if matches!(
+            msg,
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)
+                | MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_)
+        ) {
+            let t_ref_s = now_us as f64 * 1e-6;
+            let here = sim.flat_at(t_ref_s).pos_m;
+            let n = self.cfg.geoid_undulation_m;
+            if let Some(decoded) = setpoint::decode_setpoint(msg, t_ref_s, &self.frame, n, &here) {
+                self.guidance
+                    .on_setpoint(now_us, decoded, sim, &mut self.notes);
+            }
+            return true;
+        }
+        let (flavour, airframe) = (self.cfg.flavour, self.airframe);
+        let (command, result) = match msg {
+            MavMessage::SET_MODE(m) => {
+                let req = modes::decode_set_mode(flavour, airframe, m);
+                let r = self
+                    .guidance
+                    .on_mode_request(now_us, req, sim, &mut self.notes);
+                // ArduPilot and PX4 answer SET_MODE with a COMMAND_ACK; the
+                // dialect has no command 11 (ArduPilot's id), so it is
+                // acknowledged as DO_SET_MODE, as PX4 does.
+                (MavCmd::MAV_CMD_DO_SET_MODE, r)
+            }
+            MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_SET_MODE => {
+                let req = modes::decode_do_set_mode(flavour, airframe, c);
+                let r = self
+                    .guidance
+                    .on_mode_request(now_us, req, sim, &mut self.notes);
+                (c.command, r)
+            }
+            MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                let req = modes::decode_arm(c);
+                let r = self
+                    .guidance
+                    .on_arm_request(now_us, req, sim, &mut self.notes);
+                (c.command, r)
+            }
+            _ => return false,
+        };
+        out.push(ap::command_ack(command, result, sys, comp));
+        true
     }
 
     fn on_estimate(&mut self, e: &ExternalEstimate, now_us: u64, sim: &Simulation) {

@@ -143,7 +143,7 @@ fn px4_highres_imu_sits_on_the_imu_grid() {
         let m = set_message_interval(1, 1, 105, outbound::MessageInterval::from_hz(ask_hz))
             .unwrap_or_else(|e| panic!("{e}"));
         // WHEN asked for `ask_hz`
-        ap.on_message(&peer(), &m, 0, &sim, &mut out);
+        ap.on_message(&peer(), &m, 0, &mut sim, &mut out);
         // THEN it ACKs ACCEPTED
         assert!(matches!(&out[..], [MavMessage::COMMAND_ACK(a)]
             if a.result == MavResult::MAV_RESULT_ACCEPTED && a.target_component == 191));
@@ -173,7 +173,7 @@ fn ardupilot_is_silent_until_asked() {
             &peer(),
             &request_data_stream(1, 1, stream, hz, true),
             5_000_000,
-            &sim,
+            &mut sim,
             &mut out,
         );
     }
@@ -242,12 +242,12 @@ fn ardupilot_set_message_interval_and_cap() {
     for (id, hz) in [(26u32, 400.0), (27, 100.0)] {
         let m = set_message_interval(1, 1, id, outbound::MessageInterval::from_hz(hz))
             .unwrap_or_else(|e| panic!("{e}"));
-        ap.on_message(&peer(), &m, 0, &sim, &mut out);
+        ap.on_message(&peer(), &m, 0, &mut sim, &mut out);
     }
     // HIGHRES_IMU: not an ArduPilot stream here → DENIED.
     let m = set_message_interval(1, 1, 105, outbound::MessageInterval::from_hz(50.0))
         .unwrap_or_else(|e| panic!("{e}"));
-    ap.on_message(&peer(), &m, 0, &sim, &mut out);
+    ap.on_message(&peer(), &m, 0, &mut sim, &mut out);
     let results: Vec<MavResult> = out
         .iter()
         .filter_map(|m| match m {
@@ -275,7 +275,7 @@ fn ardupilot_set_message_interval_and_cap() {
     // Disable again.
     let m = set_message_interval(1, 1, 26, outbound::MessageInterval::Disable)
         .unwrap_or_else(|e| panic!("{e}"));
-    ap.on_message(&peer(), &m, 5_000_000, &sim, &mut out);
+    ap.on_message(&peer(), &m, 5_000_000, &mut sim, &mut out);
     let msgs = run_until(&mut ap, &mut sim, 6_000_000);
     assert_eq!(count(&msgs, "SCALED_IMU", 5_000_100), 0);
 }
@@ -290,7 +290,7 @@ fn timesync_and_request_message_are_answered() {
             &peer(),
             &ap::timesync(0, 123_456, 1, 1),
             2_000_000,
-            &sim,
+            &mut sim,
             &mut out,
         );
         assert_eq!(
@@ -302,7 +302,7 @@ fn timesync_and_request_message_are_answered() {
             &peer(),
             &ap::timesync(5, 6, 1, 1),
             2_000_000,
-            &sim,
+            &mut sim,
             &mut out,
         );
         assert!(out.is_empty());
@@ -310,7 +310,7 @@ fn timesync_and_request_message_are_answered() {
             &peer(),
             &ap::request_message(1, 1, 2),
             2_000_000,
-            &sim,
+            &mut sim,
             &mut out,
         );
         assert!(
@@ -318,15 +318,16 @@ fn timesync_and_request_message_are_answered() {
             if a.result == MavResult::MAV_RESULT_ACCEPTED && t.time_boot_ms == 12_000)
         );
         out.clear();
-        let arm = mavins_link::dialect::COMMAND_LONG_DATA {
-            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        // (ARM_DISARM, once the example here, is emulated now: guided tests.)
+        let calibrate = mavins_link::dialect::COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_PREFLIGHT_CALIBRATION,
             ..Default::default()
         };
         ap.on_message(
             &peer(),
-            &MavMessage::COMMAND_LONG(arm),
+            &MavMessage::COMMAND_LONG(calibrate),
             2_000_000,
-            &sim,
+            &mut sim,
             &mut out,
         );
         assert!(matches!(&out[..], [MavMessage::COMMAND_ACK(a)]
@@ -358,7 +359,7 @@ fn estimates_from_truth_score_zero_and_offsets_score_the_offset() {
                 &truth.vel_ned_mps,
                 100,
             );
-            ap.on_message(&peer(), &m, t, &sim, &mut out);
+            ap.on_message(&peer(), &m, t, &mut sim, &mut out);
         }
         let s = ap.score();
         assert_eq!((s.received, s.rejected, s.timed_by_arrival), (20, 0, 0));
@@ -383,7 +384,7 @@ fn output_is_a_function_of_seed_and_request_times() {
         let mut out = Vec::new();
         let m = set_message_interval(1, 1, 27, outbound::MessageInterval::from_hz(100.0))
             .unwrap_or_else(|e| panic!("{e}"));
-        ap.on_message(&peer(), &m, 2_000_000, &sim, &mut out);
+        ap.on_message(&peer(), &m, 2_000_000, &mut sim, &mut out);
         msgs.extend(out.into_iter().map(|m| (2_000_000, m)));
         msgs.extend(run_until(&mut ap, &mut sim, 6_000_000));
         msgs

@@ -207,12 +207,12 @@ pub fn run_demo(
         msgs.clear();
         if !requested {
             for r in requests(flavour) {
-                ap.on_message(&companion, &r, t, &sim, &mut msgs);
+                ap.on_message(&companion, &r, t, &mut sim, &mut msgs);
             }
             msgs.clear();
             requested = true;
         }
-        ap.on_event(&ev, &sim, &mut msgs);
+        ap.on_event(&ev, &mut sim, &mut msgs);
         for m in &msgs {
             let Some(Ok(d)) = decode::decode(m, &opts) else {
                 continue;
