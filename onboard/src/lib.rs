@@ -38,6 +38,7 @@ pub mod node;
 pub mod outputs;
 pub mod pacing;
 pub mod pipeline;
+pub mod plan;
 pub mod rates;
 pub mod record;
 pub mod replay;

@@ -129,6 +129,31 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Run the testing-manoeuvre planner offline on a recording: the
+    /// estimator is rerun over its frames (as `replay` does) and every
+    /// interval the planner says what it would have advised there (weak
+    /// states, chosen manoeuvre, why). JSON with --json, else one line per
+    /// decision. Nothing is sent anywhere.
+    ///
+    /// Example: `mavins-onboard plan flight.mcap --interval 10 --json`
+    Plan {
+        /// The MCAP file (`mavins-onboard run --record`).
+        file: PathBuf,
+        /// Seconds between decisions (default: the recording's
+        /// `[maneuvers] interval_s`).
+        #[arg(long, value_name = "S")]
+        interval: Option<f64>,
+        /// The vehicle kind for the catalogue: multirotor, fixedwing or
+        /// rover (default: from the recorded HEARTBEAT).
+        #[arg(long, value_parser = ["multirotor", "fixedwing", "rover"])]
+        vehicle: Option<String>,
+        /// Print the report as JSON on stdout.
+        #[arg(long)]
+        json: bool,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Run the estimator over a recorded dataset with its outage protocol
     /// (today: `drive_0708`, see its FORMAT.md) and report the errors
     /// against RTK truth for the nonlinear filter and the baseline.
@@ -227,6 +252,63 @@ fn replay_command(file: PathBuf, quiet: bool) -> Result<()> {
     if !summary.bit_exact() {
         bail!("the replay did not reproduce the recorded estimates");
     }
+    Ok(())
+}
+
+fn plan_command(
+    file: PathBuf,
+    interval: Option<f64>,
+    vehicle: Option<String>,
+    json: bool,
+    quiet: bool,
+) -> Result<()> {
+    use mavins_core::maneuver::VehicleKind;
+    if let Some(i) = interval {
+        if !(i.is_finite() && i > 0.0) {
+            bail!("--interval {i}: give a positive number of seconds");
+        }
+    }
+    let vehicle = match vehicle.as_deref() {
+        None => None,
+        Some("fixedwing") => Some(VehicleKind::Fixedwing),
+        Some("rover") => Some(VehicleKind::Rover),
+        Some(_) => Some(VehicleKind::Multirotor),
+    };
+    let bar = if quiet || json {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(0)
+    };
+    let report = mavins_onboard::plan::plan(&file, interval, vehicle, |done, total| {
+        bar.set_length(total);
+        bar.set_position(done);
+    })
+    .with_context(|| format!("cannot plan on {}", file.display()))?;
+    bar.finish_and_clear();
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!(
+            "{}: {:.1} s recorded, {:.1} s navigating, {} catalogue; {} decisions",
+            report.file,
+            report.span_s,
+            report.navigating_s,
+            report.vehicle,
+            report.decisions.len()
+        );
+        for d in &report.decisions {
+            println!("  {:7.1} s  {}  — {}", d.t_s, d.text, d.explanation);
+        }
+        println!(
+            "  weak at the end: {}",
+            report.weak_states_at_end.join(", ")
+        );
+    }
+    eprintln!(
+        "{} decisions over {:.1} s of navigation",
+        report.decisions.len(),
+        report.navigating_s
+    );
     Ok(())
 }
 
@@ -330,6 +412,13 @@ fn main() -> Result<()> {
             maneuvers,
         )?,
         Command::Replay { file, quiet } => replay_command(file, quiet)?,
+        Command::Plan {
+            file,
+            interval,
+            vehicle,
+            json,
+            quiet,
+        } => plan_command(file, interval, vehicle, json, quiet)?,
         Command::Bench {
             seconds,
             imu_hz,

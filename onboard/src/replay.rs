@@ -13,7 +13,7 @@ use std::collections::{HashMap, VecDeque};
 use std::path::{Path, PathBuf};
 
 use mavins_core::estimator::NavOutput;
-use mavins_link::FrameParser;
+use mavins_link::{FrameParser, MavHeader, MavMessage};
 
 use crate::config::OnboardConfig;
 use crate::pipeline::{IngressCounters, Pipeline, Role};
@@ -134,11 +134,44 @@ impl std::fmt::Display for ReplaySummary {
     }
 }
 
-/// Replays `path`; `progress` receives (messages done, messages total).
-pub fn replay(
+/// One item of a recording, in order ([`walk`]).
+pub(crate) enum Item<'a> {
+    /// The recording's configuration (first, once).
+    Config(&'a OnboardConfig),
+    /// A recorded estimate (`/mavins/estimate`, serialised).
+    Estimate(&'a [u8]),
+    /// A raw inbound frame parsed again, at its local receive time.
+    Frame {
+        /// The link's role.
+        role: Role,
+        /// Local receive time, µs since the recording started.
+        local_us: u64,
+        /// Header.
+        header: &'a MavHeader,
+        /// Message.
+        msg: &'a MavMessage,
+    },
+    /// A raw record none of whose bytes parsed into a frame.
+    Unparsable,
+}
+
+/// What [`walk`] saw besides the items.
+pub(crate) struct Walked {
+    /// Messages in the recording.
+    pub messages: usize,
+    /// Where a damaged file stopped.
+    pub truncated: Option<String>,
+    /// Recorded span, s.
+    pub span_s: f64,
+}
+
+/// Reads `path` and hands its configuration, estimates and raw frames to
+/// `visit` in recording order; `progress` receives (messages done, total).
+pub(crate) fn walk(
     path: &Path,
     mut progress: impl FnMut(u64, u64),
-) -> Result<ReplaySummary, ReplayError> {
+    mut visit: impl FnMut(Item<'_>),
+) -> Result<Walked, ReplayError> {
     let bytes = std::fs::read(path).map_err(|source| ReplayError::Read {
         path: path.to_path_buf(),
         source,
@@ -158,34 +191,18 @@ pub fn replay(
     let text = v["toml"].as_str().unwrap_or_default();
     let cfg =
         OnboardConfig::from_toml(text, path).map_err(|e| ReplayError::Config(e.to_string()))?;
-    let mut pipeline = Pipeline::new(&cfg);
+    visit(Item::Config(&cfg));
     let mut parsers: HashMap<u16, FrameParser> = HashMap::new();
-    let mut recorded: VecDeque<Vec<u8>> = VecDeque::new();
-    let mut replayed: VecDeque<(Vec<u8>, u64)> = VecDeque::new();
-    let mut s = ReplaySummary {
-        messages: msgs.len(),
-        frames: 0,
-        unparsable: 0,
-        recorded_estimates: 0,
-        replayed_estimates: 0,
-        identical: 0,
-        first_mismatch: None,
-        truncated: read.stopped_at,
-        ingress: IngressCounters::default(),
-        span_s: 0.0,
-        last_estimate: None,
-    };
     let total = msgs.len() as u64;
-    let mut compared = 0u64;
+    let mut span_s = 0.0f64;
     for (k, m) in msgs.iter().enumerate() {
         if k % 1024 == 0 {
             progress(k as u64, total);
         }
         let local_us = m.log_time.saturating_sub(start_unix_ns) / 1000;
-        s.span_s = s.span_s.max(local_us as f64 * 1e-6);
+        span_s = span_s.max(local_us as f64 * 1e-6);
         if m.channel.topic == TOPIC_ESTIMATE {
-            s.recorded_estimates += 1;
-            recorded.push_back(m.data.to_vec());
+            visit(Item::Estimate(&m.data));
         } else if m.channel.topic.starts_with(TOPIC_RAW_PREFIX) {
             let role = match m.channel.metadata.get("role").map(String::as_str) {
                 Some("autopilot") => Role::Autopilot,
@@ -196,16 +213,68 @@ pub fn replay(
             let mut got = false;
             while let Some((header, msg)) = p.next_message() {
                 got = true;
-                s.frames += 1;
-                let step = pipeline.handle(role, local_us, &header, &msg);
-                if let Some(nav) = step.estimate {
-                    s.replayed_estimates += 1;
-                    replayed.push_back((estimate_json(&nav), nav.t_us));
-                    s.last_estimate = Some(nav);
-                }
+                visit(Item::Frame {
+                    role,
+                    local_us,
+                    header: &header,
+                    msg: &msg,
+                });
             }
             if !got {
-                s.unparsable += 1;
+                visit(Item::Unparsable);
+            }
+        }
+    }
+    progress(total, total);
+    Ok(Walked {
+        messages: msgs.len(),
+        truncated: read.stopped_at,
+        span_s,
+    })
+}
+
+/// Replays `path`; `progress` receives (messages done, messages total).
+pub fn replay(path: &Path, progress: impl FnMut(u64, u64)) -> Result<ReplaySummary, ReplayError> {
+    let mut pipeline: Option<Pipeline> = None;
+    let mut recorded: VecDeque<Vec<u8>> = VecDeque::new();
+    let mut replayed: VecDeque<(Vec<u8>, u64)> = VecDeque::new();
+    let mut s = ReplaySummary {
+        messages: 0,
+        frames: 0,
+        unparsable: 0,
+        recorded_estimates: 0,
+        replayed_estimates: 0,
+        identical: 0,
+        first_mismatch: None,
+        truncated: None,
+        ingress: IngressCounters::default(),
+        span_s: 0.0,
+        last_estimate: None,
+    };
+    let mut compared = 0u64;
+    let walked = walk(path, progress, |item| {
+        match item {
+            Item::Config(cfg) => pipeline = Some(Pipeline::new(cfg)),
+            Item::Estimate(data) => {
+                s.recorded_estimates += 1;
+                recorded.push_back(data.to_vec());
+            }
+            Item::Unparsable => s.unparsable += 1,
+            Item::Frame {
+                role,
+                local_us,
+                header,
+                msg,
+            } => {
+                s.frames += 1;
+                if let Some(p) = pipeline.as_mut() {
+                    let step = p.handle(role, local_us, header, msg);
+                    if let Some(nav) = step.estimate {
+                        s.replayed_estimates += 1;
+                        replayed.push_back((estimate_json(&nav), nav.t_us));
+                        s.last_estimate = Some(nav);
+                    }
+                }
             }
         }
         while let (Some(_), Some(_)) = (recorded.front(), replayed.front()) {
@@ -219,8 +288,12 @@ pub fn replay(
                 compared += 1;
             }
         }
+    })?;
+    s.messages = walked.messages;
+    s.truncated = walked.truncated;
+    s.span_s = walked.span_s;
+    if let Some(p) = &pipeline {
+        s.ingress = p.counters();
     }
-    progress(total, total);
-    s.ingress = pipeline.counters();
     Ok(s)
 }

@@ -65,6 +65,46 @@ fn run_help_lists_the_flags_and_examples() {
         .output()
         .expect("run binary");
     assert!(out.status.success());
+    let out = Command::new(BIN)
+        .args(["run", "--help"])
+        .output()
+        .expect("run binary");
+    let text = String::from_utf8_lossy(&out.stdout);
+    for word in ["advise", "fly", "SAFETY.md"] {
+        assert!(
+            text.contains(word),
+            "{word} missing from run --help:\n{text}"
+        );
+    }
+    let out = Command::new(BIN)
+        .args(["plan", "--help"])
+        .output()
+        .expect("run binary");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && text.contains("--interval"),
+        "{text}"
+    );
+}
+
+#[test]
+fn plan_on_a_missing_or_bad_file_says_so() {
+    let out = Command::new(BIN)
+        .args(["plan", "/nonexistent/flight.mcap"])
+        .output()
+        .expect("run binary");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("cannot read") && err.contains("flight.mcap"),
+        "{err}"
+    );
+    let out = Command::new(BIN)
+        .args(["plan", "x.mcap", "--interval", "-3"])
+        .output()
+        .expect("run binary");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--interval"));
 }
 
 #[test]

@@ -143,6 +143,40 @@ async fn sigterm_finishes_the_file_and_replay_is_bit_exact() {
     let (ok, text) = replay(&path);
     println!("{text}");
     assert!(ok && text.contains("bit-exact"), "{text}");
+    // The planner offline on the same recording: the estimator is rerun
+    // and asked every 2 s; a few seconds into the flight nothing has been
+    // learnt yet (every sensor-error state is weak), so it advises.
+    let out = Command::new(BIN)
+        .args(["plan", "--json", "--interval", "2"])
+        .arg(&path)
+        .output()
+        .expect("run plan");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_str(&stdout).expect("plan JSON");
+    println!(
+        "plan: {} decisions, first {}",
+        r["decisions"].as_array().map_or(0, Vec::len),
+        r["decisions"][0]
+    );
+    assert!(r["navigating_s"].as_f64().expect("a number") > 1.0, "{r}");
+    let d = r["decisions"].as_array().expect("decisions");
+    assert!(!d.is_empty(), "{r}");
+    for x in d {
+        assert!(
+            x["text"].as_str().expect("text").starts_with("INS: try "),
+            "{x}"
+        );
+        assert!(
+            !x["weak_states"].as_array().expect("weak").is_empty(),
+            "{x}"
+        );
+        assert!(x["gain_nats_per_s"].as_f64().expect("gain") > 0.0, "{x}");
+    }
     let _ = std::fs::remove_file(&path);
 }
 

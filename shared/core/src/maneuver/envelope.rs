@@ -159,12 +159,12 @@ pub struct EnvelopeLimits {
 }
 
 impl Default for EnvelopeLimits {
-    /// Conservative limits for a small drone: 60 s, 20 m/s, 35°, 300 m,
+    /// Conservative limits for a small drone: 60 s, 30 m/s, 35°, 300 m,
     /// ±20 m, 300 m deviation.
     fn default() -> Self {
         Self {
             max_duration_s: 60.0,
-            max_speed_mps: 20.0,
+            max_speed_mps: 30.0,
             max_tilt_rad: 35f64.to_radians(),
             max_radius_m: 300.0,
             max_climb_m: 20.0,
