@@ -12,7 +12,7 @@
 //! Run-time insertion of manoeuvres: [`Trajectory::insert_after`].
 //! Following setpoints (guided / offboard flight): [`Trajectory::follow_from`],
 //! which replaces the plan from a time on by analytic following pieces
-//! (module `follow`).
+//! ([`follow`]).
 
 use crate::geodesy::wrap_pi;
 use crate::kinematics::{TangentKinematics, TangentTrajectory};
@@ -24,7 +24,7 @@ use crate::maneuver::profile::{smoothstep, smoothstep_integral};
 use crate::maneuver::segment::{Segment, VehicleKind, YawMode};
 
 mod builder;
-mod follow;
+pub mod follow;
 
 pub use builder::StartState;
 pub use follow::{
