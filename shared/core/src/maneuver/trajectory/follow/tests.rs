@@ -362,3 +362,42 @@ fn given_a_multirotor_hold_when_flown_then_it_stops() {
     );
     assert!(matches!(err, Err(TrajectoryError::Following { since_s }) if since_s == 1.0));
 }
+
+#[test]
+fn given_an_hour_of_10_hz_setpoints_when_followed_then_memory_is_one_piece_each() {
+    // GIVEN a hover, WHEN a 25 m circle is streamed at 10 Hz for an hour
+    let mut traj = Trajectory::build(
+        VehicleKind::Multirotor,
+        YawMode::Course,
+        StartState {
+            pos_m: Vector3::new(0.0, 0.0, -10.0),
+            vel_mps: Vector3::zeros(),
+            yaw_rad: 0.0,
+        },
+        &[Segment::Hover { duration_s: 3700.0 }],
+        1.0,
+    )
+    .expect("hover builds");
+    let lim = FollowLimits::for_vehicle(VehicleKind::Multirotor);
+    let c = |t: f64| circle(t, 2.0, 25.0, 5.0, (-25.0, 0.0), 10.0);
+    let start = std::time::Instant::now();
+    for k in 0..36_000 {
+        let t = 2.0 + k as f64 * 0.1;
+        traj.follow_from(t, &c(t), &lim, 0.7)
+            .unwrap_or_else(|e| panic!("at {t}: {e}"));
+    }
+    let bytes = traj.follow_piece_count() * std::mem::size_of::<TrackPiece>();
+    let end = traj.flat(3601.95).pos_m;
+    let want = Vector3::from_fn(|k, _| c(3601.95).pos_m[k].unwrap_or(0.0));
+    println!(
+        "an hour at 10 Hz: {} pieces, {:.1} MB, {:.2} s to plan, error at the end {:.4} m",
+        traj.follow_piece_count(),
+        bytes as f64 / 1e6,
+        start.elapsed().as_secs_f64(),
+        (end - want).norm()
+    );
+    // THEN one piece per setpoint, ≈ 9 MB, still on the circle
+    assert_eq!(traj.follow_piece_count(), 36_000);
+    assert!(bytes < 9_000_000);
+    assert!((end - want).norm() < 0.01);
+}
