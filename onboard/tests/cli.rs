@@ -100,7 +100,7 @@ fn plan_on_a_missing_or_bad_file_says_so() {
         "{err}"
     );
     let out = Command::new(BIN)
-        .args(["plan", "x.mcap", "--interval", "-3"])
+        .args(["plan", "x.mcap", "--interval", "0"])
         .output()
         .expect("run binary");
     assert!(!out.status.success());
