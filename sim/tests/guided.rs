@@ -856,3 +856,45 @@ fn given_bad_setpoints_when_received_then_they_are_refused_and_counted() {
     );
     assert_eq!(rig.pos(30.0), before, "nothing flown");
 }
+
+#[test]
+fn given_a_rover_in_guided_when_a_velocity_is_streamed_then_it_drives_on_the_ground() {
+    // GIVEN the rover standing still, ArduPilot Rover GUIDED (15)
+    let sc = Scenario::builtin("rover").expect("built-in");
+    let mut rig = Rig::flavour(&sc, Flavour::ArduPilot);
+    // WHEN 3 m/s east (and a climb it cannot do) is streamed for 20 s
+    rig.run(25_000_000, |t| {
+        let mut m = Vec::new();
+        if t == 1_000_000 {
+            m.push(set_mode(
+                Flavour::ArduPilot,
+                Airframe::Rover,
+                FlightMode::Guided,
+            ));
+        }
+        if every(t, 1_000_000, 21_000_000, 100_000) {
+            m.push(velocity_only(Vector3::new(0.0, 3.0, -2.0)));
+        }
+        m
+    });
+    // THEN it drives east on the ground, nose along its course
+    let f = rig.sim.flat_at(20.0);
+    println!(
+        "rover: v(20 s) {:.3?}, z {:.2e}, yaw {:.1}°; {}",
+        f.vel_mps,
+        f.pos_m.z,
+        f.yaw_rad.to_degrees(),
+        rig.counters().one_line()
+    );
+    assert_eq!(rig.heartbeat(), (15, true));
+    assert!(
+        (f.vel_mps - Vector3::new(0.0, 3.0, 0.0)).norm() < 1e-3,
+        "{:?}",
+        f.vel_mps
+    );
+    let z_max = (0..2500)
+        .map(|i| rig.pos(i as f64 * 0.01).z.abs())
+        .fold(0.0, f64::max);
+    assert!(z_max < 1e-9, "{z_max}");
+    assert!((f.yaw_rad - FRAC_PI_2).abs() < 0.01, "{}", f.yaw_rad);
+}
