@@ -108,11 +108,21 @@ pub struct RelayReport {
     pub odometry: Vec<SeenOdometry>,
     /// STATUSTEXT from the onboard program: relay time, s, and text.
     pub statustext: Vec<(f64, String)>,
+    /// SET_POSITION_TARGET_GLOBAL_INT from the onboard program: relay time, s.
+    pub setpoints: Vec<f64>,
+    /// MAV_CMD_DO_SET_MODE from the onboard program: relay time, s, and
+    /// param2 (the ArduPilot mode number, the PX4 main mode).
+    pub mode_commands: Vec<(f64, f32)>,
+    /// The autopilot's HEARTBEAT `custom_mode` each time it changed, with
+    /// the armed flag: relay time, s.
+    pub autopilot_modes: Vec<(f64, u32, bool)>,
 }
 
 /// A running relay; [`Relay::stop`] ends it and returns the report.
 pub struct Relay {
     autopilot_port: u16,
+    ap_sock: UdpSocket,
+    autopilot_addr: Arc<Mutex<Option<SocketAddr>>>,
     stop: Arc<AtomicBool>,
     report: Arc<Mutex<RelayReport>>,
     threads: Vec<JoinHandle<()>>,
@@ -147,8 +157,9 @@ impl Relay {
                 to_onboard(&ap, &ob, &imp, started, &stop, &report, &addr);
             })
         };
+        let inject = ap_sock.try_clone()?;
         let up = {
-            let (stop, report, addr) = (stop.clone(), report.clone(), autopilot_addr);
+            let (stop, report, addr) = (stop.clone(), report.clone(), autopilot_addr.clone());
             let imp = Impairments {
                 seed: imp.seed ^ 0x5eed,
                 ..imp
@@ -159,6 +170,8 @@ impl Relay {
         };
         Ok(Self {
             autopilot_port,
+            ap_sock: inject,
+            autopilot_addr,
             stop,
             report,
             threads: vec![down, up],
@@ -168,6 +181,28 @@ impl Relay {
     /// The 127.0.0.1 port the autopilot (simulator) should send to.
     pub fn autopilot_port(&self) -> u16 {
         self.autopilot_port
+    }
+
+    /// Sends `msg` (from a GCS with system id 255) to the autopilot, as a
+    /// pilot's ground station would: false when the autopilot has not been
+    /// heard yet.
+    pub fn send_to_autopilot(&self, msg: &MavMessage) -> bool {
+        let header = mavins_link::MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 0,
+        };
+        let dest = self.autopilot_addr.lock().ok().and_then(|a| *a);
+        match dest {
+            Some(d) => self.ap_sock.send_to(&encode_frame(&header, msg), d).is_ok(),
+            None => false,
+        }
+    }
+
+    /// What happened so far (the relay keeps running).
+    pub fn report_now(&self) -> RelayReport {
+        let report = self.report.lock().map(|r| r.clone());
+        report.unwrap_or_default()
     }
 
     /// Stops both directions and returns what happened.
@@ -283,6 +318,7 @@ fn to_onboard(
         if let Ok(mut r) = report.lock() {
             r.from_autopilot += 1;
         }
+        watch_heartbeat(&datagram, t_s, report);
         if imp.stale_every_s > 0.0 {
             history.push_back((t_s, datagram.clone()));
             while history
@@ -379,6 +415,28 @@ fn poison_imu(datagram: &[u8], count: &mut u32, every: u32) -> (Vec<u8>, u64) {
     }
 }
 
+/// Records the autopilot's HEARTBEAT mode when it changes.
+fn watch_heartbeat(datagram: &[u8], t_s: f64, report: &Mutex<RelayReport>) {
+    let mut parser = FrameParser::new();
+    parser.push(datagram);
+    while let Some((h, msg)) = parser.next_message() {
+        if let (1, MavMessage::HEARTBEAT(hb)) = (h.component_id, msg) {
+            let armed = hb
+                .base_mode
+                .contains(mavins_link::dialect::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+            if let Ok(mut r) = report.lock() {
+                let changed = r
+                    .autopilot_modes
+                    .last()
+                    .is_none_or(|&(_, m, a)| m != hb.custom_mode || a != armed);
+                if changed {
+                    r.autopilot_modes.push((t_s, hb.custom_mode, armed));
+                }
+            }
+        }
+    }
+}
+
 /// Records ODOMETRY and STATUSTEXT frames in `datagram`.
 fn observe(datagram: &[u8], t_s: f64, report: &Mutex<RelayReport>) {
     let mut parser = FrameParser::new();
@@ -407,6 +465,20 @@ fn observe(datagram: &[u8], t_s: f64, report: &Mutex<RelayReport>) {
                         finite,
                         reset_counter: o.reset_counter,
                     });
+                }
+            }
+            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_) => {
+                if let Ok(mut r) = report.lock() {
+                    r.from_onboard += 1;
+                    r.setpoints.push(t_s);
+                }
+            }
+            MavMessage::COMMAND_LONG(c)
+                if c.command == mavins_link::dialect::MavCmd::MAV_CMD_DO_SET_MODE =>
+            {
+                if let Ok(mut r) = report.lock() {
+                    r.from_onboard += 1;
+                    r.mode_commands.push((t_s, c.param2));
                 }
             }
             MavMessage::STATUSTEXT(s) => {

@@ -1,0 +1,256 @@
+//! GIVEN the simulator as an ArduPilot fixed-wing flying its mission (AUTO)
+//! and `mavins-onboard run --maneuvers fly` with `[maneuvers.fly] enabled`,
+//! through a relay that plays the pilot's ground station
+//! WHEN the vehicle is in AUTO THEN every offer is refused by STATUSTEXT and
+//! no setpoint is sent;
+//! WHEN the pilot engages GUIDED THEN the planner's manoeuvre is streamed as
+//! SET_POSITION_TARGET_GLOBAL_INT at the configured 10 Hz and the simulator
+//! flies it;
+//! WHEN the pilot switches back to AUTO mid-manoeuvre THEN the stream stops
+//! at once, the abort is reported, and nothing is commanded;
+//! WHEN the pilot engages GUIDED again THEN the next manoeuvre is flown to
+//! its end and the vehicle is handed back in LOITER (mode 12), which the
+//! simulator then reports.
+//!
+//! Real time, about 2 minutes.
+
+use mavins_link::dialect::{self as apm, MavCmd, MavModeFlag};
+use mavins_link::MavMessage;
+use mavins_tests::relay::{Impairments, Relay, RelayReport};
+use mavins_tests::{bin_path, free_udp_port};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const GUIDED: f32 = 15.0;
+const AUTO: f32 = 10.0;
+const LOITER: u32 = 12;
+
+fn set_mode(mode: f32) -> MavMessage {
+    MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA {
+        param1: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() as f32,
+        param2: mode,
+        param3: 0.0,
+        param4: 0.0,
+        param5: 0.0,
+        param6: 0.0,
+        param7: 0.0,
+        command: MavCmd::MAV_CMD_DO_SET_MODE,
+        target_system: 1,
+        target_component: 1,
+        confirmation: 0,
+    })
+}
+
+/// Polls the relay until `done` holds or `limit` passes.
+fn wait_for(
+    relay: &Relay,
+    what: &str,
+    limit: Duration,
+    done: impl Fn(&RelayReport) -> bool,
+) -> RelayReport {
+    let start = Instant::now();
+    loop {
+        let r = relay.report_now();
+        if done(&r) {
+            return r;
+        }
+        assert!(
+            start.elapsed() < limit,
+            "timed out waiting for {what}; STATUSTEXT so far: {:?}; modes {:?}",
+            r.statustext,
+            r.autopilot_modes
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+fn text_after(r: &RelayReport, t0: f64, needle: &str) -> Option<f64> {
+    r.statustext
+        .iter()
+        .find(|(t, s)| *t >= t0 && s.contains(needle))
+        .map(|(t, _)| *t)
+}
+
+struct Kill(Child);
+
+impl Drop for Kill {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn fly_mode_flies_only_when_engaged_stops_on_a_mode_change_and_hands_back_in_loiter() {
+    let dir = std::env::temp_dir().join(format!("mavins-fly-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let cfg = dir.join("fly.toml");
+    // The fence wide enough for the scenario's circuit; decisions every 5 s.
+    std::fs::write(
+        &cfg,
+        "[maneuvers]\ninterval_s = 5.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\n",
+    )
+    .expect("config");
+    let port = free_udp_port().expect("port");
+    let relay = Relay::start(
+        format!("127.0.0.1:{port}").parse().expect("addr"),
+        Impairments::default(),
+    )
+    .expect("relay");
+    let ob_log = dir.join("onboard.log");
+    let log = std::fs::File::create(&ob_log).expect("log");
+    let _onboard = Kill(
+        Command::new(bin_path("mavins-onboard").expect("built"))
+            .args(["run", "--autopilot", &format!("udpin:127.0.0.1:{port}")])
+            .arg("--config")
+            .arg(&cfg)
+            .args(["--maneuvers", "fly", "--run-for", "220"])
+            .stdout(Stdio::from(log.try_clone().expect("log")))
+            .stderr(Stdio::from(log))
+            .spawn()
+            .expect("start mavins-onboard"),
+    );
+    let mut sim = Kill(
+        Command::new(bin_path("mavins-sim").expect("built"))
+            .args(["run", "--scenario", "fixedwing", "--flavour", "ardupilot"])
+            .args([
+                "--link",
+                &format!("udpout:127.0.0.1:{}", relay.autopilot_port()),
+            ])
+            .args(["--duration-s", "200"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start mavins-sim"),
+    );
+    let started = Instant::now();
+
+    // 1. In AUTO: refused, nothing sent.
+    let r = wait_for(&relay, "a refusal in AUTO", Duration::from_secs(100), |r| {
+        text_after(r, 0.0, "fly refused: not in GUIDED").is_some()
+    });
+    println!(
+        "refused in AUTO at {:.1} s",
+        text_after(&r, 0.0, "refused").unwrap_or(f64::NAN)
+    );
+    assert!(
+        r.setpoints.is_empty(),
+        "setpoints in AUTO: {}",
+        r.setpoints.len()
+    );
+    assert_eq!(
+        r.autopilot_modes.last().map(|m| (m.1, m.2)),
+        Some((10, true)),
+        "armed in AUTO"
+    );
+
+    // 2. The pilot engages GUIDED: a manoeuvre is flown.
+    assert!(relay.send_to_autopilot(&set_mode(GUIDED)));
+    let r = wait_for(&relay, "GUIDED", Duration::from_secs(5), |r| {
+        r.autopilot_modes
+            .last()
+            .is_some_and(|m| m.1 == GUIDED as u32)
+    });
+    let t_guided = r.autopilot_modes.last().map_or(0.0, |m| m.0);
+    let r = wait_for(
+        &relay,
+        "a manoeuvre and 20 setpoints",
+        Duration::from_secs(30),
+        |r| text_after(r, t_guided, "INS: flying").is_some() && r.setpoints.len() >= 20,
+    );
+    let t_fly = text_after(&r, t_guided, "INS: flying").unwrap_or(f64::NAN);
+    println!(
+        "engaged at {t_guided:.1} s, {} at {t_fly:.1} s",
+        r.statustext
+            .iter()
+            .find(|(t, _)| *t == t_fly)
+            .map_or("", |x| x.1.as_str())
+    );
+    assert!(
+        r.setpoints.iter().all(|&t| t >= t_guided),
+        "a setpoint before GUIDED"
+    );
+
+    // 3. Back to AUTO mid-manoeuvre: the stream stops, nothing commanded.
+    assert!(relay.send_to_autopilot(&set_mode(AUTO)));
+    let r = wait_for(&relay, "the abort", Duration::from_secs(5), |r| {
+        text_after(r, t_fly, "aborted (mode change)").is_some()
+    });
+    let t_abort = text_after(&r, t_fly, "aborted").unwrap_or(f64::NAN);
+    let t_auto = r
+        .autopilot_modes
+        .iter()
+        .rev()
+        .find(|m| m.1 == AUTO as u32)
+        .map_or(f64::NAN, |m| m.0);
+    std::thread::sleep(Duration::from_secs(3));
+    let r = relay.report_now();
+    let late: Vec<f64> = r
+        .setpoints
+        .iter()
+        .copied()
+        .filter(|&t| t > t_abort)
+        .collect();
+    let first_n = r.setpoints.len();
+    println!(
+        "AUTO seen at {t_auto:.2} s, abort reported at {t_abort:.2} s, {first_n} setpoints, none after it: {late:?}"
+    );
+    assert!(late.is_empty(), "setpoints after the abort: {late:?}");
+    assert!(
+        t_abort - t_auto < 1.0,
+        "abort {t_abort} s vs AUTO seen {t_auto} s"
+    );
+    assert!(
+        r.mode_commands.is_empty(),
+        "the pilot's abort commands nothing: {:?}",
+        r.mode_commands
+    );
+
+    // 4. GUIDED again: flown to the end, handed back in LOITER.
+    assert!(relay.send_to_autopilot(&set_mode(GUIDED)));
+    let r = wait_for(
+        &relay,
+        "the second manoeuvre's end",
+        Duration::from_secs(80),
+        |r| text_after(r, t_abort, "done, hold").is_some(),
+    );
+    let t_done = text_after(&r, t_abort, "done, hold").unwrap_or(f64::NAN);
+    let t_fly2 = text_after(&r, t_abort, "INS: flying").unwrap_or(f64::NAN);
+    let second: Vec<f64> = r
+        .setpoints
+        .iter()
+        .copied()
+        .filter(|&t| t >= t_fly2)
+        .collect();
+    let rate = second.len() as f64 / (t_done - t_fly2);
+    println!(
+        "second manoeuvre {t_fly2:.1}–{t_done:.1} s: {} setpoints ({rate:.1} Hz); hand-back {:?}",
+        second.len(),
+        r.mode_commands
+    );
+    assert!(rate > 8.0 && rate < 12.0, "setpoint rate {rate} Hz");
+    assert!(
+        r.mode_commands
+            .iter()
+            .any(|&(t, m)| t >= t_done - 0.5 && m as u32 == LOITER),
+        "{:?}",
+        r.mode_commands
+    );
+    let r = wait_for(&relay, "LOITER", Duration::from_secs(5), |r| {
+        r.autopilot_modes.last().is_some_and(|m| m.1 == LOITER)
+    });
+    assert!(
+        r.setpoints.iter().all(|&t| t <= t_done + 0.2),
+        "setpoints after the end"
+    );
+    println!(
+        "modes seen: {:?} ({:.0} s)",
+        r.autopilot_modes,
+        started.elapsed().as_secs_f64()
+    );
+
+    let _ = sim.0.kill();
+    let _ = sim.0.wait();
+    let _ = relay.stop();
+    let _ = std::fs::remove_dir_all(&dir);
+}
