@@ -46,6 +46,9 @@ pub enum ConfigError {
         /// What is allowed.
         why: &'static str,
     },
+    /// `[calibration] file` could not be used.
+    #[error("bad config: calibration.file: {0}")]
+    Calibration(#[from] crate::calibration::CalibrationError),
 }
 
 /// Everything the onboard program can be told.
@@ -68,6 +71,8 @@ pub struct OnboardConfig {
     pub record: RecordConfig,
     /// Testing-maneuver advice ([`crate::advice`]).
     pub maneuvers: ManeuverConfig,
+    /// A calibration file to start from ([`crate::calibration`]).
+    pub calibration: CalibrationConfig,
     /// The estimator (mavins-core `EstimatorConfig`). Default:
     /// [`EstimatorConfig::for_autopilot_imu`] (the autopilot streams
     /// accelerometer-calibrated IMU data).
@@ -85,8 +90,36 @@ impl Default for OnboardConfig {
             telemetry: TelemetryConfig::default(),
             record: RecordConfig::default(),
             maneuvers: ManeuverConfig::default(),
+            calibration: CalibrationConfig::default(),
             estimator: EstimatorConfig::for_autopilot_imu(),
         }
+    }
+}
+
+/// `[calibration]`: start from a calibration flight's result.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibrationConfig {
+    /// A `mavins-onboard calibrate-flight` result (relative paths: to the
+    /// configuration file's directory), loaded at start (or
+    /// `run --calibration FILE`).
+    pub file: Option<PathBuf>,
+    /// The values loaded from `file` (filled in when the configuration is
+    /// read, so recordings carry them and `replay` needs no file).
+    pub values: Option<crate::calibration::Calibration>,
+}
+
+impl CalibrationConfig {
+    /// Loads `file` into `values` (relative to `base_dir`).
+    pub fn resolve(&mut self, base_dir: &Path) -> Result<(), ConfigError> {
+        let Some(f) = &self.file else { return Ok(()) };
+        let path = if f.is_relative() {
+            base_dir.join(f)
+        } else {
+            f.clone()
+        };
+        self.values = Some(crate::calibration::Calibration::load(&path)?);
+        Ok(())
     }
 }
 
@@ -484,7 +517,10 @@ impl OnboardConfig {
             path: path.to_path_buf(),
             source,
         })?;
-        Self::from_toml(&text, path)
+        let mut cfg = Self::from_toml(&text, path)?;
+        cfg.calibration
+            .resolve(path.parent().unwrap_or_else(|| Path::new(".")))?;
+        Ok(cfg)
     }
 
     /// The configuration as TOML (stored in recordings; parses back to an
@@ -705,6 +741,7 @@ mod tests {
             "[maneuvers.catalogue]",
             "[maneuvers.limits]",
             "[maneuvers.fly]",
+            "[calibration]",
             "[estimator]",
         ] {
             assert!(text.contains(section), "{section} missing");

@@ -29,6 +29,8 @@
 pub mod advice;
 pub mod autopilot;
 pub mod bench;
+pub mod calibrate_flight;
+pub mod calibration;
 pub mod clock;
 pub mod config;
 pub mod dataset;

@@ -4,7 +4,7 @@
 //! a recording bit-exactly), `replay-dataset` (the recorded drive with its
 //! outage protocol).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
@@ -90,6 +90,10 @@ enum Command {
         /// off (and `mode = "fly"` in the config alone never flies).
         #[arg(long, value_enum)]
         maneuvers: Option<mavins_onboard::advice::ManeuverMode>,
+        /// Start from this calibration file (`calibrate-flight`'s output;
+        /// overrides `[calibration] file`).
+        #[arg(long, value_name = "FILE")]
+        calibration: Option<PathBuf>,
     },
     /// Measure the live program over UDP loopback: starts `mavins-onboard
     /// run --output odometry` as a child, feeds it HIGHRES_IMU (1 kHz) and
@@ -150,6 +154,34 @@ enum Command {
         /// Print the report as JSON on stdout.
         #[arg(long)]
         json: bool,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// In-field IMU calibration from a calibration flight (docs/CALIBRATION.md):
+    /// `--print-sequence` prints the documented flight as scenario segments;
+    /// with a recording, reruns the estimator over it and writes what the
+    /// flight taught (biases, scale factors, misalignments with 1σ, GPS
+    /// latencies) as a versioned TOML calibration file that `run` loads.
+    ///
+    /// Examples: `mavins-onboard calibrate-flight --print-sequence --vehicle fixedwing`;
+    /// `mavins-onboard calibrate-flight flight.mcap --out cal.toml --documented-sequence`
+    CalibrateFlight {
+        /// The recording of the flight (`mavins-onboard run --record`).
+        file: Option<PathBuf>,
+        /// Where to write the calibration file (default: FILE with `.cal.toml`).
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+        /// Print the documented calibration flight and exit.
+        #[arg(long)]
+        print_sequence: bool,
+        /// Vehicle kind for --print-sequence: multirotor, fixedwing or rover.
+        #[arg(long, value_parser = ["multirotor", "fixedwing", "rover"], default_value = "multirotor")]
+        vehicle: String,
+        /// The recording is of the documented sequence (its version goes
+        /// into the file; otherwise 0: some other flight).
+        #[arg(long)]
+        documented_sequence: bool,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -255,6 +287,94 @@ fn replay_command(file: PathBuf, quiet: bool) -> Result<()> {
     Ok(())
 }
 
+fn vehicle_kind(name: &str) -> mavins_core::maneuver::VehicleKind {
+    use mavins_core::maneuver::VehicleKind;
+    match name {
+        "fixedwing" => VehicleKind::Fixedwing,
+        "rover" => VehicleKind::Rover,
+        _ => VehicleKind::Multirotor,
+    }
+}
+
+fn calibrate_command(
+    file: Option<PathBuf>,
+    out: Option<PathBuf>,
+    print_sequence: bool,
+    vehicle: &str,
+    documented_sequence: bool,
+    quiet: bool,
+) -> Result<()> {
+    use mavins_onboard::calibrate_flight::{calibrate, sequence_toml};
+    if print_sequence {
+        print!("{}", sequence_toml(vehicle_kind(vehicle)));
+        return Ok(());
+    }
+    let Some(file) = file else {
+        bail!("give the recording of the calibration flight (calibrate-flight FILE.mcap), or --print-sequence");
+    };
+    let out = out.unwrap_or_else(|| file.with_extension("cal.toml"));
+    let bar = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(0)
+    };
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let version = if documented_sequence {
+        mavins_core::maneuver::CALIBRATION_SEQUENCE_VERSION
+    } else {
+        0
+    };
+    let cal = calibrate(&file, version, now, |done, total| {
+        bar.set_length(total);
+        bar.set_position(done);
+    })
+    .with_context(|| format!("cannot calibrate from {}", file.display()))?;
+    bar.finish_and_clear();
+    cal.save(&out)?;
+    let g = &cal.gyro;
+    let a = &cal.accel;
+    println!(
+        "wrote {} ({:.0} s navigated, {} vehicle)",
+        out.display(),
+        cal.navigated_s,
+        cal.vehicle
+    );
+    println!(
+        "  gyro  bias {:.2e} {:.2e} {:.2e} rad/s, scale {:+.3} {:+.3} {:+.3} %",
+        g.bias[0],
+        g.bias[1],
+        g.bias[2],
+        g.scale_factor[0] * 100.0,
+        g.scale_factor[1] * 100.0,
+        g.scale_factor[2] * 100.0
+    );
+    println!(
+        "  accel bias {:+.3} {:+.3} {:+.3} m/s², scale {:+.3} {:+.3} {:+.3} %",
+        a.bias[0],
+        a.bias[1],
+        a.bias[2],
+        a.scale_factor[0] * 100.0,
+        a.scale_factor[1] * 100.0,
+        a.scale_factor[2] * 100.0
+    );
+    println!(
+        "  GPS latency position {:.1} ± {:.1} ms, velocity {:.1} ± {:.1} ms",
+        cal.gps_pos_latency_s[0] * 1e3,
+        cal.gps_pos_latency_s[1] * 1e3,
+        cal.gps_vel_latency_s[0] * 1e3,
+        cal.gps_vel_latency_s[1] * 1e3
+    );
+    println!("  learnt ({}): {}", cal.learnt.len(), cal.learnt.join(", "));
+    println!(
+        "  not learnt ({}, kept near their prior): {}",
+        cal.not_learnt.len(),
+        cal.not_learnt.join(", ")
+    );
+    Ok(())
+}
+
 fn plan_command(
     file: PathBuf,
     interval: Option<f64>,
@@ -324,6 +444,7 @@ fn run_command(
     run_for: Option<f64>,
     signing_key: Option<PathBuf>,
     maneuvers: Option<mavins_onboard::advice::ManeuverMode>,
+    calibration: Option<PathBuf>,
 ) -> Result<()> {
     let mut cfg = match &config {
         Some(p) => OnboardConfig::load(p)?,
@@ -352,6 +473,10 @@ fn run_command(
     }
     if let Some(m) = maneuvers {
         cfg.maneuvers.mode = m;
+    }
+    if let Some(c) = calibration {
+        cfg.calibration.file = Some(c);
+        cfg.calibration.resolve(Path::new("."))?;
     }
     cfg.validate()?;
     let run_for = match run_for {
@@ -399,6 +524,7 @@ fn main() -> Result<()> {
             run_for,
             signing_key,
             maneuvers,
+            calibration,
         } => run_command(
             autopilot,
             gcs,
@@ -410,8 +536,24 @@ fn main() -> Result<()> {
             run_for,
             signing_key,
             maneuvers,
+            calibration,
         )?,
         Command::Replay { file, quiet } => replay_command(file, quiet)?,
+        Command::CalibrateFlight {
+            file,
+            out,
+            print_sequence,
+            vehicle,
+            documented_sequence,
+            quiet,
+        } => calibrate_command(
+            file,
+            out,
+            print_sequence,
+            &vehicle,
+            documented_sequence,
+            quiet,
+        )?,
         Command::Plan {
             file,
             interval,

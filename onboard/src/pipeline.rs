@@ -116,7 +116,10 @@ impl Pipeline {
             plan: None,
             decode_opts: DecodeOptions::default(),
             clock: ClockAligner::new(cfg.clock),
-            estimator: Estimator::new(cfg.estimator),
+            estimator: match &cfg.calibration.values {
+                Some(c) => c.estimator(cfg.estimator),
+                None => Estimator::new(cfg.estimator),
+            },
             decode_stats: DecodeStats::default(),
             counters: IngressCounters::default(),
             origin: None,

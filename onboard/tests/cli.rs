@@ -88,6 +88,35 @@ fn run_help_lists_the_flags_and_examples() {
 }
 
 #[test]
+fn calibrate_flight_prints_the_documented_sequence_and_needs_a_recording() {
+    let out = Command::new(BIN)
+        .args([
+            "calibrate-flight",
+            "--print-sequence",
+            "--vehicle",
+            "fixedwing",
+        ])
+        .output()
+        .expect("run binary");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    // Scenario segments, parsed back as TOML: the figure-eight twice.
+    let doc: toml::Table = toml::from_str(&text).expect("TOML");
+    let segs = doc["segment"].as_array().expect("segments");
+    let eights = segs
+        .iter()
+        .filter(|s| s["kind"].as_str() == Some("figure_eight"))
+        .count();
+    assert_eq!(eights, 2, "{text}");
+    let out = Command::new(BIN)
+        .arg("calibrate-flight")
+        .output()
+        .expect("run binary");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--print-sequence"));
+}
+
+#[test]
 fn plan_on_a_missing_or_bad_file_says_so() {
     let out = Command::new(BIN)
         .args(["plan", "/nonexistent/flight.mcap"])

@@ -9,12 +9,14 @@
 //! segment fields (human-facing plan and scenario files).
 
 pub mod attitude_law;
+pub mod calibration;
 pub mod catalogue;
 pub mod envelope;
 pub mod profile;
 pub mod segment;
 pub mod trajectory;
 
+pub use calibration::{calibration_flight, CALIBRATION_SEQUENCE_VERSION};
 pub use catalogue::{catalogue, Candidate, CatalogueParams};
 pub use envelope::{Envelope, EnvelopeLimits};
 pub use segment::{PulseAxis, Segment, VehicleKind, YawMode};
