@@ -76,25 +76,11 @@ impl Airframe {
     }
 }
 
-/// PX4 main mode AUTO (`PX4_CUSTOM_MAIN_MODE_AUTO`).
-pub const PX4_MAIN_MODE_AUTO: u8 = 4;
-/// PX4 AUTO sub-mode MISSION (`PX4_CUSTOM_SUB_MODE_AUTO_MISSION`).
-pub const PX4_SUB_MODE_AUTO_MISSION: u8 = 4;
-
-/// PX4's `custom_mode` encoding: main mode in bits 16–23, sub-mode in bits
-/// 24–31 (`px4_custom_mode` union in PX4's `px4_custom_mode.h`).
-pub fn px4_custom_mode(main_mode: u8, sub_mode: u8) -> u32 {
-    (u32::from(main_mode) << 16) | (u32::from(sub_mode) << 24)
-}
-
-/// ArduPilot's AUTO mode number for an airframe (Copter `AUTO` = 3, Plane
-/// and Rover `AUTO` = 10): the `custom_mode` of a vehicle flying a mission.
-pub fn ardupilot_auto_mode(airframe: Airframe) -> u32 {
-    match airframe {
-        Airframe::Multirotor => 3,
-        Airframe::FixedWing | Airframe::Rover => 10,
-    }
-}
+// The mode numbers are defined in `crate::modes`; re-exported here beside
+// the heartbeat builder whose `custom_mode` they fill.
+pub use crate::modes::{
+    ardupilot_auto_mode, px4_custom_mode, PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_MISSION,
+};
 
 /// HEARTBEAT of an armed autopilot flying a mission: `autopilot` from
 /// `stack`, `type` from `airframe`, `base_mode` = custom mode enabled,

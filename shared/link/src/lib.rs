@@ -33,6 +33,13 @@
 //!   and verifies when [`LinkOptions::signing`] is set.
 //! - [`estimate`]: ODOMETRY, VISION_POSITION_ESTIMATE and GPS_INPUT, built
 //!   by a companion and decoded by an autopilot (or the simulator's scoring).
+//! - [`modes`]: the flight modes ([`modes::FlightMode`]: mission, guided,
+//!   hold) and their `custom_mode` numbers per stack and airframe —
+//!   [`modes::custom_mode`], [`modes::flight_mode`].
+//! - [`command`]: the command path — GUIDED / OFFBOARD and hold modes,
+//!   DO_SET_MODE, SET_POSITION_TARGET_GLOBAL_INT built by a companion
+//!   ([`command::set_position_target_global`]) and position-target
+//!   setpoints decoded by an autopilot ([`command::decode_setpoint`]).
 //!
 //! ```no_run
 //! # async fn run() -> Result<(), Box<dyn std::error::Error>> {
@@ -60,6 +67,7 @@ pub mod decode;
 pub mod estimate;
 pub mod frame;
 pub mod gcs;
+pub mod modes;
 pub mod outbound;
 pub mod signing;
 pub mod url;
