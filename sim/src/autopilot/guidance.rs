@@ -38,11 +38,11 @@
 
 use mavins_core::maneuver::trajectory::{FollowLimits, FollowTarget, TrajectoryError};
 use mavins_link::autopilot::Airframe;
+use mavins_link::command::SetpointDecodeError;
 use mavins_link::dialect::MavResult;
 use serde::Serialize;
 
 use super::modes::{self, ArmRequest, FlightMode, ModeRequest};
-use super::setpoint::SetpointError;
 use super::{Flavour, Note};
 use crate::segment::VehicleKind;
 use crate::simulation::{SimError, Simulation};
@@ -279,7 +279,7 @@ impl Guidance {
     pub fn on_setpoint(
         &mut self,
         now_us: u64,
-        decoded: Result<FollowTarget, SetpointError>,
+        decoded: Result<FollowTarget, SetpointDecodeError>,
         sim: &mut Simulation,
         notes: &mut Vec<Note>,
     ) {
@@ -328,8 +328,8 @@ impl Guidance {
             self.counters.ignored_mode += 1;
             let why = format!(
                 "the mode is {}, not {}",
-                self.mode.name(self.flavour),
-                FlightMode::Guided.name(self.flavour)
+                self.mode.name(self.flavour.stack()),
+                FlightMode::Guided.name(self.flavour.stack())
             );
             self.log(now_us, notes, &why);
             return;
@@ -416,7 +416,7 @@ impl Guidance {
         if mode == self.mode {
             return MavResult::MAV_RESULT_ACCEPTED;
         }
-        let name = mode.name(self.flavour);
+        let name = mode.name(self.flavour.stack());
         if mode == FlightMode::Guided && self.flavour == Flavour::Px4 && !self.stream_alive(now_us)
         {
             self.counters.refused_commands += 1;
@@ -427,7 +427,7 @@ impl Guidance {
             )));
             return MavResult::MAV_RESULT_DENIED;
         }
-        let from = self.mode.name(self.flavour);
+        let from = self.mode.name(self.flavour.stack());
         self.mode = mode;
         self.counters.mode_changes += 1;
         self.say(notes, format!("mode {from} → {name}"));
@@ -566,14 +566,14 @@ impl Guidance {
             && age > PX4_OFFBOARD_TIMEOUT_US
         {
             self.counters.timeouts += 1;
-            let from = self.mode.name(self.flavour);
+            let from = self.mode.name(self.flavour.stack());
             self.mode = FlightMode::Hold;
             self.say(
                 notes,
                 format!(
                     "offboard lost: no setpoint for {} s, failsafe {from} → {}",
                     PX4_OFFBOARD_TIMEOUT_US as f64 * 1e-6,
-                    self.mode.name(self.flavour)
+                    self.mode.name(self.flavour.stack())
                 ),
             );
             self.hold(now_us, sim, notes, "offboard failsafe");

@@ -27,7 +27,10 @@
 //!
 //! Flight modes, arming and SET_POSITION_TARGET_LOCAL_NED /
 //! SET_POSITION_TARGET_GLOBAL_INT setpoints: [`guidance`] (what the vehicle
-//! does), [`modes`] (the stacks' mode numbers), [`setpoint`] (decoding).
+//! does), [`modes`] (which mode and arming requests are honoured; the
+//! stacks' mode numbers are [`mavins_link::modes`]), [`setpoint`] (a
+//! setpoint decoded by [`mavins_link::command::decode_setpoint`], placed in
+//! the scenario's tangent frame).
 
 pub mod ardupilot;
 pub mod guidance;
@@ -81,7 +84,8 @@ impl Flavour {
         }
     }
 
-    fn stack(self) -> Stack {
+    /// The stack in `mavins_link`'s terms (its mode table, heartbeats).
+    pub fn stack(self) -> Stack {
         match self {
             Flavour::Px4 => Stack::Px4,
             Flavour::ArduPilot => Stack::ArduPilot,
