@@ -9,7 +9,9 @@
 //! error. Target (issue 6): with maneuvers every misalignment within 0.2°
 //! and every scale factor within 0.2 %.
 //!
-//! Three arms: `with_maneuvers`, the scenario's fixed sequence;
+//! Four arms: `with_maneuvers`, the scenario's fixed sequence;
+//! `calibration_flight`, the documented calibration flight of the
+//! manoeuvre library (217 s, its own length; the outage follows it);
 //! `planned`, straight and level with the planner in the loop
 //! ([`super::planned`]: every 5 s while nothing is flown it picks from the
 //! manoeuvre library's catalogue inside the default envelope limits, and the
@@ -87,10 +89,10 @@ fn latency_settled_s(t: &RunTrace) -> Option<f64> {
 /// Latency figures of an arm: runs within 5 ms at the end of the sequence,
 /// and the median time it took (runs that never settled count as the
 /// sequence's length).
-fn latency_figures(calib: &[RunTrace]) -> Value {
+fn latency_figures(calib: &[RunTrace], seq_s: f64) -> Value {
     let settled: Vec<Option<f64>> = calib.iter().map(latency_settled_s).collect();
     let n = settled.iter().filter(|s| s.is_some()).count();
-    let times: Vec<f64> = settled.iter().map(|s| s.unwrap_or(SEQUENCE_S)).collect();
+    let times: Vec<f64> = settled.iter().map(|s| s.unwrap_or(seq_s)).collect();
     json!({"runs_within_5ms_at_end": n, "median_time_to_5ms_s": median(&times)})
 }
 
@@ -161,6 +163,23 @@ fn straight_and_level(len_s: f64) -> Result<Scenario, String> {
     Ok(sc)
 }
 
+/// `fixedwing` flying the documented calibration flight
+/// (`mavins_core::maneuver::calibration_flight`), then straight on for the
+/// outage; and the flight's length, s.
+fn calibration_flight_scenario() -> Result<(Scenario, f64), String> {
+    use mavins_core::maneuver::{calibration_flight, VehicleKind};
+    let mut sc = clean_scenario("fixedwing")?;
+    sc.name = "fixedwing-calibration".into();
+    sc.segments = calibration_flight(VehicleKind::Fixedwing);
+    let len = sc.trajectory().map_err(|e| e.to_string())?.duration_s();
+    sc.segments.push(Segment::Straight {
+        duration_s: Some(OUTAGE_S + 2.0),
+        distance_m: None,
+    });
+    sc.segment_lines.clear();
+    Ok((sc, len))
+}
+
 /// The maneuvering scenario, padded with straight flight to `len_s`.
 fn with_maneuvers(len_s: f64) -> Result<Scenario, String> {
     let mut sc = maneuvering_fixedwing()?;
@@ -204,7 +223,7 @@ fn per_triad(calib: &[RunTrace]) -> Value {
     })
 }
 
-fn figures(calib: &[RunTrace], outage: &[RunTrace]) -> Value {
+fn figures(calib: &[RunTrace], outage: &[RunTrace], seq_s: f64) -> Value {
     let errs: Vec<(f64, f64)> = calib.iter().map(calibration_errors).collect();
     let mis: Vec<f64> = errs.iter().map(|e| e.0.to_degrees()).collect();
     let sc: Vec<f64> = errs.iter().map(|e| e.1 * 100.0).collect();
@@ -212,9 +231,10 @@ fn figures(calib: &[RunTrace], outage: &[RunTrace]) -> Value {
         .iter()
         .filter(|(m, s)| *m <= TARGET_MISALIGNMENT_RAD && *s <= TARGET_SCALE)
         .count();
-    let end = horiz_err_at(outage, SEQUENCE_S + OUTAGE_S);
+    let end = horiz_err_at(outage, seq_s + OUTAGE_S);
     json!({
         "runs": calib.len(),
+        "sequence_s": seq_s,
         "runs_within_targets": within,
         "max_misalignment_err_deg": {"median": median(&mis), "p95": percentile(&mis, 95.0),
                                      "max": mis.iter().copied().fold(f64::NAN, f64::max)},
@@ -236,18 +256,30 @@ pub fn maneuvers(
     config.initial.scale = SCALE_SIGMA;
     config.initial.accel_scale = None;
     let baseline = config.as_baseline();
-    let arms: [(&str, Scenario); 3] = [
-        ("with_maneuvers", with_maneuvers(SEQUENCE_S + OUTAGE_S)?),
-        ("planned", straight_and_level(SEQUENCE_S + OUTAGE_S + 1.0)?),
+    let (cal_sc, cal_s) = calibration_flight_scenario()?;
+    let arms: [(&str, Scenario, f64); 4] = [
+        (
+            "with_maneuvers",
+            with_maneuvers(SEQUENCE_S + OUTAGE_S)?,
+            SEQUENCE_S,
+        ),
+        (
+            "planned",
+            straight_and_level(SEQUENCE_S + OUTAGE_S + 1.0)?,
+            SEQUENCE_S,
+        ),
         (
             "straight_and_level",
             straight_and_level(SEQUENCE_S + OUTAGE_S + 1.0)?,
+            SEQUENCE_S,
         ),
+        ("calibration_flight", cal_sc, cal_s),
     ];
     let mut out = serde_json::Map::new();
     let mut base = Value::Null;
     let mut pass = false;
-    for (name, sc) in &arms {
+    for (name, sc, seq_s) in &arms {
+        let seq_s = *seq_s;
         let mut calib = Vec::new();
         let mut outage = Vec::new();
         let mut base_outage = Vec::new();
@@ -260,7 +292,7 @@ pub fn maneuvers(
                 let mut scenario = drawn.clone();
                 if with_outage {
                     scenario.gps.outages.push(Outage {
-                        start_s: SEQUENCE_S,
+                        start_s: seq_s,
                         duration_s: OUTAGE_S,
                     });
                 }
@@ -289,15 +321,15 @@ pub fn maneuvers(
                 outage.push(o);
                 plans.push(p);
             } else {
-                calib.push(run(&spec(SEQUENCE_S, config, false))?);
-                outage.push(run(&spec(SEQUENCE_S + OUTAGE_S + 0.5, config, true))?);
+                calib.push(run(&spec(seq_s, config, false))?);
+                outage.push(run(&spec(seq_s + OUTAGE_S + 0.5, config, true))?);
             }
             if *name == "with_maneuvers" {
                 base_outage.push(run(&spec(SEQUENCE_S + OUTAGE_S + 0.5, baseline, true))?);
             }
         }
-        let mut f = figures(&calib, &outage);
-        f["latency"] = latency_figures(&calib);
+        let mut f = figures(&calib, &outage, seq_s);
+        f["latency"] = latency_figures(&calib, seq_s);
         if *name == "planned" {
             f["planner"] = planner_figures(&plans);
         }
