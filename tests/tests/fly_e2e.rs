@@ -12,7 +12,7 @@
 //! its end and the vehicle is handed back in LOITER (mode 12), which the
 //! simulator then reports.
 //!
-//! Real time, about 2 minutes.
+//! Real time, about a minute; the signing case 16 s.
 
 use mavins_link::dialect::{self as apm, MavCmd, MavModeFlag};
 use mavins_link::MavMessage;
@@ -252,5 +252,112 @@ fn fly_mode_flies_only_when_engaged_stops_on_a_mode_change_and_hands_back_in_loi
     let _ = sim.0.kill();
     let _ = sim.0.wait();
     let _ = relay.stop();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// GIVEN a signing key and fly mode with both consents, against an
+/// autopilot that does not sign (the simulator)
+/// WHEN it streams for 15 s, armed and in GUIDED from the start
+/// THEN the command path is signed both ways, so every unsigned frame from
+/// the autopilot is rejected and counted: no HEARTBEAT reaches the safety
+/// checks and not one setpoint or command is sent.
+#[test]
+fn with_a_key_an_unsigned_autopilot_is_never_commanded() {
+    let dir = std::env::temp_dir().join(format!("mavins-fly-sig-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let key = dir.join("mavlink.key");
+    std::fs::write(
+        &key,
+        "00112233445566778899aabbccddeeff00112233445566778899aabbccddeeff\n",
+    )
+    .expect("key");
+    let cfg = dir.join("fly.toml");
+    std::fs::write(
+        &cfg,
+        "[maneuvers]\ninterval_s = 2.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\n",
+    )
+    .expect("config");
+    let port = free_udp_port().expect("port");
+    let relay = Relay::start(
+        format!("127.0.0.1:{port}").parse().expect("addr"),
+        Impairments::default(),
+    )
+    .expect("relay");
+    let ob_log = dir.join("onboard.log");
+    let log = std::fs::File::create(&ob_log).expect("log");
+    let mut onboard = Kill(
+        Command::new(bin_path("mavins-onboard").expect("built"))
+            .args(["run", "--autopilot", &format!("udpin:127.0.0.1:{port}")])
+            .arg("--config")
+            .arg(&cfg)
+            .arg("--signing-key")
+            .arg(&key)
+            .args(["--maneuvers", "fly", "--run-for", "16"])
+            .stdout(Stdio::from(log.try_clone().expect("log")))
+            .stderr(Stdio::from(log))
+            .spawn()
+            .expect("start mavins-onboard"),
+    );
+    let _sim = Kill(
+        Command::new(bin_path("mavins-sim").expect("built"))
+            .args(["run", "--scenario", "fixedwing", "--flavour", "ardupilot"])
+            .args([
+                "--link",
+                &format!("udpout:127.0.0.1:{}", relay.autopilot_port()),
+            ])
+            .args(["--duration-s", "30"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start mavins-sim"),
+    );
+    // GUIDED from the first second on: the only thing missing is the
+    // signature.
+    let start = Instant::now();
+    while !relay.send_to_autopilot(&set_mode(GUIDED)) {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "the simulator never spoke"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let status = loop {
+        if let Ok(Some(s)) = onboard.0.try_wait() {
+            break s;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(40),
+            "onboard did not stop"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let r = relay.stop();
+    let text = std::fs::read_to_string(&ob_log).unwrap_or_default();
+    let summary: Vec<&str> = text
+        .lines()
+        .filter(|l| l.contains("signed") || l.contains("fly:"))
+        .collect();
+    println!(
+        "{status:?}; modes {:?}; {}",
+        r.autopilot_modes.last(),
+        summary.join(" | ")
+    );
+    assert!(
+        r.autopilot_modes.iter().any(|m| m.1 == GUIDED as u32),
+        "{:?}",
+        r.autopilot_modes
+    );
+    assert!(r.setpoints.is_empty(), "{} setpoints", r.setpoints.len());
+    assert!(r.mode_commands.is_empty(), "{:?}", r.mode_commands);
+    // The run summary: the autopilot link signed, its frames rejected as
+    // unsigned, nothing started.
+    assert!(
+        text.contains("signed (MAVLink 2)") && text.contains("unsigned"),
+        "{text}"
+    );
+    assert!(
+        text.contains("fly: 0 manoeuvres started") || !text.contains("fly:"),
+        "{text}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
