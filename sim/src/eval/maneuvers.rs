@@ -11,7 +11,9 @@
 //!
 //! Four arms: `with_maneuvers`, the scenario's fixed sequence;
 //! `calibration_flight`, the documented calibration flight of the
-//! manoeuvre library (217 s, its own length; the outage follows it);
+//! manoeuvre library (217 s, its own length; the outage follows it), and
+//! `calibration_flight_multirotor`, the multirotor's (163 s, `survey`'s
+//! vehicle and sensors; its outage is flown hovering);
 //! `planned`, straight and level with the planner in the loop
 //! ([`super::planned`]: every 5 s while nothing is flown it picks from the
 //! manoeuvre library's catalogue inside the default envelope limits, and the
@@ -163,18 +165,31 @@ fn straight_and_level(len_s: f64) -> Result<Scenario, String> {
     Ok(sc)
 }
 
-/// `fixedwing` flying the documented calibration flight
-/// (`mavins_core::maneuver::calibration_flight`), then straight on for the
-/// outage; and the flight's length, s.
-fn calibration_flight_scenario() -> Result<(Scenario, f64), String> {
+/// `fixedwing` (or `survey`'s multirotor) flying the documented calibration
+/// flight (`mavins_core::maneuver::calibration_flight`), then straight on
+/// (hovering) for the outage; and the flight's length, s.
+fn calibration_flight_scenario(
+    vehicle: mavins_core::maneuver::VehicleKind,
+) -> Result<(Scenario, f64), String> {
     use mavins_core::maneuver::{calibration_flight, VehicleKind};
-    let mut sc = clean_scenario("fixedwing")?;
-    sc.name = "fixedwing-calibration".into();
-    sc.segments = calibration_flight(VehicleKind::Fixedwing);
+    let base = if vehicle == VehicleKind::Fixedwing {
+        "fixedwing"
+    } else {
+        "survey"
+    };
+    let mut sc = clean_scenario(base)?;
+    sc.name = format!("{}-calibration", vehicle.name());
+    sc.segments = calibration_flight(vehicle);
     let len = sc.trajectory().map_err(|e| e.to_string())?.duration_s();
-    sc.segments.push(Segment::Straight {
-        duration_s: Some(OUTAGE_S + 2.0),
-        distance_m: None,
+    sc.segments.push(if vehicle == VehicleKind::Fixedwing {
+        Segment::Straight {
+            duration_s: Some(OUTAGE_S + 2.0),
+            distance_m: None,
+        }
+    } else {
+        Segment::Hover {
+            duration_s: OUTAGE_S + 2.0,
+        }
     });
     sc.segment_lines.clear();
     Ok((sc, len))
@@ -256,8 +271,10 @@ pub fn maneuvers(
     config.initial.scale = SCALE_SIGMA;
     config.initial.accel_scale = None;
     let baseline = config.as_baseline();
-    let (cal_sc, cal_s) = calibration_flight_scenario()?;
-    let arms: [(&str, Scenario, f64); 4] = [
+    use mavins_core::maneuver::VehicleKind;
+    let (cal_sc, cal_s) = calibration_flight_scenario(VehicleKind::Fixedwing)?;
+    let (mr_sc, mr_s) = calibration_flight_scenario(VehicleKind::Multirotor)?;
+    let arms: [(&str, Scenario, f64); 5] = [
         (
             "with_maneuvers",
             with_maneuvers(SEQUENCE_S + OUTAGE_S)?,
@@ -274,6 +291,7 @@ pub fn maneuvers(
             SEQUENCE_S,
         ),
         ("calibration_flight", cal_sc, cal_s),
+        ("calibration_flight_multirotor", mr_sc, mr_s),
     ];
     let mut out = serde_json::Map::new();
     let mut base = Value::Null;
