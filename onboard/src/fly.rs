@@ -40,6 +40,9 @@ use serde::{Deserialize, Serialize};
 /// Period of the fence check along a candidate's trajectory, s.
 const FENCE_CHECK_STEP_S: f64 = 0.5;
 
+/// How long a PX4 pre-stream waits for the pilot to engage OFFBOARD, s.
+pub const PRESTREAM_MAX_S: f64 = 15.0;
+
 /// `[maneuvers.fly]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -66,6 +69,14 @@ pub struct FlyConfig {
     pub rc_deadband_us: f64,
     /// Fly only while the estimator's horizontal 1σ is below this, m.
     pub max_sigma_h_m: f64,
+    /// PX4 only: PX4 refuses OFFBOARD unless setpoints already stream.
+    /// With this on, an offer that passes every check but the mode starts
+    /// a stream of "stay as you are" setpoints (the estimator's position,
+    /// velocity and yaw, no acceleration) for up to 15 s, so the pilot can
+    /// engage OFFBOARD; the manoeuvre then starts, rebuilt from the state at
+    /// engagement. The one exception to "no setpoint outside OFFBOARD"
+    /// (docs/SAFETY.md); off by default.
+    pub px4_prestream: bool,
 }
 
 impl Default for FlyConfig {
@@ -80,6 +91,7 @@ impl Default for FlyConfig {
             heartbeat_timeout_s: 3.0,
             rc_deadband_us: 100.0,
             max_sigma_h_m: 3.0,
+            px4_prestream: false,
         }
     }
 }
@@ -194,6 +206,8 @@ pub enum FlyAction {
 pub struct FlyCounters {
     /// Setpoints sent.
     pub setpoints_sent: u64,
+    /// "Stay as you are" setpoints of PX4 pre-streams.
+    pub prestream_setpoints_sent: u64,
     /// Manoeuvres started.
     pub started: u64,
     /// Manoeuvres flown to their end.
@@ -225,6 +239,14 @@ struct Active {
     sticks0: Option<[u16; 3]>,
 }
 
+/// An offer waiting for the pilot to engage OFFBOARD (PX4 pre-stream).
+#[derive(Debug, Clone)]
+struct Pending {
+    candidate: Candidate,
+    offered_us: u64,
+    next_setpoint_us: u64,
+}
+
 /// The executor: start gate, setpoint stream, aborts.
 #[derive(Debug, Clone)]
 pub struct Executor {
@@ -238,6 +260,7 @@ pub struct Executor {
     vehicle: VehicleState,
     home: Option<Geodetic>,
     active: Option<Active>,
+    pending: Option<Pending>,
     latched: bool,
     gcs_abort: bool,
     counters: FlyCounters,
@@ -269,6 +292,7 @@ impl Executor {
             vehicle: VehicleState::default(),
             home,
             active: None,
+            pending: None,
             latched: false,
             gcs_abort: false,
             counters: FlyCounters::default(),
@@ -370,6 +394,17 @@ impl Executor {
         nav: &NavOutput,
         health: &Health,
     ) -> Result<(), Refusal> {
+        self.check_with(now_us, candidate, nav, health, true)
+    }
+
+    fn check_with(
+        &self,
+        now_us: u64,
+        candidate: &Candidate,
+        nav: &NavOutput,
+        health: &Health,
+        require_guided: bool,
+    ) -> Result<(), Refusal> {
         if !(self.cfg.enabled && self.on_command_line) {
             return Err(Refusal::NotEnabled);
         }
@@ -379,7 +414,7 @@ impl Executor {
         if !self.vehicle.armed {
             return Err(Refusal::NotArmed);
         }
-        if !self.guided() {
+        if require_guided && !self.guided() {
             return Err(Refusal::NotGuided);
         }
         if self.latched {
@@ -416,38 +451,66 @@ impl Executor {
         health: &Health,
     ) -> Vec<FlyAction> {
         self.observe_home(nav);
-        if self.active.is_some() {
+        if self.active.is_some() || self.pending.is_some() {
             return Vec::new();
         }
         match self.check(now_us, candidate, nav, health) {
-            Err(r) => {
-                *self.counters.refused.entry(r.name()).or_default() += 1;
-                vec![FlyAction::Report(
-                    MavSeverity::MAV_SEVERITY_WARNING,
-                    r.text(),
-                )]
-            }
-            Ok(()) => {
-                self.counters.started += 1;
-                self.gcs_abort = false;
-                self.vehicle.override_seen = false;
-                self.active = Some(Active {
+            Err(Refusal::NotGuided)
+                if self.stack == Stack::Px4
+                    && self.cfg.px4_prestream
+                    && self
+                        .check_with(now_us, candidate, nav, health, false)
+                        .is_ok() =>
+            {
+                self.pending = Some(Pending {
                     candidate: candidate.clone(),
-                    frame: LocalNed::new(nav.position),
-                    start_us: now_us,
+                    offered_us: now_us,
                     next_setpoint_us: now_us,
-                    sticks0: self.vehicle.sticks,
                 });
-                let mut t = format!(
-                    "INS: flying {} {:.0}s",
-                    candidate.name, candidate.duration_s
-                );
+                let mut t = format!("INS: fly ready, engage OFFBOARD: {}", candidate.name);
                 truncate(&mut t);
                 let mut out = vec![FlyAction::Report(MavSeverity::MAV_SEVERITY_NOTICE, t)];
                 out.extend(self.tick(now_us, Some(nav), health));
                 out
             }
+            Err(r) => self.refuse(r),
+            Ok(()) => self.start(now_us, candidate, nav, health),
         }
+    }
+
+    fn refuse(&mut self, r: Refusal) -> Vec<FlyAction> {
+        *self.counters.refused.entry(r.name()).or_default() += 1;
+        vec![FlyAction::Report(
+            MavSeverity::MAV_SEVERITY_WARNING,
+            r.text(),
+        )]
+    }
+
+    fn start(
+        &mut self,
+        now_us: u64,
+        candidate: &Candidate,
+        nav: &NavOutput,
+        health: &Health,
+    ) -> Vec<FlyAction> {
+        self.counters.started += 1;
+        self.gcs_abort = false;
+        self.vehicle.override_seen = false;
+        self.active = Some(Active {
+            candidate: candidate.clone(),
+            frame: LocalNed::new(nav.position),
+            start_us: now_us,
+            next_setpoint_us: now_us,
+            sticks0: self.vehicle.sticks,
+        });
+        let mut t = format!(
+            "INS: flying {} {:.0}s",
+            candidate.name, candidate.duration_s
+        );
+        truncate(&mut t);
+        let mut out = vec![FlyAction::Report(MavSeverity::MAV_SEVERITY_NOTICE, t)];
+        out.extend(self.tick(now_us, Some(nav), health));
+        out
     }
 
     fn observe_home(&mut self, nav: &NavOutput) {
@@ -467,6 +530,9 @@ impl Executor {
     ) -> Vec<FlyAction> {
         if let Some(n) = nav {
             self.observe_home(n);
+        }
+        if self.active.is_none() && self.pending.is_some() {
+            return self.prestream(now_us, nav, health);
         }
         let Some(active) = &self.active else {
             return Vec::new();
@@ -495,6 +561,89 @@ impl Executor {
                 vec![FlyAction::Send(Box::new(m))]
             }
             Err(_) => self.abort(Abort::Estimator("setpoint not finite".into())),
+        }
+    }
+
+    /// A PX4 pre-stream: "stay as you are" setpoints while every check but
+    /// the mode passes; the manoeuvre starts (rebuilt from the current
+    /// state) once OFFBOARD is engaged; dropped when a check fails or the
+    /// pilot does not engage within [`PRESTREAM_MAX_S`].
+    fn prestream(
+        &mut self,
+        now_us: u64,
+        nav: Option<&NavOutput>,
+        health: &Health,
+    ) -> Vec<FlyAction> {
+        let Some(p) = self.pending.clone() else {
+            return Vec::new();
+        };
+        if now_us.saturating_sub(p.offered_us) as f64 * 1e-6 > PRESTREAM_MAX_S {
+            self.pending = None;
+            return vec![FlyAction::Report(
+                MavSeverity::MAV_SEVERITY_INFO,
+                "INS: OFFBOARD not engaged, offer dropped".into(),
+            )];
+        }
+        let Some(nav) = nav else {
+            // Without an estimate only the link and mode can be judged.
+            if !self.heartbeat_fresh(now_us) || !self.vehicle.armed {
+                self.pending = None;
+                return self.refuse(if self.vehicle.armed {
+                    Refusal::NoHeartbeat
+                } else {
+                    Refusal::NotArmed
+                });
+            }
+            return Vec::new();
+        };
+        if self.guided() {
+            self.pending = None;
+            let (_, _, yaw) = euler_from_quat(&nav.q_nb);
+            let start = mavins_core::maneuver::StartState {
+                pos_m: nalgebra::Vector3::zeros(),
+                vel_mps: nav.vel_ned_mps,
+                yaw_rad: yaw,
+            };
+            let Some(c) = p.candidate.rebuilt(start) else {
+                return self.refuse(Refusal::Envelope("cannot be flown from here now".into()));
+            };
+            return match self.check(now_us, &c, nav, health) {
+                Ok(()) => self.start(now_us, &c, nav, health),
+                Err(r) => self.refuse(r),
+            };
+        }
+        if let Err(r) = self.check_with(now_us, &p.candidate, nav, health, false) {
+            self.pending = None;
+            return self.refuse(r);
+        }
+        if now_us < p.next_setpoint_us {
+            return Vec::new();
+        }
+        let period_us = (1e6 / self.cfg.setpoint_rate_hz.max(2.0)) as u64;
+        if let Some(q) = self.pending.as_mut() {
+            q.next_setpoint_us = now_us + period_us;
+        }
+        let (_, _, yaw) = euler_from_quat(&nav.q_nb);
+        let v = nav.vel_ned_mps;
+        let sp = GlobalSetpoint {
+            lat_deg: nav.position.lat_rad.to_degrees(),
+            lon_deg: nav.position.lon_rad.to_degrees(),
+            alt_amsl_m: nav.position.h_m - self.geoid_undulation_m,
+            vel_ned_mps: [v.x, v.y, v.z],
+            acc_ned_mps2: [0.0; 3],
+            yaw_rad: yaw,
+            yaw_rate_radps: 0.0,
+        };
+        let time_boot_ms = (now_us / 1000) as u32;
+        match command::set_position_target_global(time_boot_ms, self.target.0, self.target.1, &sp) {
+            Ok(m) => {
+                self.counters.prestream_setpoints_sent += 1;
+                vec![FlyAction::Send(Box::new(m))]
+            }
+            Err(_) => {
+                self.pending = None;
+                self.refuse(Refusal::Estimator("estimate not finite".into()))
+            }
         }
     }
 

@@ -361,3 +361,110 @@ fn with_a_key_an_unsigned_autopilot_is_never_commanded() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// GIVEN the simulator as PX4 (which refuses OFFBOARD until setpoints
+/// stream) and fly mode with `px4_prestream`
+/// WHEN an offer passes every check but the mode
+/// THEN "stay as you are" setpoints stream, the pilot's OFFBOARD request is
+/// accepted, the manoeuvre is flown to its end and handed back in Hold.
+#[test]
+fn px4_prestream_lets_the_pilot_engage_offboard_and_hands_back_in_hold() {
+    let dir = std::env::temp_dir().join(format!("mavins-fly-px4-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let cfg = dir.join("fly.toml");
+    std::fs::write(
+        &cfg,
+        "[maneuvers]\ninterval_s = 5.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\npx4_prestream = true\n",
+    )
+    .expect("config");
+    let port = free_udp_port().expect("port");
+    let relay = Relay::start(
+        format!("127.0.0.1:{port}").parse().expect("addr"),
+        Impairments::default(),
+    )
+    .expect("relay");
+    let ob_log = dir.join("onboard.log");
+    let log = std::fs::File::create(&ob_log).expect("log");
+    let _onboard = Kill(
+        Command::new(bin_path("mavins-onboard").expect("built"))
+            .args(["run", "--autopilot", &format!("udpin:127.0.0.1:{port}")])
+            .arg("--config")
+            .arg(&cfg)
+            .args(["--maneuvers", "fly", "--run-for", "150"])
+            .stdout(Stdio::from(log.try_clone().expect("log")))
+            .stderr(Stdio::from(log))
+            .spawn()
+            .expect("start mavins-onboard"),
+    );
+    let _sim = Kill(
+        Command::new(bin_path("mavins-sim").expect("built"))
+            .args(["run", "--scenario", "fixedwing", "--flavour", "px4"])
+            .args([
+                "--link",
+                &format!("udpout:127.0.0.1:{}", relay.autopilot_port()),
+            ])
+            .args(["--duration-s", "140"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start mavins-sim"),
+    );
+    let offboard = 6u32 << 16;
+    let hold = (4u32 << 16) | (3 << 24);
+    let r = wait_for(
+        &relay,
+        "a pre-stream of a second",
+        Duration::from_secs(100),
+        |r| text_after(r, 0.0, "engage OFFBOARD").is_some() && r.setpoints.len() >= 12,
+    );
+    let t_ready = text_after(&r, 0.0, "engage OFFBOARD").unwrap_or(f64::NAN);
+    println!(
+        "ready at {t_ready:.1} s, {} pre-stream setpoints",
+        r.setpoints.len()
+    );
+    assert!(
+        r.autopilot_modes.iter().all(|m| m.1 != offboard),
+        "not OFFBOARD yet"
+    );
+    let px4_offboard = MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA {
+        param1: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() as f32,
+        param2: 6.0,
+        param3: 0.0,
+        param4: 0.0,
+        param5: 0.0,
+        param6: 0.0,
+        param7: 0.0,
+        command: MavCmd::MAV_CMD_DO_SET_MODE,
+        target_system: 1,
+        target_component: 1,
+        confirmation: 0,
+    });
+    assert!(relay.send_to_autopilot(&px4_offboard));
+    let r = wait_for(&relay, "OFFBOARD", Duration::from_secs(5), |r| {
+        r.autopilot_modes.last().is_some_and(|m| m.1 == offboard)
+    });
+    let t_off = r.autopilot_modes.last().map_or(0.0, |m| m.0);
+    let r = wait_for(
+        &relay,
+        "the manoeuvre's end",
+        Duration::from_secs(60),
+        |r| text_after(r, t_off, "done, hold").is_some(),
+    );
+    let t_fly = text_after(&r, t_ready, "INS: flying").unwrap_or(f64::NAN);
+    let t_done = text_after(&r, t_off, "done, hold").unwrap_or(f64::NAN);
+    println!("OFFBOARD at {t_off:.1} s, flying at {t_fly:.1} s, done at {t_done:.1} s; mode commands {:?}", r.mode_commands);
+    assert!(t_fly - t_off < 1.5, "started {t_fly} vs OFFBOARD {t_off}");
+    assert!(
+        r.mode_commands
+            .iter()
+            .any(|&(t, m)| t >= t_done - 0.5 && m == 4.0),
+        "{:?}",
+        r.mode_commands
+    );
+    let r = wait_for(&relay, "Hold", Duration::from_secs(5), |r| {
+        r.autopilot_modes.last().is_some_and(|m| m.1 == hold)
+    });
+    println!("modes seen: {:?}", r.autopilot_modes);
+    let _ = relay.stop();
+    let _ = std::fs::remove_dir_all(&dir);
+}

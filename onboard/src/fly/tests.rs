@@ -459,3 +459,104 @@ fn leaving_the_fence_in_flight_aborts_and_holds() {
     assert!(reports(&a)[0].contains("fence"), "{a:?}");
     assert!(sends_hold(&a, Stack::Px4), "we decided: PX4 Hold");
 }
+
+/// PX4 pre-stream (`px4_prestream`): off → nothing outside OFFBOARD; on →
+/// "stay as you are" setpoints (the estimate itself) while every other
+/// check passes, the manoeuvre once OFFBOARD is engaged, and the stream
+/// dropped when a check fails or nobody engages. ArduPilot never pre-streams.
+#[test]
+fn a_px4_prestream_holds_the_current_state_until_offboard_and_only_when_enabled() {
+    let c = s_turns();
+    let t0 = 10 * S;
+    let posctl = mavins_link::autopilot::px4_custom_mode(2, 0);
+    let nav = nav_at(home(), t0);
+    for (prestream, stack, want) in [
+        (false, Stack::Px4, 0),
+        (true, Stack::ArduPilot, 0),
+        (true, Stack::Px4, 1),
+    ] {
+        let mut e = executor(
+            FlyConfig {
+                px4_prestream: prestream,
+                ..cfg()
+            },
+            true,
+            stack,
+        );
+        e.on_heartbeat(t0, true, if stack == Stack::Px4 { posctl } else { 10 });
+        let a = e.offer(t0, &c, &nav, &healthy());
+        assert_eq!(setpoints(&a), want, "{prestream} {stack:?}: {a:?}");
+        if want == 0 {
+            assert!(reports(&a)[0].contains("not in GUIDED"), "{a:?}");
+            continue;
+        }
+        assert!(reports(&a)[0].contains("engage OFFBOARD"), "{a:?}");
+        // The pre-stream is the estimate: position, velocity, no acceleration.
+        let sp: Vec<_> = a
+            .iter()
+            .filter_map(|x| match x {
+                FlyAction::Send(m) => match &**m {
+                    MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => Some(m.clone()),
+                    _ => None,
+                },
+                _ => None,
+            })
+            .collect();
+        assert_eq!(sp[0].lat_int, (47.0f64 * 1e7).round() as i32);
+        assert!(
+            (sp[0].vx - 15.0).abs() < 1e-6 && sp[0].afx == 0.0,
+            "{:?}",
+            sp[0]
+        );
+        assert!(!e.flying());
+        // 10 Hz while waiting.
+        let mut n = 0;
+        for i in 1..=20u64 {
+            let t = t0 + i * 50_000;
+            n += setpoints(&e.tick(t, Some(&nav_at(home(), t)), &healthy()));
+        }
+        assert!((9..=11).contains(&n), "{n} pre-stream setpoints in 1 s");
+        // OFFBOARD engaged: the manoeuvre starts.
+        let t1 = t0 + 2 * S;
+        e.on_heartbeat(t1, true, guided_mode(Stack::Px4, Airframe::FixedWing));
+        let a = e.tick(t1, Some(&nav_at(home(), t1)), &healthy());
+        assert!(reports(&a)[0].starts_with("INS: flying S-turns"), "{a:?}");
+        assert!(e.flying());
+        // Disarmed while pre-streaming: dropped, nothing more.
+        let mut d = executor(
+            FlyConfig {
+                px4_prestream: true,
+                ..cfg()
+            },
+            true,
+            Stack::Px4,
+        );
+        d.on_heartbeat(t0, true, posctl);
+        let _ = d.offer(t0, &c, &nav, &healthy());
+        d.on_heartbeat(t0 + 100_000, false, posctl);
+        let a = d.tick(t0 + 200_000, Some(&nav), &healthy());
+        assert!(
+            setpoints(&a) == 0 && reports(&a)[0].contains("not armed"),
+            "{a:?}"
+        );
+        assert!(d.tick(t0 + 400_000, Some(&nav), &healthy()).is_empty());
+        // Nobody engages: dropped after PRESTREAM_MAX_S.
+        let mut w = executor(
+            FlyConfig {
+                px4_prestream: true,
+                ..cfg()
+            },
+            true,
+            Stack::Px4,
+        );
+        w.on_heartbeat(t0, true, posctl);
+        let _ = w.offer(t0, &c, &nav, &healthy());
+        let late = t0 + ((PRESTREAM_MAX_S + 1.0) * 1e6) as u64;
+        w.on_heartbeat(late, true, posctl);
+        let a = w.tick(late, Some(&nav_at(home(), late)), &healthy());
+        assert!(
+            setpoints(&a) == 0 && reports(&a)[0].contains("dropped"),
+            "{a:?}"
+        );
+    }
+}

@@ -69,8 +69,13 @@ impl Default for CatalogueParams {
 pub struct Candidate {
     /// Short name for the operator (≤ 30 bytes, e.g. "left turn 180 deg").
     pub name: String,
-    /// The segments, as a plan or scenario file would write them.
+    /// The segments, as a plan or scenario file would write them (lead-in,
+    /// manoeuvre, settling).
     pub segments: Vec<Segment>,
+    /// The manoeuvre's own segments (without lead-in and settling).
+    pub maneuver: Vec<Segment>,
+    /// The vehicle kind it was built for.
+    pub vehicle: VehicleKind,
     /// The trajectory from the current state (time 0 = now, tangent frame
     /// at the current position, `L` NED).
     pub trajectory: Trajectory,
@@ -88,8 +93,9 @@ impl Candidate {
         name: impl Into<String>,
         vehicle: VehicleKind,
         start: StartState,
-        mut segments: Vec<Segment>,
+        maneuver: Vec<Segment>,
     ) -> Option<Self> {
+        let mut segments = maneuver.clone();
         let moving = start.vel_mps.xy().norm() > MOVING_MPS;
         let hold = |d: f64| {
             if moving || vehicle == VehicleKind::Fixedwing {
@@ -114,10 +120,25 @@ impl Candidate {
         Some(Self {
             name: name.into(),
             segments,
+            maneuver,
+            vehicle,
             trajectory,
             duration_s,
             envelope,
         })
+    }
+}
+
+impl Candidate {
+    /// The same manoeuvre built again from a later `start` (e.g. when the
+    /// pilot engages it some seconds after it was offered).
+    pub fn rebuilt(&self, start: StartState) -> Option<Self> {
+        Self::build(
+            self.name.clone(),
+            self.vehicle,
+            start,
+            self.maneuver.clone(),
+        )
     }
 }
 
