@@ -80,53 +80,102 @@ impl Drop for Kill {
     }
 }
 
+/// The simulator and `mavins-onboard run --maneuvers fly` through a relay
+/// that plays the pilot's ground station, in a temporary directory.
+struct Rig {
+    dir: std::path::PathBuf,
+    relay: Relay,
+    onboard: Kill,
+    sim: Kill,
+    onboard_log: std::path::PathBuf,
+}
+
+impl Rig {
+    /// Starts both programs: `config` is the onboard TOML, `extra` more
+    /// `run` arguments, the simulator flies `fixedwing` as `flavour` for
+    /// `sim_s` seconds.
+    fn start(
+        tag: &str,
+        config: &str,
+        extra: &[String],
+        run_for_s: u32,
+        flavour: &str,
+        sim_s: u32,
+    ) -> Self {
+        let dir = std::env::temp_dir().join(format!("mavins-fly-{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let cfg = dir.join("fly.toml");
+        std::fs::write(&cfg, config).expect("config");
+        let port = free_udp_port().expect("port");
+        let relay = Relay::start(
+            format!("127.0.0.1:{port}").parse().expect("addr"),
+            Impairments::default(),
+        )
+        .expect("relay");
+        let onboard_log = dir.join("onboard.log");
+        let log = std::fs::File::create(&onboard_log).expect("log");
+        let onboard = Kill(
+            Command::new(bin_path("mavins-onboard").expect("built"))
+                .args(["run", "--autopilot", &format!("udpin:127.0.0.1:{port}")])
+                .arg("--config")
+                .arg(&cfg)
+                .args(extra)
+                .args(["--maneuvers", "fly", "--run-for", &run_for_s.to_string()])
+                .stdout(Stdio::from(log.try_clone().expect("log")))
+                .stderr(Stdio::from(log))
+                .spawn()
+                .expect("start mavins-onboard"),
+        );
+        let sim = Kill(
+            Command::new(bin_path("mavins-sim").expect("built"))
+                .args(["run", "--scenario", "fixedwing", "--flavour", flavour])
+                .args([
+                    "--link",
+                    &format!("udpout:127.0.0.1:{}", relay.autopilot_port()),
+                ])
+                .args(["--duration-s", &sim_s.to_string()])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .expect("start mavins-sim"),
+        );
+        Self {
+            dir,
+            relay,
+            onboard,
+            sim,
+            onboard_log,
+        }
+    }
+
+    /// Stops both programs and the relay; returns what the relay saw.
+    fn stop(mut self) -> RelayReport {
+        let _ = self.sim.0.kill();
+        let _ = self.sim.0.wait();
+        let _ = self.onboard.0.kill();
+        let _ = self.onboard.0.wait();
+        let r = self.relay.stop();
+        let _ = std::fs::remove_dir_all(&self.dir);
+        r
+    }
+}
+
 #[test]
 fn fly_mode_flies_only_when_engaged_stops_on_a_mode_change_and_hands_back_in_loiter() {
-    let dir = std::env::temp_dir().join(format!("mavins-fly-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    let cfg = dir.join("fly.toml");
     // The fence wide enough for the scenario's circuit; decisions every 5 s.
-    std::fs::write(
-        &cfg,
+    let rig = Rig::start(
+        "engage",
         "[maneuvers]\ninterval_s = 5.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\n",
-    )
-    .expect("config");
-    let port = free_udp_port().expect("port");
-    let relay = Relay::start(
-        format!("127.0.0.1:{port}").parse().expect("addr"),
-        Impairments::default(),
-    )
-    .expect("relay");
-    let ob_log = dir.join("onboard.log");
-    let log = std::fs::File::create(&ob_log).expect("log");
-    let _onboard = Kill(
-        Command::new(bin_path("mavins-onboard").expect("built"))
-            .args(["run", "--autopilot", &format!("udpin:127.0.0.1:{port}")])
-            .arg("--config")
-            .arg(&cfg)
-            .args(["--maneuvers", "fly", "--run-for", "220"])
-            .stdout(Stdio::from(log.try_clone().expect("log")))
-            .stderr(Stdio::from(log))
-            .spawn()
-            .expect("start mavins-onboard"),
+        &[],
+        220,
+        "ardupilot",
+        200,
     );
-    let mut sim = Kill(
-        Command::new(bin_path("mavins-sim").expect("built"))
-            .args(["run", "--scenario", "fixedwing", "--flavour", "ardupilot"])
-            .args([
-                "--link",
-                &format!("udpout:127.0.0.1:{}", relay.autopilot_port()),
-            ])
-            .args(["--duration-s", "200"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start mavins-sim"),
-    );
+    let relay = &rig.relay;
     let started = Instant::now();
 
     // 1. In AUTO: refused, nothing sent.
-    let r = wait_for(&relay, "a refusal in AUTO", Duration::from_secs(100), |r| {
+    let r = wait_for(relay, "a refusal in AUTO", Duration::from_secs(100), |r| {
         text_after(r, 0.0, "fly refused: not in GUIDED").is_some()
     });
     println!(
@@ -146,14 +195,14 @@ fn fly_mode_flies_only_when_engaged_stops_on_a_mode_change_and_hands_back_in_loi
 
     // 2. The pilot engages GUIDED: a manoeuvre is flown.
     assert!(relay.send_to_autopilot(&set_mode(GUIDED)));
-    let r = wait_for(&relay, "GUIDED", Duration::from_secs(5), |r| {
+    let r = wait_for(relay, "GUIDED", Duration::from_secs(5), |r| {
         r.autopilot_modes
             .last()
             .is_some_and(|m| m.1 == GUIDED as u32)
     });
     let t_guided = r.autopilot_modes.last().map_or(0.0, |m| m.0);
     let r = wait_for(
-        &relay,
+        relay,
         "a manoeuvre and 20 setpoints",
         Duration::from_secs(30),
         |r| text_after(r, t_guided, "INS: flying").is_some() && r.setpoints.len() >= 20,
@@ -173,7 +222,7 @@ fn fly_mode_flies_only_when_engaged_stops_on_a_mode_change_and_hands_back_in_loi
 
     // 3. Back to AUTO mid-manoeuvre: the stream stops, nothing commanded.
     assert!(relay.send_to_autopilot(&set_mode(AUTO)));
-    let r = wait_for(&relay, "the abort", Duration::from_secs(5), |r| {
+    let r = wait_for(relay, "the abort", Duration::from_secs(5), |r| {
         text_after(r, t_fly, "aborted (mode change)").is_some()
     });
     let t_abort = text_after(&r, t_fly, "aborted").unwrap_or(f64::NAN);
@@ -209,7 +258,7 @@ fn fly_mode_flies_only_when_engaged_stops_on_a_mode_change_and_hands_back_in_loi
     // 4. GUIDED again: flown to the end, handed back in LOITER.
     assert!(relay.send_to_autopilot(&set_mode(GUIDED)));
     let r = wait_for(
-        &relay,
+        relay,
         "the second manoeuvre's end",
         Duration::from_secs(80),
         |r| text_after(r, t_abort, "done, hold").is_some(),
@@ -236,7 +285,7 @@ fn fly_mode_flies_only_when_engaged_stops_on_a_mode_change_and_hands_back_in_loi
         "{:?}",
         r.mode_commands
     );
-    let r = wait_for(&relay, "LOITER", Duration::from_secs(5), |r| {
+    let r = wait_for(relay, "LOITER", Duration::from_secs(5), |r| {
         r.autopilot_modes.last().is_some_and(|m| m.1 == LOITER)
     });
     assert!(
@@ -249,10 +298,7 @@ fn fly_mode_flies_only_when_engaged_stops_on_a_mode_change_and_hands_back_in_loi
         started.elapsed().as_secs_f64()
     );
 
-    let _ = sim.0.kill();
-    let _ = sim.0.wait();
-    let _ = relay.stop();
-    let _ = std::fs::remove_dir_all(&dir);
+    let _ = rig.stop();
 }
 
 /// GIVEN a signing key and fly mode with both consents, against an
@@ -263,54 +309,21 @@ fn fly_mode_flies_only_when_engaged_stops_on_a_mode_change_and_hands_back_in_loi
 /// checks and not one setpoint or command is sent.
 #[test]
 fn with_a_key_an_unsigned_autopilot_is_never_commanded() {
-    let dir = std::env::temp_dir().join(format!("mavins-fly-sig-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    let key = dir.join("mavlink.key");
+    let key = std::env::temp_dir().join(format!("mavins-fly-key-{}", std::process::id()));
     std::fs::write(
         &key,
         "00112233445566778899aabbccddeeff00112233445566778899aabbccddeeff\n",
     )
     .expect("key");
-    let cfg = dir.join("fly.toml");
-    std::fs::write(
-        &cfg,
+    let mut rig = Rig::start(
+        "signed",
         "[maneuvers]\ninterval_s = 2.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\n",
-    )
-    .expect("config");
-    let port = free_udp_port().expect("port");
-    let relay = Relay::start(
-        format!("127.0.0.1:{port}").parse().expect("addr"),
-        Impairments::default(),
-    )
-    .expect("relay");
-    let ob_log = dir.join("onboard.log");
-    let log = std::fs::File::create(&ob_log).expect("log");
-    let mut onboard = Kill(
-        Command::new(bin_path("mavins-onboard").expect("built"))
-            .args(["run", "--autopilot", &format!("udpin:127.0.0.1:{port}")])
-            .arg("--config")
-            .arg(&cfg)
-            .arg("--signing-key")
-            .arg(&key)
-            .args(["--maneuvers", "fly", "--run-for", "16"])
-            .stdout(Stdio::from(log.try_clone().expect("log")))
-            .stderr(Stdio::from(log))
-            .spawn()
-            .expect("start mavins-onboard"),
+        &["--signing-key".into(), key.display().to_string()],
+        16,
+        "ardupilot",
+        30,
     );
-    let _sim = Kill(
-        Command::new(bin_path("mavins-sim").expect("built"))
-            .args(["run", "--scenario", "fixedwing", "--flavour", "ardupilot"])
-            .args([
-                "--link",
-                &format!("udpout:127.0.0.1:{}", relay.autopilot_port()),
-            ])
-            .args(["--duration-s", "30"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start mavins-sim"),
-    );
+    let relay = &rig.relay;
     // GUIDED from the first second on: the only thing missing is the
     // signature.
     let start = Instant::now();
@@ -322,7 +335,7 @@ fn with_a_key_an_unsigned_autopilot_is_never_commanded() {
         std::thread::sleep(Duration::from_millis(100));
     }
     let status = loop {
-        if let Ok(Some(s)) = onboard.0.try_wait() {
+        if let Ok(Some(s)) = rig.onboard.0.try_wait() {
             break s;
         }
         assert!(
@@ -331,11 +344,12 @@ fn with_a_key_an_unsigned_autopilot_is_never_commanded() {
         );
         std::thread::sleep(Duration::from_millis(200));
     };
-    let r = relay.stop();
-    let text = std::fs::read_to_string(&ob_log).unwrap_or_default();
+    let text = std::fs::read_to_string(&rig.onboard_log).unwrap_or_default();
+    let r = rig.stop();
+    let _ = std::fs::remove_file(&key);
     let summary: Vec<&str> = text
         .lines()
-        .filter(|l| l.contains("signed") || l.contains("fly:"))
+        .filter(|l| l.trim_start().starts_with("signed (") || l.trim_start().starts_with("fly:"))
         .collect();
     println!(
         "{status:?}; modes {:?}; {}",
@@ -359,7 +373,6 @@ fn with_a_key_an_unsigned_autopilot_is_never_commanded() {
         text.contains("fly: 0 manoeuvres started") || !text.contains("fly:"),
         "{text}"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// GIVEN the simulator as PX4 (which refuses OFFBOARD until setpoints
@@ -369,50 +382,19 @@ fn with_a_key_an_unsigned_autopilot_is_never_commanded() {
 /// accepted, the manoeuvre is flown to its end and handed back in Hold.
 #[test]
 fn px4_prestream_lets_the_pilot_engage_offboard_and_hands_back_in_hold() {
-    let dir = std::env::temp_dir().join(format!("mavins-fly-px4-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    let cfg = dir.join("fly.toml");
-    std::fs::write(
-        &cfg,
+    let rig = Rig::start(
+        "px4",
         "[maneuvers]\ninterval_s = 5.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\npx4_prestream = true\n",
-    )
-    .expect("config");
-    let port = free_udp_port().expect("port");
-    let relay = Relay::start(
-        format!("127.0.0.1:{port}").parse().expect("addr"),
-        Impairments::default(),
-    )
-    .expect("relay");
-    let ob_log = dir.join("onboard.log");
-    let log = std::fs::File::create(&ob_log).expect("log");
-    let _onboard = Kill(
-        Command::new(bin_path("mavins-onboard").expect("built"))
-            .args(["run", "--autopilot", &format!("udpin:127.0.0.1:{port}")])
-            .arg("--config")
-            .arg(&cfg)
-            .args(["--maneuvers", "fly", "--run-for", "150"])
-            .stdout(Stdio::from(log.try_clone().expect("log")))
-            .stderr(Stdio::from(log))
-            .spawn()
-            .expect("start mavins-onboard"),
+        &[],
+        150,
+        "px4",
+        140,
     );
-    let _sim = Kill(
-        Command::new(bin_path("mavins-sim").expect("built"))
-            .args(["run", "--scenario", "fixedwing", "--flavour", "px4"])
-            .args([
-                "--link",
-                &format!("udpout:127.0.0.1:{}", relay.autopilot_port()),
-            ])
-            .args(["--duration-s", "140"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start mavins-sim"),
-    );
+    let relay = &rig.relay;
     let offboard = 6u32 << 16;
     let hold = (4u32 << 16) | (3 << 24);
     let r = wait_for(
-        &relay,
+        relay,
         "a pre-stream of a second",
         Duration::from_secs(100),
         |r| text_after(r, 0.0, "engage OFFBOARD").is_some() && r.setpoints.len() >= 12,
@@ -440,16 +422,13 @@ fn px4_prestream_lets_the_pilot_engage_offboard_and_hands_back_in_hold() {
         confirmation: 0,
     });
     assert!(relay.send_to_autopilot(&px4_offboard));
-    let r = wait_for(&relay, "OFFBOARD", Duration::from_secs(5), |r| {
+    let r = wait_for(relay, "OFFBOARD", Duration::from_secs(5), |r| {
         r.autopilot_modes.last().is_some_and(|m| m.1 == offboard)
     });
     let t_off = r.autopilot_modes.last().map_or(0.0, |m| m.0);
-    let r = wait_for(
-        &relay,
-        "the manoeuvre's end",
-        Duration::from_secs(60),
-        |r| text_after(r, t_off, "done, hold").is_some(),
-    );
+    let r = wait_for(relay, "the manoeuvre's end", Duration::from_secs(60), |r| {
+        text_after(r, t_off, "done, hold").is_some()
+    });
     let t_fly = text_after(&r, t_ready, "INS: flying").unwrap_or(f64::NAN);
     let t_done = text_after(&r, t_off, "done, hold").unwrap_or(f64::NAN);
     println!("OFFBOARD at {t_off:.1} s, flying at {t_fly:.1} s, done at {t_done:.1} s; mode commands {:?}", r.mode_commands);
@@ -461,10 +440,9 @@ fn px4_prestream_lets_the_pilot_engage_offboard_and_hands_back_in_hold() {
         "{:?}",
         r.mode_commands
     );
-    let r = wait_for(&relay, "Hold", Duration::from_secs(5), |r| {
+    let r = wait_for(relay, "Hold", Duration::from_secs(5), |r| {
         r.autopilot_modes.last().is_some_and(|m| m.1 == hold)
     });
     println!("modes seen: {:?}", r.autopilot_modes);
-    let _ = relay.stop();
-    let _ = std::fs::remove_dir_all(&dir);
+    let _ = rig.stop();
 }
