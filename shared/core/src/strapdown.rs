@@ -350,6 +350,50 @@ mod tests {
         )
     }
 
+    /// GIVEN the circle's exact increments, and the same increments as an
+    /// IMU turned by a fixed 2° rotation `R` would deliver them (`R Δθ`,
+    /// `R Δv`, both triads turned alike) with its start attitude turned to
+    /// match (`C' = C Rᵀ`)
+    /// WHEN both are mechanised for 60 s
+    /// THEN position and velocity agree to rounding and the attitudes differ
+    /// by exactly `R`: a rotation shared by gyro and accelerometer is an
+    /// attitude error, invisible to GPS (why only misalignments relative to
+    /// one triad are observable: docs/ESTIMATOR.md).
+    #[test]
+    fn a_rotated_imu_navigates_identically_with_its_attitude_rotated() {
+        let truth = circle();
+        let r = UnitQuaternion::from_scaled_axis(
+            Vector3::new(0.6, -1.4, 1.0).normalize() * 2f64.to_radians(),
+        );
+        let t0 = truth.at(0.0);
+        let start = |q_nb: UnitQuaternion<f64>| NavState {
+            t_us: 0,
+            position: t0.position,
+            vel_ned_mps: t0.vel_ned_mps,
+            q_nb,
+        };
+        let mut body = Strapdown::new(MechanisationConfig::default(), start(t0.q_nb));
+        let mut turned =
+            Strapdown::new(MechanisationConfig::default(), start(t0.q_nb * r.inverse()));
+        let frame = LocalNed::new(t0.position);
+        let (mut dp, mut dv, mut datt) = (0.0f64, 0.0f64, 0.0f64);
+        for i in 0..6000u64 {
+            let inc = truth.increment(i * 10_000, (i + 1) * 10_000);
+            let mut rot = inc;
+            rot.dtheta_rad = r * inc.dtheta_rad;
+            rot.dvel_mps = r * inc.dvel_mps;
+            let a = *body.update(&inc);
+            let b = *turned.update(&rot);
+            dp = dp.max(
+                (frame.geodetic_to_ned(&a.position) - frame.geodetic_to_ned(&b.position)).norm(),
+            );
+            dv = dv.max((a.vel_ned_mps - b.vel_ned_mps).norm());
+            datt = datt.max(attitude_error_angle(&a.q_nb, &(b.q_nb * r)));
+        }
+        println!("rotated IMU, 60 s: position {dp:.2e} m, velocity {dv:.2e} m/s, attitude ∘ R {datt:.2e} rad");
+        assert!(dp < 1e-6 && dv < 1e-9 && datt < 1e-9, "{dp} {dv} {datt}");
+    }
+
     #[test]
     fn circle_20mps_position_error_below_10cm() {
         let (h, v, att, max_h) =

@@ -12,7 +12,7 @@
 //! Four arms: `with_maneuvers`, the scenario's fixed sequence;
 //! `calibration_flight`, the documented calibration flight of the
 //! manoeuvre library (217 s, its own length; the outage follows it), and
-//! `calibration_flight_multirotor`, the multirotor's (163 s, `survey`'s
+//! `calibration_flight_multirotor`, the multirotor's (171 s, `survey`'s
 //! vehicle and sensors; its outage is flown hovering);
 //! `planned`, straight and level with the planner in the loop
 //! ([`super::planned`]: every 5 s while nothing is flown it picks from the
@@ -221,6 +221,23 @@ fn calibration_errors(t: &RunTrace) -> (f64, f64) {
     (gm.max(am), gs.max(as_))
 }
 
+/// Both triads' misalignments re-expressed with the accelerometer triad as
+/// the body frame (its x axis along body x, its y axis in the body x–y
+/// plane: the upper off-diagonal terms of the accelerometer's `M` zero).
+/// A rotation common to both triads is indistinguishable from an attitude
+/// error with GPS alone (the strapdown of a rotated IMU navigates
+/// identically), so only misalignments in such a convention are
+/// observable; the filter estimates all twelve terms and its priors split
+/// the common rotation. Small-angle: `M' = M − [θ×]`.
+fn in_accel_frame(
+    c: &(TriadCalibration, TriadCalibration),
+) -> (nalgebra::Matrix3<f64>, nalgebra::Matrix3<f64>) {
+    let a = c.1.misalignment;
+    let (tx, ty, tz) = (-a[(1, 2)], a[(0, 2)], -a[(0, 1)]);
+    let th = nalgebra::Matrix3::new(0.0, -tz, ty, tz, 0.0, -tx, -ty, tx, 0.0);
+    (c.0.misalignment - th, a - th)
+}
+
 /// Median over runs of the largest error of each group (gyro and
 /// accelerometer misalignment in °, scale factors in %).
 fn per_triad(calib: &[RunTrace]) -> Value {
@@ -233,9 +250,78 @@ fn per_triad(calib: &[RunTrace]) -> Value {
         "accel_misalignment_deg": pick(&|t| (t.calibration.1.misalignment - t.true_calibration.1.misalignment).amax().to_degrees()),
         "gyro_scale_pct": pick(&|t| (t.calibration.0.scale_factor - t.true_calibration.0.scale_factor).amax() * 100.0),
         "accel_scale_pct": pick(&|t| (t.calibration.1.scale_factor - t.true_calibration.1.scale_factor).amax() * 100.0),
+        "gyro_misalignment_accel_frame_deg": pick(&|t| {
+            (in_accel_frame(&t.calibration).0 - in_accel_frame(&t.true_calibration).0).amax().to_degrees()
+        }),
+        "accel_misalignment_accel_frame_deg": pick(&|t| {
+            (in_accel_frame(&t.calibration).1 - in_accel_frame(&t.true_calibration).1).amax().to_degrees()
+        }),
         "prior_misalignment_deg": MISALIGNMENT_SIGMA_RAD.to_degrees(),
         "prior_scale_pct": SCALE_SIGMA * 100.0,
     })
+}
+
+/// Per scale-factor and misalignment state: the median over runs of the
+/// absolute error and of the filter's own 1σ at the end, and whether that
+/// 1σ fell below half the prior (learnt). A state whose 1σ stays at its
+/// prior got no information from the flight: its error is the prior's
+/// draw, whatever the filter does.
+fn per_state(calib: &[RunTrace], config: &EstimatorConfig) -> Value {
+    use mavins_core::estimator::corrector::MISALIGNMENT_INDEX;
+    use mavins_core::estimator::layout::{Block, StateLayout};
+    use mavins_core::estimator::planning::state_name;
+    let layout = StateLayout::new(&config.states);
+    let med = |f: &dyn Fn(&RunTrace) -> f64| median(&calib.iter().map(f).collect::<Vec<_>>());
+    let triad =
+        |c: &(TriadCalibration, TriadCalibration), accel: bool| if accel { c.1 } else { c.0 };
+    let mut out = serde_json::Map::new();
+    for (accel, scale, mis) in [
+        (false, Block::GyroScale, Block::GyroMisalignment),
+        (true, Block::AccelScale, Block::AccelMisalignment),
+    ] {
+        let mut add = |i: usize, unit: f64, prior: f64, err: &dyn Fn(&RunTrace) -> f64| {
+            let sigma = med(&|t| t.final_sigma.get(i).copied().unwrap_or(f64::NAN));
+            out.insert(
+                state_name(&layout, i),
+                json!({"median_abs_err": med(err) * unit, "median_sigma": sigma * unit,
+                       "prior_sigma": prior * unit, "learnt": sigma < 0.5 * prior}),
+            );
+        };
+        if let Some(o) = layout.offset(scale) {
+            for k in 0..3 {
+                add(o + k, 100.0, SCALE_SIGMA, &|t| {
+                    (triad(&t.calibration, accel).scale_factor[k]
+                        - triad(&t.true_calibration, accel).scale_factor[k])
+                        .abs()
+                });
+            }
+        }
+        if let Some(o) = layout.offset(mis) {
+            for (k, (r, c)) in MISALIGNMENT_INDEX.iter().enumerate() {
+                add(o + k, 1f64.to_degrees(), MISALIGNMENT_SIGMA_RAD, &|t| {
+                    (triad(&t.calibration, accel).misalignment[(*r, *c)]
+                        - triad(&t.true_calibration, accel).misalignment[(*r, *c)])
+                        .abs()
+                });
+            }
+        }
+    }
+    // Consistency of what the filter claims to have learnt: for a Gaussian
+    // error the median |error| is 0.674 σ, so 1 means honest, 2 means the
+    // filter's σ is half the error it has.
+    let ratio = |mis: bool| -> f64 {
+        let r: Vec<f64> = out
+            .iter()
+            .filter(|(k, v)| k.contains("Misalignment") == mis && v["learnt"] == true)
+            .filter_map(|(_, v)| {
+                Some(v["median_abs_err"].as_f64()? / (0.674 * v["median_sigma"].as_f64()?))
+            })
+            .collect();
+        median(&r)
+    };
+    json!({"units": "scale factors in %, misalignments in degrees", "states": out,
+           "error_over_sigma_learnt_misalignments": ratio(true),
+           "error_over_sigma_learnt_scale_factors": ratio(false)})
 }
 
 fn figures(calib: &[RunTrace], outage: &[RunTrace], seq_s: f64) -> Value {
@@ -347,6 +433,7 @@ pub fn maneuvers(
             }
         }
         let mut f = figures(&calib, &outage, seq_s);
+        f["per_state"] = per_state(&calib, &config);
         f["latency"] = latency_figures(&calib, seq_s);
         if *name == "planned" {
             f["planner"] = planner_figures(&plans);
@@ -404,6 +491,18 @@ mod tests {
         println!("largest gyro scale error: maneuvers {m:.2} %, straight {s:.2} %");
         assert!(m < 0.5 * s, "{m} vs {s}");
         assert!(s > 0.5, "straight flight should leave the 1 % prior: {s}");
+        // The per-state report against the physics: a multirotor's thrust is
+        // along body z, so its accelerometer x never sees a specific force
+        // worth a scale factor (not learnt), while the fixed-wing's full
+        // circles teach the gyro z scale.
+        let learnt = |arm: &str, state: &str| {
+            r.nonlinear[arm]["per_state"]["states"][state]["learnt"]
+                .as_bool()
+                .expect("reported")
+        };
+        assert!(!learnt("calibration_flight_multirotor", "AccelScale x"));
+        assert!(learnt("calibration_flight", "GyroScale z"));
+        assert!(!learnt("straight_and_level", "GyroScale z"));
         // The drawn misalignment is what the simulator applies.
         let sc = with_drawn_errors(straight_and_level(10.0).expect("builds"), 7);
         let t = run(&RunSpec {

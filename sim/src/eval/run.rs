@@ -112,6 +112,8 @@ pub struct RunTrace {
     pub calibration: (TriadCalibration, TriadCalibration),
     /// The simulated IMU's calibration errors (gyro, accelerometer).
     pub true_calibration: (TriadCalibration, TriadCalibration),
+    /// The filter's 1σ of every error state at the end, in layout order.
+    pub final_sigma: Vec<f64>,
 }
 
 fn normal(rng: &mut ChaCha8Rng) -> f64 {
@@ -260,6 +262,9 @@ fn run_with(
         corr.absorb(est.layout(), x, 0.0);
     }
     out.calibration = (*corr.gyro(), *corr.accel());
+    if let Some(p) = est.covariance() {
+        out.final_sigma = (0..p.nrows()).map(|i| p[(i, i)].max(0.0).sqrt()).collect();
+    }
     let e = sim.sensor_errors();
     out.true_calibration = (e.imu_model.gyro.calibration, e.imu_model.accel.calibration);
     out.true_latencies_s = (e.gps_latency_pos_s, e.gps_latency_vel_s);

@@ -264,10 +264,17 @@ pub fn consistency(
     opts: SuiteOptions,
     mut progress: impl FnMut(usize),
 ) -> Result<SuiteReport, String> {
-    let (nl, bl) = both(opts.runs, |i, nonlinear| {
-        progress(i);
-        run(&RunSpec {
-            scenario: outage_scenario(180.0, 60.0)?,
+    // `shared_rotation`: the simulated triads as drawn (their misalignments
+    // include a rotation common to both, indistinguishable from attitude);
+    // without it: the accelerometer's misalignment zeroed, so the gyro's is
+    // relative to it (the diagnostic run below, nonlinear filter only).
+    let spec = |i: usize, nonlinear: bool, shared_rotation: bool| -> Result<RunSpec, String> {
+        let mut scenario = outage_scenario(180.0, 60.0)?;
+        if !shared_rotation {
+            scenario.imu.accel.misalignment = Some([[0.0; 3]; 3]);
+        }
+        Ok(RunSpec {
+            scenario,
             seed: opts.seed + i as u64,
             config: opts.filter(nonlinear),
             start: start_from_truth(0.0, deg(3.0)),
@@ -275,9 +282,22 @@ pub fn consistency(
             duration_s: 241.0,
             trace_interval_s: 0.5,
         })
+    };
+    let (nl, bl) = both(opts.runs, |i, nonlinear| {
+        progress(i);
+        run(&spec(i, nonlinear, true)?)
     })?;
-    let n = consistency_figures(&nl, 180.5, 240.0);
+    let relative: Vec<RunTrace> = (0..opts.runs)
+        .map(|i| run(&spec(i, true, false)?))
+        .collect::<Result<_, _>>()?;
+    let mut n = consistency_figures(&nl, 180.5, 240.0);
     let b = consistency_figures(&bl, 180.5, 240.0);
+    let r = consistency_figures(&relative, 180.5, 240.0);
+    n["without_shared_rotation"] = json!({
+        "note": "diagnostic, not judged: the same runs with the simulated accelerometer's misalignment zeroed, so the two triads share no rotation (a rotation common to both is indistinguishable from an attitude error with GPS alone)",
+        "att_nees_avg": r["att_nees_avg"], "pos_nees_avg": r["pos_nees_avg"],
+        "horiz_3sigma_containment": r["horiz_3sigma_containment"],
+    });
     Ok(SuiteReport {
         suite: "consistency".into(),
         pass: n["pass"].as_bool().unwrap_or(false),

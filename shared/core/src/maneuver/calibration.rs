@@ -11,11 +11,15 @@
 //! - gyro misalignment: rotation about one axis read on another, so both
 //!   signs of each rotation (figure-eight, S-turns, doublets);
 //! - accelerometer bias and scale: specific force changing along each body
-//!   axis (vertical: climbs and descents; forward: speed pulses; lateral:
-//!   only a multirotor's lateral pulses — a fixed-wing in coordinated flight
-//!   never has a lateral specific force, so its accelerometer y scale and
-//!   the misalignments multiplying it stay at their priors);
-//! - accelerometer misalignment: the same changes, read on the other axes;
+//!   axis (vertical: climbs and descents; forward: a fixed-wing's speed
+//!   pulses). A fixed-wing in coordinated flight never has a lateral
+//!   specific force, and a multirotor's thrust is along its body z (it
+//!   accelerates by tilting, so its x and y accelerometers see only drag):
+//!   the scale factors and misalignments multiplying a specific force the
+//!   vehicle never has stay at their priors — and cost it nothing;
+//! - accelerometer misalignment: the same changes, read on the other axes
+//!   (a rotation shared by both triads is an attitude error and never
+//!   observable with GPS: only misalignments relative to one triad are);
 //! - GPS latencies: velocity changing quickly (every pulse and turn entry).
 //!
 //! Both sequences start and end in the state they begin with (multirotor:
@@ -26,7 +30,9 @@ use super::segment::{PulseAxis, Segment, VehicleKind};
 
 /// Version of the sequence below (written into the calibration file, so a
 /// file says which flight produced it).
-pub const CALIBRATION_SEQUENCE_VERSION: u32 = 1;
+/// 1: the first sequence; 2: the multirotor's horizontal pulses 6 m/s over
+/// 3 s each way (were 2 m/s over 2 s).
+pub const CALIBRATION_SEQUENCE_VERSION: u32 = 2;
 
 fn straight(s: f64) -> Segment {
     Segment::Straight {
@@ -45,8 +51,11 @@ fn pulse(axis: PulseAxis, dv: f64, s: f64) -> Segment {
 
 /// The calibration flight for a `vehicle`, in flying order.
 ///
-/// Multirotor (from a hover, 163 s): yaw +360° and −360°; pulses of
-/// 2 m/s forward, right and down, each both ways; then set off at 6 m/s:
+/// Multirotor (from a hover, 171 s): yaw +360° and −360°; "hard
+/// accelerate / stop legs" (ArduPilot's GPS-delay recipe) forward and
+/// right, 0 → 6 → 0 m/s over 6 s (tilt up to 24°, inside ArduPilot's
+/// default `ANGLE_MAX` of 30°), each both
+/// ways; pulses of 2 m/s down and up; then set off at 6 m/s:
 /// S-turns, a figure-eight at 20 °/s, roll and pitch doublets of 15° / 10°,
 /// climbs of ±8 m; back to a hover; yaw ±180°.
 ///
@@ -72,10 +81,10 @@ pub fn calibration_flight(vehicle: VehicleKind) -> Vec<Segment> {
                 duration_s: 12.0,
             },
             Segment::Hover { duration_s: 3.0 },
-            pulse(Forward, 2.0, 2.0),
-            pulse(Forward, -2.0, 2.0),
-            pulse(Right, 2.0, 2.0),
-            pulse(Right, -2.0, 2.0),
+            pulse(Forward, 6.0, 3.0),
+            pulse(Forward, -6.0, 3.0),
+            pulse(Right, 6.0, 3.0),
+            pulse(Right, -6.0, 3.0),
             pulse(Down, 2.0, 2.0),
             pulse(Down, -2.0, 2.0),
             Segment::Hover { duration_s: 3.0 },
