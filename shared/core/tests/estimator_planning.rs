@@ -155,9 +155,17 @@ fn a_turn_is_predicted_to_teach_heading_and_does() {
             at_turn = heading_var(&est);
             // The monitor flags the heading after a minute of straight
             // flight, and the planner picks a manoeuvre that teaches it.
-            // (The heading's ratio over the window is ≈ 0.50 here: the
-            // first seconds after the start still taught it a little.)
+            // (The heading's ratio over the window is ≈ 0.35 here — the
+            // fusions shave a little off a 15° variance through
+            // second-order terms — but its 1σ is far above the 3° of an
+            // aligned heading, and that flags it.)
             let flagged = flagged_states(&est, 0.4);
+            let now = (plan_us as f64 * 1e-6, plan_us);
+            println!(
+                "heading variance ratio over the window at {:.1} s: {:.3}",
+                now.0,
+                est.observability().variance_ratio(2, now.1)
+            );
             assert!(flagged.contains(&2), "heading not flagged: {flagged:?}");
             let limits = EnvelopeLimits::default();
             let choice = choose(&est, &cands, &flagged, &limits, 200.0, gps).expect("chooses");
@@ -349,9 +357,27 @@ fn a_yaw_turn_on_the_spot_is_predicted_to_teach_the_horizontal_accelerometer_bia
     );
     assert_ne!(choice.index, 0, "holding still teaches nothing");
     // Holding still teaches the bias nothing new. The yaw turn separates it
-    // from the tilt, not from the accelerometer's misalignment towards z
-    // (with f_z = −g constant both are a body-fixed offset, 1° ≈ 0.17 m/s²
-    // of prior): its variance falls by about a third, not to zero.
+    // from the tilt, not from the accelerometer's misalignment towards z:
+    // with f_z = −g constant both are one body-fixed offset (1° of prior ≈
+    // 0.17 m/s²), so even a perfect separation from the tilt leaves the
+    // variance ratio above σ_m²g² / (σ_b² + σ_m²g²) (≈ 0.45 here). Only a
+    // change of f_z — a vertical pulse — tells the bias from the
+    // misalignment, and the planner picks one.
+    let sm_g = est.config().initial.misalignment_rad * 9.81;
+    let sb2 = est.covariance().expect("running")[(bx, bx)];
+    let floor = sm_g * sm_g / (sb2 + sm_g * sm_g);
+    println!("bound from the misalignment: {floor:.3}");
     assert!(hold.variance_ratio(bx) > 0.9 && hold.variance_ratio(by) > 0.9);
-    assert!(yaw.variance_ratio(bx) < 0.75 && yaw.variance_ratio(by) < 0.75);
+    for r in [yaw.variance_ratio(bx), yaw.variance_ratio(by)] {
+        assert!(r < 0.9 && r > floor, "yaw turn ratio {r}, floor {floor:.3}");
+    }
+    let chosen = choice.predictions[choice.index]
+        .as_ref()
+        .expect("the choice was predicted");
+    assert!(
+        cands[choice.index].name.contains("down"),
+        "{}",
+        cands[choice.index].name
+    );
+    assert!(chosen.variance_ratio(bx) < yaw.variance_ratio(bx));
 }

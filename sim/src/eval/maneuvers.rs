@@ -221,23 +221,6 @@ fn calibration_errors(t: &RunTrace) -> (f64, f64) {
     (gm.max(am), gs.max(as_))
 }
 
-/// Both triads' misalignments re-expressed with the accelerometer triad as
-/// the body frame (its x axis along body x, its y axis in the body x–y
-/// plane: the upper off-diagonal terms of the accelerometer's `M` zero).
-/// A rotation common to both triads is indistinguishable from an attitude
-/// error with GPS alone (the strapdown of a rotated IMU navigates
-/// identically), so only misalignments in such a convention are
-/// observable; the filter estimates all twelve terms and its priors split
-/// the common rotation. Small-angle: `M' = M − [θ×]`.
-fn in_accel_frame(
-    c: &(TriadCalibration, TriadCalibration),
-) -> (nalgebra::Matrix3<f64>, nalgebra::Matrix3<f64>) {
-    let a = c.1.misalignment;
-    let (tx, ty, tz) = (-a[(1, 2)], a[(0, 2)], -a[(0, 1)]);
-    let th = nalgebra::Matrix3::new(0.0, -tz, ty, tz, 0.0, -tx, -ty, tx, 0.0);
-    (c.0.misalignment - th, a - th)
-}
-
 /// Median over runs of the largest error of each group (gyro and
 /// accelerometer misalignment in °, scale factors in %).
 fn per_triad(calib: &[RunTrace]) -> Value {
@@ -250,12 +233,6 @@ fn per_triad(calib: &[RunTrace]) -> Value {
         "accel_misalignment_deg": pick(&|t| (t.calibration.1.misalignment - t.true_calibration.1.misalignment).amax().to_degrees()),
         "gyro_scale_pct": pick(&|t| (t.calibration.0.scale_factor - t.true_calibration.0.scale_factor).amax() * 100.0),
         "accel_scale_pct": pick(&|t| (t.calibration.1.scale_factor - t.true_calibration.1.scale_factor).amax() * 100.0),
-        "gyro_misalignment_accel_frame_deg": pick(&|t| {
-            (in_accel_frame(&t.calibration).0 - in_accel_frame(&t.true_calibration).0).amax().to_degrees()
-        }),
-        "accel_misalignment_accel_frame_deg": pick(&|t| {
-            (in_accel_frame(&t.calibration).1 - in_accel_frame(&t.true_calibration).1).amax().to_degrees()
-        }),
         "prior_misalignment_deg": MISALIGNMENT_SIGMA_RAD.to_degrees(),
         "prior_scale_pct": SCALE_SIGMA * 100.0,
     })

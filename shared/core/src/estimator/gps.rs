@@ -95,11 +95,11 @@ impl GpsModel<'_> {
             .into_inner();
         let ident = Matrix3::identity();
         let accel_err = |at: &NominalAt| -> Vector3<f64> {
-            // Accelerometer error in NED (bias and scale, the dominant terms).
-            let mut e = Vector3::zeros();
-            if let Some(b) = v3(Block::AccelBias) {
-                e += at.c_bn * b;
-            }
+            // The whole accelerometer error (bias, scale, misalignment) in
+            // NED: leaving any part out tells the filter that part does not
+            // act over Δt while the bias does — information it does not have.
+            let f_b = at.c_bn.transpose() * at.specific_force_ned_mps2;
+            let e = at.c_bn * accel_error_body(l, x, &f_b);
             (da - ident) * at.specific_force_ned_mps2 - da * e
         };
         let dl = v3(Block::LeverArm).unwrap_or_else(Vector3::zeros);
@@ -152,19 +152,20 @@ impl MeasurementModel for GpsModel<'_> {
         let jr = right_jacobian(&phi);
         let d_rot = |a: &Vector3<f64>| -> Matrix3<f64> { -da * crate::attitude::skew(a) * jr };
         let mut h = DMatrix::<f64>::zeros(6, n);
-        let ba = l.offset(Block::AccelBias);
         let dl = l
             .offset(Block::LeverArm)
             .map(|o| Vector3::new(x[o], x[o + 1], x[o + 2]))
             .unwrap_or_else(Vector3::zeros);
-        let b_acc = ba
-            .map(|o| Vector3::new(x[o], x[o + 1], x[o + 2]))
-            .unwrap_or_else(Vector3::zeros);
+        let f_body = |a: &NominalAt| a.c_bn.transpose() * a.specific_force_ned_mps2;
+        // ∂(ΔA Â e)/∂(sensor states) for each accelerometer-error block.
+        let sensor_cols = |a: &NominalAt, k: &DMatrix<f64>| -> DMatrix<f64> {
+            DMatrix::from_column_slice(3, 3, (da * a.c_bn).as_slice()) * k
+        };
 
         // Position rows.
         let a = &self.pos_at;
         let t = a.dt_back_s;
-        let e_n = a.c_bn * b_acc;
+        let e_n = a.c_bn * accel_error_body(l, x, &f_body(a));
         let d_dvdot_dphi = d_rot(&a.specific_force_ned_mps2) - d_rot(&e_n);
         let mut att = 0.5 * t * t * d_dvdot_dphi
             + d_rot(&(a.c_bn * self.lever_arm_b_m))
@@ -172,9 +173,12 @@ impl MeasurementModel for GpsModel<'_> {
         h.view_mut((0, 0), (3, 3)).copy_from(&att);
         h.view_mut((0, 3), (3, 3)).copy_from(&(-ident * t));
         h.view_mut((0, 6), (3, 3)).copy_from(&ident);
-        if let Some(o) = ba {
-            h.view_mut((0, o), (3, 3))
-                .copy_from(&(-0.5 * t * t * da * a.c_bn));
+        for (b, k) in accel_error_blocks(l, &f_body(a)) {
+            if let Some(o) = l.offset(b) {
+                let c = sensor_cols(a, &k);
+                h.view_mut((0, o), (3, b.dim()))
+                    .copy_from(&(-0.5 * t * t * c));
+            }
         }
         if let Some(o) = l.offset(Block::LeverArm) {
             h.view_mut((0, o), (3, 3)).copy_from(&(da * a.c_bn));
@@ -188,13 +192,16 @@ impl MeasurementModel for GpsModel<'_> {
         // Velocity rows.
         let a = &self.vel_at;
         let t = a.dt_back_s;
-        let e_n = a.c_bn * b_acc;
+        let e_n = a.c_bn * accel_error_body(l, x, &f_body(a));
         let w_l = a.omega_b_radps.cross(&self.lever_arm_b_m);
         att = -t * (d_rot(&a.specific_force_ned_mps2) - d_rot(&e_n)) + d_rot(&(a.c_bn * w_l));
         h.view_mut((3, 0), (3, 3)).copy_from(&att);
         h.view_mut((3, 3), (3, 3)).copy_from(&ident);
-        if let Some(o) = ba {
-            h.view_mut((3, o), (3, 3)).copy_from(&(t * da * a.c_bn));
+        for (b, k) in accel_error_blocks(l, &f_body(a)) {
+            if let Some(o) = l.offset(b) {
+                let c = sensor_cols(a, &k);
+                h.view_mut((3, o), (3, b.dim())).copy_from(&(t * c));
+            }
         }
         if let Some(o) = l.offset(Block::LeverArm) {
             h.view_mut((3, o), (3, 3))
@@ -206,6 +213,42 @@ impl MeasurementModel for GpsModel<'_> {
         let rows = self.rows();
         DMatrix::from_fn(rows.len(), n, |r, c| h[(rows[r], c)])
     }
+}
+
+/// Accelerometer error in the body frame for error state `x` at body
+/// specific force `f_b` (m/s²): `b + diag(f_b) s + Ω(f_b) m`, m/s² — the
+/// same sensor map the propagation uses.
+fn accel_error_body(l: &StateLayout, x: &DVector<f64>, f_b: &Vector3<f64>) -> Vector3<f64> {
+    let mut e = Vector3::zeros();
+    for (b, k) in accel_error_blocks(l, f_b) {
+        if let Some(o) = l.offset(b) {
+            e += k * x.rows(o, b.dim());
+        }
+    }
+    e
+}
+
+/// The accelerometer-error blocks present in `l` with their maps from the
+/// block's states to the body-frame error at specific force `f_b`.
+fn accel_error_blocks(l: &StateLayout, f_b: &Vector3<f64>) -> Vec<(Block, DMatrix<f64>)> {
+    let mut out = Vec::with_capacity(3);
+    if l.has(Block::AccelBias) {
+        out.push((Block::AccelBias, DMatrix::identity(3, 3)));
+    }
+    if l.has(Block::AccelScale) {
+        out.push((
+            Block::AccelScale,
+            DMatrix::from_diagonal(&DVector::from_column_slice(f_b.as_slice())),
+        ));
+    }
+    if l.has(Block::AccelMisalignment) {
+        let m = super::error_dynamics::misalignment_map(f_b);
+        out.push((
+            Block::AccelMisalignment,
+            DMatrix::from_column_slice(3, 6, m.as_slice()),
+        ));
+    }
+    out
 }
 
 /// Right Jacobian of SO(3) at rotation vector `φ`:
@@ -228,11 +271,62 @@ mod tests {
     use crate::attitude::quat_from_euler;
     use crate::estimator::layout::StateSelection;
 
+    /// GIVEN a nominal at a steady specific force (level flight, f_b =
+    /// (0.5, 0, −9.8) m/s²) and three error states that give the same body
+    /// accelerometer error — a bias, a scale-factor error, a misalignment
+    /// (f_z read on x) — WHEN the measurement is mapped back to its time of
+    /// validity THEN all three predict the same residual: the sensor cannot
+    /// tell them apart, so neither may the back-mapping (it once carried
+    /// only the bias, which let the filter "learn" the misalignment in
+    /// straight flight from the delay alone).
+    #[test]
+    fn every_accelerometer_error_maps_back_alike() {
+        let layout = StateLayout::new(&StateSelection::default());
+        let c_bn = quat_from_euler(0.0, 0.05, 1.2)
+            .to_rotation_matrix()
+            .into_inner();
+        let f_b = Vector3::new(0.5, 0.0, -9.8);
+        let at = |dt: f64| NominalAt {
+            c_bn,
+            vel_ned_mps: Vector3::new(12.0, 16.0, 0.0),
+            accel_ned_mps2: Vector3::zeros(),
+            specific_force_ned_mps2: c_bn * f_b,
+            omega_b_radps: Vector3::zeros(),
+            dt_back_s: dt,
+        };
+        let model = GpsModel {
+            layout: &layout,
+            pos_at: at(0.15),
+            vel_at: at(0.25),
+            lever_arm_b_m: Vector3::zeros(),
+            parts: GpsParts {
+                position: true,
+                vel_horizontal: true,
+                vel_vertical: true,
+            },
+        };
+        let n = layout.dim();
+        let x_with = |b: Block, k: usize, v: f64| {
+            let mut x = DVector::zeros(n);
+            x[layout.offset(b).expect("default layout") + k] = v;
+            x
+        };
+        let e = 0.02; // body-x accelerometer error, m/s²
+        let by_bias = model.predict(&x_with(Block::AccelBias, 0, e));
+        let by_scale = model.predict(&x_with(Block::AccelScale, 0, e / f_b.x));
+        // m02 (order m01, m02, …) reads f_z on x.
+        let by_mis = model.predict(&x_with(Block::AccelMisalignment, 1, e / f_b.z));
+        println!("residual by bias {:?}", by_bias.as_slice());
+        assert!(by_bias.norm() > 1e-3, "the error must show: {by_bias}");
+        assert!((&by_scale - &by_bias).norm() < 1e-12 * by_bias.norm().max(1.0));
+        assert!((&by_mis - &by_bias).norm() < 1e-12 * by_bias.norm().max(1.0));
+    }
+
     #[test]
     fn gps_jacobian_matches_finite_differences() {
         let layout = StateLayout::new(&StateSelection {
             scale_factors: true,
-            misalignment: false,
+            misalignment: true,
             lever_arm: true,
             latencies: true,
             gps_bias: true,

@@ -397,10 +397,8 @@ impl Estimator {
             &[init.accel_scale.unwrap_or(init.scale); 3],
         );
         set(Block::GyroMisalignment, &[init.misalignment_rad; 6]);
-        set(
-            Block::AccelMisalignment,
-            &[init.accel_misalignment_rad.unwrap_or(init.misalignment_rad); 6],
-        );
+        let am = init.accel_misalignment_rad.unwrap_or(init.misalignment_rad);
+        set(Block::AccelMisalignment, &[am; 6]);
         set(Block::LeverArm, &[init.lever_arm_m; 3]);
         set(Block::GpsPosLatency, &[init.latency_s]);
         set(Block::GpsVelLatency, &[init.latency_s]);

@@ -258,21 +258,34 @@ pub fn state_name(layout: &StateLayout, i: usize) -> String {
 
 /// The states to teach: those whose variance ratio over the observability
 /// window is above `max_ratio` (learnt too little), among the heading and
-/// the sensor-error, lever-arm and latency blocks.
+/// the sensor-error, lever-arm and latency blocks — and the heading
+/// whenever its 1σ is above `heading_aligned_sigma_rad`, however much the
+/// window's fusions shaved off it (in straight flight the updates take a
+/// little off a large heading variance through second-order terms while
+/// the gyro's z bias grows it faster: the ratio alone would call a 17°
+/// heading learnt).
 pub fn flagged_states(est: &Estimator, max_ratio: f64) -> Vec<usize> {
     let layout = est.layout();
     let now = est.strapdown.as_ref().map_or(0, |s| s.state().t_us);
     let mon = est.observability();
+    let heading_sigma = est.covariance().and_then(|p| {
+        layout
+            .offset(Block::Attitude)
+            .map(|o| p[(o + 2, o + 2)].max(0.0).sqrt())
+    });
     let mut out = Vec::new();
     for b in layout.blocks() {
         let Some(r) = layout.range(b) else { continue };
         for i in r {
+            let heading = b == Block::Attitude && i - layout.offset(b).unwrap_or(0) == 2;
             let weak_kind = match b {
-                Block::Attitude => i - layout.offset(b).unwrap_or(0) == 2,
+                Block::Attitude => heading,
                 Block::Velocity | Block::Position | Block::GpsPosBias => false,
                 _ => true,
             };
-            if weak_kind && mon.variance_ratio(i, now) > max_ratio {
+            let too_uncertain = heading
+                && heading_sigma.is_some_and(|s| s > est.config().heading_aligned_sigma_rad);
+            if weak_kind && (mon.variance_ratio(i, now) > max_ratio || too_uncertain) {
                 out.push(i);
             }
         }
