@@ -190,6 +190,9 @@ fn consistency_figures(traces: &[RunTrace], from_s: f64, to_s: f64) -> Value {
     use std::collections::BTreeMap;
     let mut pos: BTreeMap<i64, Vec<f64>> = BTreeMap::new();
     let mut att: BTreeMap<i64, Vec<f64>> = BTreeMap::new();
+    // Parts, for diagnosis: horizontal position (2 dof), vertical (1 dof),
+    // heading (1 dof), tilt (2 dof).
+    let mut parts: [Vec<f64>; 4] = Default::default();
     let mut inside = 0usize;
     let mut total = 0usize;
     for t in traces {
@@ -208,6 +211,19 @@ fn consistency_figures(traces: &[RunTrace], from_s: f64, to_s: f64) -> Value {
                 att.entry(k)
                     .or_default()
                     .push(s.att_err_rad.dot(&(inv * s.att_err_rad)));
+            }
+            let h = s.pos_cov_m2.fixed_view::<2, 2>(0, 0).into_owned();
+            if let Some(inv) = h.try_inverse() {
+                let e = s.pos_err_ned_m.xy();
+                parts[0].push(e.dot(&(inv * e)));
+            }
+            let sq = |e: f64, v: f64| if v > 0.0 { Some(e * e / v) } else { None };
+            parts[1].extend(sq(s.pos_err_ned_m.z, s.pos_cov_m2[(2, 2)]));
+            parts[2].extend(sq(s.att_err_rad.z, s.att_cov_rad2[(2, 2)]));
+            let t = s.att_cov_rad2.fixed_view::<2, 2>(0, 0).into_owned();
+            if let Some(inv) = t.try_inverse() {
+                let e = s.att_err_rad.xy();
+                parts[3].push(e.dot(&(inv * e)));
             }
             total += 1;
             if s.pos_err_ned_m.xy().norm() <= 3.0 * s.sigma_h_m {
@@ -231,6 +247,9 @@ fn consistency_figures(traces: &[RunTrace], from_s: f64, to_s: f64) -> Value {
            "pos_nees_avg": p_avg, "pos_nees_in_band_fraction": p_frac,
            "att_nees_avg": a_avg, "att_nees_in_band_fraction": a_frac,
            "horiz_3sigma_containment": contain,
+           "parts_mean_nees_per_dof": {"note": "diagnostic: mean NEES per degree of freedom (1 = honest) of each part over every outage sample",
+               "pos_horizontal": mean(&parts[0]) / 2.0, "pos_vertical": mean(&parts[1]),
+               "heading": mean(&parts[2]), "tilt": mean(&parts[3]) / 2.0},
            "pass": p_avg >= lo && p_avg <= hi && a_avg >= lo && a_avg <= hi && contain >= 0.99})
 }
 
