@@ -51,6 +51,10 @@ pub struct Impairments {
     pub stale_burst: usize,
     /// Drop everything, both directions, during `[start, start + len)`.
     pub cut: Option<(f64, f64)>,
+    /// Re-send every frame from the autopilot signed (MAVLink 2) with this
+    /// key — a wrong one, to play an autopilot whose signature the onboard
+    /// program must refuse.
+    pub sign_from_autopilot: Option<[u8; 32]>,
     /// Seed of the impairment decisions.
     pub seed: u64,
 }
@@ -67,6 +71,7 @@ impl Default for Impairments {
             stale_age_s: 2.0,
             stale_burst: 5,
             cut: None,
+            sign_from_autopilot: None,
             seed: 1,
         }
     }
@@ -293,6 +298,9 @@ fn to_onboard(
     let mut shaper = Shaper::new(imp.seed);
     let mut buf = vec![0u8; 65_536];
     let mut imu_count = 0u32;
+    let signer = imp.sign_from_autopilot.map(|k| {
+        mavins_link::signing::Signer::new(&mavins_link::signing::SigningKey::from_bytes(k), 1)
+    });
     // Recent datagrams with their relay time, for stale replays.
     let mut history: VecDeque<(f64, Vec<u8>)> = VecDeque::new();
     let mut next_stale_s = imp.stale_every_s;
@@ -314,6 +322,9 @@ fn to_onboard(
                     r.nan_injected += nans;
                 }
             }
+        }
+        if let Some(signer) = &signer {
+            datagram = resign(&datagram, signer);
         }
         if let Ok(mut r) = report.lock() {
             r.from_autopilot += 1;
@@ -413,6 +424,18 @@ fn poison_imu(datagram: &[u8], count: &mut u32, every: u32) -> (Vec<u8>, u64) {
     } else {
         (out, hits)
     }
+}
+
+/// Every frame of `datagram` re-encoded as a signed MAVLink 2 frame by
+/// `signer` (header kept).
+fn resign(datagram: &[u8], signer: &mavins_link::signing::Signer) -> Vec<u8> {
+    let mut parser = FrameParser::new();
+    parser.push(datagram);
+    let mut out = Vec::with_capacity(datagram.len() + 16);
+    while let Some((header, msg)) = parser.next_message() {
+        out.extend_from_slice(&signer.sign_frame(&header, &msg));
+    }
+    out
 }
 
 /// Records the autopilot's HEARTBEAT mode when it changes.

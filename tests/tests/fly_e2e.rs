@@ -102,6 +102,27 @@ impl Rig {
         flavour: &str,
         sim_s: u32,
     ) -> Self {
+        Self::start_with(
+            tag,
+            config,
+            extra,
+            run_for_s,
+            flavour,
+            sim_s,
+            Impairments::default(),
+        )
+    }
+
+    /// [`Rig::start`] with the relay's `impairments`.
+    fn start_with(
+        tag: &str,
+        config: &str,
+        extra: &[String],
+        run_for_s: u32,
+        flavour: &str,
+        sim_s: u32,
+        impairments: Impairments,
+    ) -> Self {
         let dir = std::env::temp_dir().join(format!("mavins-fly-{tag}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("temp dir");
         let cfg = dir.join("fly.toml");
@@ -109,7 +130,7 @@ impl Rig {
         let port = free_udp_port().expect("port");
         let relay = Relay::start(
             format!("127.0.0.1:{port}").parse().expect("addr"),
-            Impairments::default(),
+            impairments,
         )
         .expect("relay");
         let onboard_log = dir.join("onboard.log");
@@ -309,19 +330,51 @@ fn fly_mode_flies_only_when_engaged_stops_on_a_mode_change_and_hands_back_in_loi
 /// checks and not one setpoint or command is sent.
 #[test]
 fn with_a_key_an_unsigned_autopilot_is_never_commanded() {
-    let key = std::env::temp_dir().join(format!("mavins-fly-key-{}", std::process::id()));
+    let text = signed_autopilot_case("signed", None);
+    assert!(text.contains("unsigned"), "{text}");
+}
+
+/// GIVEN the same, but every frame from the autopilot signed with another
+/// key (the relay re-signs the simulator's frames)
+/// THEN every frame is rejected as a bad signature and nothing is sent.
+#[test]
+fn with_a_key_an_autopilot_signing_with_another_key_is_never_commanded() {
+    let text = signed_autopilot_case("wrongkey", Some([0x5a; 32]));
+    assert!(text.contains("bad signature"), "{text}");
+    let bad = text
+        .lines()
+        .find(|l| l.contains("signed (MAVLink 2)"))
+        .and_then(|l| l.split("unsigned, ").nth(1))
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|n| n.parse::<u64>().ok());
+    assert!(
+        bad.is_some_and(|n| n > 10),
+        "bad signatures counted: {bad:?} in {text}"
+    );
+}
+
+/// Runs fly mode with a key against the simulator armed in GUIDED, its
+/// frames passed on as they are (`None`: unsigned) or re-signed with
+/// `relay_key`; asserts that no setpoint or command reached the autopilot
+/// and returns the onboard program's log.
+fn signed_autopilot_case(tag: &str, relay_key: Option<[u8; 32]>) -> String {
+    let key = std::env::temp_dir().join(format!("mavins-fly-key-{tag}-{}", std::process::id()));
     std::fs::write(
         &key,
         "00112233445566778899aabbccddeeff00112233445566778899aabbccddeeff\n",
     )
     .expect("key");
-    let mut rig = Rig::start(
-        "signed",
+    let mut rig = Rig::start_with(
+        tag,
         "[maneuvers]\ninterval_s = 2.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\n",
         &["--signing-key".into(), key.display().to_string()],
         16,
         "ardupilot",
         30,
+        Impairments {
+            sign_from_autopilot: relay_key,
+            ..Impairments::default()
+        },
     );
     let relay = &rig.relay;
     // GUIDED from the first second on: the only thing missing is the
@@ -352,7 +405,7 @@ fn with_a_key_an_unsigned_autopilot_is_never_commanded() {
         .filter(|l| l.trim_start().starts_with("signed (") || l.trim_start().starts_with("fly:"))
         .collect();
     println!(
-        "{status:?}; modes {:?}; {}",
+        "{tag}: {status:?}; modes {:?}; {}",
         r.autopilot_modes.last(),
         summary.join(" | ")
     );
@@ -363,16 +416,14 @@ fn with_a_key_an_unsigned_autopilot_is_never_commanded() {
     );
     assert!(r.setpoints.is_empty(), "{} setpoints", r.setpoints.len());
     assert!(r.mode_commands.is_empty(), "{:?}", r.mode_commands);
-    // The run summary: the autopilot link signed, its frames rejected as
-    // unsigned, nothing started.
-    assert!(
-        text.contains("signed (MAVLink 2)") && text.contains("unsigned"),
-        "{text}"
-    );
+    // The run summary: the autopilot link signed, its frames rejected,
+    // nothing started.
+    assert!(text.contains("signed (MAVLink 2)"), "{text}");
     assert!(
         text.contains("fly: 0 manoeuvres started") || !text.contains("fly:"),
         "{text}"
     );
+    text
 }
 
 /// GIVEN the simulator as PX4 (which refuses OFFBOARD until setpoints

@@ -31,6 +31,7 @@ fn onboard_survives_loss_duplicates_reordering_nan_stale_time_and_a_link_cut() {
         stale_burst: 5,
         cut: Some((CUT_START_S, CUT_LEN_S)),
         seed: 3,
+        ..Impairments::default()
     };
     let relay = Relay::start(onboard, imp).expect("relay");
     let scenario = workspace_root().join("sim/scenarios/demo.toml");
