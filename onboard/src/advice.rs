@@ -14,7 +14,10 @@
 
 use mavins_core::estimator::planning::{choose, flagged_states, start_state, GpsGeometry};
 use mavins_core::estimator::{Estimator, Phase};
-use mavins_core::maneuver::{catalogue, Candidate, CatalogueParams, EnvelopeLimits, VehicleKind};
+use mavins_core::maneuver::{
+    calibration_flight, catalogue, Candidate, CatalogueParams, EnvelopeLimits, VehicleKind,
+    CALIBRATION_SEQUENCE_VERSION,
+};
 use serde::{Deserialize, Serialize};
 
 /// IMU rate the predictions run at, Hz.
@@ -116,6 +119,12 @@ pub struct ManeuverConfig {
     pub limits: LimitsConfig,
     /// `[maneuvers.fly]`: flying them (docs/SAFETY.md).
     pub fly: crate::fly::FlyConfig,
+    /// Offer the documented calibration flight (docs/CALIBRATION.md) once,
+    /// before anything the planner picks: advised once in `advise`; in
+    /// `fly` offered to the executor until it is engaged, under the same
+    /// checks as any manoeuvre — raise `[maneuvers.limits]` and the fence
+    /// to fit it (217 s fixed-wing, 171 s multirotor).
+    pub calibration_flight: bool,
 }
 
 impl Default for ManeuverConfig {
@@ -127,9 +136,13 @@ impl Default for ManeuverConfig {
             catalogue: CatalogueParams::default(),
             limits: LimitsConfig::default(),
             fly: crate::fly::FlyConfig::default(),
+            calibration_flight: false,
         }
     }
 }
+
+/// Name of the calibration flight's candidate.
+pub const CALIBRATION_FLIGHT_NAME: &str = "calibration flight";
 
 /// One piece of advice.
 #[derive(Debug, Clone, PartialEq)]
@@ -149,6 +162,8 @@ pub struct Advice {
 #[derive(Debug, Clone)]
 pub struct Advisor {
     cfg: ManeuverConfig,
+    /// The calibration flight is still to be offered.
+    calibration_pending: bool,
     last_us: Option<u64>,
     imu_rate_hz: f64,
     gps: GpsGeometry,
@@ -159,10 +174,48 @@ impl Advisor {
     pub fn new(cfg: ManeuverConfig, imu_rate_hz: f64, gps: GpsGeometry) -> Self {
         Self {
             cfg,
+            calibration_pending: cfg.calibration_flight,
             last_us: None,
             imu_rate_hz,
             gps,
         }
+    }
+
+    /// The executor engaged the calibration flight: it is not offered again.
+    pub fn calibration_started(&mut self) {
+        self.calibration_pending = false;
+    }
+
+    /// The documented calibration flight from the estimator's state, with
+    /// what keeps it outside the operator's limits, if anything.
+    fn calibration_advice(&mut self, est: &Estimator, vehicle: VehicleKind) -> Option<Advice> {
+        let start = start_state(est)?;
+        let c = Candidate::build(
+            CALIBRATION_FLIGHT_NAME,
+            vehicle,
+            start,
+            calibration_flight(vehicle),
+        )?;
+        let outside = c
+            .envelope
+            .exceeds(&self.cfg.limits.envelope())
+            .map(|why| format!("; outside [maneuvers.limits]: {why} — raise them to fly it"))
+            .unwrap_or_default();
+        let explanation = format!(
+            "documented calibration flight (sequence version {CALIBRATION_SEQUENCE_VERSION}, {:.0} s, {vehicle:?}) for every modelled sensor error, docs/CALIBRATION.md{outside}",
+            c.duration_s
+        );
+        if self.cfg.mode == ManeuverMode::Advise {
+            self.calibration_pending = false;
+        }
+        let mut text = format!("INS: calibration flight {:.0}s", c.duration_s);
+        text.truncate(50);
+        Some(Advice {
+            text,
+            explanation,
+            gain_per_s: 0.0,
+            candidate: c,
+        })
     }
 
     /// The GPS the predictions assume (the latest solution's accuracies).
@@ -184,6 +237,9 @@ impl Advisor {
             return None;
         }
         self.last_us = Some(now_us);
+        if self.calibration_pending {
+            return self.calibration_advice(est, vehicle);
+        }
         let flagged = flagged_states(est, self.cfg.flag_ratio);
         if flagged.is_empty() {
             return None;
@@ -323,5 +379,62 @@ mod tests {
         // Before the filter runs: nothing.
         let idle = Estimator::new(EstimatorConfig::default());
         assert!(adv.tick(90_000_000, &idle, fw).is_none());
+    }
+
+    /// GIVEN `calibration_flight = true` and a navigating estimator
+    /// WHEN advice is due
+    /// THEN the documented sequence comes first, naming what keeps it
+    /// outside the default limits; `advise` says it once, `fly` offers it
+    /// until the executor engages it; then the planner's advice follows.
+    #[test]
+    fn the_calibration_flight_is_offered_first() {
+        use mavins_core::maneuver::calibration_flight;
+        let est = straight_estimator(60);
+        let fw = VehicleKind::Fixedwing;
+        let cfg = ManeuverConfig {
+            mode: ManeuverMode::Advise,
+            calibration_flight: true,
+            ..ManeuverConfig::default()
+        };
+        let mut adv = Advisor::new(cfg, ADVICE_IMU_RATE_HZ, GpsGeometry::default());
+        let a = adv.tick(60_000_000, &est, fw).expect("advice");
+        println!("{} — {}", a.text, a.explanation);
+        assert_eq!(a.candidate.name, CALIBRATION_FLIGHT_NAME);
+        assert_eq!(a.candidate.maneuver, calibration_flight(fw));
+        assert!(a.text.len() <= 50 && a.text.starts_with("INS: calibration flight"));
+        assert!(
+            a.explanation.contains("outside [maneuvers.limits]: lasts"),
+            "{}",
+            a.explanation
+        );
+        let b = adv
+            .tick(70_000_000, &est, fw)
+            .expect("the planner's advice");
+        assert_ne!(b.candidate.name, CALIBRATION_FLIGHT_NAME, "advised once");
+        let raised = LimitsConfig {
+            max_duration_s: 300.0,
+            max_radius_m: 2500.0,
+            max_deviation_m: 2500.0,
+            ..LimitsConfig::default()
+        };
+        let mut fly = Advisor::new(
+            ManeuverConfig {
+                mode: ManeuverMode::Fly,
+                limits: raised,
+                ..cfg
+            },
+            ADVICE_IMU_RATE_HZ,
+            GpsGeometry::default(),
+        );
+        for t in [60_000_000, 70_000_000] {
+            let a = fly.tick(t, &est, fw).expect("advice");
+            assert_eq!(a.candidate.name, CALIBRATION_FLIGHT_NAME, "until engaged");
+            assert!(!a.explanation.contains("outside"), "{}", a.explanation);
+        }
+        fly.calibration_started();
+        let c = fly
+            .tick(80_000_000, &est, fw)
+            .expect("the planner's advice");
+        assert_ne!(c.candidate.name, CALIBRATION_FLIGHT_NAME);
     }
 }

@@ -802,6 +802,9 @@ impl Node {
         }
         if self.fly_wanted() {
             self.fly_offer(now_us, &a.candidate);
+            if a.candidate.name == crate::advice::CALIBRATION_FLIGHT_NAME && self.fly_busy() {
+                self.advisor.calibration_started();
+            }
         }
     }
 

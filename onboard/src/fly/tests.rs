@@ -560,3 +560,71 @@ fn a_px4_prestream_holds_the_current_state_until_offboard_and_only_when_enabled(
         );
     }
 }
+
+/// GIVEN the documented fixed-wing calibration flight built from cruise at
+/// 15 m/s north (220 s, up to 1.9 km from the start)
+/// WHEN it is offered under the default limits, then under limits and a
+/// fence the operator raised for it
+/// THEN the default limits refuse it naming its length; the raised ones fly
+/// it end to end as one engagement — 10 Hz setpoints on its trajectory, the
+/// hand-back in LOITER, one manoeuvre completed.
+#[test]
+fn the_calibration_flight_is_one_engagement_inside_raised_limits() {
+    use mavins_core::maneuver::calibration_flight;
+    let start = StartState {
+        pos_m: Vector3::zeros(),
+        vel_mps: Vector3::new(15.0, 0.0, 0.0),
+        yaw_rad: 0.0,
+    };
+    let c = Candidate::build(
+        crate::advice::CALIBRATION_FLIGHT_NAME,
+        VehicleKind::Fixedwing,
+        start,
+        calibration_flight(VehicleKind::Fixedwing),
+    )
+    .expect("flyable");
+    let t0 = 10 * S;
+    let mut e = ready(Stack::ArduPilot, t0);
+    let a = e.offer(t0, &c, &nav_at(home(), t0), &healthy());
+    assert_eq!(setpoints(&a), 0);
+    assert!(reports(&a)[0].contains("lasts"), "{:?}", reports(&a));
+    let raised = EnvelopeLimits {
+        max_duration_s: 300.0,
+        max_radius_m: 2500.0,
+        max_deviation_m: 2500.0,
+        ..EnvelopeLimits::default()
+    };
+    assert!(c.envelope.exceeds(&raised).is_none(), "{:?}", c.envelope);
+    let mut e = Executor::new(
+        FlyConfig {
+            enabled: true,
+            fence_radius_m: 2500.0,
+            ..FlyConfig::default()
+        },
+        true,
+        raised,
+        Stack::ArduPilot,
+        Airframe::FixedWing,
+        SYS,
+        0.0,
+    );
+    e.on_heartbeat(t0, true, guided_mode(Stack::ArduPilot, Airframe::FixedWing));
+    let _ = e.tick(t0, Some(&nav_at(home(), t0)), &healthy());
+    let a = e.offer(t0, &c, &nav_at(home(), t0), &healthy());
+    assert!(
+        reports(&a)[0].starts_with("INS: flying calibration flight"),
+        "{:?}",
+        reports(&a)
+    );
+    let a = fly_for(&mut e, &c, t0, c.duration_s + 1.0, true);
+    let n = setpoints(&a) + 1;
+    let want = (c.duration_s * 10.0).round() as usize;
+    println!(
+        "calibration flight {:.0} s: {n} setpoints (want {want})",
+        c.duration_s
+    );
+    assert!(n.abs_diff(want) <= 2, "{n} setpoints vs {want}");
+    assert!(sends_hold(&a, Stack::ArduPilot), "hand-back in LOITER");
+    assert_eq!(e.counters().completed, 1);
+    assert!(!e.flying());
+}
