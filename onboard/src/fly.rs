@@ -199,6 +199,10 @@ pub enum FlyAction {
     Send(Box<MavMessage>),
     /// STATUSTEXT to the GCS (and the log).
     Report(MavSeverity, String),
+    /// An offer refused by a start check: STATUSTEXT WARNING with
+    /// [`Refusal::text`]. It repeats with every offer, so the node
+    /// rate-limits it.
+    Refused(Refusal),
 }
 
 /// Counters for the run summary.
@@ -480,10 +484,7 @@ impl Executor {
 
     fn refuse(&mut self, r: Refusal) -> Vec<FlyAction> {
         *self.counters.refused.entry(r.name()).or_default() += 1;
-        vec![FlyAction::Report(
-            MavSeverity::MAV_SEVERITY_WARNING,
-            r.text(),
-        )]
+        vec![FlyAction::Refused(r)]
     }
 
     fn start(

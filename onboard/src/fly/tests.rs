@@ -90,6 +90,7 @@ fn reports(actions: &[FlyAction]) -> Vec<String> {
         .iter()
         .filter_map(|a| match a {
             FlyAction::Report(_, t) => Some(t.clone()),
+            FlyAction::Refused(r) => Some(r.text()),
             _ => None,
         })
         .collect()

@@ -5,7 +5,7 @@
 use mavins_core::maneuver::{Candidate, VehicleKind};
 use mavins_link::autopilot::{Airframe, Stack};
 use mavins_link::command;
-use mavins_link::dialect::{MavCmd, MavModeFlag, MavResult};
+use mavins_link::dialect::{MavCmd, MavModeFlag, MavResult, MavSeverity};
 use mavins_link::outbound::{self, MessageInterval};
 use mavins_link::{MavHeader, MavMessage};
 use tracing::{info, warn};
@@ -176,18 +176,21 @@ impl Node {
             match a {
                 FlyAction::Send(m) => self.send_autopilot(*m),
                 FlyAction::Report(severity, text) => {
-                    // Refusals repeat with every advice: rate-limited.
-                    let refusal = text.contains("refused");
                     let ev = Event {
-                        kind: if refusal {
-                            EventKind::FlyRefused
-                        } else {
-                            EventKind::Fly
-                        },
+                        kind: EventKind::Fly,
                         severity,
                         text,
                     };
-                    self.statustext(now_us, ev, refusal);
+                    self.statustext(now_us, ev, false);
+                }
+                FlyAction::Refused(r) => {
+                    // Refusals repeat with every advice: rate-limited.
+                    let ev = Event {
+                        kind: EventKind::FlyRefused,
+                        severity: MavSeverity::MAV_SEVERITY_WARNING,
+                        text: r.text(),
+                    };
+                    self.statustext(now_us, ev, true);
                 }
             }
         }

@@ -14,8 +14,11 @@
 //! z_v − ẑ_v = δv(t_m) − â(t_m) δL_v + (ΔA − I) Â (ω̂ × l̂) + Â (ω̂ × δl)
 //! ```
 //!
-//! with the full rotation `ΔA(Δλ)`; the Jacobian is exact at the evaluation
-//! point and checked against finite differences.
+//! with the full rotation `ΔA(Δλ)` and the whole accelerometer error
+//! `e_a = b + diag(f̂) s + Ω(f̂) m` (the propagation's sensor map: a part
+//! left out would act in the propagation but not over Δt, and let the
+//! filter tell it from the bias by the delay alone); the Jacobian is exact
+//! at the evaluation point and checked against finite differences.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
