@@ -480,6 +480,13 @@ mod tests {
         assert!(!learnt("calibration_flight_multirotor", "AccelScale x"));
         assert!(learnt("calibration_flight", "GyroScale z"));
         assert!(!learnt("straight_and_level", "GyroScale z"));
+        // In straight and level flight f_z is constant, so the
+        // accelerometer's m02 (f_z read on x) and its x bias are one
+        // body-fixed offset: neither can be learnt apart. (The GPS
+        // back-mapping once carried the bias alone, and the filter
+        // "learnt" m02 to 0.3° here.)
+        assert!(!learnt("straight_and_level", "AccelMisalignment m02"));
+        assert!(!learnt("straight_and_level", "AccelMisalignment m12"));
         // The drawn misalignment is what the simulator applies.
         let sc = with_drawn_errors(straight_and_level(10.0).expect("builds"), 7);
         let t = run(&RunSpec {
