@@ -303,6 +303,11 @@ impl Executor {
         }
     }
 
+    /// The name of the manoeuvre being flown, if any.
+    pub fn flying_name(&self) -> Option<&str> {
+        self.active.as_ref().map(|a| a.candidate.name.as_str())
+    }
+
     /// True while a manoeuvre is flown.
     pub fn flying(&self) -> bool {
         self.active.is_some()

@@ -779,6 +779,9 @@ impl Node {
             .map_or(mavins_core::maneuver::VehicleKind::Multirotor, |a| {
                 a.vehicle_kind()
             });
+        if self.fly_calibrating() {
+            self.advisor.calibration_started();
+        }
         if self.fly_busy() {
             return;
         }
@@ -802,7 +805,7 @@ impl Node {
         }
         if self.fly_wanted() {
             self.fly_offer(now_us, &a.candidate);
-            if a.candidate.name == crate::advice::CALIBRATION_FLIGHT_NAME && self.fly_busy() {
+            if self.fly_calibrating() {
                 self.advisor.calibration_started();
             }
         }

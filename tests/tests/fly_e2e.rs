@@ -459,19 +459,8 @@ fn px4_prestream_lets_the_pilot_engage_offboard_and_hands_back_in_hold() {
         r.autopilot_modes.iter().all(|m| m.1 != offboard),
         "not OFFBOARD yet"
     );
-    let px4_offboard = MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA {
-        param1: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() as f32,
-        param2: 6.0,
-        param3: 0.0,
-        param4: 0.0,
-        param5: 0.0,
-        param6: 0.0,
-        param7: 0.0,
-        command: MavCmd::MAV_CMD_DO_SET_MODE,
-        target_system: 1,
-        target_component: 1,
-        confirmation: 0,
-    });
+    // PX4's DO_SET_MODE: main mode 6 = OFFBOARD.
+    let px4_offboard = set_mode(6.0);
     assert!(relay.send_to_autopilot(&px4_offboard));
     let r = wait_for(relay, "OFFBOARD", Duration::from_secs(5), |r| {
         r.autopilot_modes.last().is_some_and(|m| m.1 == offboard)

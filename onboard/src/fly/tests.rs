@@ -75,14 +75,24 @@ fn ready(stack: Stack, t: u64) -> Executor {
     e
 }
 
-fn setpoints(actions: &[FlyAction]) -> usize {
+/// The setpoints among `actions`, in order.
+fn setpoint_msgs(
+    actions: &[FlyAction],
+) -> Vec<mavins_link::dialect::SET_POSITION_TARGET_GLOBAL_INT_DATA> {
     actions
         .iter()
-        .filter(|a| {
-            matches!(a, FlyAction::Send(m)
-                if matches!(**m, MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_)))
+        .filter_map(|x| match x {
+            FlyAction::Send(m) => match &**m {
+                MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => Some(m.clone()),
+                _ => None,
+            },
+            _ => None,
         })
-        .count()
+        .collect()
+}
+
+fn setpoints(actions: &[FlyAction]) -> usize {
+    setpoint_msgs(actions).len()
 }
 
 fn reports(actions: &[FlyAction]) -> Vec<String> {
@@ -264,16 +274,7 @@ fn a_manoeuvre_streams_setpoints_along_its_trajectory_and_hands_back_in_hold() {
     assert!(n.abs_diff(want) <= 2, "{n} setpoints vs {want}");
     // The setpoints are the trajectory: the first 5 s of them 75 m north.
     let frame = LocalNed::new(home());
-    let sp: Vec<_> = a
-        .iter()
-        .filter_map(|x| match x {
-            FlyAction::Send(m) => match &**m {
-                MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => Some(m.clone()),
-                _ => None,
-            },
-            _ => None,
-        })
-        .collect();
+    let sp = setpoint_msgs(&a);
     let at = |m: &mavins_link::dialect::SET_POSITION_TARGET_GLOBAL_INT_DATA| {
         frame.geodetic_to_ned(&Geodetic::from_degrees(
             f64::from(m.lat_int) * 1e-7,
@@ -493,16 +494,7 @@ fn a_px4_prestream_holds_the_current_state_until_offboard_and_only_when_enabled(
         }
         assert!(reports(&a)[0].contains("engage OFFBOARD"), "{a:?}");
         // The pre-stream is the estimate: position, velocity, no acceleration.
-        let sp: Vec<_> = a
-            .iter()
-            .filter_map(|x| match x {
-                FlyAction::Send(m) => match &**m {
-                    MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => Some(m.clone()),
-                    _ => None,
-                },
-                _ => None,
-            })
-            .collect();
+        let sp = setpoint_msgs(&a);
         assert_eq!(sp[0].lat_int, (47.0f64 * 1e7).round() as i32);
         assert!(
             (sp[0].vx - 15.0).abs() < 1e-6 && sp[0].afx == 0.0,
@@ -617,6 +609,10 @@ fn the_calibration_flight_is_one_engagement_inside_raised_limits() {
         "{:?}",
         reports(&a)
     );
+    assert_eq!(
+        e.flying_name(),
+        Some(crate::advice::CALIBRATION_FLIGHT_NAME)
+    );
     let a = fly_for(&mut e, &c, t0, c.duration_s + 1.0, true);
     let n = setpoints(&a) + 1;
     let want = (c.duration_s * 10.0).round() as usize;
@@ -628,4 +624,5 @@ fn the_calibration_flight_is_one_engagement_inside_raised_limits() {
     assert!(sends_hold(&a, Stack::ArduPilot), "hand-back in LOITER");
     assert_eq!(e.counters().completed, 1);
     assert!(!e.flying());
+    assert_eq!(e.flying_name(), None);
 }

@@ -171,6 +171,13 @@ impl Node {
         self.fly.as_ref().is_some_and(Executor::flying)
     }
 
+    /// True while the calibration flight is flown (directly, or once the
+    /// pilot engaged OFFBOARD after a PX4 pre-stream).
+    pub(super) fn fly_calibrating(&self) -> bool {
+        self.fly.as_ref().and_then(Executor::flying_name)
+            == Some(crate::advice::CALIBRATION_FLIGHT_NAME)
+    }
+
     fn fly_apply(&mut self, now_us: u64, actions: Vec<FlyAction>) {
         for a in actions {
             match a {
