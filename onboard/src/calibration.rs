@@ -315,7 +315,7 @@ pub fn from_estimator(est: &Estimator, p: Provenance) -> Option<Calibration> {
     let layout = est.layout();
     let mut corr = est.corrector().clone();
     if let Some(x) = est.error_mean() {
-        corr.absorb(layout, x, 0.0);
+        corr.absorb(layout, x);
     }
     let sigma = |i: usize| cov[(i, i)].max(0.0).sqrt();
     let block3 = |b: Block| -> [f64; 3] {

@@ -284,7 +284,7 @@ pub fn run_protocol(
             f64::INFINITY
         },
         imu_samples: full.imu_samples,
-        states: mavins_core::estimator::layout::StateLayout::new(&config.states).dim(),
+        states: config.layout().dim(),
     })
 }
 

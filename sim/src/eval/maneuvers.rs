@@ -245,9 +245,9 @@ fn per_triad(calib: &[RunTrace]) -> Value {
 /// draw, whatever the filter does.
 fn per_state(calib: &[RunTrace], config: &EstimatorConfig) -> Value {
     use mavins_core::estimator::corrector::MISALIGNMENT_INDEX;
-    use mavins_core::estimator::layout::{Block, StateLayout};
+    use mavins_core::estimator::layout::Block;
     use mavins_core::estimator::planning::state_name;
-    let layout = StateLayout::new(&config.states);
+    let layout = config.layout();
     let med = |f: &dyn Fn(&RunTrace) -> f64| median(&calib.iter().map(f).collect::<Vec<_>>());
     let triad =
         |c: &(TriadCalibration, TriadCalibration), accel: bool| if accel { c.1 } else { c.0 };

@@ -259,7 +259,7 @@ fn run_with(
     // in open loop), absorbed as a feedback would.
     let mut corr = est.corrector().clone();
     if let Some(x) = est.error_mean() {
-        corr.absorb(est.layout(), x, 0.0);
+        corr.absorb(est.layout(), x);
     }
     out.calibration = (*corr.gyro(), *corr.accel());
     if let Some(p) = est.covariance() {

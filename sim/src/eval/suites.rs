@@ -720,3 +720,64 @@ mod observability_tests {
         assert!(straight < 0.1 * turn, "{straight} vs {turn}");
     }
 }
+
+#[cfg(test)]
+mod astatism_tests {
+    use super::*;
+
+    /// Steady-state (200–400 s) mean heading error and RMS attitude error
+    /// of `survey` seed `seed` under the suite's gyro-bias ramp, degrees.
+    fn under_ramp(scheme: CorrectionScheme, seed: u64) -> (f64, f64) {
+        let ramp = GyroRamp {
+            constant_radps: Vector3::zeros(),
+            rate_radps2: Vector3::new(1.0, -1.0, 2.0).map(deg) / 600.0,
+        };
+        let t = run(&RunSpec {
+            scenario: clean_scenario("survey").expect("scenario"),
+            seed,
+            config: EstimatorConfig {
+                correction: scheme,
+                ..EstimatorConfig::default()
+            },
+            start: start_from_truth(0.0, deg(3.0)),
+            ramp: Some(ramp),
+            duration_s: 400.0,
+            trace_interval_s: 1.0,
+        })
+        .expect("runs");
+        let w: Vec<_> = t.samples.iter().filter(|s| s.t_s >= 200.0).collect();
+        let heading = mean(
+            &w.iter()
+                .map(|s| s.att_err_rad.z.to_degrees())
+                .collect::<Vec<_>>(),
+        );
+        let rms = mean(
+            &w.iter()
+                .map(|s| s.att_err_rad.norm_squared())
+                .collect::<Vec<_>>(),
+        )
+        .sqrt()
+        .to_degrees();
+        (heading, rms)
+    }
+
+    /// GIVEN a gyro bias growing 2 °/s per 10 min about z (the `astatism`
+    /// suite's ramp) WHEN closed loop corrects it THEN the heading lags by a
+    /// steady offset of degrees (astatism of first order: a constant error
+    /// for a ramp); WHEN two-loop's drift-rate integrator (the filter's
+    /// bias-rate states fed back) corrects it THEN the offset is gone and the
+    /// attitude error is a fraction of closed loop's.
+    #[test]
+    fn two_loop_leaves_no_steady_offset_under_a_gyro_bias_ramp() {
+        for seed in [1, 2] {
+            let (h_closed, rms_closed) = under_ramp(CorrectionScheme::ClosedLoop, seed);
+            let (h_two, rms_two) = under_ramp(CorrectionScheme::TwoLoop, seed);
+            println!(
+                "seed {seed}: mean heading error closed {h_closed:.2}°, two-loop {h_two:.2}°; RMS attitude {rms_closed:.2}° / {rms_two:.2}°"
+            );
+            assert!(h_closed.abs() > 2.0, "{h_closed}");
+            assert!(h_two.abs() < 0.2 * h_closed.abs(), "{h_two} vs {h_closed}");
+            assert!(rms_two < 0.5 * rms_closed, "{rms_two} vs {rms_closed}");
+        }
+    }
+}

@@ -4,7 +4,7 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use super::layout::StateSelection;
+use super::layout::{StateLayout, StateSelection};
 use crate::increment::RateIntegratorConfig;
 use crate::strapdown::MechanisationConfig;
 
@@ -32,8 +32,9 @@ pub enum CorrectionScheme {
     /// integrator (astatism of first order).
     ClosedLoop,
     /// Both feedbacks: closed loop plus a second integrator in the corrector
-    /// (it learns the drift rate of the sensor errors) and output correction
-    /// by the observer between resets — astatism of second order.
+    /// (the bias drift rates, estimated by the filter as six more error
+    /// states and fed back, extrapolate the compensation between
+    /// measurements) — astatism of second order.
     TwoLoop,
 }
 
@@ -53,6 +54,12 @@ pub struct ProcessNoise {
     pub accel_bias_sigma: f64,
     /// Accelerometer bias correlation time, s.
     pub accel_bias_tau_s: f64,
+    /// Two-loop only: 1σ of the gyro bias drift rate, rad/s² (prior and
+    /// Gauss–Markov steady state, correlation time
+    /// `two_loop_rate_time_constant_s`).
+    pub gyro_bias_rate_sigma: f64,
+    /// Two-loop only: 1σ of the accelerometer bias drift rate, m/s³.
+    pub accel_bias_rate_sigma: f64,
     /// Scale-factor and misalignment random walk, 1/√s.
     pub scale_random_walk: f64,
     /// Latency random walk, s/√s.
@@ -79,6 +86,15 @@ impl Default for ProcessNoise {
             gyro_bias_tau_s: 30.0,
             accel_bias_sigma: 0.006,
             accel_bias_tau_s: 30.0,
+            // Two-loop's drift rates: 1.5e-5 rad/s² is 0.26 °/s in 5 min, a
+            // consumer gyro warming up. Larger tracks a ramp faster, but the
+            // z-bias uncertainty it adds loosens the heading (two-loop `eval
+            // heading`: 62/100 at 3e-5, 75 at 2e-5, 78 at 1.5e-5, 82 at
+            // 1e-5; `eval astatism` ramp ratio on seeds 1/11/21: 0.23/0.26/
+            // 0.30 at 1.5e-5, 0.25/0.28/0.31 at 1e-5; docs/ACCURACY.md).
+            // The accelerometer's: 0.06 m/s² in 5 min.
+            gyro_bias_rate_sigma: 1.5e-5,
+            accel_bias_rate_sigma: 2e-4,
             scale_random_walk: 1e-5,
             latency_random_walk: 1e-4,
             lever_arm_random_walk: 1e-4,
@@ -226,7 +242,9 @@ pub struct EstimatorConfig {
     /// Align heading from GPS velocity changes before the filter starts
     /// (no magnetometer needed). Off: start with heading 0 and `π` uncertainty.
     pub heading_alignment: bool,
-    /// Time constant of the two-loop corrector's drift-rate integrator, s.
+    /// Correlation time of the two-loop bias drift rates (Gauss–Markov,
+    /// σ from `noise.*_bias_rate_sigma`), s: how long a learnt drift rate
+    /// is trusted to hold.
     pub two_loop_rate_time_constant_s: f64,
     /// Horizontal specific-force change needed for heading alignment, m/s
     /// (integrated horizontal velocity change seen by both GPS and IMU).
@@ -328,6 +346,20 @@ impl Default for EstimatorConfig {
 }
 
 impl EstimatorConfig {
+    /// The error-state selection the estimator runs: `states`, plus the
+    /// bias drift-rate states when the correction scheme is two-loop.
+    pub fn state_selection(&self) -> StateSelection {
+        StateSelection {
+            bias_rates: self.correction == CorrectionScheme::TwoLoop,
+            ..self.states
+        }
+    }
+
+    /// The error-state layout the estimator runs ([`Self::state_selection`]).
+    pub fn layout(&self) -> StateLayout {
+        StateLayout::new(&self.state_selection())
+    }
+
     /// The defaults for IMU data as PX4 and ArduPilot stream it over MAVLink:
     /// corrected by the user's accelerometer calibration (bias ≈ 3 mg, scale
     /// ≈ 0.1–0.2 %, misalignment ≈ 0.2° left, plus thermal drift), so the

@@ -5,9 +5,13 @@
 //! [`TriadCalibration`] per triad (bias, scale factor, misalignment) and
 //! inverts the measurement equation `y = (I + S)(I + M) x + b` exactly.
 //! Closed loop adds each estimated sensor-error correction into these
-//! calibrations (an integrator). Two-loop adds a second integrator that
-//! learns the drift *rate* of the biases from the corrections it keeps having
-//! to make, and extrapolates the compensation between measurements.
+//! calibrations (an integrator). Two-loop adds a second integrator: the
+//! drift *rate* of each bias, estimated by the filter as its own error
+//! state ([`Block::GyroBiasRate`], [`Block::AccelBiasRate`]) and fed back
+//! here like the bias, extrapolates the bias compensation between
+//! measurements — astatism of second order for a bias ramp (the paper's
+//! conclusion 2c) with the filter's own gain on the rate, so the
+//! integrator adds no more noise than the rate's information allows.
 
 use nalgebra::{DVector, Matrix3, Vector3};
 
@@ -56,24 +60,20 @@ pub struct Corrector {
     accel: TriadCompensation,
     gyro_bias_rate: Vector3<f64>,
     accel_bias_rate: Vector3<f64>,
-    rate_time_constant_s: Option<f64>,
+    two_loop: bool,
 }
 
 impl Corrector {
     /// A corrector starting from prior calibrations (from a calibration file,
-    /// or perfect). `rate_time_constant_s` enables the two-loop drift-rate
-    /// integrator with that time constant (s).
-    pub fn new(
-        gyro: TriadCalibration,
-        accel: TriadCalibration,
-        rate_time_constant_s: Option<f64>,
-    ) -> Self {
+    /// or perfect). `two_loop` enables the drift-rate integrator (the
+    /// filter must then carry the bias-rate states).
+    pub fn new(gyro: TriadCalibration, accel: TriadCalibration, two_loop: bool) -> Self {
         Self {
             gyro: TriadCompensation::new(gyro),
             accel: TriadCompensation::new(accel),
             gyro_bias_rate: Vector3::zeros(),
             accel_bias_rate: Vector3::zeros(),
-            rate_time_constant_s,
+            two_loop,
         }
     }
 
@@ -120,17 +120,17 @@ impl Corrector {
 
     /// Two-loop: extrapolates the biases by their learnt rates over `dt_s`.
     pub fn advance(&mut self, dt_s: f64) {
-        if self.rate_time_constant_s.is_some() {
+        if self.two_loop {
             self.gyro.model.calibration.bias += self.gyro_bias_rate * dt_s;
             self.accel.model.calibration.bias += self.accel_bias_rate * dt_s;
         }
     }
 
     /// Feeds the sensor-error part of the error estimate `x` into the
-    /// compensation (the integrator) and, for two-loop, into the rate
-    /// integrator; `dt_since_last_s` is the time since the previous feedback.
-    /// Returns the parts fed back so the caller can zero them in the filter.
-    pub fn absorb(&mut self, layout: &StateLayout, x: &DVector<f64>, dt_since_last_s: f64) {
+    /// compensation (the integrator) and, for two-loop, the bias-rate part
+    /// into the rate integrator. The caller zeroes what was fed back in the
+    /// filter.
+    pub fn absorb(&mut self, layout: &StateLayout, x: &DVector<f64>) {
         let v3 = |b: Block| {
             layout
                 .offset(b)
@@ -138,18 +138,16 @@ impl Corrector {
         };
         if let Some(db) = v3(Block::GyroBias) {
             self.gyro.model.calibration.bias += db;
-            if let Some(tc) = self.rate_time_constant_s {
-                if dt_since_last_s > 0.0 {
-                    self.gyro_bias_rate += db / tc;
-                }
-            }
         }
         if let Some(db) = v3(Block::AccelBias) {
             self.accel.model.calibration.bias += db;
-            if let Some(tc) = self.rate_time_constant_s {
-                if dt_since_last_s > 0.0 {
-                    self.accel_bias_rate += db / tc;
-                }
+        }
+        if self.two_loop {
+            if let Some(dr) = v3(Block::GyroBiasRate) {
+                self.gyro_bias_rate += dr;
+            }
+            if let Some(dr) = v3(Block::AccelBiasRate) {
+                self.accel_bias_rate += dr;
             }
         }
         // Scale factors and misalignment: the measurement equation is
@@ -197,7 +195,7 @@ mod tests {
         };
         let x = Vector3::new(0.5, -1.0, 2.0);
         let y = model.apply(&x, None, &Vector3::zeros(), &Vector3::zeros());
-        let c = Corrector::new(cal, cal, None);
+        let c = Corrector::new(cal, cal, false);
         let s = ImuSample {
             t_us: 0,
             gyro_radps: y,
@@ -208,19 +206,34 @@ mod tests {
     }
 
     #[test]
-    fn two_loop_learns_a_bias_rate() {
-        let layout = StateLayout::new(&StateSelection::core_only());
+    fn two_loop_feeds_the_rate_back_and_extrapolates_the_bias() {
+        let layout = StateLayout::new(&StateSelection {
+            bias_rates: true,
+            ..StateSelection::core_only()
+        });
+        let rate = layout.offset(Block::GyroBiasRate).expect("rate states");
+        let mut x = DVector::zeros(layout.dim());
+        x[9] = 1e-3;
+        x[rate] = 1e-4;
         let mut c = Corrector::new(
             TriadCalibration::default(),
             TriadCalibration::default(),
-            Some(10.0),
+            true,
         );
-        let mut x = DVector::zeros(15);
-        x[9] = 1e-3;
-        c.absorb(&layout, &x, 1.0);
+        c.absorb(&layout, &x);
         assert!((c.gyro().bias.x - 1e-3).abs() < 1e-15);
         assert!((c.gyro_bias_rate().x - 1e-4).abs() < 1e-15);
         c.advance(2.0);
         assert!((c.gyro().bias.x - 1.2e-3).abs() < 1e-15);
+        // Closed loop: the same estimate moves the bias only.
+        let mut closed = Corrector::new(
+            TriadCalibration::default(),
+            TriadCalibration::default(),
+            false,
+        );
+        closed.absorb(&layout, &x);
+        closed.advance(2.0);
+        assert!((closed.gyro().bias.x - 1e-3).abs() < 1e-15);
+        assert_eq!(closed.gyro_bias_rate().x, 0.0);
     }
 }

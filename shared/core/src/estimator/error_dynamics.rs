@@ -213,7 +213,27 @@ pub fn propagate_nonlinear(
             }
         }
     }
+    for (b, i, k) in bias_rate_coupling(layout, t) {
+        y[b] += k * x[i];
+    }
     y
+}
+
+/// Two-loop's drift-rate states: (bias index, rate index, gain) with
+/// `δb⁺ = … + T δṙ`. The rate's effect inside the segment (½ δṙ T² on the
+/// sensor error, 1e-3 of the bias term at T = 0.25 s) is left to the
+/// next segment's bias, in both models alike.
+fn bias_rate_coupling(layout: &StateLayout, t: f64) -> Vec<(usize, usize, f64)> {
+    let mut out = Vec::new();
+    for (bias, rate) in [
+        (Block::GyroBias, Block::GyroBiasRate),
+        (Block::AccelBias, Block::AccelBiasRate),
+    ] {
+        if let (Some(b), Some(r)) = (layout.offset(bias), layout.offset(rate)) {
+            out.extend((0..3).map(|k| (b + k, r + k, t)));
+        }
+    }
+    out
 }
 
 /// The linearised transition matrix `F = ∂f/∂x` at `x = 0` (the baseline's
@@ -286,6 +306,9 @@ pub fn transition_matrix(layout: &StateLayout, seg: &Segment, decay: BiasDecay) 
             }
         }
     }
+    for (b, i, k) in bias_rate_coupling(layout, t) {
+        f[(b, i)] = k;
+    }
     f
 }
 
@@ -327,6 +350,7 @@ mod tests {
             lever_arm: true,
             latencies: true,
             gps_bias: true,
+            bias_rates: true,
         })
     }
 

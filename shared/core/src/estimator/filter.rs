@@ -567,6 +567,7 @@ mod tests {
             lever_arm: true,
             latencies: true,
             gps_bias: true,
+            bias_rates: true,
         });
         let n = layout.dim();
         // A dense covariance with large attitude uncertainty (20°).
@@ -589,6 +590,8 @@ mod tests {
                     Block::Position => 3.0,
                     Block::GyroBias => 0.5f64.to_radians(),
                     Block::AccelBias => 0.3,
+                    Block::GyroBiasRate => 1.5e-5,
+                    Block::AccelBiasRate => 2e-4,
                     Block::GyroScale | Block::AccelScale => 0.01,
                     Block::GyroMisalignment | Block::AccelMisalignment => 1f64.to_radians(),
                     Block::LeverArm => 0.1,

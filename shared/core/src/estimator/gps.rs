@@ -333,6 +333,7 @@ mod tests {
             lever_arm: true,
             latencies: true,
             gps_bias: true,
+            bias_rates: true,
         });
         let at = |dt: f64| NominalAt {
             c_bn: quat_from_euler(0.1, -0.2, 2.0)

@@ -25,6 +25,11 @@ pub enum Block {
     GyroBias,
     /// Accelerometer bias error, body, m/s² (first-order Gauss–Markov).
     AccelBias,
+    /// Gyro bias drift-rate error, body, rad/s² (two-loop only: the
+    /// corrector's integrating element extrapolates the bias with it).
+    GyroBiasRate,
+    /// Accelerometer bias drift-rate error, body, m/s³ (two-loop only).
+    AccelBiasRate,
     /// Gyro scale-factor error, body axes, dimensionless.
     GyroScale,
     /// Accelerometer scale-factor error, body axes, dimensionless.
@@ -57,12 +62,14 @@ impl Block {
     }
 
     /// Every block, in layout order.
-    pub const ALL: [Block; 13] = [
+    pub const ALL: [Block; 15] = [
         Block::Attitude,
         Block::Velocity,
         Block::Position,
         Block::GyroBias,
         Block::AccelBias,
+        Block::GyroBiasRate,
+        Block::AccelBiasRate,
         Block::GyroScale,
         Block::AccelScale,
         Block::GyroMisalignment,
@@ -97,7 +104,7 @@ const _: () = {
         i += 1;
     }
     assert!(n == CORE_DIM);
-    assert!(Block::ALL.len() == 13);
+    assert!(Block::ALL.len() == 15);
 };
 
 /// Which optional blocks are estimated.
@@ -114,6 +121,12 @@ pub struct StateSelection {
     pub latencies: bool,
     /// The GPS receiver's correlated position error (3 states).
     pub gps_bias: bool,
+    /// The gyro and accelerometer bias drift rates (6 states). Not a
+    /// configuration key: the estimator sets it for the two-loop correction
+    /// scheme, whose integrating element they are
+    /// (`EstimatorConfig::layout`).
+    #[serde(skip)]
+    pub bias_rates: bool,
 }
 
 impl Default for StateSelection {
@@ -124,6 +137,7 @@ impl Default for StateSelection {
             lever_arm: false,
             latencies: true,
             gps_bias: true,
+            bias_rates: false,
         }
     }
 }
@@ -137,6 +151,7 @@ impl StateSelection {
             lever_arm: false,
             latencies: false,
             gps_bias: false,
+            bias_rates: false,
         }
     }
 
@@ -152,6 +167,7 @@ impl StateSelection {
             Block::LeverArm => self.lever_arm,
             Block::GpsPosLatency | Block::GpsVelLatency => self.latencies,
             Block::GpsPosBias => self.gps_bias,
+            Block::GyroBiasRate | Block::AccelBiasRate => self.bias_rates,
         }
     }
 }
@@ -159,14 +175,14 @@ impl StateSelection {
 /// Offsets of the selected blocks in the error-state vector.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct StateLayout {
-    offsets: [Option<usize>; 13],
+    offsets: [Option<usize>; Block::ALL.len()],
     dim: usize,
 }
 
 impl StateLayout {
     /// The layout for a selection: the selected blocks in [`Block::ALL`] order.
     pub fn new(selection: &StateSelection) -> Self {
-        let mut offsets = [None; 13];
+        let mut offsets = [None; Block::ALL.len()];
         let mut dim = 0;
         for b in Block::ALL {
             if selection.includes(b) {
@@ -230,6 +246,7 @@ mod tests {
                 lever_arm: true,
                 latencies: true,
                 gps_bias: true,
+                bias_rates: true,
             },
         ] {
             let l = StateLayout::new(&sel);
@@ -249,8 +266,9 @@ mod tests {
             lever_arm: true,
             latencies: true,
             gps_bias: true,
+            bias_rates: true,
         });
-        assert_eq!(all.dim(), 15 + 6 + 12 + 3 + 2 + 3);
+        assert_eq!(all.dim(), 15 + 6 + 6 + 12 + 3 + 2 + 3);
         // Blocks tile the vector without gaps or overlaps.
         let mut next = 0;
         for b in all.blocks() {

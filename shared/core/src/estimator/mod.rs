@@ -154,7 +154,6 @@ pub struct Estimator {
     pending_gps: VecDeque<GpsSample>,
     last_gps_us: Option<u64>,
     last_fusion_us: Option<u64>,
-    last_feedback_us: Option<u64>,
     pos_reject_since_us: Option<u64>,
     vel_reject_since_us: Option<u64>,
     pos_latency_s: f64,
@@ -189,17 +188,14 @@ impl Estimator {
         gyro: TriadCalibration,
         accel: TriadCalibration,
     ) -> Self {
-        let rate_tc = match config.correction {
-            CorrectionScheme::TwoLoop => Some(config.two_loop_rate_time_constant_s),
-            _ => None,
-        };
-        let layout = StateLayout::new(&config.states);
+        let two_loop = config.correction == CorrectionScheme::TwoLoop;
+        let layout = config.layout();
         Self {
             observability: ObservabilityMonitor::new(layout.dim(), config.observability_window_s),
             layout,
             phase: Phase::WaitingForGps,
             integrator: RateIntegrator::new(config.imu),
-            corrector: Corrector::new(gyro, accel, rate_tc),
+            corrector: Corrector::new(gyro, accel, two_loop),
             strapdown: None,
             filter: None,
             segment: Segment::default(),
@@ -217,7 +213,6 @@ impl Estimator {
             pending_gps: VecDeque::new(),
             last_gps_us: None,
             last_fusion_us: None,
-            last_feedback_us: None,
             pos_reject_since_us: None,
             vel_reject_since_us: None,
             pos_latency_s: config.gps.pos_latency_s,
@@ -348,7 +343,6 @@ impl Estimator {
             ),
         );
         self.phase = Phase::Running;
-        self.last_feedback_us = Some(state.t_us);
         self.refresh_health();
     }
 
@@ -391,6 +385,14 @@ impl Estimator {
         };
         set(Block::GyroBias, &[gyro_bias_sigma; 3]);
         set(Block::AccelBias, &[init.accel_bias_mps2; 3]);
+        set(
+            Block::GyroBiasRate,
+            &[self.config.noise.gyro_bias_rate_sigma; 3],
+        );
+        set(
+            Block::AccelBiasRate,
+            &[self.config.noise.accel_bias_rate_sigma; 3],
+        );
         set(Block::GyroScale, &[init.scale; 3]);
         set(
             Block::AccelScale,
@@ -573,7 +575,7 @@ impl Estimator {
         for (a, &i) in idx.iter().enumerate() {
             x[i] = dx[a];
         }
-        self.corrector.absorb(&self.layout, &x, 0.0);
+        self.corrector.absorb(&self.layout, &x);
         self.hover_posterior = Some((idx, (&post + post.transpose()) * 0.5));
         Some(())
     }
@@ -696,6 +698,9 @@ impl Estimator {
         };
         set(Block::GyroBias, gm(n.gyro_bias_sigma, n.gyro_bias_tau_s));
         set(Block::AccelBias, gm(n.accel_bias_sigma, n.accel_bias_tau_s));
+        let rate_tau = self.config.two_loop_rate_time_constant_s;
+        set(Block::GyroBiasRate, gm(n.gyro_bias_rate_sigma, rate_tau));
+        set(Block::AccelBiasRate, gm(n.accel_bias_rate_sigma, rate_tau));
         let rw = n.scale_random_walk.powi(2) * t;
         set(Block::GyroScale, rw);
         set(Block::AccelScale, rw);
@@ -1128,7 +1133,7 @@ impl Estimator {
                 .as_ref()
                 .is_some_and(|f| !f.attitude_subspace_exact())
         {
-            self.feedback(now_us, false);
+            self.feedback();
         }
         let (Some((sp, pos_at)), Some((sv, vel_at))) = (
             self.nominal_at(t_pos, now_us),
@@ -1273,7 +1278,7 @@ impl Estimator {
             c.gps_vel_rejected += 1;
             self.vel_reject_since_us.get_or_insert(now_us);
         }
-        self.feedback(now_us, true);
+        self.feedback();
         self.recover_from_rejections(g, now_us, t_pos);
         self.refresh_health();
     }
@@ -1340,12 +1345,10 @@ impl Estimator {
         }
     }
 
-    /// Feeds the estimates back according to the correction scheme.
-    /// `integrate`: a regular feedback after a fusion, which also drives the
-    /// two-loop drift-rate integrator over the time since the last one; the
-    /// pre-fusion injection of the propagation's small mean passes false,
-    /// leaving that integrator and its interval alone.
-    fn feedback(&mut self, now_us: u64, integrate: bool) {
+    /// Feeds the estimates back according to the correction scheme (for
+    /// two-loop the bias drift rates too, into the corrector's second
+    /// integrator).
+    fn feedback(&mut self) {
         if self.config.correction == CorrectionScheme::OpenLoop {
             return;
         }
@@ -1366,16 +1369,7 @@ impl Estimator {
         s.position = shift_position(&s.position, &dp);
         ins.set_state(s);
         self.history.apply_correction(&dq, &dv, &dp);
-        let since = if integrate {
-            self.last_feedback_us
-                .map_or(0.0, |t| now_us.saturating_sub(t) as f64 * 1e-6)
-        } else {
-            0.0
-        };
-        self.corrector.absorb(&self.layout, &x, since);
-        if integrate {
-            self.last_feedback_us = Some(now_us);
-        }
+        self.corrector.absorb(&self.layout, &x);
         if let Some(o) = self.layout.offset(Block::GpsPosLatency) {
             self.pos_latency_s = (self.pos_latency_s + x[o]).clamp(0.0, 1.0);
         }

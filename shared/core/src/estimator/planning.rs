@@ -280,7 +280,12 @@ pub fn flagged_states(est: &Estimator, max_ratio: f64) -> Vec<usize> {
             let heading = b == Block::Attitude && i - layout.offset(b).unwrap_or(0) == 2;
             let weak_kind = match b {
                 Block::Attitude => heading,
-                Block::Velocity | Block::Position | Block::GpsPosBias => false,
+                // The drift rates (two-loop) follow the biases: taught with them.
+                Block::Velocity
+                | Block::Position
+                | Block::GpsPosBias
+                | Block::GyroBiasRate
+                | Block::AccelBiasRate => false,
                 _ => true,
             };
             let too_uncertain = heading

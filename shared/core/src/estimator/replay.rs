@@ -237,7 +237,7 @@ mod tests {
         let none = Corrector::new(
             TriadCalibration::default(),
             TriadCalibration::default(),
-            None,
+            false,
         );
         let bp = back_propagate(&samples, &none, RateIntegratorConfig::default(), &q_end)
             .expect("enough samples");
@@ -256,7 +256,7 @@ mod tests {
             bias: e,
             ..TriadCalibration::default()
         };
-        let biased = Corrector::new(gyro, TriadCalibration::default(), None);
+        let biased = Corrector::new(gyro, TriadCalibration::default(), false);
         let bp2 = back_propagate(&samples, &biased, RateIntegratorConfig::default(), &q_end)
             .expect("enough samples");
         // Taking bp2 as "computed" and bp as "true" (the true rate is w):
