@@ -121,6 +121,12 @@ pub struct Health {
     pub gyro_bias_radps: Vector3<f64>,
     /// Estimated accelerometer bias, body, m/s².
     pub accel_bias_mps2: Vector3<f64>,
+    /// Estimated gyro bias drift rate, body, rad/s² (two-loop; zero
+    /// otherwise).
+    pub gyro_bias_rate_radps2: Vector3<f64>,
+    /// Estimated accelerometer bias drift rate, body, m/s³ (two-loop; zero
+    /// otherwise).
+    pub accel_bias_rate_mps3: Vector3<f64>,
     /// Estimated gyro scale-factor errors.
     pub gyro_scale: Vector3<f64>,
     /// Estimated accelerometer scale-factor errors.
@@ -194,6 +200,8 @@ impl Default for Health {
             gps_vel_latency_sigma_s: 0.0,
             gyro_bias_radps: Vector3::zeros(),
             accel_bias_mps2: Vector3::zeros(),
+            gyro_bias_rate_radps2: Vector3::zeros(),
+            accel_bias_rate_mps3: Vector3::zeros(),
             gyro_scale: Vector3::zeros(),
             accel_scale: Vector3::zeros(),
             imu_rate_hz: 0.0,

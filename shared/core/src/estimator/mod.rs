@@ -1432,6 +1432,8 @@ impl Estimator {
         };
         h.gyro_bias_radps = v3(Block::GyroBias, self.corrector.gyro().bias);
         h.accel_bias_mps2 = v3(Block::AccelBias, self.corrector.accel().bias);
+        h.gyro_bias_rate_radps2 = v3(Block::GyroBiasRate, self.corrector.gyro_bias_rate());
+        h.accel_bias_rate_mps3 = v3(Block::AccelBiasRate, self.corrector.accel_bias_rate());
         h.gyro_scale = v3(Block::GyroScale, self.corrector.gyro().scale_factor);
         h.accel_scale = v3(Block::AccelScale, self.corrector.accel().scale_factor);
         let now = self.strapdown.as_ref().map_or(0, |s| s.state().t_us);
