@@ -87,6 +87,8 @@ pub struct TraceSample {
     pub dead_reckoning: bool,
     /// Estimated latencies (position, velocity), s.
     pub latencies_s: (f64, f64),
+    /// Their 1σ (position, velocity), s.
+    pub latency_sigmas_s: (f64, f64),
     /// Truth horizontal acceleration magnitude, m/s².
     pub truth_horiz_accel_mps2: f64,
     /// The filter's 1σ of the gyro bias, body FRD, rad/s (zero when not
@@ -244,6 +246,7 @@ fn run_with(
             sigma_h_m: h.sigma_pos_horiz_m,
             dead_reckoning: h.dead_reckoning,
             latencies_s: (h.gps_pos_latency_s, h.gps_vel_latency_s),
+            latency_sigmas_s: (h.gps_pos_latency_sigma_s, h.gps_vel_latency_sigma_s),
             truth_horiz_accel_mps2: k.acc_l_mps2.xy().norm(),
             observability: h.observability,
             gyro_bias_sigma_radps: est

@@ -343,38 +343,69 @@ pub fn maneuvering_fixedwing() -> Result<Scenario, String> {
     Ok(sc)
 }
 
+/// Seconds of maneuvering flight after which the `latency` suite judges
+/// the estimates (the issue: "after 120 s of maneuvering flight").
+pub const LATENCY_JUDGED_AFTER_MANEUVERING_S: f64 = 120.0;
+
+/// When `sc` starts maneuvering: the start of its first segment that is
+/// not straight and level, s.
+pub fn maneuvering_start_s(sc: &Scenario) -> Result<f64, String> {
+    use crate::segment::Segment;
+    let traj = sc.trajectory().map_err(|e| e.to_string())?;
+    sc.segments
+        .iter()
+        .zip(traj.segment_spans())
+        .find(|(seg, _)| !matches!(seg, Segment::Straight { .. }))
+        .map(|(_, span)| span.0)
+        .ok_or_else(|| format!("{} never maneuvers", sc.name))
+}
+
 /// One latency run of `sc` with 120 ms / 200 ms: the (position, velocity)
-/// latency errors 120 s in, ms.
+/// latency errors after [`LATENCY_JUDGED_AFTER_MANEUVERING_S`] of
+/// maneuvering, ms.
 fn latency_errors_ms(
     sc: &Scenario,
     seed: u64,
     config: EstimatorConfig,
-) -> Result<(f64, f64), String> {
+) -> Result<LatencyErrors, String> {
     let mut sc = sc.clone();
     sc.gps.latency_pos_s = 0.120;
     sc.gps.latency_vel_s = 0.200;
+    let judged_s = maneuvering_start_s(&sc)? + LATENCY_JUDGED_AFTER_MANEUVERING_S;
     let tr = run(&RunSpec {
         scenario: sc,
         seed,
         config,
         start: start_from_truth(0.0, deg(3.0)),
         ramp: None,
-        duration_s: 125.0,
+        duration_s: judged_s + 5.0,
         trace_interval_s: 0.5,
     })?;
-    let Some(last) = tr.samples.iter().rev().find(|s| s.t_s >= 120.0) else {
-        return Err("run ended before 120 s".into());
+    let Some(last) = tr.samples.iter().find(|s| s.t_s >= judged_s) else {
+        return Err(format!("run ended before {judged_s:.0} s"));
     };
-    Ok((
-        (last.latencies_s.0 - tr.true_latencies_s.0) * 1e3,
-        (last.latencies_s.1 - tr.true_latencies_s.1) * 1e3,
-    ))
+    Ok(LatencyErrors {
+        pos_ms: (last.latencies_s.0 - tr.true_latencies_s.0) * 1e3,
+        vel_ms: (last.latencies_s.1 - tr.true_latencies_s.1) * 1e3,
+        pos_sigma_ms: last.latency_sigmas_s.0 * 1e3,
+        vel_sigma_ms: last.latency_sigmas_s.1 * 1e3,
+    })
+}
+
+/// One latency run's errors (estimate − truth) and the filter's own 1σ, ms.
+#[derive(Debug, Clone, Copy)]
+struct LatencyErrors {
+    pos_ms: f64,
+    vel_ms: f64,
+    pos_sigma_ms: f64,
+    vel_sigma_ms: f64,
 }
 
 /// `latency`: 120 ms position and 200 ms velocity latency on `fixedwing`
 /// flying its testing maneuvers ([`maneuvering_fixedwing`]); both estimates
-/// within 10 ms of the truth after 120 s. Reported beside it, not judged: the
-/// first 125 s of `fixedwing` itself, 30 s straight and then one long
+/// within 10 ms of the truth after 120 s of maneuvering flight (the
+/// S-turns start at 30 s: judged at 150 s). Reported beside it, not judged:
+/// `fixedwing` itself, 30 s straight and then one long
 /// loiter, where a latency error δτ is indistinguishable from a heading
 /// error ω·δτ (on a circle, the track δτ earlier is the track rotated by
 /// ω·δτ) and heading is known to ≈ 0.5°, not the 0.075° that 10 ms at the
@@ -392,32 +423,42 @@ pub fn latency(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
         loiter.push(latency_errors_ms(&plain, seed, opts.filter(true))?);
         for (nonlinear, sink) in [(true, &mut nl_err), (false, &mut baseline_note)] {
             let e = latency_errors_ms(&maneuvers, seed, opts.filter(nonlinear))?;
-            if nonlinear && e.0.abs() <= 10.0 && e.1.abs() <= 10.0 {
+            if nonlinear && e.pos_ms.abs() <= 10.0 && e.vel_ms.abs() <= 10.0 {
                 ok += 1;
             }
             sink.push(e);
         }
     }
-    let fig = |v: &[(f64, f64)], estimated: bool| {
-        let p: Vec<f64> = v.iter().map(|e| e.0.abs()).collect();
-        let q: Vec<f64> = v.iter().map(|e| e.1.abs()).collect();
+    let fig = |v: &[LatencyErrors], estimated: bool| {
+        let p: Vec<f64> = v.iter().map(|e| e.pos_ms.abs()).collect();
+        let q: Vec<f64> = v.iter().map(|e| e.vel_ms.abs()).collect();
         json!({"runs": v.len(), "latencies_estimated": estimated,
                "pos_latency_abs_err_ms_median": median(&p), "pos_latency_abs_err_ms_max": p.iter().copied().fold(f64::NAN, f64::max),
                "vel_latency_abs_err_ms_median": median(&q), "vel_latency_abs_err_ms_max": q.iter().copied().fold(f64::NAN, f64::max)})
     };
     let mut n = fig(&nl_err, true);
     n["runs_within_10_ms"] = json!(ok);
+    // The filter's own view: how many errors lie within its 2σ.
+    n["pos_within_2_sigma"] = json!(nl_err
+        .iter()
+        .filter(|e| e.pos_ms.abs() <= 2.0 * e.pos_sigma_ms)
+        .count());
+    n["pos_latency_sigma_ms_median"] = json!(median(
+        &nl_err.iter().map(|e| e.pos_sigma_ms).collect::<Vec<_>>()
+    ));
     n["per_run"] = json!(nl_err
         .iter()
         .enumerate()
-        .map(|(i, e)| json!({"seed": opts.seed + i as u64, "pos_latency_err_ms": e.0, "vel_latency_err_ms": e.1}))
+        .map(|(i, e)| json!({"seed": opts.seed + i as u64, "pos_latency_err_ms": e.pos_ms, "vel_latency_err_ms": e.vel_ms,
+                             "pos_latency_sigma_ms": e.pos_sigma_ms, "vel_latency_sigma_ms": e.vel_sigma_ms}))
         .collect::<Vec<_>>());
     let mut l = fig(&loiter, true);
     l["runs_within_10_ms"] = json!(loiter
         .iter()
-        .filter(|e| e.0.abs() <= 10.0 && e.1.abs() <= 10.0)
+        .filter(|e| e.pos_ms.abs() <= 10.0 && e.vel_ms.abs() <= 10.0)
         .count());
     n["scenario"] = json!(maneuvers.name);
+    n["judged_at_s"] = json!(maneuvering_start_s(&maneuvers)? + LATENCY_JUDGED_AFTER_MANEUVERING_S);
     n["loiter_not_judged"] = l;
     Ok(SuiteReport {
         suite: "latency".into(),
@@ -557,8 +598,9 @@ mod latency_scenario_tests {
     use super::*;
     use crate::segment::Segment;
 
-    /// The latency suite's scenario maneuvers within its 125 s: the S-turns
-    /// start at 30 s and the figure-eight before 120 s, and no turn of a full
+    /// The latency suite's scenario maneuvers until it is judged: the S-turns
+    /// start at 30 s, the figure-eight before 100 s, the flight is still
+    /// maneuvering 120 s after the S-turns began, and no turn of a full
     /// circle (a loiter) is left.
     #[test]
     fn maneuvering_fixedwing_flies_its_testing_maneuvers_early() {
@@ -579,7 +621,19 @@ mod latency_scenario_tests {
             Segment::Turn { angle_deg, .. } => angle_deg.abs() < 360.0,
             _ => true,
         }));
-        assert!(traj.duration_s() > 125.0);
+        let judged =
+            maneuvering_start_s(&sc).expect("maneuvers") + LATENCY_JUDGED_AFTER_MANEUVERING_S;
+        assert!((149.0..151.0).contains(&judged), "judged at {judged} s");
+        let (seg, _) = sc
+            .segments
+            .iter()
+            .zip(traj.segment_spans())
+            .find(|(_, span)| span.0 <= judged && judged < span.1)
+            .expect("still flying when judged");
+        assert!(
+            !matches!(seg, Segment::Straight { .. }),
+            "{seg:?} at {judged} s"
+        );
     }
 }
 
