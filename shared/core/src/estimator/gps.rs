@@ -9,16 +9,20 @@
 //! over `Δt = t − t_m` (a few hundred ms):
 //!
 //! ```text
+//! Δλ(t_m) = Δλ ∘ exp(½ Δt Â e_g)                       (ΔA = ΔA(Δλ(t_m)) below)
 //! δv(t_m) = δv − Δt · [(ΔA − I) f̂ⁿ − ΔA Â e_a]        δp(t_m) = δp − Δt δv + ½ Δt² δv̇
 //! z_p − ẑ_p = δp(t_m) − v̂(t_m) δL_p + (ΔA − I) Â l̂ + ΔA Â δl + b_gps
 //! z_v − ẑ_v = δv(t_m) − â(t_m) δL_v + (ΔA − I) Â (ω̂ × l̂) + Â (ω̂ × δl)
 //! ```
 //!
-//! with the full rotation `ΔA(Δλ)` and the whole accelerometer error
-//! `e_a = b + diag(f̂) s + Ω(f̂) m` (the propagation's sensor map: a part
+//! with the full rotation `ΔA(Δλ)` and the whole sensor errors, gyro
+//! `e_g = b_g + diag(ω̂) s_g + Ω(ω̂) m_g` and accelerometer
+//! `e_a = b + diag(f̂) s + Ω(f̂) m` (the propagation's sensor maps: a part
 //! left out would act in the propagation but not over Δt, and let the
-//! filter tell it from the bias by the delay alone); the Jacobian is exact
-//! at the evaluation point and checked against finite differences.
+//! filter learn from the delay alone what the sensors cannot tell it —
+//! the bias from the misalignment, or in turns the rotation both triads
+//! share); the Jacobian is exact at the evaluation point and checked
+//! against finite differences.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
@@ -96,38 +100,82 @@ impl GpsModel<'_> {
         let da = quat_from_rotation_vector(&phi)
             .to_rotation_matrix()
             .into_inner();
-        let ident = Matrix3::identity();
-        let accel_err = |at: &NominalAt| -> Vector3<f64> {
-            // The whole accelerometer error (bias, scale, misalignment) in
-            // NED: leaving any part out tells the filter that part does not
-            // act over Δt while the bias does — information it does not have.
-            let f_b = at.c_bn.transpose() * at.specific_force_ned_mps2;
-            let e = at.c_bn * accel_error_body(l, x, &f_b);
-            (da - ident) * at.specific_force_ned_mps2 - da * e
-        };
         let dl = v3(Block::LeverArm).unwrap_or_else(Vector3::zeros);
 
-        // Position.
+        // Position: z_p = δp(t_m) + ΔA_m u_p − Â l̂ − v̂ δL_p + b_gps, with
+        // δp(t_m) = δp − Δt δv − ½ Δt² (fⁿ) and u_p = ½ Δt² (fⁿ − eⁿ) + Â (l̂ + δl).
         let a = &self.pos_at;
-        let dvdot = accel_err(a);
-        let dp_m = dp - a.dt_back_s * dv + 0.5 * a.dt_back_s * a.dt_back_s * dvdot;
-        let mut zp = dp_m + (da - ident) * a.c_bn * self.lever_arm_b_m + da * a.c_bn * dl;
+        let t = a.dt_back_s;
+        let e_n = a.c_bn * accel_error_body(l, x, &f_body(a));
+        let u_p = position_rotated(a, &e_n, &self.lever_arm_b_m, &dl);
+        let u0 = position_rotated(a, &Vector3::zeros(), &self.lever_arm_b_m, &Vector3::zeros());
+        let turned = back_rotation(l, x, a).cross(&u0);
+        let mut zp = dp - t * dv - 0.5 * t * t * a.specific_force_ned_mps2 + da * (u_p + turned)
+            - a.c_bn * self.lever_arm_b_m;
         if let Some(b) = v3(Block::GpsPosBias) {
             zp += b;
         }
         if let Some(d) = s1(Block::GpsPosLatency) {
             zp -= a.vel_ned_mps * d;
         }
-        // Velocity.
+        // Velocity: z_v = δv + Δt fⁿ + ΔA_m u_v − Â (ω̂ × l̂) + Â (ω̂ × δl) − â δL_v,
+        // u_v = −Δt (fⁿ − eⁿ) + Â (ω̂ × l̂).
         let a = &self.vel_at;
-        let dv_m = dv - a.dt_back_s * accel_err(a);
+        let t = a.dt_back_s;
+        let e_n = a.c_bn * accel_error_body(l, x, &f_body(a));
         let w_l = a.omega_b_radps.cross(&self.lever_arm_b_m);
-        let mut zv = dv_m + (da - ident) * a.c_bn * w_l + a.c_bn * a.omega_b_radps.cross(&dl);
+        let u_v = velocity_rotated(a, &e_n, &self.lever_arm_b_m);
+        let u0 = velocity_rotated(a, &Vector3::zeros(), &self.lever_arm_b_m);
+        let turned = back_rotation(l, x, a).cross(&u0);
+        let mut zv = dv + t * a.specific_force_ned_mps2 + da * (u_v + turned) - a.c_bn * w_l
+            + a.c_bn * a.omega_b_radps.cross(&dl);
         if let Some(d) = s1(Block::GpsVelLatency) {
             zv -= a.accel_ned_mps2 * d;
         }
         [zp.x, zp.y, zp.z, zv.x, zv.y, zv.z]
     }
+}
+
+/// Body specific force of a nominal, m/s².
+fn f_body(a: &NominalAt) -> Vector3<f64> {
+    a.c_bn.transpose() * a.specific_force_ned_mps2
+}
+
+/// What the attitude error rotates in the position rows: `½ Δt² (fⁿ − eⁿ)
+/// + Â (l̂ + δl)`, NED.
+fn position_rotated(
+    a: &NominalAt,
+    e_n: &Vector3<f64>,
+    lever_arm_b_m: &Vector3<f64>,
+    dl: &Vector3<f64>,
+) -> Vector3<f64> {
+    let t = a.dt_back_s;
+    0.5 * t * t * (a.specific_force_ned_mps2 - e_n) + a.c_bn * (lever_arm_b_m + dl)
+}
+
+/// What the attitude error rotates in the velocity rows: `−Δt (fⁿ − eⁿ) +
+/// Â (ω̂ × l̂)`, NED.
+fn velocity_rotated(
+    a: &NominalAt,
+    e_n: &Vector3<f64>,
+    lever_arm_b_m: &Vector3<f64>,
+) -> Vector3<f64> {
+    -a.dt_back_s * (a.specific_force_ned_mps2 - e_n) + a.c_bn * a.omega_b_radps.cross(lever_arm_b_m)
+}
+
+/// The attitude the gyro error turned over Δt, `θ = Δt Â e_g`, rad (NED),
+/// with the whole gyro error `e_g = b + diag(ω̂) s + Ω(ω̂) m`: the attitude
+/// error at the time of validity is `Δλ(t_m) = Δλ(t) ∘ exp(½ θ)` (the
+/// propagation's `Δλ⁺ = Δλ ∘ exp(−½ ∫Â e_g)` run back over Δt). As for the
+/// accelerometer, a part left out would act in the propagation but not over
+/// Δt: a rotation shared by both triads, unobservable, would turn
+/// observable in turns. The model takes it to first order, `ΔA(Δλ(t_m)) u
+/// ≈ ΔA (u + θ × u₀)` with `u₀` the rotated vector without sensor errors
+/// (θ is ≈ 1e-3 rad: the second order is 1e-6 of the term), so that with
+/// the attitude fixed the model stays linear in every other state — what
+/// the filter's attitude-subspace shortcut needs to stay exact.
+fn back_rotation(l: &StateLayout, x: &DVector<f64>, a: &NominalAt) -> Vector3<f64> {
+    a.dt_back_s * a.c_bn * sensor_error_body(l, x, &a.omega_b_radps, Triad::Gyro)
 }
 
 impl MeasurementModel for GpsModel<'_> {
@@ -150,37 +198,49 @@ impl MeasurementModel for GpsModel<'_> {
             .to_rotation_matrix()
             .into_inner();
         let ident = Matrix3::identity();
-        // ∂(ΔA a)/∂φ: ΔA = exp([φ×]); derivative via the right Jacobian
-        // of SO(3): ∂(ΔA a)/∂φ = −ΔA [a×] J_r(φ).
         let jr = right_jacobian(&phi);
-        let d_rot = |a: &Vector3<f64>| -> Matrix3<f64> { -da * crate::attitude::skew(a) * jr };
         let mut h = DMatrix::<f64>::zeros(6, n);
         let dl = l
             .offset(Block::LeverArm)
             .map(|o| Vector3::new(x[o], x[o + 1], x[o + 2]))
             .unwrap_or_else(Vector3::zeros);
-        let f_body = |a: &NominalAt| a.c_bn.transpose() * a.specific_force_ned_mps2;
-        // ∂(ΔA Â e)/∂(sensor states) for each accelerometer-error block.
-        let sensor_cols = |a: &NominalAt, k: &DMatrix<f64>| -> DMatrix<f64> {
-            DMatrix::from_column_slice(3, 3, (da * a.c_bn).as_slice()) * k
+        // The rows of one nominal: z = … + ΔA (u(x) + θ(x) × u₀).
+        // ∂/∂φ = −ΔA [(u + θ × u₀)×] J_r(φ); ∂/∂(gyro states) =
+        // −ΔA [u₀×] Δt Â K_g; ∂/∂(states inside u) = ΔA ∂u.
+        let rotated_cols = |h: &mut DMatrix<f64>,
+                            row: usize,
+                            a: &NominalAt,
+                            u: &Vector3<f64>,
+                            u0: &Vector3<f64>| {
+            let turned = back_rotation(l, x, a).cross(u0);
+            let att = -da * crate::attitude::skew(&(u + turned)) * jr;
+            let mut blk = h.view_mut((row, 0), (3, 3));
+            blk += &att;
+            let g = -da * crate::attitude::skew(u0) * a.c_bn * a.dt_back_s;
+            let g = DMatrix::from_column_slice(3, 3, g.as_slice());
+            for (b, k) in sensor_error_blocks(l, &a.omega_b_radps, Triad::Gyro) {
+                if let Some(o) = l.offset(b) {
+                    let mut blk = h.view_mut((row, o), (3, b.dim()));
+                    blk += &g * k;
+                }
+            }
         };
 
         // Position rows.
         let a = &self.pos_at;
         let t = a.dt_back_s;
         let e_n = a.c_bn * accel_error_body(l, x, &f_body(a));
-        let d_dvdot_dphi = d_rot(&a.specific_force_ned_mps2) - d_rot(&e_n);
-        let mut att = 0.5 * t * t * d_dvdot_dphi
-            + d_rot(&(a.c_bn * self.lever_arm_b_m))
-            + d_rot(&(a.c_bn * dl));
-        h.view_mut((0, 0), (3, 3)).copy_from(&att);
+        let u = position_rotated(a, &e_n, &self.lever_arm_b_m, &dl);
+        let u0 = position_rotated(a, &Vector3::zeros(), &self.lever_arm_b_m, &Vector3::zeros());
+        rotated_cols(&mut h, 0, a, &u, &u0);
         h.view_mut((0, 3), (3, 3)).copy_from(&(-ident * t));
         h.view_mut((0, 6), (3, 3)).copy_from(&ident);
-        for (b, k) in accel_error_blocks(l, &f_body(a)) {
+        // u ∋ −½ Δt² Â e_a.
+        let sensor = DMatrix::from_column_slice(3, 3, (da * a.c_bn).as_slice());
+        for (b, k) in sensor_error_blocks(l, &f_body(a), Triad::Accel) {
             if let Some(o) = l.offset(b) {
-                let c = sensor_cols(a, &k);
-                h.view_mut((0, o), (3, b.dim()))
-                    .copy_from(&(-0.5 * t * t * c));
+                let mut blk = h.view_mut((0, o), (3, b.dim()));
+                blk -= 0.5 * t * t * &sensor * k;
             }
         }
         if let Some(o) = l.offset(Block::LeverArm) {
@@ -196,14 +256,16 @@ impl MeasurementModel for GpsModel<'_> {
         let a = &self.vel_at;
         let t = a.dt_back_s;
         let e_n = a.c_bn * accel_error_body(l, x, &f_body(a));
-        let w_l = a.omega_b_radps.cross(&self.lever_arm_b_m);
-        att = -t * (d_rot(&a.specific_force_ned_mps2) - d_rot(&e_n)) + d_rot(&(a.c_bn * w_l));
-        h.view_mut((3, 0), (3, 3)).copy_from(&att);
+        let u = velocity_rotated(a, &e_n, &self.lever_arm_b_m);
+        let u0 = velocity_rotated(a, &Vector3::zeros(), &self.lever_arm_b_m);
+        rotated_cols(&mut h, 3, a, &u, &u0);
         h.view_mut((3, 3), (3, 3)).copy_from(&ident);
-        for (b, k) in accel_error_blocks(l, &f_body(a)) {
+        // u ∋ +Δt Â e_a.
+        let sensor = DMatrix::from_column_slice(3, 3, (da * a.c_bn).as_slice());
+        for (b, k) in sensor_error_blocks(l, &f_body(a), Triad::Accel) {
             if let Some(o) = l.offset(b) {
-                let c = sensor_cols(a, &k);
-                h.view_mut((3, o), (3, b.dim())).copy_from(&(t * c));
+                let mut blk = h.view_mut((3, o), (3, b.dim()));
+                blk += t * &sensor * k;
             }
         }
         if let Some(o) = l.offset(Block::LeverArm) {
@@ -218,38 +280,79 @@ impl MeasurementModel for GpsModel<'_> {
     }
 }
 
+/// Which sensor triad an error map is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Triad {
+    Gyro,
+    Accel,
+}
+
+impl Triad {
+    /// Its (bias, scale-factor, misalignment) blocks.
+    fn blocks(self) -> (Block, Block, Block) {
+        match self {
+            Triad::Gyro => (Block::GyroBias, Block::GyroScale, Block::GyroMisalignment),
+            Triad::Accel => (
+                Block::AccelBias,
+                Block::AccelScale,
+                Block::AccelMisalignment,
+            ),
+        }
+    }
+}
+
 /// Accelerometer error in the body frame for error state `x` at body
 /// specific force `f_b` (m/s²): `b + diag(f_b) s + Ω(f_b) m`, m/s² — the
 /// same sensor map the propagation uses.
 fn accel_error_body(l: &StateLayout, x: &DVector<f64>, f_b: &Vector3<f64>) -> Vector3<f64> {
+    sensor_error_body(l, x, f_b, Triad::Accel)
+}
+
+/// A triad's error in the body frame for error state `x` at its body input
+/// `v` (specific force, m/s², or rate, rad/s): `b + diag(v) s + Ω(v) m`.
+/// (Allocation-free: it runs for every sigma point.)
+fn sensor_error_body(
+    l: &StateLayout,
+    x: &DVector<f64>,
+    v: &Vector3<f64>,
+    triad: Triad,
+) -> Vector3<f64> {
+    let (bias, scale, mis) = triad.blocks();
+    let v3 = |o: usize| Vector3::new(x[o], x[o + 1], x[o + 2]);
     let mut e = Vector3::zeros();
-    for (b, k) in accel_error_blocks(l, f_b) {
-        if let Some(o) = l.offset(b) {
-            e += k * x.rows(o, b.dim());
-        }
+    if let Some(o) = l.offset(bias) {
+        e += v3(o);
+    }
+    if let Some(o) = l.offset(scale) {
+        e += v.component_mul(&v3(o));
+    }
+    if let Some(o) = l.offset(mis) {
+        e += super::error_dynamics::misalignment_map(v) * x.fixed_rows::<6>(o);
     }
     e
 }
 
-/// The accelerometer-error blocks present in `l` with their maps from the
-/// block's states to the body-frame error at specific force `f_b`.
-fn accel_error_blocks(l: &StateLayout, f_b: &Vector3<f64>) -> Vec<(Block, DMatrix<f64>)> {
+/// A triad's error blocks present in `l` with their maps from the block's
+/// states to the body-frame error at input `v`.
+fn sensor_error_blocks(
+    l: &StateLayout,
+    v: &Vector3<f64>,
+    triad: Triad,
+) -> Vec<(Block, DMatrix<f64>)> {
+    let (bias, scale, mis) = triad.blocks();
     let mut out = Vec::with_capacity(3);
-    if l.has(Block::AccelBias) {
-        out.push((Block::AccelBias, DMatrix::identity(3, 3)));
+    if l.has(bias) {
+        out.push((bias, DMatrix::identity(3, 3)));
     }
-    if l.has(Block::AccelScale) {
+    if l.has(scale) {
         out.push((
-            Block::AccelScale,
-            DMatrix::from_diagonal(&DVector::from_column_slice(f_b.as_slice())),
+            scale,
+            DMatrix::from_diagonal(&DVector::from_column_slice(v.as_slice())),
         ));
     }
-    if l.has(Block::AccelMisalignment) {
-        let m = super::error_dynamics::misalignment_map(f_b);
-        out.push((
-            Block::AccelMisalignment,
-            DMatrix::from_column_slice(3, 6, m.as_slice()),
-        ));
+    if l.has(mis) {
+        let m = super::error_dynamics::misalignment_map(v);
+        out.push((mis, DMatrix::from_column_slice(3, 6, m.as_slice())));
     }
     out
 }
@@ -323,6 +426,76 @@ mod tests {
         assert!(by_bias.norm() > 1e-3, "the error must show: {by_bias}");
         assert!((&by_scale - &by_bias).norm() < 1e-12 * by_bias.norm().max(1.0));
         assert!((&by_mis - &by_bias).norm() < 1e-12 * by_bias.norm().max(1.0));
+    }
+
+    /// GIVEN a turning nominal (yaw rate 0.4 rad/s) and a gyro error over
+    /// the delay — a bias, or a misalignment (z rate read on x) giving the
+    /// same body rate error — WHEN the measurement is mapped back THEN it
+    /// predicts what the attitude error at the time of validity predicts
+    /// with no gyro error: the attitude the gyro error turned over Δt is
+    /// taken back (left out, a rotation shared by both triads — invisible
+    /// to GPS — would act in turns through the delay alone).
+    #[test]
+    fn a_gyro_error_maps_back_as_the_attitude_it_turned() {
+        let layout = StateLayout::new(&StateSelection::default());
+        let c_bn = quat_from_euler(0.2, 0.05, 1.2)
+            .to_rotation_matrix()
+            .into_inner();
+        let omega = Vector3::new(0.0, 0.08, 0.4);
+        let at = |dt: f64| NominalAt {
+            c_bn,
+            vel_ned_mps: Vector3::new(12.0, 16.0, 0.0),
+            accel_ned_mps2: Vector3::new(-3.0, 2.0, 0.0),
+            specific_force_ned_mps2: Vector3::new(-3.0, 2.0, -9.8),
+            omega_b_radps: omega,
+            dt_back_s: dt,
+        };
+        let n = layout.dim();
+        let phi_m = Vector3::new(0.02, -0.03, 0.3);
+        let e = 0.004; // body-x rate error, rad/s
+        for (dt, position) in [(0.15, true), (0.25, false)] {
+            let model = GpsModel {
+                layout: &layout,
+                pos_at: at(dt),
+                vel_at: at(dt),
+                lever_arm_b_m: Vector3::new(0.2, 0.0, -0.1),
+                parts: GpsParts {
+                    position,
+                    vel_horizontal: !position,
+                    vel_vertical: !position,
+                },
+            };
+            // The attitude error now, after the gyro error turned it over Δt.
+            let phi_t = crate::attitude::rotation_vector_from_quat(
+                &(quat_from_rotation_vector(&phi_m)
+                    * quat_from_rotation_vector(&(-dt * c_bn * Vector3::new(e, 0.0, 0.0)))),
+            );
+            let with = |b: Option<(Block, usize, f64)>, phi: &Vector3<f64>| {
+                let mut x = DVector::zeros(n);
+                x.fixed_rows_mut::<3>(0).copy_from(phi);
+                if let Some((b, k, v)) = b {
+                    x[layout.offset(b).expect("default layout") + k] = v;
+                }
+                model.predict(&x)
+            };
+            let reference = with(None, &phi_m);
+            let by_bias = with(Some((Block::GyroBias, 0, e)), &phi_t);
+            // m02 (order m01, m02, …) reads ω_z on x.
+            let by_mis = with(Some((Block::GyroMisalignment, 1, e / omega.z)), &phi_t);
+            let ignored = with(None, &phi_t);
+            println!(
+                "Δt {dt} s: by bias {:.2e}, by misalignment {:.2e} off the time-of-validity attitude; {:.2e} if the gyro error were ignored",
+                (&by_bias - &reference).norm(),
+                (&by_mis - &reference).norm(),
+                (&ignored - &reference).norm()
+            );
+            // First order in the turned angle (≈ 1e-3 rad): what is left
+            // is its square.
+            let off = (&ignored - &reference).norm();
+            assert!(off > 1e-4, "the turn must show");
+            assert!((&by_bias - &reference).norm() < 2e-3 * off);
+            assert!((&by_mis - &reference).norm() < 2e-3 * off);
+        }
     }
 
     #[test]
