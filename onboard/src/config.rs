@@ -46,6 +46,9 @@ pub enum ConfigError {
         /// What is allowed.
         why: &'static str,
     },
+    /// An `[estimator]` setting is outside its allowed range.
+    #[error("bad config: estimator.{0}")]
+    Estimator(#[from] mavins_core::estimator::InvalidSetting),
     /// `[calibration] file` could not be used.
     #[error("bad config: calibration.file: {0}")]
     Calibration(#[from] crate::calibration::CalibrationError),
@@ -542,6 +545,7 @@ impl OnboardConfig {
                 })
             }
         }
+        self.estimator.validate()?;
         positive("streams.imu_rate_hz", self.streams.imu_rate_hz)?;
         let m = &self.maneuvers;
         positive("maneuvers.interval_s", m.interval_s)?;
@@ -624,6 +628,16 @@ mod tests {
         assert_eq!(cfg, OnboardConfig::default());
         assert_eq!(cfg.link.compid, 191);
         assert_eq!(cfg.output.mode, OutputMode::None);
+    }
+
+    #[test]
+    fn an_estimator_setting_that_would_break_the_covariance_is_refused() {
+        let text = "[estimator.noise]\ngyro_bias_tau_s = 0.0\n";
+        let err = OnboardConfig::from_toml(text, Path::new("x.toml"))
+            .expect_err("zero correlation time")
+            .to_string();
+        assert!(err.contains("estimator.noise.gyro_bias_tau_s = 0"), "{err}");
+        assert!(err.contains("> 0"), "{err}");
     }
 
     #[test]

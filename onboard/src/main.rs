@@ -248,7 +248,11 @@ fn load_config(path: &Option<PathBuf>) -> Result<EstimatorConfig> {
     };
     let text = std::fs::read_to_string(p)
         .with_context(|| format!("cannot read config {}", p.display()))?;
-    toml::from_str(&text).with_context(|| format!("bad estimator config {}", p.display()))
+    let c: EstimatorConfig =
+        toml::from_str(&text).with_context(|| format!("bad estimator config {}", p.display()))?;
+    c.validate()
+        .with_context(|| format!("bad estimator config {}", p.display()))?;
+    Ok(c)
 }
 
 fn summary(name: &str, r: &FilterReport) {

@@ -437,8 +437,14 @@ fn real_main() -> Result<()> {
                 Some(p) => {
                     let text = std::fs::read_to_string(&p)
                         .map_err(|e| anyhow::anyhow!("cannot read config {}: {e}", p.display()))?;
-                    toml::from_str(&text)
-                        .map_err(|e| anyhow::anyhow!("bad estimator config {}: {e}", p.display()))?
+                    let c: mavins_core::estimator::EstimatorConfig = toml::from_str(&text)
+                        .map_err(|e| {
+                            anyhow::anyhow!("bad estimator config {}: {e}", p.display())
+                        })?;
+                    c.validate().map_err(|e| {
+                        anyhow::anyhow!("bad estimator config {}: {e}", p.display())
+                    })?;
+                    c
                 }
             };
             if !mavins_sim::eval::SUITES.contains(&suite.as_str()) {

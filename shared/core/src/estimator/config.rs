@@ -345,7 +345,92 @@ impl Default for EstimatorConfig {
     }
 }
 
+/// A setting outside its allowed range (from a configuration file).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field} = {value}: {why}")]
+pub struct InvalidSetting {
+    /// Dotted field name, e.g. `noise.gyro_bias_sigma`.
+    pub field: &'static str,
+    /// The value as given.
+    pub value: f64,
+    /// What is allowed.
+    pub why: &'static str,
+}
+
 impl EstimatorConfig {
+    /// Checks every number the filter's covariance is built from: noise
+    /// densities and σ finite and ≥ 0, correlation times > 0 (∞ allowed: a
+    /// random walk), initial 1σ finite and > 0, intervals finite and > 0. A
+    /// NaN here would turn every covariance into NaN; a negative density
+    /// would make it indefinite.
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
+        let check = |field: &'static str, value: f64, ok: bool, why: &'static str| {
+            if ok {
+                Ok(())
+            } else {
+                Err(InvalidSetting { field, value, why })
+            }
+        };
+        let n = &self.noise;
+        for (field, v) in [
+            ("noise.gyro_noise_density", n.gyro_noise_density),
+            ("noise.accel_noise_density", n.accel_noise_density),
+            ("noise.gyro_bias_sigma", n.gyro_bias_sigma),
+            ("noise.accel_bias_sigma", n.accel_bias_sigma),
+            ("noise.gyro_bias_rate_sigma", n.gyro_bias_rate_sigma),
+            ("noise.accel_bias_rate_sigma", n.accel_bias_rate_sigma),
+            ("noise.scale_random_walk", n.scale_random_walk),
+            ("noise.latency_random_walk", n.latency_random_walk),
+            ("noise.lever_arm_random_walk", n.lever_arm_random_walk),
+            ("noise.scale", n.scale),
+        ] {
+            check(
+                field,
+                v,
+                v.is_finite() && v >= 0.0,
+                "must be a finite number ≥ 0",
+            )?;
+        }
+        for (field, v) in [
+            ("noise.gyro_bias_tau_s", n.gyro_bias_tau_s),
+            ("noise.accel_bias_tau_s", n.accel_bias_tau_s),
+            (
+                "two_loop_rate_time_constant_s",
+                self.two_loop_rate_time_constant_s,
+            ),
+        ] {
+            check(field, v, v > 0.0, "must be > 0 s (inf: a random walk)")?;
+        }
+        let i = &self.initial;
+        for (field, v) in [
+            ("initial.level_rad", i.level_rad),
+            ("initial.heading_rad", i.heading_rad),
+            ("initial.vel_mps", i.vel_mps),
+            ("initial.pos_m", i.pos_m),
+            ("initial.gyro_bias_radps", i.gyro_bias_radps),
+            ("initial.accel_bias_mps2", i.accel_bias_mps2),
+            ("initial.scale", i.scale),
+            ("initial.misalignment_rad", i.misalignment_rad),
+            ("initial.accel_scale", i.accel_scale.unwrap_or(i.scale)),
+            (
+                "initial.accel_misalignment_rad",
+                i.accel_misalignment_rad.unwrap_or(i.misalignment_rad),
+            ),
+            ("initial.lever_arm_m", i.lever_arm_m),
+            ("initial.latency_s", i.latency_s),
+            ("covariance_interval_s", self.covariance_interval_s),
+            ("min_imu_rate_hz", self.min_imu_rate_hz),
+        ] {
+            check(
+                field,
+                v,
+                v.is_finite() && v > 0.0,
+                "must be a finite number > 0",
+            )?;
+        }
+        Ok(())
+    }
+
     /// The error-state selection the estimator runs: `states`, plus the
     /// bias drift-rate states when the correction scheme is two-loop.
     pub fn state_selection(&self) -> StateSelection {
@@ -402,5 +487,50 @@ impl EstimatorConfig {
             heading_alignment: false,
             ..*self
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// GIVEN a configuration with a NaN bias σ, a negative density or a
+    /// zero correlation time WHEN validated THEN it is refused naming the
+    /// field; the defaults and the presets pass.
+    #[test]
+    fn settings_that_would_break_the_covariance_are_refused_by_name() {
+        for ok in [
+            EstimatorConfig::default(),
+            EstimatorConfig::for_autopilot_imu(),
+            EstimatorConfig::baseline(),
+        ] {
+            assert_eq!(ok.validate(), Ok(()));
+        }
+        let mut c = EstimatorConfig::default();
+        c.noise.gyro_bias_sigma = f64::NAN;
+        assert_eq!(
+            c.validate().map_err(|e| e.field),
+            Err("noise.gyro_bias_sigma")
+        );
+        let mut c = EstimatorConfig::default();
+        c.noise.accel_noise_density = -1e-3;
+        assert_eq!(
+            c.validate().map_err(|e| e.field),
+            Err("noise.accel_noise_density")
+        );
+        let mut c = EstimatorConfig::default();
+        c.noise.gyro_bias_tau_s = 0.0;
+        assert_eq!(
+            c.validate().map_err(|e| e.field),
+            Err("noise.gyro_bias_tau_s")
+        );
+        let mut c = EstimatorConfig::default();
+        c.noise.gyro_bias_tau_s = f64::INFINITY; // a random walk
+        assert_eq!(c.validate(), Ok(()));
+        let mut c = EstimatorConfig::default();
+        c.initial.accel_scale = Some(0.0);
+        let e = c.validate().expect_err("zero σ");
+        assert_eq!(e.field, "initial.accel_scale");
+        assert!(e.to_string().contains("initial.accel_scale = 0"), "{e}");
     }
 }

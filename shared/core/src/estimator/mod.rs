@@ -42,7 +42,9 @@ use crate::sample::{GpsSample, ImuSample};
 use crate::strapdown::{NavState, Strapdown};
 
 use self::align::{levelled_attitude, Alignment, MotionAligner};
-pub use self::config::{CorrectionScheme, EstimatorConfig, ExternalAttitude, FilterKind};
+pub use self::config::{
+    CorrectionScheme, EstimatorConfig, ExternalAttitude, FilterKind, InvalidSetting,
+};
 use self::corrector::Corrector;
 use self::error_dynamics::{BiasDecay, Segment};
 use self::filter::{ErrorFilter, FilterError};
