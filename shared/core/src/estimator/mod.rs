@@ -31,7 +31,7 @@ use nalgebra::{DMatrix, DVector, Matrix2, Vector3};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::attitude::{quat_from_rotation_vector, skew, QuatNb};
+use crate::attitude::{quat_from_rotation_vector, QuatNb};
 use crate::geodesy::{
     earth_rate_ned_radps, meridian_radius_m, normal_gravity_mps2, transport_rate_ned_radps,
     transverse_radius_m, Geodetic,
@@ -1381,12 +1381,12 @@ impl Estimator {
         if let Some(o) = self.layout.offset(Block::LeverArm) {
             self.lever_arm_b_m += Vector3::new(x[o], x[o + 1], x[o + 2]);
         }
-        // Reset: the new attitude error is Δλ ∘ Δλ̂⁻¹; to first order its
-        // covariance transforms with G = I − ½[φ̂×].
+        // Reset: the new attitude error is Δλ ∘ Δλ̂⁻¹, whose covariance
+        // transforms with G = J_l(φ̂) ≈ I + ½[φ̂×] ([`attitude_reset_jacobian`]).
         // G is the identity outside its 3×3 attitude block: only the first
         // three rows and columns of P change (P₀₀ → G P₀₀ Gᵀ, P₀ⱼ → G P₀ⱼ).
         let n = self.layout.dim();
-        let gs = nalgebra::Matrix3::identity() - 0.5 * skew(&phi);
+        let gs = attitude_reset_jacobian(&phi);
         let rows = gs * f.p.fixed_rows::<3>(0);
         f.p.fixed_rows_mut::<3>(0).copy_from(&rows);
         let cols = f.p.fixed_columns::<3>(0) * gs.transpose();
@@ -1492,6 +1492,17 @@ impl Estimator {
     }
 }
 
+/// Jacobian of the attitude-error reset `Δλ⁺ = Δλ ∘ Δλ̂⁻¹` (NED-frame
+/// error, `λ = Δλ ∘ λ̂`) with respect to the error before it, at the mean
+/// `φ̂` that is fed back: the left Jacobian of SO(3), `J_l(φ̂) = J_r(−φ̂) ≈
+/// I + ½[φ̂×]`. (The body-frame error's reset has `I − ½[φ̂×]`; the code
+/// used that until 2026-12-17, which turned every reset's attitude
+/// covariance the wrong way and let the filter gain information along the
+/// rotation both triads share, which GPS cannot see: docs/ACCURACY.md.)
+pub fn attitude_reset_jacobian(phi_hat: &Vector3<f64>) -> nalgebra::Matrix3<f64> {
+    gps::right_jacobian(&(-phi_hat))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1535,5 +1546,37 @@ mod tests {
         assert!(var < r, "{var} vs {r}");
         assert!(post[(0, 0)] > 0.25 * sb * sb);
         assert_eq!(b.z, 0.0);
+    }
+
+    /// GIVEN an attitude-error mean φ̂ being fed back WHEN the error before
+    /// the reset is perturbed by δ THEN the error after it,
+    /// `log(exp(φ̂ + δ) ∘ exp(φ̂)⁻¹)`, moves by `attitude_reset_jacobian(φ̂) δ`
+    /// (finite differences), and the body-frame formula `I − ½[φ̂×]` is off
+    /// by about |φ̂|.
+    #[test]
+    fn the_attitude_reset_jacobian_matches_finite_differences() {
+        use crate::attitude::{rotation_vector_from_quat, skew};
+        let phi_hat = Vector3::new(0.02, -0.035, 0.05);
+        let reset = |phi: &Vector3<f64>| {
+            rotation_vector_from_quat(
+                &(quat_from_rotation_vector(phi) * quat_from_rotation_vector(&phi_hat).inverse()),
+            )
+        };
+        let g = attitude_reset_jacobian(&phi_hat);
+        let h = 1e-6;
+        let mut fd = nalgebra::Matrix3::zeros();
+        for j in 0..3 {
+            let mut e = Vector3::zeros();
+            e[j] = h;
+            fd.set_column(
+                j,
+                &((reset(&(phi_hat + e)) - reset(&(phi_hat - e))) / (2.0 * h)),
+            );
+        }
+        let err = (g - fd).amax();
+        let body = (nalgebra::Matrix3::identity() - 0.5 * skew(&phi_hat) - fd).amax();
+        println!("reset Jacobian vs finite differences: {err:.2e}; body-frame formula: {body:.2e}");
+        assert!(err < 1e-8, "{err}");
+        assert!(body > 0.5 * phi_hat.norm(), "{body}");
     }
 }
