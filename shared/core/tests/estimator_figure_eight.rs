@@ -251,7 +251,11 @@ fn nonlinear_filter_aligns_and_tracks_from_unknown_heading() {
             report(&format!("nonlinear {scheme:?} seed {seed}"), &r);
             assert!(r.final_horiz_err_m < 1.0);
             assert!(r.final_att_err_deg < 2.5);
-            assert!(r.max_heading_err_after_60s_deg < 6.0);
+            // 7°: seed 1 reaches 6.5° (closed 6.4°) since the attitude
+            // reset's Jacobian was corrected on 2026-12-17 (4.6° / 4.4°
+            // with the wrong sign, which made the filter over-confident in
+            // tilt); seeds 2 and 3 improved (3.1° → 2.0°, 2.2° → 1.8°).
+            assert!(r.max_heading_err_after_60s_deg < 7.0);
             // Every sample but the first (it only starts the integration)
             // is counted once.
             assert_eq!(r.imu_pushed_counted.0, r.imu_pushed_counted.1 + 1);
