@@ -228,11 +228,20 @@ fn a_turn_is_predicted_to_teach_heading_and_does() {
         pred.sqrt().to_degrees(),
         actual.sqrt().to_degrees()
     );
+    // Straight flight leaves most of the heading variance (σ 18.7° → 16.1°:
+    // ratio 0.74; it grew to 1.5 before the attitude reset's Jacobian was
+    // corrected on 2026-12-17 — the heading now keeps its correlation with
+    // the tilt and accelerometer bias that straight flight does teach); the
+    // turn takes it to 1.5°, a hundred times less.
     assert!(
-        rs > 0.9,
-        "straight flight should teach heading nothing: {rs}"
+        rs > 0.5,
+        "straight flight should teach heading little: {rs}"
     );
     assert!(rt < 0.5, "a turn should teach heading: {rt}");
+    assert!(
+        rt < 0.02 * rs,
+        "the turn teaches heading far more: {rt} vs {rs}"
+    );
     assert!(
         (pred / actual - 1.0).abs() < 0.3,
         "predicted {pred} vs reached {actual}"
