@@ -131,6 +131,20 @@ pub fn renormalise(q: &QuatNb) -> QuatNb {
     UnitQuaternion::new_normalize(*q.quaternion())
 }
 
+/// Right Jacobian of SO(3) at rotation vector `φ`:
+/// `J_r = I − (1 − cos θ)/θ² [φ×] + (θ − sin θ)/θ³ [φ×]²`.
+pub fn right_jacobian(phi: &Vector3<f64>) -> Matrix3<f64> {
+    let th2 = phi.norm_squared();
+    let k = skew(phi);
+    let (a, b) = if th2 < 1e-8 {
+        (0.5 - th2 / 24.0, 1.0 / 6.0 - th2 / 120.0)
+    } else {
+        let th = th2.sqrt();
+        ((1.0 - th.cos()) / th2, (th - th.sin()) / (th2 * th))
+    };
+    Matrix3::identity() - a * k + b * k * k
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

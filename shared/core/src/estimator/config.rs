@@ -91,7 +91,8 @@ impl Default for ProcessNoise {
             // z-bias uncertainty it adds loosens the heading (two-loop `eval
             // heading`: 62/100 at 3e-5, 75 at 2e-5, 78 at 1.5e-5, 82 at
             // 1e-5; `eval astatism` ramp ratio on seeds 1/11/21: 0.23/0.26/
-            // 0.30 at 1.5e-5, 0.25/0.28/0.31 at 1e-5; docs/ACCURACY.md).
+            // 0.30 at 1.5e-5, 0.25/0.28/0.31 at 1e-5; measured 2026-12-17
+            // before the attitude-reset fix; docs/ACCURACY.md).
             // The accelerometer's: 0.06 m/s² in 5 min.
             gyro_bias_rate_sigma: 1.5e-5,
             accel_bias_rate_sigma: 2e-4,

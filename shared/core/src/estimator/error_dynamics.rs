@@ -222,18 +222,19 @@ pub fn propagate_nonlinear(
 /// Two-loop's drift-rate states: (bias index, rate index, gain) with
 /// `δb⁺ = … + T δṙ`. The rate's effect inside the segment (½ δṙ T² on the
 /// sensor error, 1e-3 of the bias term at T = 0.25 s) is left to the
-/// next segment's bias, in both models alike.
-fn bias_rate_coupling(layout: &StateLayout, t: f64) -> Vec<(usize, usize, f64)> {
-    let mut out = Vec::new();
-    for (bias, rate) in [
+/// next segment's bias, in both models alike. (No allocation: it runs for
+/// every sigma point.)
+fn bias_rate_coupling(
+    layout: &StateLayout,
+    t: f64,
+) -> impl Iterator<Item = (usize, usize, f64)> + '_ {
+    [
         (Block::GyroBias, Block::GyroBiasRate),
         (Block::AccelBias, Block::AccelBiasRate),
-    ] {
-        if let (Some(b), Some(r)) = (layout.offset(bias), layout.offset(rate)) {
-            out.extend((0..3).map(|k| (b + k, r + k, t)));
-        }
-    }
-    out
+    ]
+    .into_iter()
+    .filter_map(move |(bias, rate)| Some((layout.offset(bias)?, layout.offset(rate)?)))
+    .flat_map(move |(b, r)| (0..3).map(move |k| (b + k, r + k, t)))
 }
 
 /// The linearised transition matrix `F = ∂f/∂x` at `x = 0` (the baseline's

@@ -102,8 +102,9 @@ impl GpsModel<'_> {
             .into_inner();
         let dl = v3(Block::LeverArm).unwrap_or_else(Vector3::zeros);
 
-        // Position: z_p = δp(t_m) + ΔA_m u_p − Â l̂ − v̂ δL_p + b_gps, with
-        // δp(t_m) = δp − Δt δv − ½ Δt² (fⁿ) and u_p = ½ Δt² (fⁿ − eⁿ) + Â (l̂ + δl).
+        // Position: z_p = δp − Δt δv − ½ Δt² fⁿ + ΔA (u_p + θ × u₀) − Â l̂
+        // − v̂ δL_p + b_gps, with u_p = ½ Δt² (fⁿ − eⁿ) + Â (l̂ + δl) and θ
+        // the attitude the gyro error turned over Δt ([`back_rotation`]).
         let a = &self.pos_at;
         let t = a.dt_back_s;
         let e_n = a.c_bn * accel_error_body(l, x, &f_body(a));
@@ -118,8 +119,8 @@ impl GpsModel<'_> {
         if let Some(d) = s1(Block::GpsPosLatency) {
             zp -= a.vel_ned_mps * d;
         }
-        // Velocity: z_v = δv + Δt fⁿ + ΔA_m u_v − Â (ω̂ × l̂) + Â (ω̂ × δl) − â δL_v,
-        // u_v = −Δt (fⁿ − eⁿ) + Â (ω̂ × l̂).
+        // Velocity: z_v = δv + Δt fⁿ + ΔA (u_v + θ × u₀) − Â (ω̂ × l̂)
+        // + Â (ω̂ × δl) − â δL_v, with u_v = −Δt (fⁿ − eⁿ) + Â (ω̂ × l̂).
         let a = &self.vel_at;
         let t = a.dt_back_s;
         let e_n = a.c_bn * accel_error_body(l, x, &f_body(a));
@@ -198,7 +199,7 @@ impl MeasurementModel for GpsModel<'_> {
             .to_rotation_matrix()
             .into_inner();
         let ident = Matrix3::identity();
-        let jr = right_jacobian(&phi);
+        let jr = crate::attitude::right_jacobian(&phi);
         let mut h = DMatrix::<f64>::zeros(6, n);
         let dl = l
             .offset(Block::LeverArm)
@@ -355,20 +356,6 @@ fn sensor_error_blocks(
         out.push((mis, DMatrix::from_column_slice(3, 6, m.as_slice())));
     }
     out
-}
-
-/// Right Jacobian of SO(3) at rotation vector `φ`:
-/// `J_r = I − (1 − cos θ)/θ² [φ×] + (θ − sin θ)/θ³ [φ×]²`.
-pub fn right_jacobian(phi: &Vector3<f64>) -> Matrix3<f64> {
-    let th2 = phi.norm_squared();
-    let k = crate::attitude::skew(phi);
-    let (a, b) = if th2 < 1e-8 {
-        (0.5 - th2 / 24.0, 1.0 / 6.0 - th2 / 120.0)
-    } else {
-        let th = th2.sqrt();
-        ((1.0 - th.cos()) / th2, (th - th.sin()) / (th2 * th))
-    };
-    Matrix3::identity() - a * k + b * k * k
 }
 
 #[cfg(test)]

@@ -1500,7 +1500,7 @@ impl Estimator {
 /// covariance the wrong way and let the filter gain information along the
 /// rotation both triads share, which GPS cannot see: docs/ACCURACY.md.)
 pub fn attitude_reset_jacobian(phi_hat: &Vector3<f64>) -> nalgebra::Matrix3<f64> {
-    gps::right_jacobian(&(-phi_hat))
+    crate::attitude::right_jacobian(&(-phi_hat))
 }
 
 #[cfg(test)]
