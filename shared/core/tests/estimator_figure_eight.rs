@@ -66,6 +66,11 @@ struct RunResult {
     aligned_at_resume: Option<bool>,
     /// IMU samples pushed, and the estimator's count of accepted ones.
     imu_pushed_counted: (u64, u64),
+    /// Largest horizontal error inside the spurious-force window and 10 s
+    /// after it, m.
+    max_horiz_err_disturbed_m: f64,
+    /// The estimator's counters at the end.
+    counters: mavins_core::estimator::health::Counters,
 }
 
 /// A run's impairments: an IMU + GPS gap (start, length, s), and the
@@ -74,6 +79,9 @@ struct RunResult {
 struct Impairments {
     gap_s: Option<(f64, f64)>,
     external_heading_error_rad: Option<f64>,
+    /// A specific-force error the IMU model does not describe (vibration
+    /// rectification on a rough road): start s, length s, body-x m/s².
+    spurious_accel: Option<(f64, f64, f64)>,
 }
 
 fn run(config: EstimatorConfig, seed: u64) -> RunResult {
@@ -113,6 +121,7 @@ fn run_with(config: EstimatorConfig, seed: u64, imp: Impairments) -> RunResult {
     let mut max_head_gap = 0.0f64;
     let (mut aligned_first, mut first_aligned, mut aligned_resume) = (None, None, None);
     let mut pushed = 0u64;
+    let mut max_disturbed = 0.0f64;
     for k in 0..(240 * 200u64) {
         let t = k * dt_us;
         if (gap_start_us..gap_end_us).contains(&t) {
@@ -131,9 +140,22 @@ fn run_with(config: EstimatorConfig, seed: u64, imp: Impairments) -> RunResult {
         let ideal = truth.imu_sample(t);
         let gn = white_noise_sample(&model.gyro.noise, dt_us as f64 * 1e-6, &mut rng);
         let an = white_noise_sample(&model.accel.noise, dt_us as f64 * 1e-6, &mut rng);
-        let meas = model.apply(&ideal, &Default::default(), &gn, &an);
+        let mut meas = model.apply(&ideal, &Default::default(), &gn, &an);
+        if let Some((a, l, f)) = imp.spurious_accel {
+            if (a..a + l).contains(&(t as f64 * 1e-6)) {
+                meas.accel_mps2.x += f;
+            }
+        }
         if let Ok(Some(out)) = est.push_imu(&meas) {
             let tr = truth.at(out.t_us as f64 * 1e-6);
+            if let Some((a, l, _)) = imp.spurious_accel {
+                let ts = out.t_us as f64 * 1e-6;
+                if ts >= a && ts <= a + l + 10.0 {
+                    let d =
+                        frame.geodetic_to_ned(&out.position) - frame.geodetic_to_ned(&tr.position);
+                    max_disturbed = max_disturbed.max(d.xy().norm());
+                }
+            }
             let h = est.health();
             aligned_first.get_or_insert(h.heading_aligned);
             if h.heading_aligned && first_aligned.is_none() {
@@ -224,6 +246,8 @@ fn run_with(config: EstimatorConfig, seed: u64, imp: Impairments) -> RunResult {
         before_gap,
         max_heading_err_after_gap_deg: max_head_gap,
         imu_pushed_counted: (pushed, h.counters.imu_samples),
+        max_horiz_err_disturbed_m: max_disturbed,
+        counters: h.counters,
     }
 }
 
@@ -300,6 +324,7 @@ fn restart_after_a_long_gap_starts_from_the_autopilots_attitude() {
     let imp = Impairments {
         gap_s: Some((100.0, 10.0)),
         external_heading_error_rad: Some(4f64.to_radians()),
+        ..Default::default()
     };
     let with = |mode| EstimatorConfig {
         external_attitude: mode,
@@ -343,4 +368,57 @@ fn restart_after_a_long_gap_starts_from_the_autopilots_attitude() {
     assert!(sigma_al < 3.0 && t_al < 100.0, "{t_al} s, {sigma_al}°");
     assert_eq!(after_restart.aligned_at_resume, Some(true));
     assert_eq!(never.aligned_at_resume, Some(false));
+}
+
+/// GIVEN the figure-eight with 0.4 m/s² of specific-force error along body x
+/// for 8 s from t = 150 s (what a rough road's vibration does to a MEMS
+/// accelerometer; the configured noise and the bias model do not cover a
+/// step this fast)
+/// WHEN the filter runs with innovation matching on (default) and off
+/// THEN on, the GPS velocity keeps being fused — no velocity reset, fewer
+/// rejections — and the position error stays smaller than with it off,
+/// where the growing innovations are gated out until the glitch timer
+/// resets the state.
+#[test]
+fn innovation_matching_keeps_gps_through_an_unmodelled_force() {
+    let imp = Impairments {
+        spurious_accel: Some((150.0, 8.0, 0.4)),
+        ..Default::default()
+    };
+    let on = run_with(EstimatorConfig::default(), 4, imp);
+    let mut off_cfg = EstimatorConfig::default();
+    off_cfg.innovation_matching.time_constant_s = 0.0;
+    let off = run_with(off_cfg, 4, imp);
+    let clean = run(EstimatorConfig::default(), 4);
+    for (name, r) in [("on", &on), ("off", &off), ("clean", &clean)] {
+        println!(
+            "{name}: max horizontal error 150–168 s {:.2} m, velocity rejected {}, resets pos {} vel {}",
+            r.max_horiz_err_disturbed_m,
+            r.counters.gps_vel_rejected,
+            r.counters.pos_resets,
+            r.counters.vel_resets
+        );
+    }
+    // The case is exercised: without matching the gate rejects.
+    assert!(off.counters.gps_vel_rejected >= 5, "{:?}", off.counters);
+    assert!(
+        on.counters.gps_vel_rejected * 2 <= off.counters.gps_vel_rejected,
+        "on {:?} / off {:?}",
+        on.counters,
+        off.counters
+    );
+    assert_eq!(on.counters.vel_resets, 0, "{:?}", on.counters);
+    assert!(
+        on.max_horiz_err_disturbed_m < 0.7 * off.max_horiz_err_disturbed_m,
+        "on {:.2} m, off {:.2} m",
+        on.max_horiz_err_disturbed_m,
+        off.max_horiz_err_disturbed_m
+    );
+    // And matching leaves an undisturbed run as it was.
+    assert_eq!(clean.counters.vel_resets, 0);
+    assert!(
+        clean.final_horiz_err_m < 3.0,
+        "{:.2}",
+        clean.final_horiz_err_m
+    );
 }

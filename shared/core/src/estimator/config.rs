@@ -78,11 +78,15 @@ impl Default for ProcessNoise {
         // and the unmodelled temperature drift), bias noise covering the
         // prior's in-run Gauss–Markov part plus its thermal drift during a
         // warm-up. Chosen with `mavins-sim eval consistency|outage --config`;
-        // see docs/ACCURACY.md.
+        // see docs/ACCURACY.md. The gyro bias σ was 3e-4 until 2026-12-17:
+        // after the attitude-reset fix that left the attitude NEES below its
+        // band (2.10); 2e-4 puts it back in (2.98) and, with innovation
+        // matching on (before it: RMS 0.289 m), keeps drive_0708's RMS with
+        // GNSS at 0.05 m.
         Self {
             gyro_noise_density: 1.0e-4,
             accel_noise_density: 1.4e-3,
-            gyro_bias_sigma: 3e-4,
+            gyro_bias_sigma: 2e-4,
             gyro_bias_tau_s: 30.0,
             accel_bias_sigma: 0.006,
             accel_bias_tau_s: 30.0,
@@ -210,6 +214,37 @@ impl Default for GpsFusionConfig {
     }
 }
 
+/// Innovation matching ([`super::innovation_matching`]): the white-noise
+/// process noise raised while the GPS velocity innovations stay larger than
+/// the covariance predicts (vibration the configured densities do not cover).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InnovationMatchingConfig {
+    /// Time constant of the running mean of `ν²/S` per degree of freedom,
+    /// s; 0 turns the matching off. Default 2 s (8 GPS epochs at 4 Hz).
+    pub time_constant_s: f64,
+    /// The ratio of the mean innovation square to the mean predicted
+    /// variance above which noise is added (1 = consistent; the mean of 16
+    /// χ²₁ draws exceeds 2 with probability 0.01). Default 2.
+    pub threshold: f64,
+    /// Each innovation square counts at most this many predicted variances
+    /// (one outlier must not open the filter alone). Default 25 (the 5σ gate).
+    pub gate_fraction_cap: f64,
+    /// Largest white velocity noise added, m/s²/√Hz. Default 0.5.
+    pub max_accel_noise_density: f64,
+}
+
+impl Default for InnovationMatchingConfig {
+    fn default() -> Self {
+        Self {
+            time_constant_s: 2.0,
+            threshold: 2.0,
+            gate_fraction_cap: 25.0,
+            max_accel_noise_density: 0.5,
+        }
+    }
+}
+
 /// Everything the estimator can be told.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -228,6 +263,8 @@ pub struct EstimatorConfig {
     pub initial: InitialUncertainty,
     /// GPS fusion.
     pub gps: GpsFusionConfig,
+    /// Process noise raised while the innovations exceed the covariance.
+    pub innovation_matching: InnovationMatchingConfig,
     /// IMU stream limits.
     pub imu: RateIntegratorConfig,
     /// Lowest IMU rate the estimator accepts before it reports the input as
@@ -327,6 +364,7 @@ impl Default for EstimatorConfig {
             noise: ProcessNoise::default(),
             initial: InitialUncertainty::default(),
             gps: GpsFusionConfig::default(),
+            innovation_matching: InnovationMatchingConfig::default(),
             imu: RateIntegratorConfig::default(),
             min_imu_rate_hz: 40.0,
             covariance_interval_s: 0.25,
@@ -392,6 +430,30 @@ impl EstimatorConfig {
                 "must be a finite number ≥ 0",
             )?;
         }
+        let m = &self.innovation_matching;
+        check(
+            "innovation_matching.time_constant_s",
+            m.time_constant_s,
+            m.time_constant_s.is_finite() && m.time_constant_s >= 0.0,
+            "must be a finite number ≥ 0 s (0: off)",
+        )?;
+        for (field, v) in [
+            ("innovation_matching.threshold", m.threshold),
+            ("innovation_matching.gate_fraction_cap", m.gate_fraction_cap),
+        ] {
+            check(
+                field,
+                v,
+                v.is_finite() && v >= 1.0,
+                "must be a finite number ≥ 1",
+            )?;
+        }
+        check(
+            "innovation_matching.max_accel_noise_density",
+            m.max_accel_noise_density,
+            m.max_accel_noise_density.is_finite() && m.max_accel_noise_density >= 0.0,
+            "must be a finite number ≥ 0 (m/s²/√Hz)",
+        )?;
         for (field, v) in [
             ("noise.gyro_bias_tau_s", n.gyro_bias_tau_s),
             ("noise.accel_bias_tau_s", n.accel_bias_tau_s),

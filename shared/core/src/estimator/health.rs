@@ -133,6 +133,10 @@ pub struct Health {
     pub accel_scale: Vector3<f64>,
     /// Measured IMU rate, Hz.
     pub imu_rate_hz: f64,
+    /// White horizontal velocity noise innovation matching adds to the
+    /// configured accelerometer density, m/s²/√Hz (0 while the GPS velocity
+    /// innovations agree with the covariance; above 0 e.g. on a rough road).
+    pub innovation_matched_accel_noise: f64,
     /// Flags.
     pub faults: Faults,
     /// Counters.
@@ -205,6 +209,7 @@ impl Default for Health {
             gyro_scale: Vector3::zeros(),
             accel_scale: Vector3::zeros(),
             imu_rate_hz: 0.0,
+            innovation_matched_accel_noise: 0.0,
             faults: Faults::default(),
             counters: Counters::default(),
             observability: Observability::default(),

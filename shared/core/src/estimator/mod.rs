@@ -19,6 +19,7 @@ pub mod gps;
 pub mod health;
 pub mod history;
 pub mod hover_bias;
+pub mod innovation_matching;
 pub mod layout;
 pub mod observability;
 pub mod planning;
@@ -52,6 +53,7 @@ use self::gps::{GpsModel, GpsParts, NominalAt};
 pub use self::health::{Counters, Faults, Health, Observability, Phase};
 use self::history::{ned_offset, shift_position, History, Snapshot};
 use self::hover_bias::{HoverAccelBias, HoverBiasFit};
+use self::innovation_matching::InnovationMatching;
 use self::layout::{Block, StateLayout};
 use self::observability::ObservabilityMonitor;
 use self::replay::{back_propagate, BackPropagation, Input, InputLog};
@@ -170,6 +172,8 @@ pub struct Estimator {
     replaying: bool,
     /// What the measurements teach each state.
     observability: ObservabilityMonitor,
+    /// Raises the white process noise while the innovations exceed `S`.
+    innovation_matching: InnovationMatching,
     health: Health,
 }
 
@@ -229,6 +233,7 @@ impl Estimator {
                 0.0
             }),
             replaying: false,
+            innovation_matching: InnovationMatching::default(),
             health: Health::default(),
             config,
         }
@@ -306,6 +311,7 @@ impl Estimator {
     ) {
         self.health.heading_aligned = heading_known;
         self.hover_posterior = None;
+        self.innovation_matching.reset();
         // A replay shows the filter the hover itself: fusing the fit too
         // would count the same yaw turns twice.
         if let Some(h) = self
@@ -713,6 +719,18 @@ impl Estimator {
         set(Block::GpsVelLatency, n.latency_random_walk.powi(2) * t);
         // The GPS error is a stationary Gauss–Markov process: its noise is
         // not scaled by `noise.scale` (it describes the receiver, not us).
+        // Innovation matching: the horizontal velocity noise the innovations
+        // show the configured densities lack (not scaled either: it is
+        // measured, not configured).
+        let added = self.innovation_matching.added_velocity_noise(
+            &self.config.innovation_matching,
+            self.strapdown.as_ref().map_or(0, |ins| ins.state().t_us),
+        );
+        if let Some(r) = self.layout.range(Block::Velocity) {
+            for i in r.take(2) {
+                q[i] += added * t;
+            }
+        }
         if let Some(r) = self.layout.range(Block::GpsPosBias) {
             let (bh, bv) = self.gps_error_sigma();
             let tau = self.config.gps.pos_error_tau_s;
@@ -1265,6 +1283,14 @@ impl Estimator {
                 }
             }
         }
+        if vel_ok {
+            self.innovation_matching.observe(
+                &self.config.innovation_matching,
+                now_us,
+                (nu[3] * nu[3] + nu[4] * nu[4]) / 2.0,
+                (s[(3, 3)] + s[(4, 4)]) / 2.0,
+            );
+        }
         let c = &mut self.health.counters;
         if pos_ok {
             c.gps_pos_fused += 1;
@@ -1321,6 +1347,7 @@ impl Estimator {
         }
         if vel_long {
             s.vel_ned_mps = g.vel_ned_mps;
+            self.innovation_matching.reset();
             self.health.counters.vel_resets += 1;
             self.vel_reject_since_us = None;
             let v = g.s_acc_mps.max(gc.min_vel_noise_mps).powi(2);
@@ -1414,6 +1441,13 @@ impl Estimator {
             m.symmetric_eigenvalues().max().max(0.0).sqrt()
         };
         let h = &mut self.health;
+        h.innovation_matched_accel_noise = self
+            .innovation_matching
+            .added_velocity_noise(
+                &self.config.innovation_matching,
+                self.last_fusion_us.unwrap_or(0),
+            )
+            .sqrt();
         h.sigma_pos_horiz_m = semi_major(6);
         h.sigma_pos_vert_m = sd(8);
         h.sigma_vel_horiz_mps = semi_major(3);
