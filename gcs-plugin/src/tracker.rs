@@ -220,6 +220,10 @@ pub struct OnboardState {
     /// `OBS_HDG`: the heading's posterior/prior variance ratio over the
     /// onboard observability window (1: not learnt; NaN: not reported).
     pub heading_learnt_ratio: f64,
+    /// `IM_ACC`: the velocity noise the onboard filter added from its
+    /// innovations, m/s²/√Hz (0: its covariance agrees with the GPS; NaN:
+    /// not reported).
+    pub innovation_matched_accel_noise: f64,
     /// The latest testing maneuver advised (`INS: try …`, `MNV_GAIN`).
     pub advice: Option<ManeuverAdvice>,
 }
@@ -251,6 +255,7 @@ impl Default for OnboardState {
             nis: f64::NAN,
             ratios: Ratios::default(),
             heading_learnt_ratio: f64::NAN,
+            innovation_matched_accel_noise: f64::NAN,
             advice: None,
             system_status: 0,
         }
@@ -1170,6 +1175,7 @@ fn on_onboard(
                 "HDG_SIG_D" => v.onboard.heading_sigma_deg = x,
                 "TTL_S" => v.onboard.ttl_onboard_s = x,
                 "OBS_HDG" => v.onboard.heading_learnt_ratio = x,
+                "IM_ACC" => v.onboard.innovation_matched_accel_noise = x,
                 "MNV_GAIN" => {
                     if let Some(a) = v.onboard.advice.as_mut() {
                         a.gain_per_s = x;

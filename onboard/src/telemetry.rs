@@ -110,7 +110,7 @@ pub fn time_to_limit_s(h: &Health, limit_m: f64) -> f64 {
 
 /// The NAMED_VALUE_FLOAT names, in send order, with their meaning (also in
 /// `docs/TELEMETRY.md`). Every name is ≤ 10 characters.
-pub const NAMED_VALUES: [(&str, &str); 16] = [
+pub const NAMED_VALUES: [(&str, &str); 17] = [
     ("PHASE", "0 waiting for GPS, 1 aligning, 2 navigating"),
     (
         "GPS_LOSS_S",
@@ -148,6 +148,10 @@ pub const NAMED_VALUES: [(&str, &str); 16] = [
         "OBS_HDG",
         "heading learnt over the observability window: posterior/prior variance ratio, 1 = not learnt (straight flight), near 0 = well learnt",
     ),
+    (
+        "IM_ACC",
+        "innovation matching: horizontal velocity noise the filter added because the GPS innovations showed it missing, m/s2/sqrt(Hz) (0 = they agree with its covariance)",
+    ),
 ];
 
 /// The NAMED_VALUE_FLOAT values for `s`, in [`NAMED_VALUES`] order.
@@ -180,6 +184,7 @@ pub fn named_values(s: &Snapshot<'_>, limit_sigma_h_m: f64) -> Vec<(&'static str
         h.counters.reset_total() as f64,
         s.reboots as f64,
         h.observability.heading,
+        h.innovation_matched_accel_noise,
     ];
     NAMED_VALUES
         .iter()

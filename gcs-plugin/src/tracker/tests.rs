@@ -432,6 +432,11 @@ fn maneuver_advice_and_heading_learning_are_tracked() {
     let mut tr = HealthTracker::new(TrackerConfig::default());
     tr.observe(1.0, &nv(1, "OBS_HDG", 0.85));
     assert!(tr.vehicles()[&1].onboard.advice.is_none());
+    assert!(tr.vehicles()[&1]
+        .onboard
+        .innovation_matched_accel_noise
+        .is_nan());
+    tr.observe(1.5, &nv(1, "IM_ACC", 0.12));
     tr.observe(
         2.0,
         &onboard(
@@ -446,6 +451,7 @@ fn maneuver_advice_and_heading_learning_are_tracked() {
     // THEN both are kept for the dashboard and the report
     let ob = &tr.vehicles()[&1].onboard;
     assert_relative_eq!(ob.heading_learnt_ratio, 0.85);
+    assert_relative_eq!(ob.innovation_matched_accel_noise, 0.12, epsilon = 1e-12);
     let a = ob.advice.as_ref().expect("advice kept");
     assert_eq!(a.what, "yaw right 23 deg/s 20s");
     assert_relative_eq!(a.t_s, 2.0);

@@ -193,6 +193,11 @@ fn consistency_figures(traces: &[RunTrace], from_s: f64, to_s: f64) -> Value {
     // Parts, for diagnosis: horizontal position (2 dof), vertical (1 dof),
     // heading (1 dof), tilt (2 dof).
     let mut parts: [Vec<f64>; 4] = Default::default();
+    // Horizontal position NEES per dof by 10 s of the window, for diagnosis.
+    let n_phase = (((to_s - from_s) / 10.0).ceil() as usize).max(1);
+    let mut by_phase: Vec<Vec<f64>> = vec![Vec::new(); n_phase];
+    let mut err2_by_phase: Vec<Vec<f64>> = vec![Vec::new(); n_phase];
+    let mut var_by_phase: Vec<Vec<f64>> = vec![Vec::new(); n_phase];
     let mut inside = 0usize;
     let mut total = 0usize;
     for t in traces {
@@ -216,6 +221,10 @@ fn consistency_figures(traces: &[RunTrace], from_s: f64, to_s: f64) -> Value {
             if let Some(inv) = h.try_inverse() {
                 let e = s.pos_err_ned_m.xy();
                 parts[0].push(e.dot(&(inv * e)));
+                let k = (((s.t_s - from_s) / 10.0) as usize).min(n_phase - 1);
+                by_phase[k].push(e.dot(&(inv * e)) / 2.0);
+                err2_by_phase[k].push(e.norm_squared() / 2.0);
+                var_by_phase[k].push(h.trace() / 2.0);
             }
             let sq = |e: f64, v: f64| if v > 0.0 { Some(e * e / v) } else { None };
             parts[1].extend(sq(s.pos_err_ned_m.z, s.pos_cov_m2[(2, 2)]));
@@ -249,7 +258,10 @@ fn consistency_figures(traces: &[RunTrace], from_s: f64, to_s: f64) -> Value {
            "horiz_3sigma_containment": contain,
            "parts_mean_nees_per_dof": {"note": "diagnostic: mean NEES per degree of freedom (1 = honest) of each part over every outage sample",
                "pos_horizontal": mean(&parts[0]) / 2.0, "pos_vertical": mean(&parts[1]),
-               "heading": mean(&parts[2]), "tilt": mean(&parts[3]) / 2.0},
+               "heading": mean(&parts[2]), "tilt": mean(&parts[3]) / 2.0,
+               "pos_horizontal_by_10_s": by_phase.iter().map(|v| mean(v)).collect::<Vec<_>>(),
+               "pos_horizontal_rms_err_m_by_10_s": err2_by_phase.iter().map(|v| mean(v).sqrt()).collect::<Vec<_>>(),
+               "pos_horizontal_rms_sigma_m_by_10_s": var_by_phase.iter().map(|v| mean(v).sqrt()).collect::<Vec<_>>()},
            "pass": p_avg >= lo && p_avg <= hi && a_avg >= lo && a_avg <= hi && contain >= 0.99})
 }
 
