@@ -1318,7 +1318,7 @@ fn path_slope_rad(data: &Drive0708, t_us: u64) -> Result<(f64, usize), AlignErro
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     //! The real-data tests load `drive_0708` and FAIL (never skip) when it is
     //! missing. Printed numbers (`cargo test -p mavins-onboard dataset -- --nocapture`)
     //! are the ones quoted in the module docs.
@@ -1328,7 +1328,7 @@ mod tests {
     /// The folder holding the recording: `$MAVINS_DRIVE_0708_DIR`, else
     /// `<repo>/shared/data/drive_0708`, else `<repo>/../shared/data/drive_0708`
     /// (where the project's shared data lives beside the worktrees).
-    fn data_dir() -> PathBuf {
+    pub(crate) fn data_dir() -> PathBuf {
         if let Some(p) = std::env::var_os("MAVINS_DRIVE_0708_DIR") {
             return PathBuf::from(p);
         }
@@ -1348,7 +1348,7 @@ mod tests {
         );
     }
 
-    fn load() -> Drive0708 {
+    pub(crate) fn load() -> Drive0708 {
         let dir = data_dir();
         Drive0708::load(&dir).unwrap_or_else(|e| panic!("loading {}: {e}", dir.display()))
     }

@@ -260,6 +260,11 @@ fn summary(name: &str, r: &FilterReport) {
         "{name} ({} states): RMS horizontal with GNSS {:.3} m, {:.0}× real time",
         r.states, r.rms_horiz_m, r.realtime_factor
     );
+    eprintln!(
+        "  innovation matching active {:.1} % of the run with GNSS (largest {:.3} m/s²/√Hz)",
+        100.0 * r.innovation_matching_active_fraction,
+        r.innovation_matching_max_mps2_rthz
+    );
     for w in &r.windows {
         eprintln!(
             "  outage {:>3.0} s from {:.0}: horizontal error at end {:8.2} m",

@@ -44,6 +44,12 @@ pub struct FilterReport {
     pub imu_samples: u64,
     /// Error-state dimension.
     pub states: usize,
+    /// Share of the with-GNSS run's solutions during which innovation
+    /// matching was adding velocity noise (the configured densities were
+    /// short of what the innovations showed), 0–1.
+    pub innovation_matching_active_fraction: f64,
+    /// The largest velocity noise it added, m/s²/√Hz.
+    pub innovation_matching_max_mps2_rthz: f64,
 }
 
 /// Settings of a dataset replay beyond the estimator configuration.
@@ -83,6 +89,10 @@ struct RunOutput {
     imu_samples: u64,
     recorded_s: f64,
     wall_s: f64,
+    /// Solutions, and those with innovation matching active.
+    solutions: u64,
+    matched: u64,
+    matched_max: f64,
 }
 
 fn antenna(out: &NavOutput, lever_b_m: &Vector3<f64>) -> mavins_core::geodesy::Geodetic {
@@ -179,6 +189,9 @@ fn run_once(
         imu_samples: 0,
         recorded_s: 0.0,
         wall_s: 0.0,
+        solutions: 0,
+        matched: 0,
+        matched_max: 0.0,
     };
     let mut pending_rms: Option<u64> = None;
     let settle_us = t0 + (settings.rms_settle_s * 1e6) as u64;
@@ -204,6 +217,12 @@ fn run_once(
         // Every solution is written out (as KF-GINS writes its), inside the
         // timed loop.
         write_nav(nav, &o).map_err(|e| format!("writing the solution: {e}"))?;
+        let added = est.health().innovation_matched_accel_noise;
+        out.solutions += 1;
+        if added > 0.0 {
+            out.matched += 1;
+            out.matched_max = out.matched_max.max(added);
+        }
         if pending_rms.take().is_some() {
             if let Some(truth) = data.rtk_truth_at(o.t_us) {
                 let d = ned_offset(&truth, &antenna(&o, &lever));
@@ -285,6 +304,8 @@ pub fn run_protocol(
         },
         imu_samples: full.imu_samples,
         states: config.layout().dim(),
+        innovation_matching_active_fraction: full.matched as f64 / full.solutions.max(1) as f64,
+        innovation_matching_max_mps2_rthz: full.matched_max,
     })
 }
 
@@ -293,6 +314,40 @@ mod tests {
     use super::*;
     use mavins_core::geodesy::Geodetic;
     use nalgebra::UnitQuaternion;
+
+    /// GIVEN the real drive with GNSS throughout
+    /// WHEN the nonlinear filter runs with its defaults, then with
+    /// innovation matching off
+    /// THEN the RMS horizontal error meets the 0.15 m with matching
+    /// (0.051 m on 2026-12-17) and is at least 2× worse without it (0.289
+    /// m: three rough-road / hard-braking episodes where the gate rejected
+    /// an RTK velocity the covariance could not explain, docs/ACCURACY.md);
+    /// matching acts in a small part of the run, not throughout.
+    #[test]
+    fn innovation_matching_carries_the_real_drive_through_its_rough_patches() {
+        let data = crate::dataset::tests::load();
+        let proto = OutageProtocol::drive_0708();
+        let settings = ReplaySettings::default();
+        let run = |cfg: EstimatorConfig| {
+            let config = configure(cfg, &data);
+            let mut sink = std::io::sink();
+            let r = run_once(&data, &proto, &config, &settings, None, &mut sink).expect("runs");
+            let rms = (r.sq_sum / r.count.max(1) as f64).sqrt();
+            (rms, r.matched as f64 / r.solutions.max(1) as f64)
+        };
+        let (on, active) = run(EstimatorConfig::default());
+        let mut off_cfg = EstimatorConfig::default();
+        off_cfg.innovation_matching.time_constant_s = 0.0;
+        let (off, never) = run(off_cfg);
+        println!(
+            "RMS with GNSS: matching on {on:.3} m (active {:.1} % of the run), off {off:.3} m",
+            100.0 * active
+        );
+        assert!(on <= 0.15, "RMS {on:.3} m");
+        assert!(off >= 2.0 * on, "on {on:.3} m, off {off:.3} m");
+        assert!((0.005..0.2).contains(&active), "active {active}");
+        assert_eq!(never, 0.0);
+    }
 
     /// A record reads back as the documented 11 little-endian f64.
     #[test]
