@@ -94,6 +94,16 @@ pub struct TraceSample {
     /// The filter's 1σ of the gyro bias, body FRD, rad/s (zero when not
     /// estimated).
     pub gyro_bias_sigma_radps: Vector3<f64>,
+    /// Gyro bias error, true (effective, temperature included) − estimated
+    /// (the corrector's compensation plus the filter's mean), body, rad/s,
+    /// and the filter's covariance of it, rad²/s² (zero when not estimated).
+    pub gyro_bias_err_radps: Vector3<f64>,
+    /// Its covariance, rad²/s².
+    pub gyro_bias_cov: Matrix3<f64>,
+    /// Accelerometer bias error, body, m/s², as the gyro's.
+    pub accel_bias_err_mps2: Vector3<f64>,
+    /// Its covariance, m²/s⁴.
+    pub accel_bias_cov: Matrix3<f64>,
     /// What the filter learnt over its observability window.
     pub observability: Observability,
 }
@@ -236,6 +246,32 @@ fn run_with(
         let att_cov = p.fixed_view::<3, 3>(0, 0).into_owned();
         let h = est.health();
         let k = sim.kinematics_at(o.t_us as f64 * 1e-6);
+        let truth_err = sim.sensor_errors();
+        let bias_part = |b: Block, truth: Vector3<f64>, est_bias: Vector3<f64>| {
+            let layout = est.layout();
+            match layout.offset(b) {
+                Some(i) => {
+                    let mean = est
+                        .error_mean()
+                        .map_or(Vector3::zeros(), |x| Vector3::new(x[i], x[i + 1], x[i + 2]));
+                    (
+                        truth - est_bias - mean,
+                        p.fixed_view::<3, 3>(i, i).into_owned(),
+                    )
+                }
+                None => (Vector3::zeros(), Matrix3::zeros()),
+            }
+        };
+        let (gyro_bias_err, gyro_bias_cov) = bias_part(
+            Block::GyroBias,
+            truth_err.gyro_bias_radps,
+            est.corrector().gyro().bias,
+        );
+        let (accel_bias_err, accel_bias_cov) = bias_part(
+            Block::AccelBias,
+            truth_err.accel_bias_mps2,
+            est.corrector().accel().bias,
+        );
         out.samples.push(TraceSample {
             t_s: o.t_us as f64 * 1e-6,
             pos_err_ned_m: pos_err,
@@ -249,6 +285,10 @@ fn run_with(
             latency_sigmas_s: (h.gps_pos_latency_sigma_s, h.gps_vel_latency_sigma_s),
             truth_horiz_accel_mps2: k.acc_l_mps2.xy().norm(),
             observability: h.observability,
+            gyro_bias_err_radps: gyro_bias_err,
+            gyro_bias_cov,
+            accel_bias_err_mps2: accel_bias_err,
+            accel_bias_cov,
             gyro_bias_sigma_radps: est
                 .layout()
                 .offset(Block::GyroBias)

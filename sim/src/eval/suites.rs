@@ -4,7 +4,7 @@
 //! "nonlinear", "baseline"}`.
 
 use mavins_core::estimator::{CorrectionScheme, EstimatorConfig};
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
@@ -198,6 +198,8 @@ fn consistency_figures(traces: &[RunTrace], from_s: f64, to_s: f64) -> Value {
     let mut by_phase: Vec<Vec<f64>> = vec![Vec::new(); n_phase];
     let mut err2_by_phase: Vec<Vec<f64>> = vec![Vec::new(); n_phase];
     let mut var_by_phase: Vec<Vec<f64>> = vec![Vec::new(); n_phase];
+    // Sensor-bias NEES per dof: gyro x–y, gyro z, accelerometer x–y, z.
+    let mut bias_parts: [Vec<f64>; 4] = Default::default();
     let mut inside = 0usize;
     let mut total = 0usize;
     for t in traces {
@@ -234,6 +236,16 @@ fn consistency_figures(traces: &[RunTrace], from_s: f64, to_s: f64) -> Value {
                 let e = s.att_err_rad.xy();
                 parts[3].push(e.dot(&(inv * e)));
             }
+            let pair = |e: &Vector3<f64>, c: &Matrix3<f64>| {
+                c.fixed_view::<2, 2>(0, 0)
+                    .into_owned()
+                    .try_inverse()
+                    .map(|inv| e.xy().dot(&(inv * e.xy())) / 2.0)
+            };
+            bias_parts[0].extend(pair(&s.gyro_bias_err_radps, &s.gyro_bias_cov));
+            bias_parts[1].extend(sq(s.gyro_bias_err_radps.z, s.gyro_bias_cov[(2, 2)]));
+            bias_parts[2].extend(pair(&s.accel_bias_err_mps2, &s.accel_bias_cov));
+            bias_parts[3].extend(sq(s.accel_bias_err_mps2.z, s.accel_bias_cov[(2, 2)]));
             total += 1;
             if s.pos_err_ned_m.xy().norm() <= 3.0 * s.sigma_h_m {
                 inside += 1;
@@ -261,7 +273,9 @@ fn consistency_figures(traces: &[RunTrace], from_s: f64, to_s: f64) -> Value {
                "heading": mean(&parts[2]), "tilt": mean(&parts[3]) / 2.0,
                "pos_horizontal_by_10_s": by_phase.iter().map(|v| mean(v)).collect::<Vec<_>>(),
                "pos_horizontal_rms_err_m_by_10_s": err2_by_phase.iter().map(|v| mean(v).sqrt()).collect::<Vec<_>>(),
-               "pos_horizontal_rms_sigma_m_by_10_s": var_by_phase.iter().map(|v| mean(v).sqrt()).collect::<Vec<_>>()},
+               "pos_horizontal_rms_sigma_m_by_10_s": var_by_phase.iter().map(|v| mean(v).sqrt()).collect::<Vec<_>>(),
+               "gyro_bias_xy": mean(&bias_parts[0]), "gyro_bias_z": mean(&bias_parts[1]),
+               "accel_bias_xy": mean(&bias_parts[2]), "accel_bias_z": mean(&bias_parts[3])},
            "pass": p_avg >= lo && p_avg <= hi && a_avg >= lo && a_avg <= hi && contain >= 0.99})
 }
 
