@@ -861,3 +861,106 @@ mod astatism_tests {
         }
     }
 }
+
+#[cfg(test)]
+mod consistency_figure_tests {
+    use super::*;
+    use crate::eval::run::TraceSample;
+    use mavins_core::estimator::Observability;
+    use nalgebra::Matrix3;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    /// A draw from N(0, k·C) for a diagonal C.
+    fn draw(rng: &mut rand_chacha::ChaCha8Rng, k: f64, c: &Matrix3<f64>) -> Vector3<f64> {
+        Vector3::from_fn(|i, _| {
+            let z: f64 = StandardNormal.sample(rng);
+            z * (k * c[(i, i)]).sqrt()
+        })
+    }
+
+    /// GIVEN 200 synthetic runs whose errors are drawn from k × the
+    /// covariance the trace reports (k = 1 for the position, 0.25 for the
+    /// attitude, 4 for the gyro bias, 1 for the accelerometer bias)
+    /// WHEN the consistency figures are computed
+    /// THEN every part's NEES per degree of freedom comes out as its k
+    /// (within Monte Carlo error), the 10-s bins too, and the error and 1σ
+    /// RMS by bin match the draws' scale.
+    #[test]
+    fn every_part_reads_the_factor_its_errors_were_drawn_with() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let (from_s, to_s) = (180.5, 240.0);
+        let pos_cov = Matrix3::from_diagonal(&Vector3::new(4.0, 4.0, 9.0));
+        let att_cov = Matrix3::from_diagonal(&Vector3::new(1e-6, 1e-6, 4e-4));
+        let gb_cov = Matrix3::from_diagonal(&Vector3::repeat(1e-8));
+        let ab_cov = Matrix3::from_diagonal(&Vector3::repeat(4e-6));
+        let traces: Vec<RunTrace> = (0..200)
+            .map(|_| {
+                let samples = (0..120)
+                    .map(|k| {
+                        let t_s = from_s + 0.5 * k as f64;
+                        TraceSample {
+                            t_s,
+                            pos_err_ned_m: draw(&mut rng, 1.0, &pos_cov),
+                            att_err_rad: draw(&mut rng, 0.25, &att_cov),
+                            heading_err_rad: 0.0,
+                            pos_cov_m2: pos_cov,
+                            att_cov_rad2: att_cov,
+                            sigma_h_m: 2.0,
+                            dead_reckoning: true,
+                            latencies_s: (0.0, 0.0),
+                            latency_sigmas_s: (0.0, 0.0),
+                            truth_horiz_accel_mps2: 0.0,
+                            gyro_bias_sigma_radps: Vector3::repeat(1e-4),
+                            gyro_bias_err_radps: draw(&mut rng, 4.0, &gb_cov),
+                            gyro_bias_cov: gb_cov,
+                            accel_bias_err_mps2: draw(&mut rng, 1.0, &ab_cov),
+                            accel_bias_cov: ab_cov,
+                            observability: Observability::default(),
+                        }
+                    })
+                    .filter(|s| s.t_s <= to_s)
+                    .collect();
+                RunTrace {
+                    samples,
+                    ..Default::default()
+                }
+            })
+            .collect();
+        let f = consistency_figures(&traces, from_s, to_s);
+        let p = &f["parts_mean_nees_per_dof"];
+        let near = |name: &str, want: f64| {
+            let got = p[name].as_f64().unwrap_or(f64::NAN);
+            assert!(
+                (got - want).abs() < 0.05 * want,
+                "{name}: {got:.3}, drawn with {want}"
+            );
+        };
+        near("pos_horizontal", 1.0);
+        near("pos_vertical", 1.0);
+        near("tilt", 0.25);
+        near("heading", 0.25);
+        near("gyro_bias_xy", 4.0);
+        near("gyro_bias_z", 4.0);
+        near("accel_bias_xy", 1.0);
+        near("accel_bias_z", 1.0);
+        // Whole-state NEES: 3 dof × k.
+        let pos = f["pos_nees_avg"].as_f64().unwrap_or(f64::NAN);
+        let att = f["att_nees_avg"].as_f64().unwrap_or(f64::NAN);
+        assert!((pos - 3.0).abs() < 0.1, "position NEES {pos:.3}");
+        assert!((att - 0.75).abs() < 0.05, "attitude NEES {att:.3}");
+        let bins = |name: &str| -> Vec<f64> {
+            p[name]
+                .as_array()
+                .map(|a| a.iter().filter_map(|v| v.as_f64()).collect())
+                .unwrap_or_default()
+        };
+        let nees = bins("pos_horizontal_by_10_s");
+        assert_eq!(nees.len(), 6);
+        assert!(nees.iter().all(|v| (v - 1.0).abs() < 0.1), "{nees:?}");
+        let err = bins("pos_horizontal_rms_err_m_by_10_s");
+        let sig = bins("pos_horizontal_rms_sigma_m_by_10_s");
+        assert!(sig.iter().all(|v| (v - 2.0).abs() < 1e-12), "{sig:?}");
+        assert!(err.iter().all(|v| (v - 2.0).abs() < 0.1), "{err:?}");
+    }
+}
