@@ -247,30 +247,38 @@ fn run_with(
         let h = est.health();
         let k = sim.kinematics_at(o.t_us as f64 * 1e-6);
         let truth_err = sim.sensor_errors();
-        let bias_part = |b: Block, truth: Vector3<f64>, est_bias: Vector3<f64>| {
+        // The bias error: truth − (compensation + filter mean), constant
+        // and in-run parts together (`states.in_run_bias`), with the
+        // covariance of their sum.
+        let bias_part = |b: Block, in_run: Block, truth: Vector3<f64>, est_bias: Vector3<f64>| {
             let layout = est.layout();
-            match layout.offset(b) {
-                Some(i) => {
-                    let mean = est
-                        .error_mean()
-                        .map_or(Vector3::zeros(), |x| Vector3::new(x[i], x[i + 1], x[i + 2]));
-                    (
-                        truth - est_bias - mean,
-                        p.fixed_view::<3, 3>(i, i).into_owned(),
-                    )
-                }
-                None => (Vector3::zeros(), Matrix3::zeros()),
+            let Some(i) = layout.offset(b) else {
+                return (Vector3::zeros(), Matrix3::zeros());
+            };
+            let mean_at = |k: usize| {
+                est.error_mean()
+                    .map_or(Vector3::zeros(), |x| Vector3::new(x[k], x[k + 1], x[k + 2]))
+            };
+            let mut err = truth - est_bias - mean_at(i);
+            let mut cov = p.fixed_view::<3, 3>(i, i).into_owned();
+            if let Some(j) = layout.offset(in_run) {
+                err -= mean_at(j);
+                let pij = p.fixed_view::<3, 3>(i, j).into_owned();
+                cov += p.fixed_view::<3, 3>(j, j).into_owned() + pij + pij.transpose();
             }
+            (err, cov)
         };
         let (gyro_bias_err, gyro_bias_cov) = bias_part(
             Block::GyroBias,
+            Block::GyroBiasInRun,
             truth_err.gyro_bias_radps,
-            est.corrector().gyro().bias,
+            est.corrector().gyro().bias + est.corrector().gyro_in_run(),
         );
         let (accel_bias_err, accel_bias_cov) = bias_part(
             Block::AccelBias,
+            Block::AccelBiasInRun,
             truth_err.accel_bias_mps2,
-            est.corrector().accel().bias,
+            est.corrector().accel().bias + est.corrector().accel_in_run(),
         );
         out.samples.push(TraceSample {
             t_s: o.t_us as f64 * 1e-6,

@@ -60,6 +60,12 @@ pub struct ProcessNoise {
     pub gyro_bias_rate_sigma: f64,
     /// Two-loop only: 1σ of the accelerometer bias drift rate, m/s³.
     pub accel_bias_rate_sigma: f64,
+    /// With `states.in_run_bias` only: random walk of the constant bias
+    /// parts, rad/s/√s — the drift that is neither constant nor
+    /// mean-reverting (temperature, ageing).
+    pub gyro_bias_random_walk: f64,
+    /// With `states.in_run_bias` only: the accelerometer's, m/s²/√s.
+    pub accel_bias_random_walk: f64,
     /// Scale-factor and misalignment random walk, 1/√s.
     pub scale_random_walk: f64,
     /// Latency random walk, s/√s.
@@ -100,6 +106,8 @@ impl Default for ProcessNoise {
             // The accelerometer's: 0.06 m/s² in 5 min.
             gyro_bias_rate_sigma: 1.5e-5,
             accel_bias_rate_sigma: 2e-4,
+            gyro_bias_random_walk: 2e-5,
+            accel_bias_random_walk: 2e-4,
             scale_random_walk: 1e-5,
             latency_random_walk: 1e-4,
             lever_arm_random_walk: 1e-4,
@@ -418,6 +426,8 @@ impl EstimatorConfig {
             ("noise.accel_bias_sigma", n.accel_bias_sigma),
             ("noise.gyro_bias_rate_sigma", n.gyro_bias_rate_sigma),
             ("noise.accel_bias_rate_sigma", n.accel_bias_rate_sigma),
+            ("noise.gyro_bias_random_walk", n.gyro_bias_random_walk),
+            ("noise.accel_bias_random_walk", n.accel_bias_random_walk),
             ("noise.scale_random_walk", n.scale_random_walk),
             ("noise.latency_random_walk", n.latency_random_walk),
             ("noise.lever_arm_random_walk", n.lever_arm_random_walk),

@@ -48,8 +48,10 @@ impl TriadCompensation {
         self.k_inv = k.try_inverse().unwrap_or_else(Matrix3::identity);
     }
 
-    fn compensate(&self, y: &Vector3<f64>) -> Vector3<f64> {
-        self.k_inv * (y - self.model.calibration.bias)
+    /// The true input for reading `y`, with `extra_bias` (the in-run
+    /// part's compensation) on top of the calibration's bias.
+    fn compensate(&self, y: &Vector3<f64>, extra_bias: &Vector3<f64>) -> Vector3<f64> {
+        self.k_inv * (y - self.model.calibration.bias - extra_bias)
     }
 }
 
@@ -61,6 +63,11 @@ pub struct Corrector {
     gyro_bias_rate: Vector3<f64>,
     accel_bias_rate: Vector3<f64>,
     two_loop: bool,
+    /// The biases' in-run parts fed back (`states.in_run_bias`), decaying
+    /// with their correlation times (gyro, accelerometer), s.
+    gyro_in_run: Vector3<f64>,
+    accel_in_run: Vector3<f64>,
+    in_run_tau_s: Option<(f64, f64)>,
 }
 
 impl Corrector {
@@ -74,7 +81,32 @@ impl Corrector {
             gyro_bias_rate: Vector3::zeros(),
             accel_bias_rate: Vector3::zeros(),
             two_loop,
+            gyro_in_run: Vector3::zeros(),
+            accel_in_run: Vector3::zeros(),
+            in_run_tau_s: None,
         }
+    }
+
+    /// Holds the biases' in-run parts (the filter's
+    /// [`Block::GyroBiasInRun`] / [`Block::AccelBiasInRun`]) as a
+    /// compensation that decays with the Gauss–Markov correlation times
+    /// `gyro_tau_s`, `accel_tau_s` (s) — the mean of the Markov process the
+    /// filter models, so that the error left behind decays as the filter
+    /// expects.
+    pub fn with_in_run_decay(mut self, gyro_tau_s: f64, accel_tau_s: f64) -> Self {
+        self.in_run_tau_s = Some((gyro_tau_s, accel_tau_s));
+        self
+    }
+
+    /// The gyro bias's in-run part compensated now, rad/s (zero without
+    /// `states.in_run_bias`).
+    pub fn gyro_in_run(&self) -> Vector3<f64> {
+        self.gyro_in_run
+    }
+
+    /// The accelerometer bias's in-run part compensated now, m/s².
+    pub fn accel_in_run(&self) -> Vector3<f64> {
+        self.accel_in_run
     }
 
     /// The gyro calibration in force.
@@ -112,8 +144,8 @@ impl Corrector {
     /// Removes the estimated sensor errors from a sample.
     pub fn compensate(&self, s: &ImuSample) -> ImuSample {
         ImuSample {
-            gyro_radps: self.gyro.compensate(&s.gyro_radps),
-            accel_mps2: self.accel.compensate(&s.accel_mps2),
+            gyro_radps: self.gyro.compensate(&s.gyro_radps, &self.gyro_in_run),
+            accel_mps2: self.accel.compensate(&s.accel_mps2, &self.accel_in_run),
             ..*s
         }
     }
@@ -123,6 +155,17 @@ impl Corrector {
         if self.two_loop {
             self.gyro.model.calibration.bias += self.gyro_bias_rate * dt_s;
             self.accel.model.calibration.bias += self.accel_bias_rate * dt_s;
+        }
+        if let Some((tg, ta)) = self.in_run_tau_s {
+            let d = |tau: f64| {
+                if tau > 0.0 && tau.is_finite() {
+                    (-dt_s / tau).exp()
+                } else {
+                    1.0
+                }
+            };
+            self.gyro_in_run *= d(tg);
+            self.accel_in_run *= d(ta);
         }
     }
 
@@ -141,6 +184,12 @@ impl Corrector {
         }
         if let Some(db) = v3(Block::AccelBias) {
             self.accel.model.calibration.bias += db;
+        }
+        if let Some(dg) = v3(Block::GyroBiasInRun) {
+            self.gyro_in_run += dg;
+        }
+        if let Some(dg) = v3(Block::AccelBiasInRun) {
+            self.accel_in_run += dg;
         }
         if self.two_loop {
             if let Some(dr) = v3(Block::GyroBiasRate) {
@@ -235,5 +284,42 @@ mod tests {
         closed.advance(2.0);
         assert!((closed.gyro().bias.x - 1e-3).abs() < 1e-15);
         assert_eq!(closed.gyro_bias_rate().x, 0.0);
+    }
+
+    /// With `states.in_run_bias`, the in-run part fed back decays with its
+    /// correlation time (the Markov process's mean), the constant part
+    /// stays; the compensation subtracts both.
+    #[test]
+    fn the_in_run_part_decays_as_its_markov_mean() {
+        let layout = StateLayout::new(&StateSelection {
+            in_run_bias: true,
+            ..StateSelection::core_only()
+        });
+        let o = layout.offset(Block::GyroBiasInRun).expect("in-run states");
+        let mut x = DVector::zeros(layout.dim());
+        x[9] = 1e-3;
+        x[o] = 4e-4;
+        let mut c = Corrector::new(
+            TriadCalibration::default(),
+            TriadCalibration::default(),
+            false,
+        )
+        .with_in_run_decay(30.0, 30.0);
+        c.absorb(&layout, &x);
+        let s = ImuSample {
+            t_us: 0,
+            gyro_radps: Vector3::new(1.4e-3, 0.0, 0.0),
+            accel_mps2: Vector3::zeros(),
+            temperature_c: None,
+        };
+        assert!(c.compensate(&s).gyro_radps.x.abs() < 1e-15);
+        for _ in 0..3000 {
+            c.advance(0.01); // 30 s
+        }
+        assert!((c.gyro().bias.x - 1e-3).abs() < 1e-15);
+        let expect = 4e-4 * (-1.0f64).exp();
+        assert!((c.gyro_in_run().x - expect).abs() < 1e-12 * 4e-4);
+        let left = c.compensate(&s).gyro_radps.x;
+        assert!((left - (4e-4 - expect)).abs() < 1e-15, "{left:e}");
     }
 }

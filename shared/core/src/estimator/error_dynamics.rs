@@ -143,6 +143,12 @@ fn sensor_errors_ned(
     if let Some(b) = v3(Block::AccelBias) {
         dv += seg.c_dt * b;
     }
+    if let Some(b) = v3(Block::GyroBiasInRun) {
+        th += seg.c_dt * b;
+    }
+    if let Some(b) = v3(Block::AccelBiasInRun) {
+        dv += seg.c_dt * b;
+    }
     if let Some(s) = v3(Block::GyroScale) {
         th += seg.c_dtheta * s;
     }
@@ -167,6 +173,10 @@ pub struct BiasDecay {
     pub accel: f64,
     /// `e^{−T/τ}` of the GPS position error.
     pub gps: f64,
+    /// `e^{−T/τ_g}` of the gyro bias's in-run part (`states.in_run_bias`).
+    pub gyro_in_run: f64,
+    /// `e^{−T/τ_a}` of the accelerometer bias's in-run part.
+    pub accel_in_run: f64,
 }
 
 /// Propagates one error-state vector through the exact nonlinear equations
@@ -206,6 +216,8 @@ pub fn propagate_nonlinear(
     for (b, d) in [
         (Block::GyroBias, decay.gyro),
         (Block::AccelBias, decay.accel),
+        (Block::GyroBiasInRun, decay.gyro_in_run),
+        (Block::AccelBiasInRun, decay.accel_in_run),
     ] {
         if let Some(r) = layout.range(b) {
             for i in r {
@@ -282,6 +294,8 @@ pub fn transition_matrix(layout: &StateLayout, seg: &Segment, decay: BiasDecay) 
     let dyn36 = |m: &Matrix3x6<f64>| DMatrix::from_column_slice(3, 6, m.as_slice());
     sensor(Block::GyroBias, Some(dyn3(&seg.c_dt)), None);
     sensor(Block::AccelBias, None, Some(dyn3(&seg.c_dt)));
+    sensor(Block::GyroBiasInRun, Some(dyn3(&seg.c_dt)), None);
+    sensor(Block::AccelBiasInRun, None, Some(dyn3(&seg.c_dt)));
     sensor(Block::GyroScale, Some(dyn3(&seg.c_dtheta)), None);
     sensor(Block::AccelScale, None, Some(dyn3(&seg.c_dvel)));
     sensor(Block::GyroMisalignment, Some(dyn36(&seg.c_mis_theta)), None);
@@ -300,6 +314,8 @@ pub fn transition_matrix(layout: &StateLayout, seg: &Segment, decay: BiasDecay) 
     for (b, d) in [
         (Block::GyroBias, decay.gyro),
         (Block::AccelBias, decay.accel),
+        (Block::GyroBiasInRun, decay.gyro_in_run),
+        (Block::AccelBiasInRun, decay.accel_in_run),
     ] {
         if let Some(r) = layout.range(b) {
             for i in r {
@@ -352,6 +368,7 @@ mod tests {
             latencies: true,
             gps_bias: true,
             bias_rates: true,
+            in_run_bias: true,
         })
     }
 
@@ -366,6 +383,8 @@ mod tests {
                 gyro: 0.99,
                 accel: 0.98,
                 gps: 0.97,
+                gyro_in_run: 0.96,
+                accel_in_run: 0.95,
             };
             let f = transition_matrix(&layout, &seg, decay);
             let n = layout.dim();
@@ -413,6 +432,8 @@ mod tests {
             gyro: 1.0,
             accel: 1.0,
             gps: 1.0,
+            gyro_in_run: 1.0,
+            accel_in_run: 1.0,
         };
         let y = propagate_nonlinear(&layout, &seg, decay, &x);
         // ΔA = Rz(90°): (ΔA − I)[1,0,0] = [−1, 1, 0].
@@ -466,6 +487,8 @@ mod tests {
                 gyro: 1.0,
                 accel: 1.0,
                 gps: 1.0,
+                gyro_in_run: 1.0,
+                accel_in_run: 1.0,
             },
             &x,
         );

@@ -568,6 +568,7 @@ mod tests {
             latencies: true,
             gps_bias: true,
             bias_rates: true,
+            in_run_bias: true,
         });
         let n = layout.dim();
         // A dense covariance with large attitude uncertainty (20°).
@@ -592,6 +593,8 @@ mod tests {
                     Block::AccelBias => 0.3,
                     Block::GyroBiasRate => 1.5e-5,
                     Block::AccelBiasRate => 2e-4,
+                    Block::GyroBiasInRun => 2e-4,
+                    Block::AccelBiasInRun => 6e-3,
                     Block::GyroScale | Block::AccelScale => 0.01,
                     Block::GyroMisalignment | Block::AccelMisalignment => 1f64.to_radians(),
                     Block::LeverArm => 0.1,
@@ -624,6 +627,8 @@ mod tests {
             gyro: 1.0,
             accel: 1.0,
             gps: 0.99,
+            gyro_in_run: 0.98,
+            accel_in_run: 0.97,
         };
         let mut fast = ErrorFilter::new(FilterKind::Nonlinear, layout.clone(), p0.clone());
         let mut full = fast.clone();

@@ -289,6 +289,14 @@ enum Triad {
 }
 
 impl Triad {
+    /// Its bias's in-run block (`states.in_run_bias`).
+    fn in_run_block(self) -> Block {
+        match self {
+            Triad::Gyro => Block::GyroBiasInRun,
+            Triad::Accel => Block::AccelBiasInRun,
+        }
+    }
+
     /// Its (bias, scale-factor, misalignment) blocks.
     fn blocks(self) -> (Block, Block, Block) {
         match self {
@@ -319,9 +327,13 @@ fn sensor_error_body(
     triad: Triad,
 ) -> Vector3<f64> {
     let (bias, scale, mis) = triad.blocks();
+    let in_run = triad.in_run_block();
     let v3 = |o: usize| Vector3::new(x[o], x[o + 1], x[o + 2]);
     let mut e = Vector3::zeros();
     if let Some(o) = l.offset(bias) {
+        e += v3(o);
+    }
+    if let Some(o) = l.offset(in_run) {
         e += v3(o);
     }
     if let Some(o) = l.offset(scale) {
@@ -341,9 +353,12 @@ fn sensor_error_blocks(
     triad: Triad,
 ) -> Vec<(Block, DMatrix<f64>)> {
     let (bias, scale, mis) = triad.blocks();
-    let mut out = Vec::with_capacity(3);
+    let mut out = Vec::with_capacity(4);
     if l.has(bias) {
         out.push((bias, DMatrix::identity(3, 3)));
+    }
+    if l.has(triad.in_run_block()) {
+        out.push((triad.in_run_block(), DMatrix::identity(3, 3)));
     }
     if l.has(scale) {
         out.push((
@@ -494,6 +509,7 @@ mod tests {
             latencies: true,
             gps_bias: true,
             bias_rates: true,
+            in_run_bias: true,
         });
         let at = |dt: f64| NominalAt {
             c_bn: quat_from_euler(0.1, -0.2, 2.0)

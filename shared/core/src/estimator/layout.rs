@@ -30,6 +30,13 @@ pub enum Block {
     GyroBiasRate,
     /// Accelerometer bias drift-rate error, body, m/s³ (two-loop only).
     AccelBiasRate,
+    /// Gyro bias in-run part, body, rad/s: a first-order Gauss–Markov
+    /// process beside the constant residual in [`Block::GyroBias`]
+    /// (`states.in_run_bias`; fed back into a compensation that decays
+    /// with the same correlation time).
+    GyroBiasInRun,
+    /// Accelerometer bias in-run part, body, m/s² (`states.in_run_bias`).
+    AccelBiasInRun,
     /// Gyro scale-factor error, body axes, dimensionless.
     GyroScale,
     /// Accelerometer scale-factor error, body axes, dimensionless.
@@ -62,7 +69,7 @@ impl Block {
     }
 
     /// Every block, in layout order.
-    pub const ALL: [Block; 15] = [
+    pub const ALL: [Block; 17] = [
         Block::Attitude,
         Block::Velocity,
         Block::Position,
@@ -70,6 +77,8 @@ impl Block {
         Block::AccelBias,
         Block::GyroBiasRate,
         Block::AccelBiasRate,
+        Block::GyroBiasInRun,
+        Block::AccelBiasInRun,
         Block::GyroScale,
         Block::AccelScale,
         Block::GyroMisalignment,
@@ -104,7 +113,7 @@ const _: () = {
         i += 1;
     }
     assert!(n == CORE_DIM);
-    assert!(Block::ALL.len() == 15);
+    assert!(Block::ALL.len() == 17);
 };
 
 /// Which optional blocks are estimated.
@@ -127,6 +136,11 @@ pub struct StateSelection {
     /// (`EstimatorConfig::layout`).
     #[serde(skip)]
     pub bias_rates: bool,
+    /// The biases' in-run (Gauss–Markov) parts as states of their own
+    /// beside the constant residuals (6 states): the bias error then
+    /// decays as the paper's Markov process instead of growing as a random
+    /// walk between measurements. Default off (the speed target).
+    pub in_run_bias: bool,
 }
 
 impl Default for StateSelection {
@@ -138,6 +152,7 @@ impl Default for StateSelection {
             latencies: true,
             gps_bias: true,
             bias_rates: false,
+            in_run_bias: false,
         }
     }
 }
@@ -152,6 +167,7 @@ impl StateSelection {
             latencies: false,
             gps_bias: false,
             bias_rates: false,
+            in_run_bias: false,
         }
     }
 
@@ -168,6 +184,7 @@ impl StateSelection {
             Block::GpsPosLatency | Block::GpsVelLatency => self.latencies,
             Block::GpsPosBias => self.gps_bias,
             Block::GyroBiasRate | Block::AccelBiasRate => self.bias_rates,
+            Block::GyroBiasInRun | Block::AccelBiasInRun => self.in_run_bias,
         }
     }
 }
@@ -247,6 +264,7 @@ mod tests {
                 latencies: true,
                 gps_bias: true,
                 bias_rates: true,
+                in_run_bias: true,
             },
         ] {
             let l = StateLayout::new(&sel);
@@ -267,8 +285,9 @@ mod tests {
             latencies: true,
             gps_bias: true,
             bias_rates: true,
+            in_run_bias: true,
         });
-        assert_eq!(all.dim(), 15 + 6 + 6 + 12 + 3 + 2 + 3);
+        assert_eq!(all.dim(), 15 + 6 + 6 + 6 + 12 + 3 + 2 + 3);
         // Blocks tile the vector without gaps or overlaps.
         let mut next = 0;
         for b in all.blocks() {

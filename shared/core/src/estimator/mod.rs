@@ -196,12 +196,18 @@ impl Estimator {
     ) -> Self {
         let two_loop = config.correction == CorrectionScheme::TwoLoop;
         let layout = config.layout();
+        let in_run = layout.has(Block::GyroBiasInRun);
         Self {
             observability: ObservabilityMonitor::new(layout.dim(), config.observability_window_s),
             layout,
             phase: Phase::WaitingForGps,
             integrator: RateIntegrator::new(config.imu),
-            corrector: Corrector::new(gyro, accel, two_loop),
+            corrector: if in_run {
+                Corrector::new(gyro, accel, two_loop)
+                    .with_in_run_decay(config.noise.gyro_bias_tau_s, config.noise.accel_bias_tau_s)
+            } else {
+                Corrector::new(gyro, accel, two_loop)
+            },
             strapdown: None,
             filter: None,
             segment: Segment::default(),
@@ -386,13 +392,25 @@ impl Estimator {
         set(Block::Attitude, sigma_att.as_slice());
         set(Block::Velocity, sigma_vel.as_slice());
         set(Block::Position, sigma_pos.as_slice());
+        let in_run = self.layout.has(Block::GyroBiasInRun);
         let gyro_bias_sigma = match self.still_bias {
-            // The still measurement, and what the bias may have drifted since.
+            // The still measurement, and what the bias may have drifted
+            // since (the in-run part's own state when it has one).
+            Some(b) if in_run => b.sigma_radps,
             Some(b) => b.sigma_radps.hypot(self.config.noise.gyro_bias_sigma),
             None => init.gyro_bias_radps,
         };
         set(Block::GyroBias, &[gyro_bias_sigma; 3]);
         set(Block::AccelBias, &[init.accel_bias_mps2; 3]);
+        // The in-run parts start at their stationary σ.
+        set(
+            Block::GyroBiasInRun,
+            &[self.config.noise.gyro_bias_sigma; 3],
+        );
+        set(
+            Block::AccelBiasInRun,
+            &[self.config.noise.accel_bias_sigma; 3],
+        );
         set(
             Block::GyroBiasRate,
             &[self.config.noise.gyro_bias_rate_sigma; 3],
@@ -704,8 +722,23 @@ impl Estimator {
                 sigma * sigma * t
             }
         };
-        set(Block::GyroBias, gm(n.gyro_bias_sigma, n.gyro_bias_tau_s));
-        set(Block::AccelBias, gm(n.accel_bias_sigma, n.accel_bias_tau_s));
+        if self.layout.has(Block::GyroBiasInRun) {
+            // The constant residuals walk slowly (temperature, ageing); the
+            // in-run parts carry the Gauss–Markov noise (and decay, `decay`).
+            set(Block::GyroBias, n.gyro_bias_random_walk.powi(2) * t);
+            set(Block::AccelBias, n.accel_bias_random_walk.powi(2) * t);
+            set(
+                Block::GyroBiasInRun,
+                gm(n.gyro_bias_sigma, n.gyro_bias_tau_s),
+            );
+            set(
+                Block::AccelBiasInRun,
+                gm(n.accel_bias_sigma, n.accel_bias_tau_s),
+            );
+        } else {
+            set(Block::GyroBias, gm(n.gyro_bias_sigma, n.gyro_bias_tau_s));
+            set(Block::AccelBias, gm(n.accel_bias_sigma, n.accel_bias_tau_s));
+        }
         let rate_tau = self.config.two_loop_rate_time_constant_s;
         set(Block::GyroBiasRate, gm(n.gyro_bias_rate_sigma, rate_tau));
         set(Block::AccelBiasRate, gm(n.accel_bias_rate_sigma, rate_tau));
@@ -759,6 +792,8 @@ impl Estimator {
             gyro: d(self.config.noise.gyro_bias_tau_s),
             accel: d(self.config.noise.accel_bias_tau_s),
             gps: d(self.config.gps.pos_error_tau_s),
+            gyro_in_run: d(self.config.noise.gyro_bias_tau_s),
+            accel_in_run: d(self.config.noise.accel_bias_tau_s),
         }
     }
 
@@ -775,10 +810,12 @@ impl Estimator {
         // plus the Gauss–Markov in-run part. Its covariance therefore does
         // not decay; the GM process adds its noise σ²(1 − e^{−2T/τ}). Only
         // the mean (non-zero in open loop) decays with e^{−T/τ}.
+        // With `states.in_run_bias` the in-run parts are states of their
+        // own and decay, mean and covariance, as Gauss–Markov processes.
         let no_decay = BiasDecay {
             gyro: 1.0,
             accel: 1.0,
-            gps: decay.gps,
+            ..decay
         };
         let layout = self.layout.clone();
         let result = match self.filter.as_mut() {
@@ -1091,6 +1128,9 @@ impl Estimator {
             }
         };
         put(Block::GyroBias, &|r, c| bp.g_bias_s[(r, c)], 3);
+        // The in-run part maps like the constant over the replayed window
+        // (its decay over those seconds left out).
+        put(Block::GyroBiasInRun, &|r, c| bp.g_bias_s[(r, c)], 3);
         put(Block::GyroScale, &|r, c| bp.g_scale_rad[(r, c)], 3);
         put(
             Block::GyroMisalignment,
@@ -1466,8 +1506,12 @@ impl Estimator {
             Some(o) => base + Vector3::new(x[o], x[o + 1], x[o + 2]),
             None => base,
         };
-        h.gyro_bias_radps = v3(Block::GyroBias, self.corrector.gyro().bias);
-        h.accel_bias_mps2 = v3(Block::AccelBias, self.corrector.accel().bias);
+        // The bias estimate: constant part plus in-run part (zero without
+        // `states.in_run_bias`), compensation and filter mean alike.
+        h.gyro_bias_radps = v3(Block::GyroBias, self.corrector.gyro().bias)
+            + v3(Block::GyroBiasInRun, self.corrector.gyro_in_run());
+        h.accel_bias_mps2 = v3(Block::AccelBias, self.corrector.accel().bias)
+            + v3(Block::AccelBiasInRun, self.corrector.accel_in_run());
         h.gyro_bias_rate_radps2 = v3(Block::GyroBiasRate, self.corrector.gyro_bias_rate());
         h.accel_bias_rate_mps3 = v3(Block::AccelBiasRate, self.corrector.accel_bias_rate());
         h.gyro_scale = v3(Block::GyroScale, self.corrector.gyro().scale_factor);
@@ -1580,6 +1624,67 @@ mod tests {
         assert!(var < r, "{var} vs {r}");
         assert!(post[(0, 0)] > 0.25 * sb * sb);
         assert_eq!(b.z, 0.0);
+    }
+
+    /// GIVEN `states.in_run_bias` and 300 s of IMU data with no GPS
+    /// WHEN the filter propagates
+    /// THEN each in-run part's variance stays at its stationary σ² (a
+    /// Gauss–Markov process started stationary), the constant part's grows
+    /// by its random walk only (σ_rw² · t), both exactly; without the split
+    /// the one bias state's variance grows by Σ σ²(1 − e^{−2T/τ}) ≈ 20 σ²
+    /// over the same 300 s (the random walk the split replaces).
+    #[test]
+    fn the_in_run_bias_keeps_its_markov_variance_without_measurements() {
+        use crate::geodesy::Geodetic;
+        use crate::sample::ImuSample;
+        let run = |in_run: bool| {
+            let mut cfg = EstimatorConfig::default();
+            cfg.states.in_run_bias = in_run;
+            cfg.still_gyro_bias = false;
+            cfg.heading_alignment = false;
+            let mut est = Estimator::new(cfg);
+            est.initialise(
+                NavState {
+                    t_us: 1_000_000,
+                    position: Geodetic::from_degrees(47.0, 8.0, 400.0),
+                    vel_ned_mps: Vector3::zeros(),
+                    q_nb: QuatNb::identity(),
+                },
+                Vector3::new(0.01, 0.01, 0.05),
+                0.1,
+                1.0,
+            );
+            let p0 = est.covariance().expect("running").clone();
+            for k in 1..=30_000u64 {
+                let s = ImuSample {
+                    t_us: 1_000_000 + k * 10_000,
+                    gyro_radps: Vector3::zeros(),
+                    accel_mps2: Vector3::new(0.0, 0.0, -9.806),
+                    temperature_c: None,
+                };
+                est.push_imu(&s).expect("accepted");
+            }
+            let p = est.covariance().expect("running").clone();
+            (est.layout().clone(), p0, p)
+        };
+        let n = EstimatorConfig::default().noise;
+        let (l, p0, p) = run(true);
+        let (c, r) = (
+            l.offset(Block::GyroBias).expect("bias"),
+            l.offset(Block::GyroBiasInRun).expect("in-run"),
+        );
+        let t = (p[(c, c)] - p0[(c, c)]) / n.gyro_bias_random_walk.powi(2);
+        assert!((t - 300.0).abs() < 1.0, "constant part walked for {t:.2} s");
+        let ratio = p[(r, r)] / n.gyro_bias_sigma.powi(2);
+        assert!((ratio - 1.0).abs() < 1e-9, "in-run variance / σ² = {ratio}");
+        let ra = l.offset(Block::AccelBiasInRun).expect("in-run");
+        let ratio_a = p[(ra, ra)] / n.accel_bias_sigma.powi(2);
+        assert!((ratio_a - 1.0).abs() < 1e-9, "{ratio_a}");
+        // Without the split: the random walk.
+        let (l, p0, p) = run(false);
+        let c = l.offset(Block::GyroBias).expect("bias");
+        let grown = (p[(c, c)] - p0[(c, c)]) / n.gyro_bias_sigma.powi(2);
+        assert!((grown - 20.0).abs() < 0.2, "grew by {grown:.2} σ²");
     }
 
     /// GIVEN an attitude-error mean φ̂ being fed back WHEN the error before

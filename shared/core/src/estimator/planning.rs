@@ -280,12 +280,15 @@ pub fn flagged_states(est: &Estimator, max_ratio: f64) -> Vec<usize> {
             let heading = b == Block::Attitude && i - layout.offset(b).unwrap_or(0) == 2;
             let weak_kind = match b {
                 Block::Attitude => heading,
-                // The drift rates (two-loop) follow the biases: taught with them.
+                // The drift rates (two-loop) follow the biases: taught with
+                // them; the in-run parts are a process, not a calibration.
                 Block::Velocity
                 | Block::Position
                 | Block::GpsPosBias
                 | Block::GyroBiasRate
-                | Block::AccelBiasRate => false,
+                | Block::AccelBiasRate
+                | Block::GyroBiasInRun
+                | Block::AccelBiasInRun => false,
                 _ => true,
             };
             let too_uncertain = heading
