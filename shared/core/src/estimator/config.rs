@@ -222,14 +222,15 @@ impl Default for GpsFusionConfig {
     }
 }
 
-/// Innovation matching ([`super::innovation_matching`]): the white-noise
-/// process noise raised while the GPS velocity innovations stay larger than
+/// Innovation matching ([`super::innovation_matching`]): horizontal velocity
+/// process noise added while the GPS velocity innovations stay larger than
 /// the covariance predicts (vibration the configured densities do not cover).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InnovationMatchingConfig {
-    /// Time constant of the running mean of `ν²/S` per degree of freedom,
-    /// s; 0 turns the matching off. Default 2 s (8 GPS epochs at 4 Hz).
+    /// Time constant of the running means of the innovation square `ν²` and
+    /// its predicted variance `S`, s; 0 turns the matching off. Default 2 s
+    /// (8 GPS epochs at 4 Hz).
     pub time_constant_s: f64,
     /// The ratio of the mean innovation square to the mean predicted
     /// variance above which noise is added (1 = consistent; the mean of 16

@@ -15,6 +15,7 @@
 
 use nalgebra::{DVector, Matrix3, Vector3};
 
+use super::error_dynamics::markov_decay;
 use super::layout::{Block, StateLayout};
 use crate::imu_error::{TriadCalibration, TriadErrorModel};
 use crate::sample::ImuSample;
@@ -157,15 +158,8 @@ impl Corrector {
             self.accel.model.calibration.bias += self.accel_bias_rate * dt_s;
         }
         if let Some((tg, ta)) = self.in_run_tau_s {
-            let d = |tau: f64| {
-                if tau > 0.0 && tau.is_finite() {
-                    (-dt_s / tau).exp()
-                } else {
-                    1.0
-                }
-            };
-            self.gyro_in_run *= d(tg);
-            self.accel_in_run *= d(ta);
+            self.gyro_in_run *= markov_decay(dt_s, tg);
+            self.accel_in_run *= markov_decay(dt_s, ta);
         }
     }
 

@@ -164,6 +164,17 @@ fn sensor_errors_ned(
     (th, dv)
 }
 
+/// A first-order Gauss–Markov process's decay `e^{−t/τ}` over `t_s` (s)
+/// for correlation time `tau_s` (s); 1 for τ ≤ 0 or ∞ (a random constant
+/// or walk).
+pub fn markov_decay(t_s: f64, tau_s: f64) -> f64 {
+    if tau_s > 0.0 && tau_s.is_finite() {
+        (-t_s / tau_s).exp()
+    } else {
+        1.0
+    }
+}
+
 /// Gauss–Markov decay of the bias errors over the segment.
 #[derive(Debug, Clone, Copy)]
 pub struct BiasDecay {

@@ -1,5 +1,5 @@
-//! Innovation matching: the process noise raised while the GPS velocity
-//! innovations stay larger than the filter predicts.
+//! Innovation matching: horizontal velocity process noise added while the
+//! GPS velocity innovations stay larger than the filter predicts.
 //!
 //! The white-noise densities are a property of the IMU *and of how it is
 //! shaken*: on a rough road a car-roof MEMS gyro sees ±20 °/s of vibration
@@ -8,14 +8,18 @@
 //! gives the GPS too little gain: the velocity innovation grows over a few
 //! seconds until the gate rejects it and the glitch timer resets the state.
 //!
-//! Covariance matching (Mehra 1972; the adaptive-fading filters of Xia et
-//! al. 1994) detects this from the innovations themselves: the running mean
-//! of the per-degree-of-freedom normalised innovation squared `ν²/S` is 1 for
-//! a consistent filter. While it stays above a threshold the white-noise
-//! part of the process noise is multiplied by that mean, so the covariance
-//! opens until the innovations agree with it again. Only *accepted*
+//! Covariance matching (Mehra 1972) reads the missing noise off the
+//! innovations: for a consistent filter the mean innovation square `ν²`
+//! equals the predicted variance `S`. Running means of both (and of the
+//! interval Δt between measurements) are kept; while `mean ν² > threshold ·
+//! mean S`, the excess `(mean ν² − mean S) / Δt` is added to the horizontal
+//! velocity process noise — the prior variance the innovations show was
+//! missing — so the covariance opens until they agree with it again.
+//! (Scaling the densities by `ν²/S` instead does nothing with an RTK
+//! receiver: `S` is then almost all measurement noise.) Only *accepted*
 //! innovations count (a GPS glitch is the gate's business, not a reason to
-//! trust the IMU less), and the scale decays back to 1 with the mean.
+//! trust the IMU less); the added noise fades with the time constant when
+//! GPS stops.
 
 use super::config::InnovationMatchingConfig;
 

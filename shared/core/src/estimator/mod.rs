@@ -47,7 +47,7 @@ pub use self::config::{
     CorrectionScheme, EstimatorConfig, ExternalAttitude, FilterKind, InvalidSetting,
 };
 use self::corrector::Corrector;
-use self::error_dynamics::{BiasDecay, Segment};
+use self::error_dynamics::{markov_decay, BiasDecay, Segment};
 use self::filter::{ErrorFilter, FilterError};
 use self::gps::{GpsModel, GpsParts, NominalAt};
 pub use self::health::{Counters, Faults, Health, Observability, Phase};
@@ -172,7 +172,7 @@ pub struct Estimator {
     replaying: bool,
     /// What the measurements teach each state.
     observability: ObservabilityMonitor,
-    /// Raises the white process noise while the innovations exceed `S`.
+    /// Adds velocity process noise while the GPS innovations exceed `S`.
     innovation_matching: InnovationMatching,
     health: Health,
 }
@@ -202,11 +202,14 @@ impl Estimator {
             layout,
             phase: Phase::WaitingForGps,
             integrator: RateIntegrator::new(config.imu),
-            corrector: if in_run {
-                Corrector::new(gyro, accel, two_loop)
-                    .with_in_run_decay(config.noise.gyro_bias_tau_s, config.noise.accel_bias_tau_s)
-            } else {
-                Corrector::new(gyro, accel, two_loop)
+            corrector: {
+                let c = Corrector::new(gyro, accel, two_loop);
+                let n = &config.noise;
+                if in_run {
+                    c.with_in_run_decay(n.gyro_bias_tau_s, n.accel_bias_tau_s)
+                } else {
+                    c
+                }
             },
             strapdown: None,
             filter: None,
@@ -750,11 +753,9 @@ impl Estimator {
         set(Block::LeverArm, n.lever_arm_random_walk.powi(2) * t);
         set(Block::GpsPosLatency, n.latency_random_walk.powi(2) * t);
         set(Block::GpsVelLatency, n.latency_random_walk.powi(2) * t);
-        // The GPS error is a stationary Gauss–Markov process: its noise is
-        // not scaled by `noise.scale` (it describes the receiver, not us).
         // Innovation matching: the horizontal velocity noise the innovations
-        // show the configured densities lack (not scaled either: it is
-        // measured, not configured).
+        // show the configured densities lack (not scaled by `noise.scale`:
+        // it is measured, not configured).
         let added = self.innovation_matching.added_velocity_noise(
             &self.config.innovation_matching,
             self.strapdown.as_ref().map_or(0, |ins| ins.state().t_us),
@@ -764,6 +765,8 @@ impl Estimator {
                 q[i] += added * t;
             }
         }
+        // The GPS error is a stationary Gauss–Markov process: its noise is
+        // not scaled by `noise.scale` (it describes the receiver, not us).
         if let Some(r) = self.layout.range(Block::GpsPosBias) {
             let (bh, bv) = self.gps_error_sigma();
             let tau = self.config.gps.pos_error_tau_s;
@@ -781,13 +784,7 @@ impl Estimator {
     }
 
     fn decay(&self, t: f64) -> BiasDecay {
-        let d = |tau: f64| {
-            if tau > 0.0 && tau.is_finite() {
-                (-t / tau).exp()
-            } else {
-                1.0
-            }
-        };
+        let d = |tau: f64| markov_decay(t, tau);
         BiasDecay {
             gyro: d(self.config.noise.gyro_bias_tau_s),
             accel: d(self.config.noise.accel_bias_tau_s),
@@ -1684,6 +1681,7 @@ mod tests {
         let (l, p0, p) = run(false);
         let c = l.offset(Block::GyroBias).expect("bias");
         let grown = (p[(c, c)] - p0[(c, c)]) / n.gyro_bias_sigma.powi(2);
+        println!("300 s without GPS: constant part walked {t:.2} s, in-run σ² ratio {ratio:.12}; without the split +{grown:.2} σ²");
         assert!((grown - 20.0).abs() < 0.2, "grew by {grown:.2} σ²");
     }
 
