@@ -222,9 +222,10 @@ fn consistency_figures(traces: &[RunTrace], from_s: f64, to_s: f64) -> Value {
             let h = s.pos_cov_m2.fixed_view::<2, 2>(0, 0).into_owned();
             if let Some(inv) = h.try_inverse() {
                 let e = s.pos_err_ned_m.xy();
-                parts[0].push(e.dot(&(inv * e)));
+                let nees = e.dot(&(inv * e));
+                parts[0].push(nees);
                 let k = (((s.t_s - from_s) / 10.0) as usize).min(n_phase - 1);
-                by_phase[k].push(e.dot(&(inv * e)) / 2.0);
+                by_phase[k].push(nees / 2.0);
                 err2_by_phase[k].push(e.norm_squared() / 2.0);
                 var_by_phase[k].push(h.trace() / 2.0);
             }
