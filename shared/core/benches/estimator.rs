@@ -90,6 +90,13 @@ fn bench(c: &mut Criterion) {
     for (kind, cfg) in [
         ("nonlinear", EstimatorConfig::default()),
         ("baseline", EstimatorConfig::baseline()),
+        (
+            "two_loop",
+            EstimatorConfig {
+                correction: mavins_core::estimator::CorrectionScheme::TwoLoop,
+                ..EstimatorConfig::default()
+            },
+        ),
     ] {
         let states = warm(cfg, &d, 10).covariance().map_or(0, |p| p.nrows());
         let name = format!("{kind}_{states}");

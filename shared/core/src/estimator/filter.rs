@@ -42,27 +42,69 @@ pub struct UpdateOutcome {
     pub nis: f64,
 }
 
-/// `F P Fᵀ` for a transition matrix that is the identity outside a few
-/// rows (attitude, velocity, position, decaying states): only those rows
-/// and columns are computed, `O(r n²)` instead of `O(n³)`.
-pub fn sandwich(f: &DMatrix<f64>, p: &DMatrix<f64>) -> DMatrix<f64> {
+/// The rows of a transition matrix `F` that differ from the identity, each
+/// as its non-zero `(column, value)` entries. The error dynamics' `F` is
+/// mostly identity (constant states) and the rest is sparse (a velocity row
+/// reads attitude, velocity, position and its own sensor errors; a decaying
+/// state reads only itself), so products with `F` cost `O(nnz · n)`.
+pub fn non_identity_rows(f: &DMatrix<f64>) -> Vec<(usize, Vec<(usize, f64)>)> {
     let n = f.nrows();
-    let dense: Vec<usize> = (0..n)
-        .filter(|&i| (0..n).any(|j| f[(i, j)] != if i == j { 1.0 } else { 0.0 }))
-        .collect();
-    // A = F P: identity rows copy P.
-    let mut a = p.clone();
-    for &i in &dense {
-        let row = f.row(i) * p;
-        a.set_row(i, &row);
+    let mut rows = Vec::with_capacity(n);
+    let mut entries = Vec::with_capacity(n);
+    for i in 0..n {
+        entries.clear();
+        entries.extend((0..n).filter(|&j| f[(i, j)] != 0.0).map(|j| (j, f[(i, j)])));
+        if entries[..] != [(i, 1.0)] {
+            rows.push((i, entries.clone()));
+        }
     }
-    // F P Fᵀ = A Fᵀ: identity columns copy A.
-    let mut out = a.clone();
-    for &j in &dense {
-        let col = &a * f.row(j).transpose();
-        out.set_column(j, &col);
+    rows
+}
+
+/// `X Fᵀ` for `F` given by its non-identity rows: column `i` of the result
+/// is `Σₖ fᵢₖ X[:, k]` for those rows, `X[:, i]` for the identity rows.
+fn times_transpose(x: &DMatrix<f64>, rows: &[(usize, Vec<(usize, f64)>)]) -> DMatrix<f64> {
+    let mut out = x.clone();
+    for (i, entries) in rows {
+        let mut col = out.column_mut(*i);
+        col.fill(0.0);
+        for &(k, v) in entries {
+            col.axpy(v, &x.column(k), 1.0);
+        }
     }
     out
+}
+
+/// `F P Fᵀ` for a symmetric `P` and a transition matrix that is the
+/// identity outside a few sparse rows (attitude, velocity, position,
+/// decaying states), touching only the non-zero entries of those rows:
+/// `O(nnz · n)` instead of `O(n³)` (see [`sandwich_rows`]).
+pub fn sandwich(f: &DMatrix<f64>, p: &DMatrix<f64>) -> DMatrix<f64> {
+    sandwich_rows(&non_identity_rows(f), p)
+}
+
+/// [`sandwich`] for `F` given by its [`non_identity_rows`] (the set `D`).
+/// `B = P Fᵀ` changes only `P`'s columns in `D`; `C = F B` equals `B` in
+/// the rows outside `D`, and by symmetry `C[i, j] = B[j, i]` for `i ∈ D`,
+/// `j ∉ D`; only the `D × D` block needs `F` again.
+fn sandwich_rows(rows: &[(usize, Vec<(usize, f64)>)], p: &DMatrix<f64>) -> DMatrix<f64> {
+    let n = p.nrows();
+    let b = times_transpose(p, rows);
+    let mut c = b.clone();
+    let mut dense = vec![false; n];
+    for (i, _) in rows {
+        dense[*i] = true;
+    }
+    for (i, entries) in rows {
+        for j in (0..n).filter(|&j| !dense[j]) {
+            c[(*i, j)] = b[(j, *i)];
+        }
+        for (j, _) in rows {
+            let col = b.column(*j);
+            c[(*i, *j)] = entries.iter().map(|&(k, v)| v * col[k]).sum();
+        }
+    }
+    c
 }
 
 /// The first three columns of the lower Cholesky factor of `p` (`n × 3`),
@@ -124,7 +166,14 @@ pub struct ErrorFilter {
     pub p: DMatrix<f64>,
     /// Covariance repairs done so far.
     pub repairs: u64,
+    /// Calls of [`Self::leading_cholesky_columns`] so far.
+    leading_calls: u64,
 }
+
+/// Every this many six-point rules the whole covariance is factorised (its
+/// positive definiteness checked, repaired if lost): 8 calls are 1–2 s of
+/// data at the default propagation interval.
+const FULL_CHECK_EVERY: u64 = 8;
 
 /// A measurement model for the filter: `h(x)` predicts the measurement
 /// *residual* `z − ẑ(nominal)` caused by the error state `x`.
@@ -147,6 +196,7 @@ impl ErrorFilter {
             x: DVector::zeros(n),
             p: p0,
             repairs: 0,
+            leading_calls: 0,
         }
     }
 
@@ -174,6 +224,22 @@ impl ErrorFilter {
         Ok(pts)
     }
 
+    /// The first three columns of `P`'s lower Cholesky factor (all the
+    /// six-point rules use). Every [`FULL_CHECK_EVERY`]-th call, and
+    /// whenever the leading block is not positive definite, the whole of `P`
+    /// is factorised instead (and repaired once if needed): positive
+    /// definiteness is checked on the full matrix at that rate, not only on
+    /// its attitude block.
+    fn leading_cholesky_columns(&mut self) -> Result<DMatrix<f64>, FilterError> {
+        self.leading_calls = self.leading_calls.wrapping_add(1);
+        if self.leading_calls % FULL_CHECK_EVERY != 0 {
+            if let Some(l) = leading_cholesky_columns(&self.p) {
+                return Ok(l);
+            }
+        }
+        Ok(self.cholesky()?.columns(0, 3).into_owned())
+    }
+
     /// Lower Cholesky factor of `P`, repairing `P` once if needed.
     fn cholesky(&mut self) -> Result<DMatrix<f64>, FilterError> {
         if let Some(c) = self.p.clone().cholesky() {
@@ -196,6 +262,12 @@ impl ErrorFilter {
         let floor = 1e-18_f64.max(eig.eigenvalues.amax() * 1e-15);
         let vals = eig.eigenvalues.map(|v| v.max(floor));
         self.p = &eig.eigenvectors * DMatrix::from_diagonal(&vals) * eig.eigenvectors.transpose();
+    }
+
+    /// True when every entry of the mean and the covariance is finite.
+    fn is_finite(&self) -> bool {
+        let finite = |s: &[f64]| s.iter().all(|v| v.is_finite());
+        finite(self.x.as_slice()) && finite(self.p.as_slice())
     }
 
     fn symmetrise(&mut self) {
@@ -221,7 +293,7 @@ impl ErrorFilter {
             FilterKind::LinearEkf => {
                 let f = transition_matrix(&self.layout, seg, decay);
                 self.x = &f * &self.x;
-                self.p = &f * &self.p * f.transpose();
+                self.p = sandwich(&f, &self.p);
             }
             FilterKind::Nonlinear if self.attitude_subspace_exact() => {
                 self.propagate_fast(seg, decay)?
@@ -232,7 +304,7 @@ impl ErrorFilter {
             self.p[(i, i)] += q[i];
         }
         self.symmetrise();
-        if self.x.iter().chain(self.p.iter()).all(|v| v.is_finite()) {
+        if self.is_finite() {
             Ok(())
         } else {
             Err(FilterError::NonFinite)
@@ -286,7 +358,7 @@ impl ErrorFilter {
     /// checked against the full rule in the tests.)
     fn propagate_fast(&mut self, seg: &Segment, decay: BiasDecay) -> Result<(), FilterError> {
         let n = self.layout.dim();
-        let l = self.cholesky()?;
+        let l = self.leading_cholesky_columns()?;
         let s = (n as f64).sqrt();
         let f = transition_matrix(&self.layout, seg, decay);
         let fx = &f * &self.x;
@@ -312,14 +384,24 @@ impl ErrorFilter {
             mean += (p - &fx) * w;
         }
         let c = &fx - &mean;
-        let l3 = l.columns(0, 3);
-        let p_rest = &self.p - l3 * l3.transpose();
-        let mut p_new = sandwich(&f, &p_rest);
-        p_new += &c * c.transpose() * (2.0 * (n - 3) as f64 * w);
-        for p in &pts {
-            let d = p - &mean;
-            p_new += &d * d.transpose() * w;
+        // F (P − L₃L₃ᵀ) Fᵀ + Σ wᵢ dᵢdᵢᵀ as F P Fᵀ plus one rank-10 product
+        // A Bᵀ: A = [F L₃ | √w dᵢ], B = [−F L₃ | √w dᵢ].
+        let rows = non_identity_rows(&f);
+        let mut p_new = sandwich_rows(&rows, &self.p);
+        let fl = times_transpose(&l.transpose(), &rows).transpose();
+        let mut a = DMatrix::zeros(n, 3 + 1 + pts.len());
+        let mut b = DMatrix::zeros(n, 3 + 1 + pts.len());
+        a.columns_mut(0, 3).copy_from(&fl);
+        b.columns_mut(0, 3).copy_from(&(-fl));
+        let wc = (2.0 * (n - 3) as f64 * w).sqrt();
+        a.column_mut(3).copy_from(&(&c * wc));
+        b.column_mut(3).copy_from(&(&c * wc));
+        for (k, p) in pts.iter().enumerate() {
+            let d = (p - &mean) * w.sqrt();
+            a.column_mut(4 + k).copy_from(&d);
+            b.column_mut(4 + k).copy_from(&d);
         }
+        p_new.gemm(1.0, &a, &b.transpose(), 1.0);
         self.p = p_new;
         self.x = mean;
         Ok(())
@@ -379,12 +461,7 @@ impl ErrorFilter {
         model: &dyn MeasurementModel,
     ) -> Result<PredictedMeasurement, FilterError> {
         let n = self.layout.dim();
-        // Only the first three columns of the factor are used; the full
-        // factorisation (and repair) of `P` happens at each propagation.
-        let l = match leading_cholesky_columns(&self.p) {
-            Some(l) => l,
-            None => self.cholesky()?.columns(0, 3).into_owned(),
-        };
+        let l = self.leading_cholesky_columns()?;
         let s = (n as f64).sqrt();
         let h = model.jacobian(&self.x);
         let hx = model.predict(&self.x);
@@ -402,9 +479,10 @@ impl ErrorFilter {
             zbar += (z - &hx) * w;
         }
         let c = &hx - &zbar;
-        let l3 = l.columns(0, 3);
-        let p_rest = &self.p - l3 * l3.transpose();
-        let pht = &p_rest * h.transpose();
+        // (P − L₃L₃ᵀ) Hᵀ without forming the n × n difference.
+        let ht = h.transpose();
+        let mut pht = &self.p * &ht;
+        pht.gemm(-1.0, &l, &(l.transpose() * &ht), 1.0);
         let mut pzz = &h * &pht;
         pzz += &c * c.transpose() * (2.0 * (n - 3) as f64 * w);
         let mut pxz = pht;
@@ -490,14 +568,14 @@ impl ErrorFilter {
                     + &k * DMatrix::from_diagonal(r) * k.transpose();
             }
             None => {
-                self.p -= kt.transpose() * pxz.transpose();
+                self.p.gemm(-1.0, &kt.transpose(), &pxz.transpose(), 1.0);
             }
         }
         self.symmetrise();
         if !self.p.diagonal().iter().all(|v| *v > 0.0) {
             self.repair();
         }
-        if !self.x.iter().chain(self.p.iter()).all(|v| v.is_finite()) {
+        if !self.is_finite() {
             return Err(FilterError::NonFinite);
         }
         Ok(UpdateOutcome {
@@ -715,6 +793,9 @@ mod tests {
         let a = DMatrix::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 5) as f64 - 2.0);
         let p = &a * a.transpose();
         assert!((sandwich(&f, &p) - &f * &p * f.transpose()).amax() < 1e-12);
+        let rows = non_identity_rows(&f);
+        assert_eq!(rows.iter().map(|r| r.0).collect::<Vec<_>>(), [1, 5, 9]);
+        assert_eq!(rows[0].1.len(), n - 1, "the zero entry f[1][0] is skipped");
     }
 
     #[test]

@@ -833,7 +833,26 @@ impl Estimator {
             None => return,
         };
         self.handle_filter_result(result.map(|_| ()));
+        // The propagation leaves a small mean (the cubature's second-order
+        // shift). Fed back at once, as after every fusion, the mean stays
+        // zero and the next propagation or fusion takes the six-point rule
+        // (`ErrorFilter::propagate_fast`, exact there) instead of all 2n
+        // points: through a GPS outage too.
+        self.feed_back_residual_mean();
         self.refresh_health();
+    }
+
+    /// Feeds back a mean left by the propagation (closed loop and two-loop;
+    /// open loop keeps it), so the six-point rules stay exact.
+    fn feed_back_residual_mean(&mut self) {
+        if self.config.correction != CorrectionScheme::OpenLoop
+            && self
+                .filter
+                .as_ref()
+                .is_some_and(|f| !f.attitude_subspace_exact())
+        {
+            self.feedback();
+        }
     }
 
     fn handle_filter_result(&mut self, r: Result<(), FilterError>) {
@@ -1178,20 +1197,11 @@ impl Estimator {
     }
 
     fn fuse_gps(&mut self, g: &GpsSample, now_us: u64, t_pos: u64, t_vel: u64) {
+        // The propagation's residual mean is fed back there, so the
+        // measurement is predicted by the fast rule (`ErrorFilter::
+        // predict_fast`, exact for a zero mean) instead of all 2n points.
         self.flush_segment();
-        // The propagation leaves a small mean (the cubature's second-order
-        // shift). Fed back now, as after every fusion, the mean is zero and
-        // the measurement is predicted by the fast rule (`ErrorFilter::
-        // predict_fast`, exact there) instead of all 2n points: half the cost
-        // of a replay.
-        if self.config.correction != CorrectionScheme::OpenLoop
-            && self
-                .filter
-                .as_ref()
-                .is_some_and(|f| !f.attitude_subspace_exact())
-        {
-            self.feedback();
-        }
+        self.feed_back_residual_mean();
         let (Some((sp, pos_at)), Some((sv, vel_at))) = (
             self.nominal_at(t_pos, now_us),
             self.nominal_at(t_vel, now_us),

@@ -97,7 +97,9 @@ impl ObservabilityMonitor {
             return false;
         }
         let d = prior.diagonal();
-        if !d.iter().all(|v| v.is_finite() && *v > 0.0) || !post.iter().all(|v| v.is_finite()) {
+        if !d.iter().all(|v| v.is_finite() && *v > 0.0)
+            || !post.as_slice().iter().all(|v| v.is_finite())
+        {
             return false;
         }
         self.forget_until(t_us);
@@ -105,8 +107,23 @@ impl ObservabilityMonitor {
         for i in 0..n {
             let ratio = (post[(i, i)] / prior[(i, i)]).clamp(1e-300, 1.0);
             self.gain[i] -= ratio.ln();
-            for j in 0..n {
-                self.reduction[(i, j)] += s[i] * (prior[(i, j)] - post[(i, j)]) * s[j];
+        }
+        // Column by column (the storage order).
+        let (pr, po, red) = (
+            prior.as_slice(),
+            post.as_slice(),
+            self.reduction.as_mut_slice(),
+        );
+        for j in 0..n {
+            let col = j * n..(j + 1) * n;
+            let sj = s[j];
+            for (((r, a), b), si) in red[col.clone()]
+                .iter_mut()
+                .zip(&pr[col.clone()])
+                .zip(&po[col])
+                .zip(s.iter())
+            {
+                *r += si * (a - b) * sj;
             }
         }
         self.updates += 1;
