@@ -96,16 +96,18 @@ impl Default for ProcessNoise {
             gyro_bias_tau_s: 30.0,
             accel_bias_sigma: 0.006,
             accel_bias_tau_s: 30.0,
-            // Two-loop's drift rates: 1.5e-5 rad/s² is 0.26 °/s in 5 min, a
-            // consumer gyro warming up. Larger tracks a ramp faster, but the
-            // z-bias uncertainty it adds loosens the heading (two-loop `eval
-            // heading`: 62/100 at 3e-5, 75 at 2e-5, 78 at 1.5e-5, 82 at
-            // 1e-5; `eval astatism` ramp ratio on seeds 1/11/21: 0.23/0.26/
-            // 0.30 at 1.5e-5, 0.25/0.28/0.31 at 1e-5; measured 2026-12-17
-            // before the attitude-reset fix; docs/ACCURACY.md).
-            // The accelerometer's: 0.06 m/s² in 5 min.
-            gyro_bias_rate_sigma: 1.5e-5,
-            accel_bias_rate_sigma: 2e-4,
+            // Two-loop's drift rates: 7e-6 rad/s² is 0.12 °/s in 5 min, a
+            // consumer gyro warming up (0.005–0.02 °/s/°C over 10–20 °C).
+            // Larger tracks a ramp faster, but the z-bias uncertainty it
+            // adds loosens the heading (`eval heading`, seed 1: 78/100 at
+            // 1.5e-5, 81 at 1e-5, 86 at 7e-6, 86 at 5e-6; `eval astatism`
+            // ramp ratio 0.18 / 0.22 / 0.30 at 1.5e-5 / 7e-6 / 5e-6, seeds
+            // 11 and 21 at 7e-6: 0.25 / 0.28; measured 2026-12-17,
+            // docs/ACCURACY.md).
+            // The accelerometer's: 5e-5 m/s³ is 1.5 mg in 5 min (outage
+            // median 48.4 m at 2e-4, 38.6 at 1e-4, 38.3 at 5e-5).
+            gyro_bias_rate_sigma: 7e-6,
+            accel_bias_rate_sigma: 5e-5,
             gyro_bias_random_walk: 2e-5,
             accel_bias_random_walk: 2e-4,
             scale_random_walk: 1e-5,
@@ -360,9 +362,12 @@ impl Default for EstimatorConfig {
     fn default() -> Self {
         Self {
             filter: FilterKind::Nonlinear,
-            // Two-loop is selectable; as implemented today its drift-rate
-            // integrator costs accuracy in every suite (docs/ACCURACY.md),
-            // so the default is closed loop.
+            // Two-loop is selectable and, since the sparse propagation,
+            // affordable (44 states ≥ 4000× real time); on every suite but
+            // the designed ramp its drift-rate states cost more than they
+            // buy (heading −5/100 over three seeds, outage after the
+            // testing maneuvers +19 %: docs/ESTIMATOR.md), so the default is
+            // closed loop.
             correction: CorrectionScheme::ClosedLoop,
             states: StateSelection::default(),
             mechanisation: MechanisationConfig {

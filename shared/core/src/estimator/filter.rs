@@ -95,13 +95,17 @@ fn sandwich_rows(rows: &[(usize, Vec<(usize, f64)>)], p: &DMatrix<f64>) -> DMatr
     for (i, _) in rows {
         dense[*i] = true;
     }
+    let (bs, cs) = (b.as_slice(), c.as_mut_slice());
     for (i, entries) in rows {
-        for j in (0..n).filter(|&j| !dense[j]) {
-            c[(*i, j)] = b[(j, *i)];
+        let b_col_i = &bs[i * n..(i + 1) * n];
+        for (j, &v) in b_col_i.iter().enumerate() {
+            if !dense[j] {
+                cs[j * n + i] = v;
+            }
         }
         for (j, _) in rows {
-            let col = b.column(*j);
-            c[(*i, *j)] = entries.iter().map(|&(k, v)| v * col[k]).sum();
+            let b_col_j = &bs[j * n..(j + 1) * n];
+            cs[j * n + i] = entries.iter().map(|&(k, v)| v * b_col_j[k]).sum();
         }
     }
     c

@@ -1647,6 +1647,9 @@ mod tests {
         let run = |in_run: bool| {
             let mut cfg = EstimatorConfig::default();
             cfg.states.in_run_bias = in_run;
+            // Without two-loop's drift rates, which would walk the constant
+            // part too (δb += T δṙ).
+            cfg.correction = CorrectionScheme::ClosedLoop;
             cfg.still_gyro_bias = false;
             cfg.heading_alignment = false;
             let mut est = Estimator::new(cfg);
