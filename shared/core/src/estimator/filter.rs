@@ -802,6 +802,58 @@ mod tests {
         assert_eq!(rows[0].1.len(), n - 1, "the zero entry f[1][0] is skipped");
     }
 
+    /// GIVEN a covariance whose attitude block is fine but which is
+    /// indefinite further down (two accelerometer-bias entries correlated
+    /// beyond 1; they reach the attitude only through velocity) WHEN the six-point propagation runs, which factorises only
+    /// the attitude columns THEN within `FULL_CHECK_EVERY` calls the whole
+    /// matrix is factorised, the loss found and repaired, and the
+    /// propagation goes on positive definite.
+    #[test]
+    fn the_six_point_rule_still_checks_the_whole_covariance() {
+        use crate::estimator::layout::StateSelection;
+        let layout = StateLayout::new(&StateSelection::core_only());
+        let n = layout.dim();
+        let mut p = DMatrix::<f64>::identity(n, n) * 1e-2;
+        p[(12, 13)] = 0.05;
+        p[(13, 12)] = 0.05; // |ρ| = 5: indefinite
+        assert!(p.clone().cholesky().is_none());
+        assert!(
+            leading_cholesky_columns(&p).is_some(),
+            "attitude block fine"
+        );
+        let mut f = ErrorFilter::new(FilterKind::Nonlinear, layout, p);
+        let mut seg = Segment::default();
+        seg.add_step(
+            &nalgebra::Matrix3::identity(),
+            &nalgebra::Vector3::new(0.0, 0.0, 0.01),
+            &nalgebra::Vector3::new(0.0, 0.0, -9.8),
+            0.01,
+            &nalgebra::Vector3::zeros(),
+            &nalgebra::Vector3::zeros(),
+            1e-6,
+            true,
+        );
+        let decay = BiasDecay {
+            gyro: 1.0,
+            accel: 1.0,
+            gps: 1.0,
+            gyro_in_run: 1.0,
+            accel_in_run: 1.0,
+        };
+        let q = DVector::zeros(n);
+        let mut calls = 0;
+        while f.repairs == 0 && calls < FULL_CHECK_EVERY {
+            // The estimator feeds the mean back after each propagation:
+            // with a zero mean every call takes the six-point rule.
+            f.x.fill(0.0);
+            f.propagate(&seg, decay, &q).expect("propagates");
+            calls += 1;
+        }
+        assert_eq!(f.repairs, 1, "repaired within {FULL_CHECK_EVERY} calls");
+        f.propagate(&seg, decay, &q).expect("propagates");
+        assert!(f.p.clone().cholesky().is_some(), "positive definite after");
+    }
+
     #[test]
     fn repair_restores_positive_definiteness() {
         let layout = StateLayout::new(&StateSelection::core_only());

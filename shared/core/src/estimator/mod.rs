@@ -1640,6 +1640,62 @@ mod tests {
     /// by its random walk only (σ_rw² · t), both exactly; without the split
     /// the one bias state's variance grows by Σ σ²(1 − e^{−2T/τ}) ≈ 20 σ²
     /// over the same 300 s (the random walk the split replaces).
+    /// GIVEN a running estimator without GPS (dead reckoning) WHEN the
+    /// covariance is propagated THEN in closed loop and two-loop the
+    /// propagation's residual mean is fed back at once (the error mean stays
+    /// zero, so the next propagation takes the six-point rule), while open
+    /// loop keeps it in the filter.
+    #[test]
+    fn the_propagations_residual_mean_is_fed_back_at_once() {
+        use crate::geodesy::Geodetic;
+        use crate::sample::ImuSample;
+        for (scheme, zero_mean) in [
+            (CorrectionScheme::ClosedLoop, true),
+            (CorrectionScheme::TwoLoop, true),
+            (CorrectionScheme::OpenLoop, false),
+        ] {
+            let cfg = EstimatorConfig {
+                correction: scheme,
+                still_gyro_bias: false,
+                heading_alignment: false,
+                ..EstimatorConfig::default()
+            };
+            let mut est = Estimator::new(cfg);
+            est.initialise(
+                NavState {
+                    t_us: 1_000_000,
+                    position: Geodetic::from_degrees(47.0, 8.0, 400.0),
+                    vel_ned_mps: Vector3::new(10.0, 0.0, 0.0),
+                    q_nb: QuatNb::identity(),
+                },
+                Vector3::new(0.05, 0.05, 0.5),
+                0.5,
+                2.0,
+            );
+            let mut exact_after = Vec::new();
+            for k in 1..=300u64 {
+                let s = ImuSample {
+                    t_us: 1_000_000 + k * 10_000,
+                    gyro_radps: Vector3::new(0.0, 0.0, 0.05),
+                    accel_mps2: Vector3::new(0.0, 0.5, -9.806),
+                    temperature_c: None,
+                };
+                est.push_imu(&s).expect("accepted");
+                if k % 25 == 0 {
+                    let f = est.filter.as_ref().expect("running");
+                    exact_after.push(f.attitude_subspace_exact());
+                }
+            }
+            let all_zero = exact_after.iter().all(|e| *e);
+            let last_zero = exact_after.last().copied();
+            assert_eq!(
+                (all_zero, last_zero),
+                (zero_mean, Some(zero_mean)),
+                "{scheme:?}: zero mean after the propagations {exact_after:?}"
+            );
+        }
+    }
+
     #[test]
     fn the_in_run_bias_keeps_its_markov_variance_without_measurements() {
         use crate::geodesy::Geodetic;
