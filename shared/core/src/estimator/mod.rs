@@ -1456,15 +1456,12 @@ impl Estimator {
             self.lever_arm_b_m += Vector3::new(x[o], x[o + 1], x[o + 2]);
         }
         // Reset: the new attitude error is Δλ ∘ Δλ̂⁻¹, whose covariance
-        // transforms with G = J_l(φ̂) ≈ I + ½[φ̂×] ([`attitude_reset_jacobian`]).
-        // G is the identity outside its 3×3 attitude block: only the first
-        // three rows and columns of P change (P₀₀ → G P₀₀ Gᵀ, P₀ⱼ → G P₀ⱼ).
+        // transforms with G = J_l(φ̂) ≈ I + ½[φ̂×] ([`attitude_reset_jacobian`];
+        // the whole rotation, [`attitude_reset_rotation`], would keep the
+        // triads' shared rotation unobservable but slows the heading's
+        // convergence from an unknown start: docs/ESTIMATOR.md).
         let n = self.layout.dim();
-        let gs = attitude_reset_jacobian(&phi);
-        let rows = gs * f.p.fixed_rows::<3>(0);
-        f.p.fixed_rows_mut::<3>(0).copy_from(&rows);
-        let cols = f.p.fixed_columns::<3>(0) * gs.transpose();
-        f.p.fixed_columns_mut::<3>(0).copy_from(&cols);
+        turn_attitude_covariance(&mut f.p, &attitude_reset_jacobian(&phi));
         // Everything is fed back except the GPS receiver's own error.
         let keep = self.layout.range(Block::GpsPosBias);
         for i in 0..n {
@@ -1583,9 +1580,46 @@ impl Estimator {
 /// I + ½[φ̂×]`. (The body-frame error's reset has `I − ½[φ̂×]`; the code
 /// used that until 2026-12-17, which turned every reset's attitude
 /// covariance the wrong way and let the filter gain information along the
-/// rotation both triads share, which GPS cannot see: docs/ACCURACY.md.)
+/// rotation both triads share, which GPS cannot see: docs/ACCURACY.md. Even
+/// this one leaks a little along it: [`attitude_reset_rotation`].)
 pub fn attitude_reset_jacobian(phi_hat: &Vector3<f64>) -> nalgebra::Matrix3<f64> {
     crate::attitude::right_jacobian(&(-phi_hat))
+}
+
+/// An alternative to [`attitude_reset_jacobian`] for the feedback (measured,
+/// not the default): turn the attitude block of the covariance by the whole
+/// rotation `exp([φ̂×])` the estimate turns by, not by the attitude error's
+/// own reset Jacobian (`≈ I + ½[φ̂×]`).
+///
+/// Why: the gyro and accelerometer triads may share a rotation `ρ` (both
+/// misalignments `−[ρ×]`, attitude error `−Ĉρ`) that no GPS measurement
+/// can see. That direction turns with the estimate `Ĉ`; turning the
+/// covariance by only half of `φ̂` at each feedback leaves `½[φ̂×]Ĉρ` of it
+/// in observable directions, and the filter gains information it cannot
+/// have (measured: the information along it +4.1e4 from the feedbacks over
+/// 100 s, +6 from the GPS updates; tilt NEES per dof 1.51 with per-axis GPS
+/// speed accuracy, 0.91–1.01 with this rotation; docs/ACCURACY.md). The
+/// whole rotation keeps that direction in the null space exactly — an
+/// observability-constrained reset; the attitude-only Jacobian differs from
+/// it by `½[φ̂×]`, second order in the fed-back angle. Not the default: with
+/// large heading corrections (an unknown initial heading) it is the wrong
+/// transformation for the attitude error itself, and the figure-eight's
+/// heading after 60 s worsens (seeds 1–3, closed loop: 6.7° / 1.8° / 1.5° →
+/// 8.4° / 2.4° / 2.7°).
+pub fn attitude_reset_rotation(phi_hat: &Vector3<f64>) -> nalgebra::Matrix3<f64> {
+    quat_from_rotation_vector(phi_hat)
+        .to_rotation_matrix()
+        .into_inner()
+}
+
+/// `P → G P Gᵀ` for `G` the identity outside its leading 3×3 (attitude)
+/// block: only the first three rows and columns change (`P₀₀ → G P₀₀ Gᵀ`,
+/// `P₀ⱼ → G P₀ⱼ`).
+pub fn turn_attitude_covariance(p: &mut DMatrix<f64>, g: &nalgebra::Matrix3<f64>) {
+    let rows = g * p.fixed_rows::<3>(0);
+    p.fixed_rows_mut::<3>(0).copy_from(&rows);
+    let cols = p.fixed_columns::<3>(0) * g.transpose();
+    p.fixed_columns_mut::<3>(0).copy_from(&cols);
 }
 
 #[cfg(test)]
@@ -1784,5 +1818,66 @@ mod tests {
         println!("reset Jacobian vs finite differences: {err:.2e}; body-frame formula: {body:.2e}");
         assert!(err < 1e-8, "{err}");
         assert!(body > 0.5 * phi_hat.norm(), "{body}");
+    }
+
+    /// GIVEN a covariance with misalignment states and the direction `u`
+    /// of a rotation both triads share (attitude error `−Ĉρ`, both
+    /// misalignments `−[ρ×]`), which no GPS measurement sees WHEN a
+    /// feedback turns the estimate by `φ̂` THEN with the covariance turned
+    /// by [`attitude_reset_rotation`] the information along the new
+    /// estimate's `u` equals the old (to rounding), while the attitude-only
+    /// Jacobian changes it by far more.
+    #[test]
+    fn the_reset_keeps_the_triads_shared_rotation_unobservable() {
+        use crate::attitude::quat_from_euler;
+        use crate::estimator::layout::StateSelection;
+        let layout = StateLayout::new(&StateSelection {
+            scale_factors: false,
+            misalignment: true,
+            ..StateSelection::core_only()
+        });
+        let n = layout.dim();
+        let a = DMatrix::from_fn(n, n, |i, j| {
+            (((i * 37 + j * 11) % 29) as f64 / 29.0 - 0.5) * 0.2 + if i == j { 1.0 } else { 0.0 }
+        });
+        let p = &a * a.transpose() * 1e-4;
+        let c = quat_from_euler(0.05, -0.03, 1.2)
+            .to_rotation_matrix()
+            .into_inner();
+        let phi_hat = Vector3::new(0.004, -0.003, 0.01);
+        let c_new = quat_from_rotation_vector(&phi_hat)
+            .to_rotation_matrix()
+            .into_inner()
+            * c;
+        let u = |c: &nalgebra::Matrix3<f64>, rho: &Vector3<f64>| {
+            let mut u = DVector::zeros(n);
+            u.fixed_rows_mut::<3>(0).copy_from(&(-(c * rho)));
+            // −[ρ×] in the order m01, m02, m10, m12, m20, m21.
+            let m = [rho.z, -rho.y, -rho.z, rho.x, rho.y, -rho.x];
+            for b in [Block::GyroMisalignment, Block::AccelMisalignment] {
+                let o = layout.offset(b).expect("misalignment states");
+                for (k, v) in m.iter().enumerate() {
+                    u[o + k] = *v;
+                }
+            }
+            u
+        };
+        let info = |p: &DMatrix<f64>, u: &DVector<f64>| {
+            u.dot(&p.clone().cholesky().expect("positive definite").solve(u))
+        };
+        for rho in [Vector3::x(), Vector3::y(), Vector3::z()] {
+            let before = info(&p, &u(&c, &rho));
+            let mut whole = p.clone();
+            turn_attitude_covariance(&mut whole, &attitude_reset_rotation(&phi_hat));
+            let mut half = p.clone();
+            turn_attitude_covariance(&mut half, &attitude_reset_jacobian(&phi_hat));
+            let (w, h) = (
+                info(&whole, &u(&c_new, &rho)),
+                info(&half, &u(&c_new, &rho)),
+            );
+            println!("ρ = {rho:?}: information {before:.6e} → whole rotation {w:.6e}, attitude-only Jacobian {h:.6e}");
+            assert!((w / before - 1.0).abs() < 1e-9, "{w} vs {before}");
+            assert!((h / before - 1.0).abs() > 1e-5, "{h} vs {before}");
+        }
     }
 }
