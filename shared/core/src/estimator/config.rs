@@ -20,6 +20,21 @@ pub enum FilterKind {
     LinearEkf,
 }
 
+/// How a feedback turns the attitude block of the covariance
+/// (`estimator::attitude_reset_jacobian` / `attitude_reset_rotation`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AttitudeReset {
+    /// By the attitude error's own reset Jacobian `J_l(φ̂) ≈ I + ½[φ̂×]`
+    /// (the default).
+    #[default]
+    AttitudeError,
+    /// By the whole fed-back rotation `exp([φ̂×])`: keeps the rotation both
+    /// sensor triads share unobservable (honest tilt), but slows the
+    /// heading's convergence from an unknown start (docs/ESTIMATOR.md).
+    WholeRotation,
+}
+
 /// How estimates are fed back (the paper's Fig. 1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -264,6 +279,9 @@ pub struct EstimatorConfig {
     pub filter: FilterKind,
     /// The correction scheme (default: closed loop; see the field comment in `Default`).
     pub correction: CorrectionScheme,
+    /// How each feedback turns the attitude covariance (default: the
+    /// attitude error's Jacobian).
+    pub attitude_reset: AttitudeReset,
     /// Which optional error states are estimated.
     pub states: StateSelection,
     /// Strapdown terms.
@@ -369,6 +387,7 @@ impl Default for EstimatorConfig {
             // testing maneuvers +19 %: docs/ESTIMATOR.md), so the default is
             // closed loop.
             correction: CorrectionScheme::ClosedLoop,
+            attitude_reset: AttitudeReset::AttitudeError,
             states: StateSelection::default(),
             mechanisation: MechanisationConfig {
                 earth_rate: true,

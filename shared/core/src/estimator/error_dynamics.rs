@@ -190,6 +190,17 @@ pub struct BiasDecay {
     pub accel_in_run: f64,
 }
 
+impl BiasDecay {
+    /// No decay at all (every factor 1).
+    pub const NONE: Self = Self {
+        gyro: 1.0,
+        accel: 1.0,
+        gps: 1.0,
+        gyro_in_run: 1.0,
+        accel_in_run: 1.0,
+    };
+}
+
 /// Propagates one error-state vector through the exact nonlinear equations
 /// (1)–(2) over the segment.
 pub fn propagate_nonlinear(
@@ -439,13 +450,7 @@ mod tests {
         );
         let mut x = DVector::zeros(15);
         x[2] = std::f64::consts::FRAC_PI_2;
-        let decay = BiasDecay {
-            gyro: 1.0,
-            accel: 1.0,
-            gps: 1.0,
-            gyro_in_run: 1.0,
-            accel_in_run: 1.0,
-        };
+        let decay = BiasDecay::NONE;
         let y = propagate_nonlinear(&layout, &seg, decay, &x);
         // ΔA = Rz(90°): (ΔA − I)[1,0,0] = [−1, 1, 0].
         assert!(
@@ -491,18 +496,7 @@ mod tests {
         x.fixed_rows_mut::<3>(0)
             .copy_from(&Vector3::new(0.4, -0.9, 1.5));
         x.fixed_rows_mut::<3>(9).copy_from(&bias);
-        let y = propagate_nonlinear(
-            &layout,
-            &seg,
-            BiasDecay {
-                gyro: 1.0,
-                accel: 1.0,
-                gps: 1.0,
-                gyro_in_run: 1.0,
-                accel_in_run: 1.0,
-            },
-            &x,
-        );
+        let y = propagate_nonlinear(&layout, &seg, BiasDecay::NONE, &x);
         let got = quat_from_rotation_vector(&Vector3::new(y[0], y[1], y[2]));
         let err = got.angle_to(&dq);
         println!("eq. (1) segment vs fine integration: {err:.2e} rad");

@@ -833,13 +833,7 @@ mod tests {
             1e-6,
             true,
         );
-        let decay = BiasDecay {
-            gyro: 1.0,
-            accel: 1.0,
-            gps: 1.0,
-            gyro_in_run: 1.0,
-            accel_in_run: 1.0,
-        };
+        let decay = BiasDecay::NONE;
         let q = DVector::zeros(n);
         let mut calls = 0;
         while f.repairs == 0 && calls < FULL_CHECK_EVERY {

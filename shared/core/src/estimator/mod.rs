@@ -44,7 +44,7 @@ use crate::strapdown::{NavState, Strapdown};
 
 use self::align::{levelled_attitude, Alignment, MotionAligner};
 pub use self::config::{
-    CorrectionScheme, EstimatorConfig, ExternalAttitude, FilterKind, InvalidSetting,
+    AttitudeReset, CorrectionScheme, EstimatorConfig, ExternalAttitude, FilterKind, InvalidSetting,
 };
 use self::corrector::Corrector;
 use self::error_dynamics::{markov_decay, BiasDecay, Segment};
@@ -1201,7 +1201,6 @@ impl Estimator {
         // measurement is predicted by the fast rule (`ErrorFilter::
         // predict_fast`, exact for a zero mean) instead of all 2n points.
         self.flush_segment();
-        self.feed_back_residual_mean();
         let (Some((sp, pos_at)), Some((sv, vel_at))) = (
             self.nominal_at(t_pos, now_us),
             self.nominal_at(t_vel, now_us),
@@ -1456,12 +1455,16 @@ impl Estimator {
             self.lever_arm_b_m += Vector3::new(x[o], x[o + 1], x[o + 2]);
         }
         // Reset: the new attitude error is Δλ ∘ Δλ̂⁻¹, whose covariance
-        // transforms with G = J_l(φ̂) ≈ I + ½[φ̂×] ([`attitude_reset_jacobian`];
-        // the whole rotation, [`attitude_reset_rotation`], would keep the
-        // triads' shared rotation unobservable but slows the heading's
-        // convergence from an unknown start: docs/ESTIMATOR.md).
+        // transforms with G = J_l(φ̂) ≈ I + ½[φ̂×] ([`attitude_reset_jacobian`]);
+        // or, selectable, by the whole rotation ([`attitude_reset_rotation`]:
+        // keeps the triads' shared rotation unobservable but slows the
+        // heading's convergence from an unknown start, docs/ESTIMATOR.md).
         let n = self.layout.dim();
-        turn_attitude_covariance(&mut f.p, &attitude_reset_jacobian(&phi));
+        let g = match self.config.attitude_reset {
+            AttitudeReset::AttitudeError => attitude_reset_jacobian(&phi),
+            AttitudeReset::WholeRotation => attitude_reset_rotation(&phi),
+        };
+        turn_attitude_covariance(&mut f.p, &g);
         // Everything is fed back except the GPS receiver's own error.
         let keep = self.layout.range(Block::GpsPosBias);
         for i in 0..n {
@@ -1586,8 +1589,8 @@ pub fn attitude_reset_jacobian(phi_hat: &Vector3<f64>) -> nalgebra::Matrix3<f64>
     crate::attitude::right_jacobian(&(-phi_hat))
 }
 
-/// An alternative to [`attitude_reset_jacobian`] for the feedback (measured,
-/// not the default): turn the attitude block of the covariance by the whole
+/// An alternative to [`attitude_reset_jacobian`] for the feedback
+/// (`attitude_reset = "whole-rotation"`; measured, not the default): turn the attitude block of the covariance by the whole
 /// rotation `exp([φ̂×])` the estimate turns by, not by the attitude error's
 /// own reset Jacobian (`≈ I + ½[φ̂×]`).
 ///
@@ -1667,13 +1670,6 @@ mod tests {
         assert_eq!(b.z, 0.0);
     }
 
-    /// GIVEN `states.in_run_bias` and 300 s of IMU data with no GPS
-    /// WHEN the filter propagates
-    /// THEN each in-run part's variance stays at its stationary σ² (a
-    /// Gauss–Markov process started stationary), the constant part's grows
-    /// by its random walk only (σ_rw² · t), both exactly; without the split
-    /// the one bias state's variance grows by Σ σ²(1 − e^{−2T/τ}) ≈ 20 σ²
-    /// over the same 300 s (the random walk the split replaces).
     /// GIVEN a running estimator without GPS (dead reckoning) WHEN the
     /// covariance is propagated THEN in closed loop and two-loop the
     /// propagation's residual mean is fed back at once (the error mean stays
@@ -1730,6 +1726,13 @@ mod tests {
         }
     }
 
+    /// GIVEN `states.in_run_bias` and 300 s of IMU data with no GPS
+    /// WHEN the filter propagates
+    /// THEN each in-run part's variance stays at its stationary σ² (a
+    /// Gauss–Markov process started stationary), the constant part's grows
+    /// by its random walk only (σ_rw² · t), both exactly; without the split
+    /// the one bias state's variance grows by Σ σ²(1 − e^{−2T/τ}) ≈ 20 σ²
+    /// over the same 300 s (the random walk the split replaces).
     #[test]
     fn the_in_run_bias_keeps_its_markov_variance_without_measurements() {
         use crate::geodesy::Geodetic;
