@@ -280,11 +280,17 @@ fn udp_echo_baseline(n: usize, len: usize) -> Result<Vec<f64>, BenchError> {
     echo.set_read_timeout(Some(Duration::from_secs(2)))?;
     let handle = std::thread::spawn(move || {
         let mut buf = [0u8; 512];
-        while let Ok((k, from)) = echo.recv_from(&mut buf) {
-            if k == 1 {
-                return; // stop marker
+        loop {
+            match echo.recv_from(&mut buf) {
+                Ok((1, _)) => return, // stop marker
+                Ok((k, from)) => {
+                    let _ = echo.send_to(&buf[..k], from);
+                }
+                // A stop/continue of the process interrupts a timed recv
+                // (signal(7)); that is not the end of the stream.
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(_) => return,
             }
-            let _ = echo.send_to(&buf[..k], from);
         }
     });
     let sock = UdpSocket::bind("127.0.0.1:0")?;

@@ -213,7 +213,14 @@ fn sigint_finishes_the_record() {
     let mut buf = [0u8; 512];
     let mut frames = 0;
     while frames < 20 {
-        let n = sock.recv(&mut buf).expect("the simulator streams");
+        // Linux interrupts a recv with SO_RCVTIMEO when the process is
+        // stopped and continued (signal(7)), even without a handler: retry.
+        let n = loop {
+            match sock.recv(&mut buf) {
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                r => break r.expect("the simulator streams"),
+            }
+        };
         assert!(n > 0 && buf[0] == 0xFD, "not a MAVLink 2 frame");
         frames += 1;
     }

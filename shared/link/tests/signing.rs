@@ -113,7 +113,14 @@ async fn a_signed_link_accepts_only_frames_signed_with_its_key() {
         .expect("send");
     sock.set_read_timeout(Some(LIMIT)).expect("timeout");
     let mut buf = [0u8; 300];
-    let n = sock.recv(&mut buf).expect("a datagram");
+    // Linux interrupts a recv with SO_RCVTIMEO when the process is stopped
+    // and continued (signal(7)), even without a handler: retry.
+    let n = loop {
+        match sock.recv(&mut buf) {
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            r => break r.expect("a datagram"),
+        }
+    };
     let frame = &buf[..n];
     let (link_id, sys, comp, _ts) = signature_fields(frame).expect("signed frame");
     assert_eq!((link_id, sys, comp), (7, 1, 191));
