@@ -21,18 +21,26 @@ pub enum FilterKind {
 }
 
 /// How a feedback turns the attitude block of the covariance
-/// (`estimator::attitude_reset_jacobian` / `attitude_reset_rotation`).
+/// (`estimator::attitude_reset_jacobian` / `attitude_reset_rotation` /
+/// `shared_rotation_coupling`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum AttitudeReset {
     /// By the attitude error's own reset Jacobian `J_l(φ̂) ≈ I + ½[φ̂×]`
-    /// (the default).
-    #[default]
+    /// alone (the default until 2026-12-17): leaks information along the
+    /// rotation both triads share.
     AttitudeError,
     /// By the whole fed-back rotation `exp([φ̂×])`: keeps the rotation both
     /// sensor triads share unobservable (honest tilt), but slows the
     /// heading's convergence from an unknown start (docs/ESTIMATOR.md).
     WholeRotation,
+    /// Observability-constrained: the attitude error's own Jacobian, plus
+    /// the coupling to the misalignments' shared (antisymmetric) part that
+    /// maps the triads' shared rotation at the old estimate onto the same
+    /// rotation at the new one (`estimator::shared_rotation_coupling`). The
+    /// default.
+    #[default]
+    ObservabilityConstrained,
 }
 
 /// How estimates are fed back (the paper's Fig. 1).
@@ -279,8 +287,8 @@ pub struct EstimatorConfig {
     pub filter: FilterKind,
     /// The correction scheme (default: closed loop; see the field comment in `Default`).
     pub correction: CorrectionScheme,
-    /// How each feedback turns the attitude covariance (default: the
-    /// attitude error's Jacobian).
+    /// How each feedback turns the attitude covariance (default:
+    /// observability-constrained).
     pub attitude_reset: AttitudeReset,
     /// Which optional error states are estimated.
     pub states: StateSelection,
@@ -387,7 +395,7 @@ impl Default for EstimatorConfig {
             // testing maneuvers +19 %: docs/ESTIMATOR.md), so the default is
             // closed loop.
             correction: CorrectionScheme::ClosedLoop,
-            attitude_reset: AttitudeReset::AttitudeError,
+            attitude_reset: AttitudeReset::ObservabilityConstrained,
             states: StateSelection::default(),
             mechanisation: MechanisationConfig {
                 earth_rate: true,

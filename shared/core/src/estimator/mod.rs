@@ -1439,6 +1439,7 @@ impl Estimator {
         let dp = Vector3::new(x[6], x[7], x[8]);
         let dq = quat_from_rotation_vector(&phi);
         let mut s = *ins.state();
+        let c_nb_before = s.q_nb.to_rotation_matrix().into_inner();
         s.q_nb = crate::attitude::renormalise(&(dq * s.q_nb));
         s.vel_ned_mps += dv;
         s.position = shift_position(&s.position, &dp);
@@ -1460,11 +1461,18 @@ impl Estimator {
         // keeps the triads' shared rotation unobservable but slows the
         // heading's convergence from an unknown start, docs/ESTIMATOR.md).
         let n = self.layout.dim();
-        let g = match self.config.attitude_reset {
-            AttitudeReset::AttitudeError => attitude_reset_jacobian(&phi),
-            AttitudeReset::WholeRotation => attitude_reset_rotation(&phi),
-        };
-        turn_attitude_covariance(&mut f.p, &g);
+        match self.config.attitude_reset {
+            AttitudeReset::AttitudeError => {
+                turn_attitude_covariance(&mut f.p, &attitude_reset_jacobian(&phi));
+            }
+            AttitudeReset::WholeRotation => {
+                turn_attitude_covariance(&mut f.p, &attitude_reset_rotation(&phi));
+            }
+            AttitudeReset::ObservabilityConstrained => {
+                let w = shared_rotation_coupling(&self.layout, &phi, &c_nb_before);
+                reset_attitude_rows(&mut f.p, &w);
+            }
+        }
         // Everything is fed back except the GPS receiver's own error.
         let keep = self.layout.range(Block::GpsPosBias);
         for i in 0..n {
@@ -1613,6 +1621,70 @@ pub fn attitude_reset_rotation(phi_hat: &Vector3<f64>) -> nalgebra::Matrix3<f64>
     quat_from_rotation_vector(phi_hat)
         .to_rotation_matrix()
         .into_inner()
+}
+
+/// The attitude rows `W` (3 × n) of an observability-constrained reset
+/// `x⁺ = T x` (`T` the identity below its first three rows), for the
+/// feedback of `φ̂` (rad, NED) at the pre-feedback attitude `Ĉ` (`c_nb`,
+/// body FRD → NED): `W = [J_l(φ̂) | 0 … | ½K S | ½K S]`, with `S` taking the
+/// six off-diagonal misalignment errors (m01, m02, m10, m12, m20, m21) to
+/// their antisymmetric part `ρ = ((m12 − m21)/2, (m20 − m02)/2, (m01 −
+/// m10)/2)` in each of the gyro and accelerometer blocks, and `K = (J_l(φ̂)
+/// − exp([φ̂×])) Ĉ`.
+///
+/// Why: the rotation `ρ` both triads may share (attitude error `−Ĉρ`, both
+/// misalignments `−[ρ×]`) is unobservable; its attitude part turns with
+/// the estimate by the whole `exp([φ̂×])`, the attitude error's own reset
+/// Jacobian by `J_l(φ̂) ≈ I + ½[φ̂×]`. `T` maps the shared rotation at the old
+/// estimate exactly onto the one at the new (`T u(Ĉ) = u(exp([φ̂×])Ĉ)`), so
+/// the feedback cannot add information along it, while an error with no
+/// misalignment part is reset by `J_l(φ̂)` as before — the large heading
+/// corrections of an unknown start keep their own Jacobian, which
+/// [`attitude_reset_rotation`] does not. The constraint is the one of the
+/// observability-constrained EKF (modified Jacobians that keep the
+/// unobservable directions in the null space); the coupling is second
+/// order, `½|φ̂|` times a misalignment error. Without misalignment states it
+/// is `J_l(φ̂)` alone.
+pub fn shared_rotation_coupling(
+    layout: &StateLayout,
+    phi_hat: &Vector3<f64>,
+    c_nb: &nalgebra::Matrix3<f64>,
+) -> DMatrix<f64> {
+    let n = layout.dim();
+    let jl = attitude_reset_jacobian(phi_hat);
+    let mut w = DMatrix::zeros(3, n);
+    w.fixed_view_mut::<3, 3>(0, 0).copy_from(&jl);
+    let blocks = [Block::GyroMisalignment, Block::AccelMisalignment];
+    let offsets: Vec<usize> = blocks.iter().filter_map(|b| layout.offset(*b)).collect();
+    if offsets.is_empty() {
+        return w;
+    }
+    // Each block carries the shared ρ whole; the coupling is split evenly.
+    let k = (jl - attitude_reset_rotation(phi_hat)) * c_nb / offsets.len() as f64;
+    // ρ = S m, m = (m01, m02, m10, m12, m20, m21).
+    #[rustfmt::skip]
+    let s = nalgebra::SMatrix::<f64, 3, 6>::new(
+        0.0, 0.0, 0.0, 0.5, 0.0, -0.5,
+        0.0, -0.5, 0.0, 0.0, 0.5, 0.0,
+        0.5, 0.0, -0.5, 0.0, 0.0, 0.0,
+    );
+    let ks = k * s;
+    for o in offsets {
+        w.fixed_view_mut::<3, 6>(0, o).copy_from(&ks);
+    }
+    w
+}
+
+/// `P → T P Tᵀ` for `T` the identity below its first three rows, which are
+/// `w` (3 × n): rows and columns 0–2 become `W P` and the attitude block
+/// `W P Wᵀ`; the rest of `P` is untouched.
+pub fn reset_attitude_rows(p: &mut DMatrix<f64>, w: &DMatrix<f64>) {
+    let wp = w * &*p;
+    let mut block = &wp * w.transpose();
+    block = (&block + block.transpose()) * 0.5;
+    p.rows_mut(0, 3).copy_from(&wp);
+    p.columns_mut(0, 3).copy_from(&wp.transpose());
+    p.view_mut((0, 0), (3, 3)).copy_from(&block);
 }
 
 /// `P → G P Gᵀ` for `G` the identity outside its leading 3×3 (attitude)
@@ -1881,6 +1953,35 @@ mod tests {
             println!("ρ = {rho:?}: information {before:.6e} → whole rotation {w:.6e}, attitude-only Jacobian {h:.6e}");
             assert!((w / before - 1.0).abs() < 1e-9, "{w} vs {before}");
             assert!((h / before - 1.0).abs() > 1e-5, "{h} vs {before}");
+            // The observability-constrained rows keep it too.
+            let mut oc = p.clone();
+            reset_attitude_rows(&mut oc, &shared_rotation_coupling(&layout, &phi_hat, &c));
+            let o = info(&oc, &u(&c_new, &rho));
+            assert!((o / before - 1.0).abs() < 1e-9, "{o} vs {before}");
         }
+        // …and reset an error with no misalignment part by the attitude
+        // error's own Jacobian: T x = (J_l φ, rest) for such an x.
+        let w = shared_rotation_coupling(&layout, &phi_hat, &c);
+        let mut x = DVector::from_fn(n, |i, _| (i as f64 * 0.37).sin());
+        for b in [Block::GyroMisalignment, Block::AccelMisalignment] {
+            let o = layout.offset(b).expect("misalignment states");
+            x.rows_mut(o, 6).fill(0.0);
+        }
+        let jl_phi = attitude_reset_jacobian(&phi_hat) * x.fixed_rows::<3>(0);
+        assert!(((&w * &x) - DVector::from_column_slice(jl_phi.as_slice())).norm() < 1e-15);
+        // Without misalignment states the rows are J_l alone.
+        let bare = StateLayout::new(&StateSelection::core_only());
+        let wb = shared_rotation_coupling(&bare, &phi_hat, &c);
+        let jl = attitude_reset_jacobian(&phi_hat);
+        assert!((wb.columns(0, 3) - jl).norm() < 1e-15);
+        assert!(wb.columns(3, bare.dim() - 3).norm() == 0.0);
+        // reset_attitude_rows with W = [G | 0] is turn_attitude_covariance.
+        let mut by_rows = p.clone();
+        let mut g_rows = DMatrix::zeros(3, n);
+        g_rows.view_mut((0, 0), (3, 3)).copy_from(&jl);
+        reset_attitude_rows(&mut by_rows, &g_rows);
+        let mut by_turn = p.clone();
+        turn_attitude_covariance(&mut by_turn, &jl);
+        assert!((by_rows - by_turn).norm() < 1e-15);
     }
 }
