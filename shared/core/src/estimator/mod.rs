@@ -1469,8 +1469,7 @@ impl Estimator {
                 turn_attitude_covariance(&mut f.p, &attitude_reset_rotation(&phi));
             }
             AttitudeReset::ObservabilityConstrained => {
-                let w = shared_rotation_coupling(&self.layout, &phi, &c_nb_before);
-                reset_attitude_rows(&mut f.p, &w);
+                reset_observability_constrained(&mut f.p, &self.layout, &phi, &c_nb_before);
             }
         }
         // Everything is fed back except the GPS receiver's own error.
@@ -1651,16 +1650,38 @@ pub fn shared_rotation_coupling(
     c_nb: &nalgebra::Matrix3<f64>,
 ) -> DMatrix<f64> {
     let n = layout.dim();
-    let jl = attitude_reset_jacobian(phi_hat);
+    let (jl, coupling) = shared_rotation_parts(layout, phi_hat, c_nb);
     let mut w = DMatrix::zeros(3, n);
     w.fixed_view_mut::<3, 3>(0, 0).copy_from(&jl);
-    let blocks = [Block::GyroMisalignment, Block::AccelMisalignment];
-    let offsets: Vec<usize> = blocks.iter().filter_map(|b| layout.offset(*b)).collect();
-    if offsets.is_empty() {
-        return w;
+    if let Some((ks, offsets)) = coupling {
+        for o in offsets {
+            w.fixed_view_mut::<3, 6>(0, o).copy_from(&ks);
+        }
     }
+    w
+}
+
+/// The non-zero parts of [`shared_rotation_coupling`]'s rows: `J_l(φ̂)`, and
+/// (with misalignment states) the 3 × 6 coupling `½K S` with the offsets of
+/// the gyro and accelerometer misalignment blocks it sits at.
+#[allow(clippy::type_complexity)]
+fn shared_rotation_parts(
+    layout: &StateLayout,
+    phi_hat: &Vector3<f64>,
+    c_nb: &nalgebra::Matrix3<f64>,
+) -> (
+    nalgebra::Matrix3<f64>,
+    Option<(nalgebra::SMatrix<f64, 3, 6>, [usize; 2])>,
+) {
+    let jl = attitude_reset_jacobian(phi_hat);
+    let (Some(g), Some(a)) = (
+        layout.offset(Block::GyroMisalignment),
+        layout.offset(Block::AccelMisalignment),
+    ) else {
+        return (jl, None);
+    };
     // Each block carries the shared ρ whole; the coupling is split evenly.
-    let k = (jl - attitude_reset_rotation(phi_hat)) * c_nb / offsets.len() as f64;
+    let k = (jl - attitude_reset_rotation(phi_hat)) * c_nb * 0.5;
     // ρ = S m, m = (m01, m02, m10, m12, m20, m21).
     #[rustfmt::skip]
     let s = nalgebra::SMatrix::<f64, 3, 6>::new(
@@ -1668,23 +1689,64 @@ pub fn shared_rotation_coupling(
         0.0, -0.5, 0.0, 0.0, 0.5, 0.0,
         0.5, 0.0, -0.5, 0.0, 0.0, 0.0,
     );
-    let ks = k * s;
-    for o in offsets {
-        w.fixed_view_mut::<3, 6>(0, o).copy_from(&ks);
-    }
-    w
+    (jl, Some((k * s, [g, a])))
+}
+
+/// The observability-constrained reset `P → T P Tᵀ` with `T`'s attitude rows
+/// [`shared_rotation_coupling`], computed from its non-zero blocks only
+/// (the feedback's path; equal to [`reset_attitude_rows`] with those rows).
+pub fn reset_observability_constrained(
+    p: &mut DMatrix<f64>,
+    layout: &StateLayout,
+    phi_hat: &Vector3<f64>,
+    c_nb: &nalgebra::Matrix3<f64>,
+) {
+    let (jl, coupling) = shared_rotation_parts(layout, phi_hat, c_nb);
+    let Some((ks, [g, a])) = coupling else {
+        turn_attitude_covariance(p, &jl);
+        return;
+    };
+    // W P = J_l P₀ + ½KS (P_g + P_a), rows of P.
+    let mut wp = jl * p.fixed_rows::<3>(0);
+    let sum = p.fixed_rows::<6>(g) + p.fixed_rows::<6>(a);
+    wp += ks * sum;
+    // W P Wᵀ from the columns of W P at W's non-zero columns.
+    let mut block = wp.fixed_columns::<3>(0) * jl.transpose();
+    let cols = wp.fixed_columns::<6>(g) + wp.fixed_columns::<6>(a);
+    block += cols * ks.transpose();
+    block = (block + block.transpose()) * 0.5;
+    p.fixed_rows_mut::<3>(0).copy_from(&wp);
+    p.fixed_columns_mut::<3>(0).copy_from(&wp.transpose());
+    p.fixed_view_mut::<3, 3>(0, 0).copy_from(&block);
 }
 
 /// `P → T P Tᵀ` for `T` the identity below its first three rows, which are
 /// `w` (3 × n): rows and columns 0–2 become `W P` and the attitude block
 /// `W P Wᵀ`; the rest of `P` is untouched.
 pub fn reset_attitude_rows(p: &mut DMatrix<f64>, w: &DMatrix<f64>) {
-    let wp = w * &*p;
-    let mut block = &wp * w.transpose();
-    block = (&block + block.transpose()) * 0.5;
+    let n = p.ncols();
+    // W has at most 15 non-zero columns (attitude and the two misalignment
+    // blocks): sum over those only, column by column of P (contiguous).
+    let nz: Vec<usize> = (0..w.ncols())
+        .filter(|&k| w.column(k).iter().any(|v| *v != 0.0))
+        .collect();
+    let mut wp = nalgebra::Matrix3xX::<f64>::zeros(n);
+    for j in 0..n {
+        let pj = p.column(j);
+        let mut acc = Vector3::zeros();
+        for &k in &nz {
+            acc += w.fixed_view::<3, 1>(0, k) * pj[k];
+        }
+        wp.set_column(j, &acc);
+    }
+    let mut block = nalgebra::Matrix3::zeros();
+    for &k in &nz {
+        block += wp.column(k) * w.fixed_view::<3, 1>(0, k).transpose();
+    }
+    block = (block + block.transpose()) * 0.5;
     p.rows_mut(0, 3).copy_from(&wp);
     p.columns_mut(0, 3).copy_from(&wp.transpose());
-    p.view_mut((0, 0), (3, 3)).copy_from(&block);
+    p.fixed_view_mut::<3, 3>(0, 0).copy_from(&block);
 }
 
 /// `P → G P Gᵀ` for `G` the identity outside its leading 3×3 (attitude)
@@ -1958,6 +2020,14 @@ mod tests {
             reset_attitude_rows(&mut oc, &shared_rotation_coupling(&layout, &phi_hat, &c));
             let o = info(&oc, &u(&c_new, &rho));
             assert!((o / before - 1.0).abs() < 1e-9, "{o} vs {before}");
+            // The feedback's block-wise path computes the same.
+            let mut fast = p.clone();
+            reset_observability_constrained(&mut fast, &layout, &phi_hat, &c);
+            assert!(
+                (&fast - &oc).norm() < 1e-15 * oc.norm(),
+                "{}",
+                (&fast - &oc).norm()
+            );
         }
         // …and reset an error with no misalignment part by the attitude
         // error's own Jacobian: T x = (J_l φ, rest) for such an x.
