@@ -22,7 +22,7 @@ pub enum FilterKind {
 
 /// How a feedback turns the attitude block of the covariance
 /// (`estimator::attitude_reset_jacobian` / `attitude_reset_rotation` /
-/// `shared_rotation_coupling`).
+/// `reset_observability_constrained`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum AttitudeReset {
@@ -37,7 +37,7 @@ pub enum AttitudeReset {
     /// Observability-constrained: the attitude error's own Jacobian, plus
     /// the coupling to the misalignments' shared (antisymmetric) part that
     /// maps the triads' shared rotation at the old estimate onto the same
-    /// rotation at the new one (`estimator::shared_rotation_coupling`). The
+    /// rotation at the new one (`estimator::reset_observability_constrained`). The
     /// default.
     #[default]
     ObservabilityConstrained,

@@ -1457,9 +1457,11 @@ impl Estimator {
         }
         // Reset: the new attitude error is Δλ ∘ Δλ̂⁻¹, whose covariance
         // transforms with G = J_l(φ̂) ≈ I + ½[φ̂×] ([`attitude_reset_jacobian`]);
-        // or, selectable, by the whole rotation ([`attitude_reset_rotation`]:
-        // keeps the triads' shared rotation unobservable but slows the
-        // heading's convergence from an unknown start, docs/ESTIMATOR.md).
+        // by default plus the coupling to the misalignments that keeps the
+        // triads' shared rotation unobservable
+        // ([`reset_observability_constrained`]); or, selectable, by the
+        // whole rotation ([`attitude_reset_rotation`]: keeps it too but slows
+        // the heading's convergence from an unknown start, docs/ESTIMATOR.md).
         let n = self.layout.dim();
         match self.config.attitude_reset {
             AttitudeReset::AttitudeError => {
@@ -1622,48 +1624,10 @@ pub fn attitude_reset_rotation(phi_hat: &Vector3<f64>) -> nalgebra::Matrix3<f64>
         .into_inner()
 }
 
-/// The attitude rows `W` (3 × n) of an observability-constrained reset
-/// `x⁺ = T x` (`T` the identity below its first three rows), for the
-/// feedback of `φ̂` (rad, NED) at the pre-feedback attitude `Ĉ` (`c_nb`,
-/// body FRD → NED): `W = [J_l(φ̂) | 0 … | ½K S | ½K S]`, with `S` taking the
-/// six off-diagonal misalignment errors (m01, m02, m10, m12, m20, m21) to
-/// their antisymmetric part `ρ = ((m12 − m21)/2, (m20 − m02)/2, (m01 −
-/// m10)/2)` in each of the gyro and accelerometer blocks, and `K = (J_l(φ̂)
-/// − exp([φ̂×])) Ĉ`.
-///
-/// Why: the rotation `ρ` both triads may share (attitude error `−Ĉρ`, both
-/// misalignments `−[ρ×]`) is unobservable; its attitude part turns with
-/// the estimate by the whole `exp([φ̂×])`, the attitude error's own reset
-/// Jacobian by `J_l(φ̂) ≈ I + ½[φ̂×]`. `T` maps the shared rotation at the old
-/// estimate exactly onto the one at the new (`T u(Ĉ) = u(exp([φ̂×])Ĉ)`), so
-/// the feedback cannot add information along it, while an error with no
-/// misalignment part is reset by `J_l(φ̂)` as before — the large heading
-/// corrections of an unknown start keep their own Jacobian, which
-/// [`attitude_reset_rotation`] does not. The constraint is the one of the
-/// observability-constrained EKF (modified Jacobians that keep the
-/// unobservable directions in the null space); the coupling is second
-/// order, `½|φ̂|` times a misalignment error. Without misalignment states it
-/// is `J_l(φ̂)` alone.
-pub fn shared_rotation_coupling(
-    layout: &StateLayout,
-    phi_hat: &Vector3<f64>,
-    c_nb: &nalgebra::Matrix3<f64>,
-) -> DMatrix<f64> {
-    let n = layout.dim();
-    let (jl, coupling) = shared_rotation_parts(layout, phi_hat, c_nb);
-    let mut w = DMatrix::zeros(3, n);
-    w.fixed_view_mut::<3, 3>(0, 0).copy_from(&jl);
-    if let Some((ks, offsets)) = coupling {
-        for o in offsets {
-            w.fixed_view_mut::<3, 6>(0, o).copy_from(&ks);
-        }
-    }
-    w
-}
-
-/// The non-zero parts of [`shared_rotation_coupling`]'s rows: `J_l(φ̂)`, and
-/// (with misalignment states) the 3 × 6 coupling `½K S` with the offsets of
-/// the gyro and accelerometer misalignment blocks it sits at.
+/// The non-zero parts of the observability-constrained reset's attitude
+/// rows ([`reset_observability_constrained`]): `J_l(φ̂)`, and (with
+/// misalignment states) the 3 × 6 coupling `½K S` with the offsets of the
+/// gyro and accelerometer misalignment blocks it sits at.
 #[allow(clippy::type_complexity)]
 fn shared_rotation_parts(
     layout: &StateLayout,
@@ -1692,9 +1656,31 @@ fn shared_rotation_parts(
     (jl, Some((k * s, [g, a])))
 }
 
-/// The observability-constrained reset `P → T P Tᵀ` with `T`'s attitude rows
-/// [`shared_rotation_coupling`], computed from its non-zero blocks only
-/// (the feedback's path; equal to [`reset_attitude_rows`] with those rows).
+/// The observability-constrained attitude reset `P → T P Tᵀ` (`x⁺ = T x`,
+/// `T` the identity below its first three rows `W`), for the
+/// feedback of `φ̂` (rad, NED) at the pre-feedback attitude `Ĉ` (`c_nb`,
+/// body FRD → NED): `W = [J_l(φ̂) | 0 … | ½K S | ½K S]`, with `S` taking the
+/// six off-diagonal misalignment errors (m01, m02, m10, m12, m20, m21) to
+/// their antisymmetric part `ρ = ((m12 − m21)/2, (m20 − m02)/2, (m01 −
+/// m10)/2)` in each of the gyro and accelerometer blocks, and `K = (J_l(φ̂)
+/// − exp([φ̂×])) Ĉ`.
+///
+/// Why: the rotation `ρ` both triads may share (attitude error `−Ĉρ`, both
+/// misalignments `−[ρ×]`) is unobservable; its attitude part turns with
+/// the estimate by the whole `exp([φ̂×])`, the attitude error's own reset
+/// Jacobian by `J_l(φ̂) ≈ I + ½[φ̂×]`. `T` maps the shared rotation at the old
+/// estimate exactly onto the one at the new (`T u(Ĉ) = u(exp([φ̂×])Ĉ)`), so
+/// the feedback cannot add information along it, while an error with no
+/// misalignment part is reset by `J_l(φ̂)` as before — the large heading
+/// corrections of an unknown start keep their own Jacobian, which
+/// [`attitude_reset_rotation`] does not. The constraint is the one of the
+/// observability-constrained EKF (modified Jacobians that keep the
+/// unobservable directions in the null space); the coupling is second
+/// order, `½|φ̂|` times a misalignment error. Without misalignment states it
+/// is `J_l(φ̂)` alone.
+///
+/// Computed from `W`'s non-zero blocks only: `W P = J_l P₀ + ½KS (P_g +
+/// P_a)`, `W P Wᵀ` from the columns of `W P` at them.
 pub fn reset_observability_constrained(
     p: &mut DMatrix<f64>,
     layout: &StateLayout,
@@ -1720,35 +1706,6 @@ pub fn reset_observability_constrained(
     p.fixed_view_mut::<3, 3>(0, 0).copy_from(&block);
 }
 
-/// `P → T P Tᵀ` for `T` the identity below its first three rows, which are
-/// `w` (3 × n): rows and columns 0–2 become `W P` and the attitude block
-/// `W P Wᵀ`; the rest of `P` is untouched.
-pub fn reset_attitude_rows(p: &mut DMatrix<f64>, w: &DMatrix<f64>) {
-    let n = p.ncols();
-    // W has at most 15 non-zero columns (attitude and the two misalignment
-    // blocks): sum over those only, column by column of P (contiguous).
-    let nz: Vec<usize> = (0..w.ncols())
-        .filter(|&k| w.column(k).iter().any(|v| *v != 0.0))
-        .collect();
-    let mut wp = nalgebra::Matrix3xX::<f64>::zeros(n);
-    for j in 0..n {
-        let pj = p.column(j);
-        let mut acc = Vector3::zeros();
-        for &k in &nz {
-            acc += w.fixed_view::<3, 1>(0, k) * pj[k];
-        }
-        wp.set_column(j, &acc);
-    }
-    let mut block = nalgebra::Matrix3::zeros();
-    for &k in &nz {
-        block += wp.column(k) * w.fixed_view::<3, 1>(0, k).transpose();
-    }
-    block = (block + block.transpose()) * 0.5;
-    p.rows_mut(0, 3).copy_from(&wp);
-    p.columns_mut(0, 3).copy_from(&wp.transpose());
-    p.fixed_view_mut::<3, 3>(0, 0).copy_from(&block);
-}
-
 /// `P → G P Gᵀ` for `G` the identity outside its leading 3×3 (attitude)
 /// block: only the first three rows and columns change (`P₀₀ → G P₀₀ Gᵀ`,
 /// `P₀ⱼ → G P₀ⱼ`).
@@ -1762,6 +1719,38 @@ pub fn turn_attitude_covariance(p: &mut DMatrix<f64>, g: &nalgebra::Matrix3<f64>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    // Dense references for the observability-constrained reset.
+
+    /// The reset's attitude rows `W` (3 × n) as a dense matrix, built from
+    /// [`shared_rotation_parts`] ([`reset_observability_constrained`]).
+    fn shared_rotation_coupling(
+        layout: &StateLayout,
+        phi_hat: &Vector3<f64>,
+        c_nb: &nalgebra::Matrix3<f64>,
+    ) -> DMatrix<f64> {
+        let n = layout.dim();
+        let (jl, coupling) = shared_rotation_parts(layout, phi_hat, c_nb);
+        let mut w = DMatrix::zeros(3, n);
+        w.fixed_view_mut::<3, 3>(0, 0).copy_from(&jl);
+        if let Some((ks, offsets)) = coupling {
+            for o in offsets {
+                w.fixed_view_mut::<3, 6>(0, o).copy_from(&ks);
+            }
+        }
+        w
+    }
+
+    /// `P → T P Tᵀ` for `T` the identity below its first three rows `w`
+    /// (3 × n), by dense products.
+    fn reset_attitude_rows(p: &mut DMatrix<f64>, w: &DMatrix<f64>) {
+        let wp = w * &*p;
+        let block = &wp * w.transpose();
+        p.rows_mut(0, 3).copy_from(&wp);
+        p.columns_mut(0, 3).copy_from(&wp.transpose());
+        p.view_mut((0, 0), (3, 3))
+            .copy_from(&((&block + block.transpose()) * 0.5));
+    }
     use nalgebra::Vector2;
 
     #[test]
