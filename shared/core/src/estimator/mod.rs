@@ -1439,7 +1439,7 @@ impl Estimator {
         let dp = Vector3::new(x[6], x[7], x[8]);
         let dq = quat_from_rotation_vector(&phi);
         let mut s = *ins.state();
-        let c_nb_before = s.q_nb.to_rotation_matrix().into_inner();
+        let q_nb_before = s.q_nb;
         s.q_nb = crate::attitude::renormalise(&(dq * s.q_nb));
         s.vel_ned_mps += dv;
         s.position = shift_position(&s.position, &dp);
@@ -1471,6 +1471,7 @@ impl Estimator {
                 turn_attitude_covariance(&mut f.p, &attitude_reset_rotation(&phi));
             }
             AttitudeReset::ObservabilityConstrained => {
+                let c_nb_before = q_nb_before.to_rotation_matrix().into_inner();
                 reset_observability_constrained(&mut f.p, &self.layout, &phi, &c_nb_before);
             }
         }
@@ -1719,6 +1720,7 @@ pub fn turn_attitude_covariance(p: &mut DMatrix<f64>, g: &nalgebra::Matrix3<f64>
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector2;
 
     // Dense references for the observability-constrained reset.
 
@@ -1751,7 +1753,6 @@ mod tests {
         p.view_mut((0, 0), (3, 3))
             .copy_from(&((&block + block.transpose()) * 0.5));
     }
-    use nalgebra::Vector2;
 
     #[test]
     fn a_hover_fit_is_split_between_bias_and_misalignment_by_their_priors() {
@@ -1950,9 +1951,12 @@ mod tests {
     /// of a rotation both triads share (attitude error `−Ĉρ`, both
     /// misalignments `−[ρ×]`), which no GPS measurement sees WHEN a
     /// feedback turns the estimate by `φ̂` THEN with the covariance turned
-    /// by [`attitude_reset_rotation`] the information along the new
+    /// by [`attitude_reset_rotation`] or reset by
+    /// [`reset_observability_constrained`] the information along the new
     /// estimate's `u` equals the old (to rounding), while the attitude-only
-    /// Jacobian changes it by far more.
+    /// Jacobian changes it by far more; the observability-constrained reset
+    /// equals its dense `T P Tᵀ`, resets an error with no misalignment part
+    /// by `J_l(φ̂)`, and is `J_l(φ̂)` alone without misalignment states.
     #[test]
     fn the_reset_keeps_the_triads_shared_rotation_unobservable() {
         use crate::attitude::quat_from_euler;
