@@ -205,10 +205,12 @@ enum Command {
         /// noise, initial and GPS settings with its own 15-state linear filter.
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Write each filter's navigation solution with GNSS into this
-        /// folder as `nonlinear.f64` / `baseline.f64`: per IMU sample 11
+        /// Write each filter's navigation solution into this folder: with
+        /// GNSS as `nonlinear.f64` / `baseline.f64`, the runs with outages
+        /// as `nonlinear_outages_60s.f64` (and 15 s, 30 s); per IMU sample 14
         /// little-endian f64 (t s, lat °, lon °, h m, v N E D m/s, quaternion
-        /// w x y z body→NED); numpy: `np.fromfile(f, "<f8").reshape(-1, 11)`.
+        /// w x y z body→NED, the filter's position 1σ N E D m); numpy:
+        /// `np.fromfile(f, "<f8").reshape(-1, 14)`.
         /// The solutions are written inside the timing either way (to a
         /// sink without this option).
         #[arg(long)]
@@ -267,8 +269,12 @@ fn summary(name: &str, r: &FilterReport) {
     );
     for w in &r.windows {
         eprintln!(
-            "  outage {:>3.0} s from {:.0}: horizontal error at end {:8.2} m",
-            w.len_s, w.start_sow, w.horiz_err_m
+            "  outage {:>3.0} s from {:.0}: horizontal error at end {:8.2} m (filter's 1σ {:7.2} m, error/σ {:.2})",
+            w.len_s,
+            w.start_sow,
+            w.horiz_err_m,
+            w.horiz_sigma_m,
+            w.horiz_err_m / w.horiz_sigma_m
         );
     }
 }

@@ -29,6 +29,10 @@ pub struct WindowResult {
     pub len_s: f64,
     /// Horizontal antenna-position error against RTK at the window's end, m.
     pub horiz_err_m: f64,
+    /// The filter's own 1σ of that error at the window's end, m: the radial
+    /// `√(σ_N² + σ_E²)` of its position covariance, so that for an honest
+    /// filter `(horiz_err_m / horiz_sigma_m)²` averages 1.
+    pub horiz_sigma_m: f64,
 }
 
 /// What one filter achieved on the protocol.
@@ -100,10 +104,24 @@ fn antenna(out: &NavOutput, lever_b_m: &Vector3<f64>) -> mavins_core::geodesy::G
 }
 
 /// The fields of each record of the navigation solution [`run_protocol`]
-/// writes: 11 little-endian `f64` per IMU sample (IMU position, our time
-/// base), read with e.g. `numpy.fromfile(f, "<f8").reshape(-1, 11)`.
-pub const NAV_RECORD_FIELDS: [&str; 11] = [
-    "t_s", "lat_deg", "lon_deg", "h_m", "vn_mps", "ve_mps", "vd_mps", "qw", "qx", "qy", "qz",
+/// writes: 14 little-endian `f64` per IMU sample (IMU position, our time
+/// base; the last three the filter's position 1σ north, east, down),
+/// read with e.g. `numpy.fromfile(f, "<f8").reshape(-1, 14)`.
+pub const NAV_RECORD_FIELDS: [&str; 14] = [
+    "t_s",
+    "lat_deg",
+    "lon_deg",
+    "h_m",
+    "vn_mps",
+    "ve_mps",
+    "vd_mps",
+    "qw",
+    "qx",
+    "qy",
+    "qz",
+    "sigma_n_m",
+    "sigma_e_m",
+    "sigma_d_m",
 ];
 
 /// One record of the navigation solution. Binary, because formatting text
@@ -111,7 +129,7 @@ pub const NAV_RECORD_FIELDS: [&str; 11] = [
 /// speed, `ryu` still costs a third) costs as much as the filter itself.
 fn write_nav(w: &mut dyn Write, o: &NavOutput) -> std::io::Result<()> {
     let q = o.q_nb.quaternion();
-    let fields: [f64; 11] = [
+    let fields: [f64; 14] = [
         o.t_us as f64 * 1e-6,
         o.position.lat_rad.to_degrees(),
         o.position.lon_rad.to_degrees(),
@@ -123,8 +141,11 @@ fn write_nav(w: &mut dyn Write, o: &NavOutput) -> std::io::Result<()> {
         q.i,
         q.j,
         q.k,
+        o.sigma_pos_ned_m.x,
+        o.sigma_pos_ned_m.y,
+        o.sigma_pos_ned_m.z,
     ];
-    let mut rec = [0u8; 88];
+    let mut rec = [0u8; 8 * NAV_RECORD_FIELDS.len()];
     for (chunk, v) in rec.chunks_exact_mut(8).zip(fields) {
         chunk.copy_from_slice(&v.to_le_bytes());
     }
@@ -238,6 +259,7 @@ fn run_once(
                         start_sow: ws as f64 * 1e-6,
                         len_s: l,
                         horiz_err_m: d.xy().norm(),
+                        horiz_sigma_m: o.sigma_pos_ned_m.xy().norm(),
                     });
                 }
                 false
@@ -253,10 +275,31 @@ fn run_once(
     Ok(out)
 }
 
+/// Where the solution of the runs with `len_s` outages goes, beside the
+/// with-GNSS file `nav_out`: `nonlinear.f64` → `nonlinear_outages_60s.f64`.
+pub fn outage_nav_path(nav_out: &Path, len_s: f64) -> std::path::PathBuf {
+    let stem = nav_out
+        .file_stem()
+        .map_or_else(|| "nav".into(), |s| s.to_string_lossy().into_owned());
+    nav_out.with_file_name(format!("{stem}_outages_{len_s:.0}s.f64"))
+}
+
+fn open_nav(path: Option<&Path>) -> Result<Box<dyn Write>, String> {
+    Ok(match path {
+        Some(p) => {
+            let f = std::fs::File::create(p)
+                .map_err(|e| format!("cannot create {}: {e}", p.display()))?;
+            Box::new(std::io::BufWriter::new(f))
+        }
+        None => Box::new(std::io::BufWriter::new(std::io::sink())),
+    })
+}
+
 /// Runs the whole protocol for one estimator configuration. Every run
-/// writes its solution at the IMU rate, inside the timing: the
-/// with-GNSS run to `nav_out` ([`NAV_RECORD_FIELDS`]) when given, the
-/// others (and the first without `nav_out`) to a sink.
+/// writes its solution at the IMU rate, inside the timing: to `nav_out`
+/// ([`NAV_RECORD_FIELDS`]) for the with-GNSS run and to the files of
+/// [`outage_nav_path`] for the outage runs when given, to a sink
+/// otherwise.
 pub fn run_protocol(
     data: &Drive0708,
     proto: &OutageProtocol,
@@ -270,22 +313,16 @@ pub fn run_protocol(
     let mut recorded = 0.0;
     let mut wall = 0.0;
     progress("with GNSS");
-    let mut nav: Box<dyn Write> = match nav_out {
-        Some(p) => {
-            let f = std::fs::File::create(p)
-                .map_err(|e| format!("cannot create {}: {e}", p.display()))?;
-            Box::new(std::io::BufWriter::new(f))
-        }
-        None => Box::new(std::io::BufWriter::new(std::io::sink())),
-    };
+    let mut nav = open_nav(nav_out)?;
     let full = run_once(data, proto, &config, settings, None, &mut nav)?;
     drop(nav);
     recorded += full.recorded_s;
     wall += full.wall_s;
     for len in proto.outage_lengths_s {
         progress(&format!("{len:.0} s outages"));
-        let mut sink = std::io::BufWriter::new(std::io::sink());
-        let r = run_once(data, proto, &config, settings, Some(len), &mut sink)?;
+        let mut nav = open_nav(nav_out.map(|p| outage_nav_path(p, len)).as_deref())?;
+        let r = run_once(data, proto, &config, settings, Some(len), &mut nav)?;
+        drop(nav);
         recorded += r.recorded_s;
         wall += r.wall_s;
         windows.extend(r.window_errors);
@@ -349,16 +386,96 @@ mod tests {
         assert_eq!(never, 0.0);
     }
 
-    /// A record reads back as the documented 11 little-endian f64.
+    /// GIVEN the real drive and a folder for the solutions
+    /// WHEN the nonlinear filter runs the whole protocol with `nav_out`
+    /// THEN the with-GNSS run and each outage length have their file of
+    /// 14-f64 records, one per solution; in the 60 s outage file the
+    /// position 1σ at each window's end is the report's `horiz_sigma_m`,
+    /// and inside a window it grows far past the with-GNSS run's at the
+    /// same instant (the outage withholds GNSS; the other run has it).
     #[test]
-    fn nav_record_is_eleven_little_endian_doubles() {
+    fn nav_out_writes_every_run_and_the_outage_sigma_it_reports() {
+        let data = crate::dataset::tests::load();
+        let proto = OutageProtocol::drive_0708();
+        let dir = std::env::temp_dir().join(format!("mavins-navout-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let full_path = dir.join("nonlinear.f64");
+        let r = run_protocol(
+            &data,
+            &proto,
+            EstimatorConfig::default(),
+            &ReplaySettings::default(),
+            Some(&full_path),
+            |_| {},
+        )
+        .expect("runs");
+        let read = |p: &Path| -> Vec<[f64; 14]> {
+            let b = std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            assert_eq!(b.len() % (8 * 14), 0, "{}", p.display());
+            b.chunks_exact(8 * 14)
+                .map(|rec| {
+                    let mut f = [0.0; 14];
+                    for (v, c) in f.iter_mut().zip(rec.chunks_exact(8)) {
+                        *v = f64::from_le_bytes(c.try_into().expect("8 bytes"));
+                    }
+                    f
+                })
+                .collect()
+        };
+        let full = read(&full_path);
+        assert!(
+            full.len() as u64 >= r.imu_samples / 2,
+            "{} records",
+            full.len()
+        );
+        for len in proto.outage_lengths_s {
+            let recs = read(&outage_nav_path(&full_path, len));
+            assert!(
+                recs.len() > full.len() / 2,
+                "{len} s: {} records",
+                recs.len()
+            );
+        }
+        let out = read(&dir.join("nonlinear_outages_60s.f64"));
+        let at = |recs: &[[f64; 14]], t_s: f64| -> [f64; 14] {
+            let i = recs.partition_point(|f| f[0] < t_s - 1e-9);
+            recs[i.min(recs.len() - 1)]
+        };
+        let windows: Vec<&WindowResult> = r.windows.iter().filter(|w| w.len_s == 60.0).collect();
+        assert_eq!(windows.len(), 3);
+        for w in windows {
+            let end = w.start_sow + w.len_s;
+            let o = at(&out, end);
+            let sigma = o[11].hypot(o[12]);
+            assert!(
+                (sigma - w.horiz_sigma_m).abs() <= 0.02 * w.horiz_sigma_m,
+                "window {}: file σ {sigma:.2} m, report {:.2} m",
+                w.start_sow,
+                w.horiz_sigma_m
+            );
+            let with_gnss = at(&full, end);
+            assert!(
+                sigma > 20.0 * with_gnss[11].hypot(with_gnss[12]),
+                "window {}: outage σ {sigma:.2} m, with GNSS {:.3} m",
+                w.start_sow,
+                with_gnss[11].hypot(with_gnss[12])
+            );
+            let mid = at(&out, w.start_sow + 30.0);
+            assert!(mid[11].hypot(mid[12]) < sigma, "σ grows through the window");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A record reads back as the documented 14 little-endian f64.
+    #[test]
+    fn nav_record_is_fourteen_little_endian_doubles() {
         let q = UnitQuaternion::from_euler_angles(0.1, -0.2, 1.5);
         let o = NavOutput {
             t_us: 1_500_000,
             position: Geodetic::from_degrees(40.5, -105.25, 1600.0),
             vel_ned_mps: Vector3::new(1.0, -2.0, 0.5),
             q_nb: q,
-            sigma_pos_ned_m: Vector3::zeros(),
+            sigma_pos_ned_m: Vector3::new(0.25, 0.5, 2.0),
             sigma_vel_ned_mps: Vector3::zeros(),
             sigma_att_rad: Vector3::zeros(),
             omega_b_radps: Vector3::zeros(),
@@ -371,7 +488,7 @@ mod tests {
             .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
             .collect();
         let expect = [
-            1.5, 40.5, -105.25, 1600.0, 1.0, -2.0, 0.5, q.w, q.i, q.j, q.k,
+            1.5, 40.5, -105.25, 1600.0, 1.0, -2.0, 0.5, q.w, q.i, q.j, q.k, 0.25, 0.5, 2.0,
         ];
         for (a, b) in v.iter().zip(expect) {
             assert!((a - b).abs() < 1e-9, "{v:?}");
