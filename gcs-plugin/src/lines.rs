@@ -42,7 +42,7 @@ pub fn status_line(v: &Vehicle, t_s: f64) -> String {
     };
     let ap = &v.autopilot.ratios;
     format!(
-        "t={:>7.1} sys={} {} gps={} outage={} sigma_h={}m sigma_v={}m ttl_fit={} ttl_onb={}s ratios(vel,pos,hgt)={},{},{} nis={} ap={},{},{} hdg_learnt={} im_acc={}",
+        "t={:>7.1} sys={} {} gps={} outage={} sigma_h={}m sigma_v={}m ttl_fit={} ttl_onb={}s ratios(vel,pos,hgt)={},{},{} nis={} ap={},{},{} hdg_learnt={} im_acc={} dr_kappa={}",
         t_s,
         v.system_id,
         if v.has_onboard { phase_name(ob.phase) } else { "NO-INS" },
@@ -61,6 +61,7 @@ pub fn status_line(v: &Vehicle, t_s: f64) -> String {
         f(ap.pos_v, 2),
         f(ob.heading_learnt_ratio, 2),
         f(ob.innovation_matched_accel_noise, 3),
+        f(ob.outage_sigma_factor, 1),
     )
 }
 

@@ -224,6 +224,10 @@ pub struct OnboardState {
     /// innovations, m/s²/√Hz (0: its covariance agrees with the GPS; NaN:
     /// not reported).
     pub innovation_matched_accel_noise: f64,
+    /// `DR_KAPPA`: the factor the onboard's virtual outages put on its
+    /// dead-reckoned variance growth (1: its covariance held on this
+    /// vehicle's data; NaN: not reported). `SIG_H_M` includes it.
+    pub outage_sigma_factor: f64,
     /// The latest testing maneuver advised (`INS: try …`, `MNV_GAIN`).
     pub advice: Option<ManeuverAdvice>,
 }
@@ -256,6 +260,7 @@ impl Default for OnboardState {
             ratios: Ratios::default(),
             heading_learnt_ratio: f64::NAN,
             innovation_matched_accel_noise: f64::NAN,
+            outage_sigma_factor: f64::NAN,
             advice: None,
             system_status: 0,
         }
@@ -1176,6 +1181,7 @@ fn on_onboard(
                 "TTL_S" => v.onboard.ttl_onboard_s = x,
                 "OBS_HDG" => v.onboard.heading_learnt_ratio = x,
                 "IM_ACC" => v.onboard.innovation_matched_accel_noise = x,
+                "DR_KAPPA" => v.onboard.outage_sigma_factor = x,
                 "MNV_GAIN" => {
                     if let Some(a) = v.onboard.advice.as_mut() {
                         a.gain_per_s = x;

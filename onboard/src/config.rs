@@ -7,6 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
+use mavins_core::estimator::outage_calibration::OutageCalibrationConfig;
 use mavins_core::estimator::EstimatorConfig;
 use mavins_link::decode::{GpsSampleOptions, HeightSource};
 use serde::{Deserialize, Serialize};
@@ -80,6 +81,11 @@ pub struct OnboardConfig {
     /// [`EstimatorConfig::for_autopilot_imu`] (the autopilot streams
     /// accelerometer-calibrated IMU data).
     pub estimator: EstimatorConfig,
+    /// Virtual outages that check the dead-reckoned σ on the vehicle's own
+    /// data and widen it where it proved too small
+    /// (`mavins_core::estimator::outage_calibration`). On by default;
+    /// `horizon_s = 0` turns it off.
+    pub outage_calibration: OutageCalibrationConfig,
 }
 
 impl Default for OnboardConfig {
@@ -95,6 +101,7 @@ impl Default for OnboardConfig {
             maneuvers: ManeuverConfig::default(),
             calibration: CalibrationConfig::default(),
             estimator: EstimatorConfig::for_autopilot_imu(),
+            outage_calibration: OutageCalibrationConfig::default(),
         }
     }
 }
@@ -546,6 +553,32 @@ impl OnboardConfig {
             }
         }
         self.estimator.validate()?;
+        let oc = &self.outage_calibration;
+        if !(oc.horizon_s.is_finite() && oc.horizon_s >= 0.0) {
+            return Err(ConfigError::Invalid {
+                field: "outage_calibration.horizon_s",
+                value: oc.horizon_s.to_string(),
+                why: "must be 0 (off) or a positive number of seconds",
+            });
+        }
+        if oc.horizon_s > 0.0 {
+            positive("outage_calibration.every_s", oc.every_s)?;
+            positive("outage_calibration.max_fusion_age_s", oc.max_fusion_age_s)?;
+            if !(oc.max_factor.is_finite() && oc.max_factor >= 1.0) {
+                return Err(ConfigError::Invalid {
+                    field: "outage_calibration.max_factor",
+                    value: oc.max_factor.to_string(),
+                    why: "must be a number ≥ 1",
+                });
+            }
+            if oc.memory == 0 || oc.min_completed > oc.memory {
+                return Err(ConfigError::Invalid {
+                    field: "outage_calibration.memory",
+                    value: oc.memory.to_string(),
+                    why: "must be at least 1 and at least min_completed",
+                });
+            }
+        }
         positive("streams.imu_rate_hz", self.streams.imu_rate_hz)?;
         let m = &self.maneuvers;
         positive("maneuvers.interval_s", m.interval_s)?;
@@ -756,6 +789,7 @@ mod tests {
             "[maneuvers.limits]",
             "[maneuvers.fly]",
             "[calibration]",
+            "[outage_calibration]",
             "[estimator]",
         ] {
             assert!(text.contains(section), "{section} missing");

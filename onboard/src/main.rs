@@ -9,6 +9,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
+use mavins_core::estimator::outage_calibration::OutageCalibrationConfig;
 use mavins_core::estimator::EstimatorConfig;
 use mavins_onboard::config::{OnboardConfig, OutputMode};
 use mavins_onboard::dataset::{Drive0708, OutageProtocol};
@@ -276,6 +277,13 @@ fn summary(name: &str, r: &FilterReport) {
             w.horiz_sigma_m,
             w.horiz_err_m / w.horiz_sigma_m
         );
+        if let (Some(sc), Some(k)) = (w.horiz_sigma_calibrated_m, w.calibration_factor) {
+            eprintln!(
+                "{:>40} calibrated by virtual outages (κ {k:.1}): 1σ {sc:7.2} m, error/σ {:.2}",
+                "",
+                w.horiz_err_m / sc
+            );
+        }
     }
 }
 
@@ -652,6 +660,16 @@ fn main() -> Result<()> {
                     cfg,
                     &settings,
                     nav_file.as_deref(),
+                    Some({
+                        let mut c = OutageCalibrationConfig::default();
+                        if let Ok(v) = std::env::var("PROBE_CAL") {
+                            let f: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
+                            c.horizon_s = f[0];
+                            c.every_s = f[1];
+                            c.memory = f[2] as usize;
+                        }
+                        c
+                    }),
                     |stage| eprintln!("{name}: {stage} …"),
                 )
                 .map_err(anyhow::Error::msg)?;

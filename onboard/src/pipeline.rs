@@ -9,6 +9,7 @@
 //! rejections and non-finite outputs ([`IngressCounters`]).
 
 use mavins_core::attitude::quat_from_euler;
+use mavins_core::estimator::outage_calibration::OutageCalibration;
 use mavins_core::estimator::{Estimator, Health, NavOutput};
 use mavins_core::geodesy::Geodetic;
 use mavins_core::sample::GpsSample;
@@ -97,6 +98,10 @@ pub struct Pipeline {
     decode_opts: DecodeOptions,
     clock: ClockAligner,
     estimator: Estimator,
+    /// Virtual outages beside the estimator (`[outage_calibration]`).
+    outage_calibration: OutageCalibration,
+    /// The estimator's health with the horizontal σ as calibrated.
+    health: Health,
     decode_stats: DecodeStats,
     counters: IngressCounters,
     origin: Option<Geodetic>,
@@ -120,6 +125,8 @@ impl Pipeline {
                 Some(c) => c.estimator(cfg.estimator),
                 None => Estimator::new(cfg.estimator),
             },
+            outage_calibration: OutageCalibration::new(cfg.outage_calibration),
+            health: Health::default(),
             decode_stats: DecodeStats::default(),
             counters: IngressCounters::default(),
             origin: None,
@@ -146,9 +153,21 @@ impl Pipeline {
         &self.estimator
     }
 
-    /// The estimator's health.
+    /// The estimator's health, its horizontal σ calibrated by the virtual
+    /// outages while dead reckoning (`outage_sigma_factor` says by how
+    /// much the variance growth was widened).
     pub fn health(&self) -> &Health {
-        self.estimator.health()
+        &self.health
+    }
+
+    /// The virtual outages and the factor they measured.
+    pub fn outage_calibration(&self) -> &OutageCalibration {
+        &self.outage_calibration
+    }
+
+    fn refresh_health(&mut self) {
+        self.health = *self.estimator.health();
+        self.outage_calibration.apply_to_health(&mut self.health);
     }
 
     /// Clock-alignment counters and state.
@@ -276,10 +295,19 @@ impl Pipeline {
                         Err(_) => self.counters.imu_clock_drops += 1,
                         Ok(t_us) => {
                             self.counters.imu_used += 1;
-                            match self.estimator.push_imu(&imu.to_sample(t_us)) {
+                            let sample = imu.to_sample(t_us);
+                            let res = self.estimator.push_imu(&sample);
+                            self.outage_calibration.push_imu(
+                                &self.estimator,
+                                &sample,
+                                res.as_ref().ok().and_then(Option::as_ref),
+                            );
+                            self.refresh_health();
+                            match res {
                                 Err(_) => self.counters.imu_rejected += 1,
                                 Ok(None) => {}
-                                Ok(Some(nav)) => {
+                                Ok(Some(mut nav)) => {
+                                    self.outage_calibration.apply_to_output(&mut nav);
                                     if nav_is_finite(&nav) {
                                         self.counters.estimates += 1;
                                         self.last_estimate = Some(nav);
@@ -307,7 +335,9 @@ impl Pipeline {
                             Err(_) => self.counters.gps_unusable += 1,
                             Ok(sample) => {
                                 self.counters.gps_used += 1;
-                                match self.estimator.push_gps(&sample) {
+                                let res = self.estimator.push_gps(&sample);
+                                self.refresh_health();
+                                match res {
                                     Err(_) => self.counters.gps_rejected += 1,
                                     Ok(()) => {
                                         if self.origin.is_none() {

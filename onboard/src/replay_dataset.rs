@@ -12,6 +12,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use mavins_core::estimator::history::{ned_offset, shift_position};
+use mavins_core::estimator::outage_calibration::{OutageCalibration, OutageCalibrationConfig};
 use mavins_core::estimator::{Estimator, EstimatorConfig, NavOutput};
 use mavins_core::sample::GpsSample;
 use mavins_core::strapdown::NavState;
@@ -33,6 +34,13 @@ pub struct WindowResult {
     /// `√(σ_N² + σ_E²)` of its position covariance, so that for an honest
     /// filter `(horiz_err_m / horiz_sigma_m)²` averages 1.
     pub horiz_sigma_m: f64,
+    /// The same 1σ calibrated by virtual outages flown on the run's data
+    /// before the window ([`OutageCalibration`]), m; `None` without enough
+    /// of them yet.
+    pub horiz_sigma_calibrated_m: Option<f64>,
+    /// The factor κ on the dead-reckoned variance growth that calibration
+    /// applied (≥ 1).
+    pub calibration_factor: Option<f64>,
 }
 
 /// What one filter achieved on the protocol.
@@ -159,6 +167,7 @@ fn run_once(
     settings: &ReplaySettings,
     outage_len_s: Option<f64>,
     nav: &mut dyn Write,
+    mut calibration: Option<&mut OutageCalibration>,
 ) -> Result<RunOutput, String> {
     let att = proto
         .initial_attitude(data)
@@ -234,6 +243,9 @@ fn run_once(
         }
         let res = est.push_imu(s);
         out.imu_samples += 1;
+        if let Some(c) = calibration.as_deref_mut() {
+            c.push_imu(&est, s, res.as_ref().ok().and_then(|o| o.as_ref()));
+        }
         let Ok(Some(o)) = res else { continue };
         // Every solution is written out (as KF-GINS writes its), inside the
         // timed loop.
@@ -260,6 +272,10 @@ fn run_once(
                         len_s: l,
                         horiz_err_m: d.xy().norm(),
                         horiz_sigma_m: o.sigma_pos_ned_m.xy().norm(),
+                        horiz_sigma_calibrated_m: calibration
+                            .as_deref()
+                            .and_then(|c| c.factor().map(|_| c.horizontal_sigma_m(&est, &o))),
+                        calibration_factor: calibration.as_deref().and_then(|c| c.factor()),
                     });
                 }
                 false
@@ -306,6 +322,7 @@ pub fn run_protocol(
     base: EstimatorConfig,
     settings: &ReplaySettings,
     nav_out: Option<&Path>,
+    calibration: Option<OutageCalibrationConfig>,
     mut progress: impl FnMut(&str),
 ) -> Result<FilterReport, String> {
     let config = configure(base, data);
@@ -314,18 +331,51 @@ pub fn run_protocol(
     let mut wall = 0.0;
     progress("with GNSS");
     let mut nav = open_nav(nav_out)?;
-    let full = run_once(data, proto, &config, settings, None, &mut nav)?;
+    let full = run_once(data, proto, &config, settings, None, &mut nav, None)?;
     drop(nav);
     recorded += full.recorded_s;
     wall += full.wall_s;
     for len in proto.outage_lengths_s {
         progress(&format!("{len:.0} s outages"));
         let mut nav = open_nav(nav_out.map(|p| outage_nav_path(p, len)).as_deref())?;
-        let r = run_once(data, proto, &config, settings, Some(len), &mut nav)?;
+        let r = run_once(data, proto, &config, settings, Some(len), &mut nav, None)?;
         drop(nav);
         recorded += r.recorded_s;
         wall += r.wall_s;
-        windows.extend(r.window_errors);
+        let mut errors = r.window_errors;
+        if let Some(cal_cfg) = calibration {
+            // Untimed: the virtual outages run copies of the estimator
+            // beside it. The estimate is untouched, so the windows' errors
+            // must come out identical.
+            progress(&format!(
+                "{len:.0} s outages, virtual outages for the calibrated σ"
+            ));
+            let mut cal = OutageCalibration::new(cal_cfg);
+            let mut sink = std::io::sink();
+            let c = run_once(
+                data,
+                proto,
+                &config,
+                settings,
+                Some(len),
+                &mut sink,
+                Some(&mut cal),
+            )?;
+            if c.window_errors.len() != errors.len() {
+                return Err("the calibrated run judged a different set of windows".into());
+            }
+            for (w, cw) in errors.iter_mut().zip(c.window_errors) {
+                if cw.horiz_err_m != w.horiz_err_m {
+                    return Err(format!(
+                        "the virtual outages changed the estimate: window {} error {} m against {} m",
+                        w.start_sow, cw.horiz_err_m, w.horiz_err_m
+                    ));
+                }
+                w.horiz_sigma_calibrated_m = cw.horiz_sigma_calibrated_m;
+                w.calibration_factor = cw.calibration_factor;
+            }
+        }
+        windows.extend(errors);
     }
     Ok(FilterReport {
         windows,
@@ -368,7 +418,8 @@ mod tests {
         let run = |cfg: EstimatorConfig| {
             let config = configure(cfg, &data);
             let mut sink = std::io::sink();
-            let r = run_once(&data, &proto, &config, &settings, None, &mut sink).expect("runs");
+            let r =
+                run_once(&data, &proto, &config, &settings, None, &mut sink, None).expect("runs");
             let rms = (r.sq_sum / r.count.max(1) as f64).sqrt();
             (rms, r.matched as f64 / r.solutions.max(1) as f64)
         };
@@ -406,6 +457,7 @@ mod tests {
             EstimatorConfig::default(),
             &ReplaySettings::default(),
             Some(&full_path),
+            None,
             |_| {},
         )
         .expect("runs");

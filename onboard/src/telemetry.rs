@@ -83,8 +83,10 @@ pub fn estimator_status(
 /// Time until the 1σ horizontal error reaches `limit_m` if no GPS is fused
 /// from now on, s: the growth model `σ(τ) = σ_h + σ_vh τ + ½ (g σ_tilt + b) τ²`
 /// with the current horizontal position and velocity σ's, the larger tilt σ
-/// and the accelerometer bias magnitude `b`. 0 when already at or over the
-/// limit; capped at [`TTL_CAP_S`]; NaN while not navigating.
+/// and the accelerometer bias magnitude `b`, its growth terms scaled by
+/// `√κ` (`outage_sigma_factor`, the virtual outages' widening of the
+/// variance growth; 1 without). 0 when already at or over the limit;
+/// capped at [`TTL_CAP_S`]; NaN while not navigating.
 pub fn time_to_limit_s(h: &Health, limit_m: f64) -> f64 {
     if h.phase != Phase::Running || !h.sigma_pos_horiz_m.is_finite() {
         return f64::NAN;
@@ -93,9 +95,14 @@ pub fn time_to_limit_s(h: &Health, limit_m: f64) -> f64 {
     if s0 >= limit_m {
         return 0.0;
     }
-    let v = h.sigma_vel_horiz_mps.max(0.0);
+    let widen = if h.outage_sigma_factor.is_finite() {
+        h.outage_sigma_factor.max(1.0).sqrt()
+    } else {
+        1.0
+    };
+    let v = h.sigma_vel_horiz_mps.max(0.0) * widen;
     let tilt = h.sigma_att_rad.x.max(h.sigma_att_rad.y).max(0.0);
-    let a = 0.5 * (G_MPS2 * tilt + h.accel_bias_mps2.xy().norm());
+    let a = 0.5 * (G_MPS2 * tilt + h.accel_bias_mps2.xy().norm()) * widen;
     let r = limit_m - s0;
     // a τ² + v τ − r = 0, positive root.
     let tau = if a > 1e-12 {
@@ -110,7 +117,7 @@ pub fn time_to_limit_s(h: &Health, limit_m: f64) -> f64 {
 
 /// The NAMED_VALUE_FLOAT names, in send order, with their meaning (also in
 /// `docs/TELEMETRY.md`). Every name is ≤ 10 characters.
-pub const NAMED_VALUES: [(&str, &str); 17] = [
+pub const NAMED_VALUES: [(&str, &str); 18] = [
     ("PHASE", "0 waiting for GPS, 1 aligning, 2 navigating"),
     (
         "GPS_LOSS_S",
@@ -152,6 +159,10 @@ pub const NAMED_VALUES: [(&str, &str); 17] = [
         "IM_ACC",
         "innovation matching: horizontal velocity noise the filter added because the GPS innovations showed it missing, m/s2/sqrt(Hz) (0 = they agree with its covariance)",
     ),
+    (
+        "DR_KAPPA",
+        "virtual outages: factor on the dead-reckoned horizontal variance growth (1 = the filter's own covariance held; SIG_H_M and TTL_S include it)",
+    ),
 ];
 
 /// The NAMED_VALUE_FLOAT values for `s`, in [`NAMED_VALUES`] order.
@@ -185,6 +196,7 @@ pub fn named_values(s: &Snapshot<'_>, limit_sigma_h_m: f64) -> Vec<(&'static str
         s.reboots as f64,
         h.observability.heading,
         h.innovation_matched_accel_noise,
+        h.outage_sigma_factor,
     ];
     NAMED_VALUES
         .iter()

@@ -230,6 +230,7 @@ fn pymavlink_decodes_every_message_we_send_field_by_field() {
     health.counters.att_resets = 1;
     health.observability.heading = 0.375;
     health.innovation_matched_accel_noise = 0.25;
+    health.outage_sigma_factor = 4.0;
     let cfg = OutputConfig {
         rate_sigma_radps: 0.02,
         max_sigma_h_m: 4.0,
@@ -398,10 +399,11 @@ fn pymavlink_decodes_every_message_we_send_field_by_field() {
         sensor_rejects: 0,
         autopilot_seen: true,
     };
-    // Time to a 10 m limit: 1 + 0.1 τ + ½ g 0.02 τ² = 10.
-    let a = 0.5 * 9.80665 * 0.02;
-    let ttl = (-0.1 + (0.01f64 + 4.0 * a * 9.0).sqrt()) / (2.0 * a);
-    let expected_values: [(&str, f64, f64); 17] = [
+    // Time to a 10 m limit, the growth widened by √κ = 2:
+    // 1 + 2 · 0.1 τ + 2 · ½ g 0.02 τ² = 10.
+    let a = 2.0 * 0.5 * 9.80665 * 0.02;
+    let ttl = (-0.2 + (0.04f64 + 4.0 * a * 9.0).sqrt()) / (2.0 * a);
+    let expected_values: [(&str, f64, f64); 18] = [
         ("PHASE", 2.0, 0.0),
         ("GPS_LOSS_S", 0.5, 0.0),
         ("DR", 0.0, 0.0),
@@ -419,6 +421,7 @@ fn pymavlink_decodes_every_message_we_send_field_by_field() {
         ("REBOOTS", 1.0, 0.0),
         ("OBS_HDG", 0.375, 0.0),
         ("IM_ACC", 0.25, 0.0),
+        ("DR_KAPPA", 4.0, 0.0),
     ];
     let values = telemetry::named_values(&snap, 10.0);
     assert_eq!(values.len(), expected_values.len());

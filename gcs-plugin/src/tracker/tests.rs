@@ -437,6 +437,8 @@ fn maneuver_advice_and_heading_learning_are_tracked() {
         .innovation_matched_accel_noise
         .is_nan());
     tr.observe(1.5, &nv(1, "IM_ACC", 0.12));
+    assert!(tr.vehicles()[&1].onboard.outage_sigma_factor.is_nan());
+    tr.observe(1.6, &nv(1, "DR_KAPPA", 6.5));
     tr.observe(
         2.0,
         &onboard(
@@ -452,6 +454,7 @@ fn maneuver_advice_and_heading_learning_are_tracked() {
     let ob = &tr.vehicles()[&1].onboard;
     assert_relative_eq!(ob.heading_learnt_ratio, 0.85);
     assert_relative_eq!(ob.innovation_matched_accel_noise, 0.12, epsilon = 1e-12);
+    assert_relative_eq!(ob.outage_sigma_factor, 6.5, epsilon = 1e-12);
     let a = ob.advice.as_ref().expect("advice kept");
     assert_eq!(a.what, "yaw right 23 deg/s 20s");
     assert_relative_eq!(a.t_s, 2.0);

@@ -392,6 +392,7 @@ pub fn maneuvers(
                     ramp: None,
                     duration_s,
                     trace_interval_s: 0.5,
+                    outage_calibration: None,
                 }
             };
             if *name == "planned" {
@@ -497,6 +498,7 @@ mod tests {
             ramp: None,
             duration_s: 2.0,
             trace_interval_s: 1.0,
+            outage_calibration: None,
         })
         .expect("runs");
         let drawn = sc.imu.gyro.misalignment.expect("set");

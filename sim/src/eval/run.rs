@@ -4,6 +4,7 @@
 use mavins_core::attitude::{quat_from_rotation_vector, rotation_vector_from_quat};
 use mavins_core::estimator::history::ned_offset;
 use mavins_core::estimator::layout::Block;
+use mavins_core::estimator::outage_calibration::{OutageCalibration, OutageCalibrationConfig};
 use mavins_core::estimator::{Counters, Estimator, EstimatorConfig, Observability, Phase};
 use mavins_core::geodesy::wrap_pi;
 use mavins_core::imu_error::TriadCalibration;
@@ -64,6 +65,10 @@ pub struct RunSpec {
     pub duration_s: f64,
     /// Trace sample interval, s.
     pub trace_interval_s: f64,
+    /// Virtual outages beside the estimator (the onboard program's
+    /// `[outage_calibration]`); `None`: not run. They never change the
+    /// estimate, only [`TraceSample::sigma_h_calibration_ratio`].
+    pub outage_calibration: Option<OutageCalibrationConfig>,
 }
 
 /// One trace sample (truth against estimate).
@@ -83,6 +88,12 @@ pub struct TraceSample {
     pub att_cov_rad2: Matrix3<f64>,
     /// 1σ horizontal (semi-major), m.
     pub sigma_h_m: f64,
+    /// The virtual outages' calibrated horizontal σ over the filter's own
+    /// (≥ 1; 1 with GPS, without calibration or before its first factor).
+    pub sigma_h_calibration_ratio: f64,
+    /// The virtual outages' factor κ on the variance growth, when one is
+    /// measured.
+    pub outage_factor: Option<f64>,
     /// No GPS fused recently.
     pub dead_reckoning: bool,
     /// Estimated latencies (position, velocity), s.
@@ -154,6 +165,7 @@ fn run_with(
 ) -> Result<RunTrace, String> {
     let mut sim = Simulation::new(&spec.scenario, spec.seed).map_err(|e| e.to_string())?;
     let mut est = Estimator::new(spec.config);
+    let mut calibration = spec.outage_calibration.map(OutageCalibration::new);
     let mut rng: ChaCha8Rng = rand::SeedableRng::seed_from_u64(spec.seed ^ 0x5eed_e5a1);
     let end_us = (spec.duration_s * 1e6) as u64;
     let trace_us = ((spec.trace_interval_s * 1e6) as u64).max(1);
@@ -219,7 +231,11 @@ fn run_with(
                 if let Some(r) = spec.ramp {
                     s.gyro_radps += r.constant_radps + r.rate_radps2 * (t as f64 * 1e-6);
                 }
-                est.push_imu(&s).ok().flatten()
+                let out = est.push_imu(&s).ok().flatten();
+                if let Some(c) = calibration.as_mut() {
+                    c.push_imu(&est, &s, out.as_ref());
+                }
+                out
             }
             SimEvent::Gps(g) => {
                 let _ = est.push_gps(&g);
@@ -288,6 +304,15 @@ fn run_with(
             pos_cov_m2: pos_cov,
             att_cov_rad2: att_cov,
             sigma_h_m: h.sigma_pos_horiz_m,
+            sigma_h_calibration_ratio: calibration.as_ref().map_or(1.0, |c| {
+                let own = o.sigma_pos_ned_m.xy().norm();
+                if own > 0.0 {
+                    (c.horizontal_sigma_m(&est, &o) / own).max(1.0)
+                } else {
+                    1.0
+                }
+            }),
+            outage_factor: calibration.as_ref().and_then(OutageCalibration::factor),
             dead_reckoning: h.dead_reckoning,
             latencies_s: (h.gps_pos_latency_s, h.gps_vel_latency_s),
             latency_sigmas_s: (h.gps_pos_latency_sigma_s, h.gps_vel_latency_sigma_s),

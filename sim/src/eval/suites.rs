@@ -3,6 +3,7 @@
 //! filter and the linear baseline and reports `{"suite", "pass",
 //! "nonlinear", "baseline"}`.
 
+use mavins_core::estimator::outage_calibration::OutageCalibrationConfig;
 use mavins_core::estimator::{CorrectionScheme, EstimatorConfig};
 use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -120,6 +121,7 @@ pub fn heading(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
             ramp: None,
             duration_s: 150.0,
             trace_interval_s: 0.5,
+            outage_calibration: None,
         })
     })?;
     // Per run: largest heading error 30–60 s after the first horizontal
@@ -280,6 +282,47 @@ fn consistency_figures(traces: &[RunTrace], from_s: f64, to_s: f64) -> Value {
            "pass": p_avg >= lo && p_avg <= hi && a_avg >= lo && a_avg <= hi && contain >= 0.99})
 }
 
+/// What the virtual outages did in `[from_s, to_s]` (diagnostic, not
+/// judged): the factor κ they measured (median over samples), how often
+/// it widened the σ, and the horizontal NEES per dof and 3σ containment
+/// with the widened σ beside the filter's own.
+fn calibrated_figures(traces: &[RunTrace], from_s: f64, to_s: f64) -> Value {
+    let mut factors = Vec::new();
+    let (mut own, mut widened) = (Vec::new(), Vec::new());
+    let (mut inside, mut total, mut raised) = (0usize, 0usize, 0usize);
+    for s in traces
+        .iter()
+        .flat_map(|t| t.samples.iter())
+        .filter(|s| s.t_s >= from_s && s.t_s <= to_s)
+    {
+        factors.extend(s.outage_factor);
+        let r = s.sigma_h_calibration_ratio;
+        if r > 1.0 + 1e-9 {
+            raised += 1;
+        }
+        let h = s.pos_cov_m2.fixed_view::<2, 2>(0, 0).into_owned();
+        if let Some(inv) = h.try_inverse() {
+            let e = s.pos_err_ned_m.xy();
+            let nees = e.dot(&(inv * e)) / 2.0;
+            own.push(nees);
+            widened.push(nees / (r * r));
+        }
+        total += 1;
+        if s.pos_err_ned_m.xy().norm() <= 3.0 * s.sigma_h_m * r {
+            inside += 1;
+        }
+    }
+    factors.sort_by(f64::total_cmp);
+    let median = factors.get(factors.len() / 2).copied().unwrap_or(f64::NAN);
+    json!({"note": "diagnostic, not judged: the onboard program's virtual outages (30 s dead-reckoned copies compared with the GPS-aided solution) beside each nonlinear run; κ ≥ 1 widens the dead-reckoned variance growth, 1 = the filter's own covariance held",
+           "factor_median": median,
+           "factor_max": factors.last().copied().unwrap_or(f64::NAN),
+           "widened_fraction": raised as f64 / total.max(1) as f64,
+           "pos_horizontal_nees_per_dof_own": mean(&own),
+           "pos_horizontal_nees_per_dof_calibrated": mean(&widened),
+           "horiz_3sigma_containment_calibrated": inside as f64 / total.max(1) as f64})
+}
+
 /// Per run, the horizontal error at the first trace sample at or after
 /// `t_s`, m (runs that never reach it are left out).
 pub fn horiz_err_at(traces: &[RunTrace], t_s: f64) -> Vec<f64> {
@@ -327,16 +370,25 @@ pub fn consistency(
             ramp: None,
             duration_s: 241.0,
             trace_interval_s: 0.5,
+            outage_calibration: None,
         })
     };
+    // The nonlinear runs carry the onboard program's virtual outages
+    // (they never change the estimate): the `outage_calibration` block
+    // below says whether they would widen an honest filter's σ.
     let (nl, bl) = both(opts.runs, |i, nonlinear| {
         progress(i);
-        run(&spec(i, nonlinear, true)?)
+        let mut s = spec(i, nonlinear, true)?;
+        if nonlinear {
+            s.outage_calibration = Some(OutageCalibrationConfig::default());
+        }
+        run(&s)
     })?;
     let relative: Vec<RunTrace> = (0..opts.runs)
         .map(|i| run(&spec(i, true, false)?))
         .collect::<Result<_, _>>()?;
     let mut n = consistency_figures(&nl, 180.5, 240.0);
+    n["outage_calibration"] = calibrated_figures(&nl, 180.5, 240.0);
     let b = consistency_figures(&bl, 180.5, 240.0);
     let r = consistency_figures(&relative, 180.5, 240.0);
     n["without_shared_rotation"] = json!({
@@ -407,6 +459,7 @@ fn latency_errors_ms(
         ramp: None,
         duration_s: judged_s + 5.0,
         trace_interval_s: 0.5,
+        outage_calibration: None,
     })?;
     let Some(last) = tr.samples.iter().find(|s| s.t_s >= judged_s) else {
         return Err(format!("run ended before {judged_s:.0} s"));
@@ -559,6 +612,7 @@ pub fn astatism(
                         ramp: Some(bias),
                         duration_s: 400.0,
                         trace_interval_s: 1.0,
+                        outage_calibration: None,
                     })?);
                 }
                 by_scheme.insert(sname.into(), steady_state(&traces, 200.0));
@@ -604,6 +658,7 @@ pub fn outage(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Sui
             ramp: None,
             duration_s: 240.5,
             trace_interval_s: 0.5,
+            outage_calibration: None,
         })
     })?;
     let (n, b) = (horiz_err_at(&nl, 240.0), horiz_err_at(&bl, 240.0));
@@ -684,6 +739,7 @@ mod alignment_replay_tests {
             ramp: None,
             duration_s: 100.0,
             trace_interval_s: 0.5,
+            outage_calibration: None,
         })
         .expect("runs");
         let t0 = t.first_horiz_accel_s.expect("accelerates");
@@ -765,6 +821,7 @@ mod observability_tests {
             ramp: None,
             duration_s: 160.0,
             trace_interval_s: 0.5,
+            outage_calibration: None,
         })
         .expect("runs");
         // Longest stretches after 40 s with the truth straight (< 0.05 m/s²)
@@ -824,6 +881,7 @@ mod astatism_tests {
             ramp: Some(ramp),
             duration_s: 400.0,
             trace_interval_s: 1.0,
+            outage_calibration: None,
         })
         .expect("runs");
         let w: Vec<_> = t.samples.iter().filter(|s| s.t_s >= 200.0).collect();
@@ -908,6 +966,9 @@ mod consistency_figure_tests {
                             pos_cov_m2: pos_cov,
                             att_cov_rad2: att_cov,
                             sigma_h_m: 2.0,
+                            // Widened by 2 after the first half (κ = 4).
+                            sigma_h_calibration_ratio: if k < 60 { 1.0 } else { 2.0 },
+                            outage_factor: Some(if k < 60 { 1.0 } else { 4.0 }),
                             dead_reckoning: true,
                             latencies_s: (0.0, 0.0),
                             latency_sigmas_s: (0.0, 0.0),
@@ -963,5 +1024,15 @@ mod consistency_figure_tests {
         let sig = bins("pos_horizontal_rms_sigma_m_by_10_s");
         assert!(sig.iter().all(|v| (v - 2.0).abs() < 1e-12), "{sig:?}");
         assert!(err.iter().all(|v| (v - 2.0).abs() < 0.1), "{err:?}");
+        // The virtual outages' block: half the samples widened by 2, so
+        // their NEES per dof is a quarter: (1 + ¼) / 2 overall.
+        let c = calibrated_figures(&traces, from_s, to_s);
+        let get = |name: &str| c[name].as_f64().unwrap_or(f64::NAN);
+        let own = get("pos_horizontal_nees_per_dof_own");
+        let cal = get("pos_horizontal_nees_per_dof_calibrated");
+        assert!((own - 1.0).abs() < 0.05, "own {own:.3}");
+        assert!((cal - 0.625).abs() < 0.04, "calibrated {cal:.3}");
+        assert!((get("widened_fraction") - 0.5).abs() < 1e-9);
+        assert_eq!(get("factor_max"), 4.0);
     }
 }

@@ -137,6 +137,12 @@ pub struct Health {
     /// configured accelerometer density, m/s²/√Hz (0 while the GPS velocity
     /// innovations agree with the covariance; above 0 e.g. on a rough road).
     pub innovation_matched_accel_noise: f64,
+    /// The factor κ ≥ 1 by which virtual outages on this run's own data
+    /// found the dead-reckoned horizontal variance growth too small
+    /// ([`super::outage_calibration`]); 1 when none is applied (the
+    /// estimator alone always reports 1). While dead reckoning,
+    /// `sigma_pos_horiz_m` already includes it.
+    pub outage_sigma_factor: f64,
     /// Flags.
     pub faults: Faults,
     /// Counters.
@@ -210,6 +216,7 @@ impl Default for Health {
             accel_scale: Vector3::zeros(),
             imu_rate_hz: 0.0,
             innovation_matched_accel_noise: 0.0,
+            outage_sigma_factor: 1.0,
             faults: Faults::default(),
             counters: Counters::default(),
             observability: Observability::default(),

@@ -22,6 +22,7 @@ pub mod hover_bias;
 pub mod innovation_matching;
 pub mod layout;
 pub mod observability;
+pub mod outage_calibration;
 pub mod planning;
 pub mod replay;
 pub mod stillness;
@@ -246,6 +247,13 @@ impl Estimator {
             health: Health::default(),
             config,
         }
+    }
+
+    /// Drops the GPS samples still waiting for fusion, so that a copy
+    /// dead-reckons from now on (the virtual outages of
+    /// [`outage_calibration`]).
+    pub fn drop_pending_gps(&mut self) {
+        self.pending_gps.clear();
     }
 
     /// The configuration.
