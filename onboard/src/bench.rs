@@ -72,6 +72,9 @@ pub struct BenchOptions {
     pub align_timeout_s: f64,
     /// The program's `link.rx_batch_ms` (receive pacing; 0 = off), ms.
     pub rx_batch_ms: f64,
+    /// The program's virtual outages (`[outage_calibration]`, on by
+    /// default): off sets `horizon_s = 0`.
+    pub outage_calibration: bool,
 }
 
 impl Default for BenchOptions {
@@ -84,6 +87,7 @@ impl Default for BenchOptions {
             seconds: 20.0,
             align_timeout_s: 60.0,
             rx_batch_ms: crate::config::LinkConfig::default().rx_batch_ms,
+            outage_calibration: true,
         }
     }
 }
@@ -131,6 +135,8 @@ pub struct BenchReport {
     pub imu_hz: f64,
     /// The program's receive pacing (`link.rx_batch_ms`), ms.
     pub rx_batch_ms: f64,
+    /// The program's virtual outages ran (`[outage_calibration]`).
+    pub outage_calibration: bool,
     /// GPS rate fed, Hz.
     pub gps_hz: f64,
     /// Window length, s.
@@ -358,7 +364,11 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
              [streams]\nrequest_streams = false\n\
              [link]\nrx_batch_ms = {}\n",
             opts.output_hz, opts.rx_batch_ms
-        ),
+        ) + if opts.outage_calibration {
+            ""
+        } else {
+            "[outage_calibration]\nhorizon_s = 0.0\n"
+        },
     )?;
     let run_for = opts.align_timeout_s + opts.seconds + 30.0;
     let child = Command::new(&opts.program)
@@ -586,6 +596,7 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
     let report = BenchReport {
         imu_hz: imu_in_window as f64 / window_s,
         rx_batch_ms: opts.rx_batch_ms,
+        outage_calibration: opts.outage_calibration,
         gps_hz: gps_sent as f64 / ((now_us() - BOOT_US) as f64 * 1e-6),
         window_s,
         first_estimate_after_s: first_estimate_us.map_or(f64::NAN, |t| (t - BOOT_US) as f64 * 1e-6),

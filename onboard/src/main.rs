@@ -121,6 +121,10 @@ enum Command {
         /// message), ms.
         #[arg(long, default_value_t = mavins_onboard::config::LinkConfig::default().rx_batch_ms)]
         rx_batch_ms: f64,
+        /// The program's virtual outages (`[outage_calibration]`): on as
+        /// by default, or off to measure what they cost.
+        #[arg(long, value_enum, default_value_t = Toggle::On)]
+        outage_calibration: Toggle,
     },
     /// Rerun the estimator on a recording made with `run --record` and check
     /// that it reproduces the recorded estimates bit for bit. Reads files cut
@@ -217,6 +221,12 @@ enum Command {
         #[arg(long)]
         nav_out: Option<PathBuf>,
     },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Toggle {
+    On,
+    Off,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -590,6 +600,7 @@ fn main() -> Result<()> {
             gps_hz,
             output_hz,
             rx_batch_ms,
+            outage_calibration,
         } => {
             for (name, v) in [
                 ("--seconds", seconds),
@@ -611,6 +622,7 @@ fn main() -> Result<()> {
                 output_hz,
                 seconds,
                 rx_batch_ms,
+                outage_calibration: outage_calibration == Toggle::On,
                 ..Default::default()
             };
             eprintln!(
