@@ -66,8 +66,11 @@ fn in_outage(t_s: f64) -> bool {
 }
 
 /// Runs the scenario; `offset_jump_radps`: σ of the unmodelled gyro offset
-/// redrawn every 20 s on each axis (0: none).
-fn run(seed: u64, offset_jump_radps: f64) -> Vec<Judged> {
+/// redrawn every 20 s on each axis (0: none); `glitch`: the GPS position
+/// jumps 40 m north from 100 to 112 s (the estimator resets its position
+/// to it, and back). Returns the judged outages and the virtual outages
+/// (completed, abandoned).
+fn run(seed: u64, offset_jump_radps: f64, glitch: bool) -> (Vec<Judged>, (u64, u64)) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let truth = TruthModel::new(
         FigureEight {
@@ -136,7 +139,10 @@ fn run(seed: u64, offset_jump_radps: f64) -> Vec<Judged> {
         }
         if t % 200_000 == 0 && !in_outage(t_s) {
             let tr = truth.at(t_s);
-            let noise = Vector3::new(normal() * 0.5, normal() * 0.5, normal() * 0.8);
+            let mut noise = Vector3::new(normal() * 0.5, normal() * 0.5, normal() * 0.8);
+            if glitch && (100.0..112.0).contains(&t_s) {
+                noise.x += 40.0;
+            }
             let vnoise = Vector3::new(normal() * 0.1, normal() * 0.1, normal() * 0.15);
             let pos = frame.ned_to_geodetic(&(frame.geodetic_to_ned(&tr.position) + noise));
             let _ = est.push_gps(&GpsSample {
@@ -157,7 +163,7 @@ fn run(seed: u64, offset_jump_radps: f64) -> Vec<Judged> {
         done >= 20,
         "virtual outages completed {done}, abandoned {abandoned}"
     );
-    judged
+    (judged, cal.counts())
 }
 
 fn mean_sq(j: &[Judged], sigma: impl Fn(&Judged) -> f64) -> f64 {
@@ -167,8 +173,8 @@ fn mean_sq(j: &[Judged], sigma: impl Fn(&Judged) -> f64) -> f64 {
 #[test]
 fn virtual_outages_leave_an_honest_filter_alone_and_widen_an_over_confident_one() {
     for seed in [1u64, 2] {
-        let honest = run(seed, 0.0);
-        let biased = run(seed, 0.1f64.to_radians());
+        let (honest, _) = run(seed, 0.0, false);
+        let (biased, _) = run(seed, 0.1f64.to_radians(), false);
         println!("seed {seed}\n  honest {honest:?}\n  offset {biased:?}");
         assert_eq!(honest.len(), 4);
         assert_eq!(biased.len(), 4);
@@ -190,5 +196,28 @@ fn virtual_outages_leave_an_honest_filter_alone_and_widen_an_over_confident_one(
             "calibrated mean (error/σ)² {calibrated:.2}"
         );
         assert!(biased.iter().all(|j| j.factor.is_some_and(|k| k > 2.0)));
+    }
+}
+
+/// GIVEN the honest IMU and a 40 m GPS position jump for 12 s, which the
+/// estimator's glitch recovery follows with a position reset and back
+/// WHEN virtual outages span those resets
+/// THEN they are abandoned, not compared with a reference that jumped, and
+/// κ stays near 1.
+#[test]
+fn virtual_outages_across_a_reference_reset_are_abandoned() {
+    let (judged, (done, abandoned)) = run(3, 0.0, true);
+    // The real outages abandon the copies that run into them, glitch or not.
+    let (_, (_, without_glitch)) = run(3, 0.0, false);
+    println!(
+        "{judged:?}\ncompleted {done}, abandoned {abandoned} ({without_glitch} without the glitch)"
+    );
+    assert!(
+        abandoned >= without_glitch + 2,
+        "abandoned {abandoned}, {without_glitch} without the glitch"
+    );
+    for j in &judged {
+        let k = j.factor.expect("a factor by the first outage");
+        assert!(k < 2.0, "κ {k:.2} after the glitch");
     }
 }

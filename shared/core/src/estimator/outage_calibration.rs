@@ -78,6 +78,10 @@ impl Default for OutageCalibrationConfig {
 struct Fork {
     est: Estimator,
     end_us: u64,
+    /// The reference's reset count at the fork: a reset of the reference
+    /// (a GPS glitch recovery, a restart) before the end makes it no
+    /// reference for this copy.
+    reference_resets: u64,
 }
 
 /// One completed virtual outage.
@@ -102,7 +106,8 @@ pub struct OutageCalibration {
     completed: VecDeque<VirtualOutage>,
     /// Completed over the whole run (including those the memory dropped).
     completed_total: u64,
-    /// Forks abandoned because the reference lost GPS before their end.
+    /// Forks abandoned: the reference lost GPS or was reset before their
+    /// end, or the comparison was not finite.
     abandoned: u64,
     /// Radial horizontal variance of the reference's latest solution within
     /// `max_fusion_age_s` of a GPS fusion, m².
@@ -179,7 +184,8 @@ impl OutageCalibration {
             }
             let mut f = self.forks.swap_remove(i);
             let copy = f.est.output();
-            match (fresh, copy) {
+            let same_reference = reference.health().counters.reset_total() == f.reference_resets;
+            match (fresh && same_reference, copy) {
                 (true, Some(c)) if f.est.phase() == Phase::Running => {
                     let d = ned_offset(&out.position, &c.position).xy().norm();
                     self.record(VirtualOutage {
@@ -201,6 +207,7 @@ impl OutageCalibration {
             self.forks.push(Fork {
                 est,
                 end_us: t + (self.cfg.horizon_s * 1e6) as u64,
+                reference_resets: reference.health().counters.reset_total(),
             });
             self.last_fork_us = Some(t);
         }
@@ -281,7 +288,8 @@ impl OutageCalibration {
     }
 
     /// Virtual outages completed over the run, and those abandoned (the
-    /// reference itself lost GPS, or the copy had no solution).
+    /// reference itself lost GPS or was reset before the end, or the copy
+    /// had no solution).
     pub fn counts(&self) -> (u64, u64) {
         (self.completed_total, self.abandoned)
     }
