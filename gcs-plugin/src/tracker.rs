@@ -228,6 +228,9 @@ pub struct OnboardState {
     /// dead-reckoned variance growth (1: its covariance held on this
     /// vehicle's data; NaN: not reported). `SIG_H_M` includes it.
     pub outage_sigma_factor: f64,
+    /// `SIG_H_OWN`: the onboard filter's own horizontal 1σ before that
+    /// widening, m (NaN: not reported).
+    pub sigma_h_own_m: f64,
     /// The latest testing maneuver advised (`INS: try …`, `MNV_GAIN`).
     pub advice: Option<ManeuverAdvice>,
 }
@@ -261,6 +264,7 @@ impl Default for OnboardState {
             heading_learnt_ratio: f64::NAN,
             innovation_matched_accel_noise: f64::NAN,
             outage_sigma_factor: f64::NAN,
+            sigma_h_own_m: f64::NAN,
             advice: None,
             system_status: 0,
         }
@@ -359,8 +363,10 @@ pub struct Jump {
     pub threshold: f64,
     /// The predicted 1σ horizontal at GPS return, m.
     pub predicted_sigma_m: f64,
-    /// The jump in metres, ≈ `z · σ_pred` (the GPS noise is small beside σ
-    /// after an outage), m.
+    /// The jump in metres, ≈ `z · σ_own` (the GPS noise is small beside σ
+    /// after an outage), m. `σ_own` is the filter's own σ (`SIG_H_OWN`) at
+    /// the end, since `z` is normalised by its own covariance; the widened
+    /// `predicted_sigma_m` when the onboard does not report it.
     pub jump_m: f64,
     /// NIS of that first fusion (as reported), when one arrived.
     pub nis: f64,
@@ -418,12 +424,20 @@ pub struct Outage {
     pub first_ratio: Option<f64>,
     /// Time GPS was back but rejected before a fusion, s.
     pub rejected_s: Option<f64>,
+    /// The onboard's `DR_KAPPA` when the outage was detected: the factor
+    /// its virtual outages put on the dead-reckoned variance growth that
+    /// `SIG_H_M` now carries (1: its own covariance held; NaN: not
+    /// reported).
+    pub onboard_outage_factor: f64,
     #[serde(skip)]
     stale_ratio: f64,
     #[serde(skip)]
     jump_deadline_s: f64,
     #[serde(skip)]
     sigma_at_end_m: f64,
+    /// The filter's own σ (`SIG_H_OWN`) at the end, m (NaN: not reported).
+    #[serde(skip)]
+    own_sigma_at_end_m: f64,
 }
 
 impl Outage {
@@ -831,9 +845,11 @@ fn start_outage(
         gps_back_s: None,
         first_ratio: None,
         rejected_s: None,
+        onboard_outage_factor: v.onboard.outage_sigma_factor,
         stale_ratio: v.onboard.ratios.pos_h,
         jump_deadline_s: f64::NAN,
         sigma_at_end_m: f64::NAN,
+        own_sigma_at_end_m: f64::NAN,
     };
     // Seed with the samples since the start (before the detection), plus
     // the last one before it as τ = 0 when the start falls between samples.
@@ -948,7 +964,14 @@ fn finish_jump_if_due(
         z_sq,
         threshold,
         predicted_sigma_m: o.sigma_at_end_m,
-        jump_m: z_sq.sqrt() * o.sigma_at_end_m,
+        // z is normalised by the filter's own covariance (its test ratio),
+        // so the metres come from its own σ, not the widened SIG_H_M.
+        jump_m: z_sq.sqrt()
+            * if o.own_sigma_at_end_m.is_finite() {
+                o.own_sigma_at_end_m
+            } else {
+                o.sigma_at_end_m
+            },
         nis,
         verdict,
     };
@@ -1182,6 +1205,14 @@ fn on_onboard(
                 "OBS_HDG" => v.onboard.heading_learnt_ratio = x,
                 "IM_ACC" => v.onboard.innovation_matched_accel_noise = x,
                 "DR_KAPPA" => v.onboard.outage_sigma_factor = x,
+                "SIG_H_OWN" => {
+                    v.onboard.sigma_h_own_m = x;
+                    // The latest while GPS is still lost: the σ the jump's
+                    // test ratio was normalised by at the return.
+                    if let Some(o) = v.outage.as_mut().filter(|o| o.active()) {
+                        o.own_sigma_at_end_m = x;
+                    }
+                }
                 "MNV_GAIN" => {
                     if let Some(a) = v.onboard.advice.as_mut() {
                         a.gain_per_s = x;

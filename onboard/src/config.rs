@@ -50,6 +50,9 @@ pub enum ConfigError {
     /// An `[estimator]` setting is outside its allowed range.
     #[error("bad config: estimator.{0}")]
     Estimator(#[from] mavins_core::estimator::InvalidSetting),
+    /// An `[outage_calibration]` setting is outside its allowed range.
+    #[error("bad config: {0}")]
+    OutageCalibration(#[from] mavins_core::estimator::outage_calibration::InvalidOutageCalibration),
     /// `[calibration] file` could not be used.
     #[error("bad config: calibration.file: {0}")]
     Calibration(#[from] crate::calibration::CalibrationError),
@@ -553,32 +556,7 @@ impl OnboardConfig {
             }
         }
         self.estimator.validate()?;
-        let oc = &self.outage_calibration;
-        if !(oc.horizon_s.is_finite() && oc.horizon_s >= 0.0) {
-            return Err(ConfigError::Invalid {
-                field: "outage_calibration.horizon_s",
-                value: oc.horizon_s.to_string(),
-                why: "must be 0 (off) or a positive number of seconds",
-            });
-        }
-        if oc.horizon_s > 0.0 {
-            positive("outage_calibration.every_s", oc.every_s)?;
-            positive("outage_calibration.max_fusion_age_s", oc.max_fusion_age_s)?;
-            if !(oc.max_factor.is_finite() && oc.max_factor >= 1.0) {
-                return Err(ConfigError::Invalid {
-                    field: "outage_calibration.max_factor",
-                    value: oc.max_factor.to_string(),
-                    why: "must be a number ≥ 1",
-                });
-            }
-            if oc.memory == 0 || oc.min_completed > oc.memory {
-                return Err(ConfigError::Invalid {
-                    field: "outage_calibration.memory",
-                    value: oc.memory.to_string(),
-                    why: "must be at least 1 and at least min_completed",
-                });
-            }
-        }
+        self.outage_calibration.validate()?;
         positive("streams.imu_rate_hz", self.streams.imu_rate_hz)?;
         let m = &self.maneuvers;
         positive("maneuvers.interval_s", m.interval_s)?;

@@ -672,16 +672,7 @@ fn main() -> Result<()> {
                     cfg,
                     &settings,
                     nav_file.as_deref(),
-                    Some({
-                        let mut c = OutageCalibrationConfig::default();
-                        if let Ok(v) = std::env::var("PROBE_CAL") {
-                            let f: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
-                            c.horizon_s = f[0];
-                            c.every_s = f[1];
-                            c.memory = f[2] as usize;
-                        }
-                        c
-                    }),
+                    Some(OutageCalibrationConfig::default()),
                     |stage| eprintln!("{name}: {stage} …"),
                 )
                 .map_err(anyhow::Error::msg)?;

@@ -678,6 +678,7 @@ impl Node {
         let snap = Snapshot {
             now_us: now,
             health: &health,
+            own_sigma_pos_horiz_m: self.pipeline.estimator().health().sigma_pos_horiz_m,
             gps_age_s: gps_age,
             imu_rate_hz: imu_hz,
             gps_rate_hz: gps_hz,
@@ -746,6 +747,7 @@ impl Node {
         let snap = Snapshot {
             now_us: now,
             health: &health,
+            own_sigma_pos_horiz_m: self.pipeline.estimator().health().sigma_pos_horiz_m,
             gps_age_s: gps_age,
             imu_rate_hz: imu_hz,
             gps_rate_hz: gps_hz,

@@ -165,6 +165,11 @@ impl Pipeline {
         &self.outage_calibration
     }
 
+    fn fusions(&self) -> (u64, u64) {
+        let c = &self.estimator.health().counters;
+        (c.gps_pos_fused, c.gps_vel_fused)
+    }
+
     fn refresh_health(&mut self) {
         self.health = *self.estimator.health();
         self.outage_calibration.apply_to_health(&mut self.health);
@@ -335,7 +340,13 @@ impl Pipeline {
                             Err(_) => self.counters.gps_unusable += 1,
                             Ok(sample) => {
                                 self.counters.gps_used += 1;
+                                let fused_before = self.fusions();
                                 let res = self.estimator.push_gps(&sample);
+                                if self.fusions() != fused_before {
+                                    // Fused at once: the σ is the fused one
+                                    // again, whatever the last solution was.
+                                    self.outage_calibration.gps_fused();
+                                }
                                 self.refresh_health();
                                 match res {
                                     Err(_) => self.counters.gps_rejected += 1,

@@ -20,8 +20,12 @@ pub const TTL_CAP_S: f64 = 3600.0;
 pub struct Snapshot<'a> {
     /// Local time, µs.
     pub now_us: u64,
-    /// The estimator's health.
+    /// The estimator's health (its horizontal σ calibrated by the virtual
+    /// outages while dead reckoning).
     pub health: &'a Health,
+    /// The filter's own horizontal 1σ (semi-major axis), m: `health`'s
+    /// before the virtual outages widened it.
+    pub own_sigma_pos_horiz_m: f64,
     /// Time since the last GPS message from the autopilot, s (∞: never).
     pub gps_age_s: f64,
     /// Delivered IMU rate, Hz.
@@ -117,7 +121,7 @@ pub fn time_to_limit_s(h: &Health, limit_m: f64) -> f64 {
 
 /// The NAMED_VALUE_FLOAT names, in send order, with their meaning (also in
 /// `docs/TELEMETRY.md`). Every name is ≤ 10 characters.
-pub const NAMED_VALUES: [(&str, &str); 18] = [
+pub const NAMED_VALUES: [(&str, &str); 19] = [
     ("PHASE", "0 waiting for GPS, 1 aligning, 2 navigating"),
     (
         "GPS_LOSS_S",
@@ -163,6 +167,10 @@ pub const NAMED_VALUES: [(&str, &str); 18] = [
         "DR_KAPPA",
         "virtual outages: factor on the dead-reckoned horizontal variance growth (1 = the filter's own covariance held; SIG_H_M and TTL_S include it)",
     ),
+    (
+        "SIG_H_OWN",
+        "the filter's own 1-sigma horizontal position error before the virtual outages widened it (= SIG_H_M with GPS), m",
+    ),
 ];
 
 /// The NAMED_VALUE_FLOAT values for `s`, in [`NAMED_VALUES`] order.
@@ -197,6 +205,7 @@ pub fn named_values(s: &Snapshot<'_>, limit_sigma_h_m: f64) -> Vec<(&'static str
         h.observability.heading,
         h.innovation_matched_accel_noise,
         h.outage_sigma_factor,
+        s.own_sigma_pos_horiz_m,
     ];
     NAMED_VALUES
         .iter()
@@ -457,6 +466,7 @@ mod tests {
         Snapshot {
             now_us,
             health: h,
+            own_sigma_pos_horiz_m: h.sigma_pos_horiz_m,
             gps_age_s: 0.1,
             imu_rate_hz: 200.0,
             gps_rate_hz: 5.0,

@@ -392,6 +392,7 @@ fn pymavlink_decodes_every_message_we_send_field_by_field() {
     let snap = Snapshot {
         now_us: 5_000_000,
         health: &health,
+        own_sigma_pos_horiz_m: 0.75,
         gps_age_s: 0.2,
         imu_rate_hz: 250.0,
         gps_rate_hz: 5.0,
@@ -403,7 +404,7 @@ fn pymavlink_decodes_every_message_we_send_field_by_field() {
     // 1 + 2 · 0.1 τ + 2 · ½ g 0.02 τ² = 10.
     let a = 2.0 * 0.5 * 9.80665 * 0.02;
     let ttl = (-0.2 + (0.04f64 + 4.0 * a * 9.0).sqrt()) / (2.0 * a);
-    let expected_values: [(&str, f64, f64); 18] = [
+    let expected_values: [(&str, f64, f64); 19] = [
         ("PHASE", 2.0, 0.0),
         ("GPS_LOSS_S", 0.5, 0.0),
         ("DR", 0.0, 0.0),
@@ -422,6 +423,7 @@ fn pymavlink_decodes_every_message_we_send_field_by_field() {
         ("OBS_HDG", 0.375, 0.0),
         ("IM_ACC", 0.25, 0.0),
         ("DR_KAPPA", 4.0, 0.0),
+        ("SIG_H_OWN", 0.75, 0.0),
     ];
     let values = telemetry::named_values(&snap, 10.0);
     assert_eq!(values.len(), expected_values.len());

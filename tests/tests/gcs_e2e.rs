@@ -6,7 +6,8 @@
 //! limit, predicts the time to the limit 10 s into the outage within 20 %,
 //! and at GPS return calls the well-tuned onboard configuration *honest* and
 //! the deliberately over-confident one (process noise / 100)
-//! *over-confident*.
+//! *over-confident*; the onboard's virtual outages report κ near 1 for the
+//! first and far above it for the second.
 //!
 //! Both cases run at once on their own ports (real time, ≈ 205 s of wall
 //! time in all).
@@ -212,6 +213,10 @@ fn gcs_tracks_a_scheduled_outage_and_judges_honesty() {
         j["verdict"]
     );
     assert_eq!(j["verdict"], "honest", "{o}");
+    // The onboard's virtual outages found its own covariance holding.
+    let kappa = f(&o, "onboard_outage_factor");
+    println!("honest: DR_KAPPA at the outage {kappa:.2}");
+    assert!((1.0..=1.82).contains(&kappa), "honest DR_KAPPA {kappa}");
     // The alert lines were printed as they happened.
     assert!(
         honest.gcs_stdout.contains("GCS: GPS lost"),
@@ -233,6 +238,12 @@ fn gcs_tracks_a_scheduled_outage_and_judges_honesty() {
         j2["verdict"]
     );
     assert_eq!(j2["verdict"], "over-confident", "{o2}");
+    // Its virtual outages saw the dead reckoning run past its σ before the
+    // real outage, significantly (the onboard applies κ only past its 5 %
+    // test, 1.82 with the defaults), and widened SIG_H_M by that factor.
+    let kappa2 = f(&o2, "onboard_outage_factor");
+    println!("over-confident: DR_KAPPA at the outage {kappa2:.1}");
+    assert!(kappa2 > 2.0, "over-confident DR_KAPPA {kappa2}");
     assert!(over.gcs_stdout.contains("INS over-confident at GPS return"));
 
     // The report was written with its plots.

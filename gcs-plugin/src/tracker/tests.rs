@@ -49,6 +49,9 @@ struct Flight {
     t0: f64,
     dur: f64,
     jump_ratio: f64,
+    /// `SIG_H_OWN` sent as this fraction of σ (the onboard's own σ before
+    /// its virtual outages widened it); not sent when `None`.
+    own_fraction: Option<f64>,
 }
 
 impl Flight {
@@ -95,6 +98,9 @@ impl Flight {
                 tr.observe(t, &nv(1, "GPS_LOSS_S", loss));
                 tr.observe(t, &nv(1, "DR", if loss > 1.0 { 1.0 } else { 0.0 }));
                 tr.observe(t, &nv(1, "SIG_H_M", self.sigma(t)));
+                if let Some(k) = self.own_fraction {
+                    tr.observe(t, &nv(1, "SIG_H_OWN", k * self.sigma(t)));
+                }
                 tr.observe(t, &nv(1, "NIS", if after { 4.0 } else { 3.0 }));
             }
             tr.tick(t);
@@ -129,6 +135,7 @@ fn outage_is_detected_fitted_warned_and_judged_honest() {
         t0: 20.0,
         dur: 40.0,
         jump_ratio: 0.1,
+        own_fraction: None,
     };
     let mut tr = HealthTracker::new(TrackerConfig::default());
     // WHEN the flight is fed
@@ -190,6 +197,7 @@ fn a_large_jump_is_over_confident() {
         t0: 10.0,
         dur: 20.0,
         jump_ratio: 3.0, // z² = 75, far beyond 7.88
+        own_fraction: None,
     };
     let mut tr = HealthTracker::new(TrackerConfig::default());
     let alerts = f.run(&mut tr, 40.0);
@@ -199,6 +207,27 @@ fn a_large_jump_is_over_confident() {
     assert!(alerts.iter().any(|a| a.kind == AlertKind::OverConfident));
     // never near the limit: no warning, no crossing
     assert!(o.warned_tau_s.is_none() && o.crossed_tau_s.is_none());
+    // the jump in metres is z times the σ it was normalised by
+    // the last σ sample inside the outage (t = 30 s, GPS back at 30.2 s)
+    let sigma_end = f.sigma(f.t0 + f.dur);
+    assert_relative_eq!(j.predicted_sigma_m, sigma_end, epsilon = 1e-6);
+    assert_relative_eq!(j.jump_m, 75f64.sqrt() * sigma_end, epsilon = 1e-6);
+    // GIVEN the onboard's SIG_H_M widened by its virtual outages (its own
+    // σ, SIG_H_OWN, half of it) THEN the metres come from the own σ (the
+    // test ratio's), the predicted σ stays the widened one.
+    let widened = Flight {
+        own_fraction: Some(0.5),
+        ..f
+    };
+    let mut tr = HealthTracker::new(TrackerConfig::default());
+    widened.run(&mut tr, 40.0);
+    let j = tr.vehicles()[&1].outages[0].jump.clone().expect("judged");
+    assert_eq!(j.verdict, Verdict::OverConfident);
+    assert_relative_eq!(j.predicted_sigma_m, sigma_end, epsilon = 1e-6);
+    // (SIG_H_OWN's last value inside the outage: the NAMED_VALUE batch at
+    // 29.75 s)
+    let own_end = 0.5 * f.sigma(29.75);
+    assert_relative_eq!(j.jump_m, 75f64.sqrt() * own_end, epsilon = 1e-6);
 }
 
 #[test]

@@ -7,7 +7,9 @@
 //! vibration-dependent offset does), the filter is over-confident in the
 //! real outages and the calibrated σ covers their errors.
 
-use mavins_core::estimator::outage_calibration::{OutageCalibration, OutageCalibrationConfig};
+use mavins_core::estimator::outage_calibration::{
+    OutageCalibration, OutageCalibrationConfig, OutageCounts,
+};
 use mavins_core::estimator::{Estimator, EstimatorConfig};
 use mavins_core::geodesy::{Geodetic, LocalNed};
 use mavins_core::imu_error::{white_noise_sample, ImuErrorModel};
@@ -70,7 +72,12 @@ fn in_outage(t_s: f64) -> bool {
 /// jumps 40 m north from 100 to 112 s (the estimator resets its position
 /// to it, and back). Returns the judged outages and the virtual outages
 /// (completed, abandoned).
-fn run(seed: u64, offset_jump_radps: f64, glitch: bool) -> (Vec<Judged>, (u64, u64)) {
+fn run(
+    seed: u64,
+    offset_jump_radps: f64,
+    glitch: bool,
+    cfg: OutageCalibrationConfig,
+) -> (Vec<Judged>, OutageCounts) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let truth = TruthModel::new(
         FigureEight {
@@ -86,7 +93,7 @@ fn run(seed: u64, offset_jump_radps: f64, glitch: bool) -> (Vec<Judged>, (u64, u
     let config = EstimatorConfig::default();
     let mut est = Estimator::new(config);
     let frame = LocalNed::new(truth.at(0.0).position);
-    let mut cal = OutageCalibration::new(OutageCalibrationConfig::default());
+    let mut cal = OutageCalibration::new(cfg);
     let dt_us = 10_000u64; // 100 Hz
     let t0 = truth.at(0.0);
     est.initialise(
@@ -158,11 +165,6 @@ fn run(seed: u64, offset_jump_radps: f64, glitch: bool) -> (Vec<Judged>, (u64, u
             });
         }
     }
-    let (done, abandoned) = cal.counts();
-    assert!(
-        done >= 20,
-        "virtual outages completed {done}, abandoned {abandoned}"
-    );
     (judged, cal.counts())
 }
 
@@ -173,8 +175,10 @@ fn mean_sq(j: &[Judged], sigma: impl Fn(&Judged) -> f64) -> f64 {
 #[test]
 fn virtual_outages_leave_an_honest_filter_alone_and_widen_an_over_confident_one() {
     for seed in [1u64, 2] {
-        let (honest, _) = run(seed, 0.0, false);
-        let (biased, _) = run(seed, 0.1f64.to_radians(), false);
+        let on = OutageCalibrationConfig::default();
+        let (honest, counts) = run(seed, 0.0, false, on);
+        let (biased, _) = run(seed, 0.1f64.to_radians(), false, on);
+        assert!(counts.completed >= 20, "{counts:?}");
         println!("seed {seed}\n  honest {honest:?}\n  offset {biased:?}");
         assert_eq!(honest.len(), 4);
         assert_eq!(biased.len(), 4);
@@ -206,9 +210,11 @@ fn virtual_outages_leave_an_honest_filter_alone_and_widen_an_over_confident_one(
 /// κ stays near 1.
 #[test]
 fn virtual_outages_across_a_reference_reset_are_abandoned() {
-    let (judged, (done, abandoned)) = run(3, 0.0, true);
+    let on = OutageCalibrationConfig::default();
+    let (judged, counts) = run(3, 0.0, true, on);
+    let (done, abandoned) = (counts.completed, counts.abandoned);
     // The real outages abandon the copies that run into them, glitch or not.
-    let (_, (_, without_glitch)) = run(3, 0.0, false);
+    let without_glitch = run(3, 0.0, false, on).1.abandoned;
     println!(
         "{judged:?}\ncompleted {done}, abandoned {abandoned} ({without_glitch} without the glitch)"
     );
@@ -219,5 +225,23 @@ fn virtual_outages_across_a_reference_reset_are_abandoned() {
     for j in &judged {
         let k = j.factor.expect("a factor by the first outage");
         assert!(k < 2.0, "κ {k:.2} after the glitch");
+    }
+}
+
+/// GIVEN the over-confident case (the unmodelled gyro offset)
+/// WHEN the calibration is off (`horizon_s = 0`)
+/// THEN no copy is forked and the σ stays the filter's own.
+#[test]
+fn off_forks_nothing_and_leaves_the_sigma_alone() {
+    let off = OutageCalibrationConfig {
+        horizon_s: 0.0,
+        ..Default::default()
+    };
+    let (judged, counts) = run(1, 0.1f64.to_radians(), false, off);
+    assert_eq!(counts, OutageCounts::default());
+    assert_eq!(judged.len(), 4);
+    for j in &judged {
+        assert_eq!(j.factor, None);
+        assert_eq!(j.calibrated_m, j.sigma_m);
     }
 }

@@ -12,29 +12,46 @@
 //! fused, a copy of the estimator is forked and fed the same IMU samples
 //! but no GPS, for `horizon_s`. At its end the copy's horizontal position
 //! is compared with the estimator's, which kept GPS and serves as the
-//! reference. The ratio of sums over the last `memory` forks
+//! reference. Over the last `memory` comparisons the mean normalised
+//! square
 //!
-//! `κ = Σ d² / Σ (σ²_fork + σ²_ref)`
+//! `κ̂ = mean( d² / (σ²_copy + σ²_ref) )`
 //!
-//! is the factor by which the dead-reckoned variance was too small. Here
-//! `d` is the horizontal difference, m; `σ²_fork` the copy's predicted
-//! horizontal variance and `σ²_ref` the estimator's, m². κ is never taken
-//! below 1: the calibration only widens.
+//! estimates the factor by which the dead-reckoned variance was too small.
+//! Here `d` is the horizontal difference, m; `σ²_copy` the copy's predicted
+//! radial horizontal variance and `σ²_ref` the reference's, m². It is a
+//! mean of ratios, not a ratio of sums: the first copies after a start
+//! carry far larger σ's than later ones and would otherwise outvote them.
+//!
+//! For an honest filter each ratio is a χ²₂/2 draw (mean 1, variance 1),
+//! so κ̂ scatters above 1 half the time. The factor is therefore applied
+//! only when the hypothesis "honest" is rejected at 5 %, one-sided: when
+//! `κ̂ > 1 + 1.645 / √n_eff`, with `n_eff = n · min(1, every_s /
+//! horizon_s)` the independent comparisons among `n` overlapping ones
+//! (1.82 with the defaults). Otherwise the factor is 1. It is never more
+//! than `max_factor`.
 //!
 //! In a real outage the reported horizontal variance becomes
-//! `σ²₀ + κ (σ² − σ²₀)`, with `σ₀` the 1σ at the last GPS fusion. It is
-//! continuous at the outage's start, and only the growth is scaled. The
-//! estimate itself is untouched: this is a statement about the
-//! uncertainty, not a correction.
+//! `σ²₀ + κ (σ² − σ²₀)`. Here `σ₀` is the radial σ of the last solution
+//! within `max_fusion_age_s` of a GPS fusion. It is continuous at the
+//! outage's start, and only the growth is scaled. The estimate itself is
+//! untouched: this is a statement about the uncertainty, not a
+//! correction.
 //!
-//! Cost: up to `horizon_s / every_s` copies run beside the estimator (3 by
-//! default), so about 4× the estimator's work. That is nothing on a
-//! companion computer at real time (the estimator runs thousands of times
-//! faster than real time), so the figure is opt-in for batch replays.
+//! A copy is abandoned, not compared, when its reference goes without
+//! GPS at any moment before the copy's end, when the reference or the copy
+//! is reset (a glitch recovery, a restart), or when the copy has no
+//! solution.
+//!
+//! Cost: at most `ceil(horizon_s / every_s)` copies run beside the
+//! estimator (3 by default), so about 4× the estimator's work. That is
+//! nothing on a companion computer at real time (docs/BENCHMARKS.md: 0.2 %
+//! of a core at 1 kHz IMU).
 
 use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
+use thiserror::Error;
 
 use super::history::ned_offset;
 use crate::sample::ImuSample;
@@ -73,15 +90,96 @@ impl Default for OutageCalibrationConfig {
     }
 }
 
+/// The longest virtual outage accepted, s (a day: beyond it a copy never
+/// completes in any flight).
+pub const MAX_HORIZON_S: f64 = 86_400.0;
+
+/// A setting of [`OutageCalibrationConfig`] outside its range.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[error("outage_calibration.{field} = {value}: {why}")]
+pub struct InvalidOutageCalibration {
+    /// The field's name.
+    pub field: &'static str,
+    /// The value given.
+    pub value: String,
+    /// What is allowed.
+    pub why: &'static str,
+}
+
+impl OutageCalibrationConfig {
+    /// Checks every field: `horizon_s` 0 (off) to [`MAX_HORIZON_S`]; when
+    /// on, `every_s` at least `horizon_s / 100` (at most 100 copies in
+    /// flight), `max_fusion_age_s` positive, `max_factor` ≥ 1, `memory` ≥ 1
+    /// and ≥ `min_completed`.
+    pub fn validate(&self) -> Result<(), InvalidOutageCalibration> {
+        let bad = |field, value: String, why| Err(InvalidOutageCalibration { field, value, why });
+        if !(self.horizon_s.is_finite() && (0.0..=MAX_HORIZON_S).contains(&self.horizon_s)) {
+            return bad(
+                "horizon_s",
+                self.horizon_s.to_string(),
+                "must be 0 (off) to 86400 s",
+            );
+        }
+        if self.horizon_s == 0.0 {
+            return Ok(());
+        }
+        if !(self.every_s.is_finite() && self.every_s >= self.horizon_s / 100.0) {
+            return bad(
+                "every_s",
+                self.every_s.to_string(),
+                "must be at least horizon_s / 100 (at most 100 copies in flight)",
+            );
+        }
+        if !(self.max_fusion_age_s.is_finite() && self.max_fusion_age_s > 0.0) {
+            return bad(
+                "max_fusion_age_s",
+                self.max_fusion_age_s.to_string(),
+                "must be a positive number of seconds",
+            );
+        }
+        if !(self.max_factor.is_finite() && self.max_factor >= 1.0) {
+            return bad(
+                "max_factor",
+                self.max_factor.to_string(),
+                "must be a number ≥ 1",
+            );
+        }
+        if self.memory == 0 || self.min_completed > self.memory {
+            return bad(
+                "memory",
+                self.memory.to_string(),
+                "must be at least 1 and at least min_completed",
+            );
+        }
+        Ok(())
+    }
+
+    fn horizon_us(&self) -> u64 {
+        (self.horizon_s * 1e6) as u64
+    }
+
+    fn every_us(&self) -> u64 {
+        (self.every_s * 1e6) as u64
+    }
+
+    /// Copies at most in flight: `ceil(horizon_s / every_s)`.
+    fn max_in_flight(&self) -> usize {
+        (self.horizon_s / self.every_s).ceil().clamp(1.0, 100.0) as usize
+    }
+}
+
 /// One virtual outage in flight.
 #[derive(Debug, Clone)]
 struct Fork {
     est: Estimator,
     end_us: u64,
-    /// The reference's reset count at the fork: a reset of the reference
-    /// (a GPS glitch recovery, a restart) before the end makes it no
-    /// reference for this copy.
+    /// The reference's reset count at the fork.
     reference_resets: u64,
+    /// The copy's own reset count at the fork.
+    own_resets: u64,
+    /// The reference went without GPS for longer than `max_fusion_age_s`
+    /// at some moment since the fork.
+    interrupted: bool,
 }
 
 /// One completed virtual outage.
@@ -97,6 +195,28 @@ pub struct VirtualOutage {
     pub reference_sigma_m: f64,
 }
 
+impl VirtualOutage {
+    /// `d² / (σ²_copy + σ²_ref)`: 1 on average for an honest filter.
+    pub fn normalised_square(&self) -> Option<f64> {
+        let var = self.fork_sigma_m.powi(2) + self.reference_sigma_m.powi(2);
+        (var > 0.0).then(|| self.horiz_diff_m.powi(2) / var)
+    }
+}
+
+/// How many virtual outages completed and how many were abandoned.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct OutageCounts {
+    /// Completed and compared, over the whole run (the memory keeps the
+    /// latest only).
+    pub completed: u64,
+    /// Abandoned: the reference went without GPS or was reset before the
+    /// end, the copy was reset or had no solution, or the comparison was
+    /// not finite.
+    pub abandoned: u64,
+    /// Not forked because `max_in_flight` copies were already running.
+    pub skipped: u64,
+}
+
 /// The virtual outages and the factor they measure.
 #[derive(Debug, Clone)]
 pub struct OutageCalibration {
@@ -104,16 +224,12 @@ pub struct OutageCalibration {
     forks: Vec<Fork>,
     last_fork_us: Option<u64>,
     completed: VecDeque<VirtualOutage>,
-    /// Completed over the whole run (including those the memory dropped).
-    completed_total: u64,
-    /// Forks abandoned: the reference lost GPS or was reset before their
-    /// end, or the comparison was not finite.
-    abandoned: u64,
+    counts: OutageCounts,
     /// Radial horizontal variance of the reference's latest solution within
     /// `max_fusion_age_s` of a GPS fusion, m².
     var_at_fusion_m2: Option<f64>,
     /// Calibrated over the filter's own horizontal σ at the latest
-    /// solution (1 with GPS, or without a factor yet).
+    /// solution (1 with GPS, or without a factor).
     sigma_ratio: f64,
 }
 
@@ -123,27 +239,37 @@ fn horizontal_sigma(o: &NavOutput) -> f64 {
 }
 
 impl OutageCalibration {
-    /// No virtual outages yet.
+    /// No virtual outages yet. An invalid configuration (see
+    /// [`OutageCalibrationConfig::validate`]) turns the calibration off:
+    /// validate it first to report the error.
     pub fn new(cfg: OutageCalibrationConfig) -> Self {
+        let cfg = if cfg.validate().is_ok() {
+            cfg
+        } else {
+            OutageCalibrationConfig {
+                horizon_s: 0.0,
+                ..cfg
+            }
+        };
         Self {
             cfg,
             forks: Vec::new(),
             last_fork_us: None,
             completed: VecDeque::new(),
-            completed_total: 0,
-            abandoned: 0,
+            counts: OutageCounts::default(),
             var_at_fusion_m2: None,
             sigma_ratio: 1.0,
         }
     }
 
-    /// The settings.
+    /// The settings in use (`horizon_s = 0` when the given ones were
+    /// invalid).
     pub fn config(&self) -> &OutageCalibrationConfig {
         &self.cfg
     }
 
     fn enabled(&self) -> bool {
-        self.cfg.horizon_s > 0.0 && self.cfg.every_s > 0.0 && self.cfg.memory > 0
+        self.cfg.horizon_s > 0.0
     }
 
     /// Feeds one IMU sample to the virtual outages. Call it after the
@@ -160,6 +286,7 @@ impl OutageCalibration {
             // A copy that restarts or rejects a sample simply has no
             // solution; its comparison is then skipped below.
             let _ = f.est.push_imu(sample);
+            f.interrupted |= !fresh;
         }
         let Some(out) = out else {
             return;
@@ -176,6 +303,7 @@ impl OutageCalibration {
             1.0
         };
         let t = out.t_us;
+        let reference_resets = reference.health().counters.reset_total();
         let mut i = 0;
         while i < self.forks.len() {
             if t < self.forks[i].end_us {
@@ -184,33 +312,50 @@ impl OutageCalibration {
             }
             let mut f = self.forks.swap_remove(i);
             let copy = f.est.output();
-            let same_reference = reference.health().counters.reset_total() == f.reference_resets;
-            match (fresh && same_reference, copy) {
-                (true, Some(c)) if f.est.phase() == Phase::Running => {
+            let usable = fresh
+                && !f.interrupted
+                && reference_resets == f.reference_resets
+                && f.est.health().counters.reset_total() == f.own_resets
+                && f.est.phase() == Phase::Running;
+            match copy {
+                Some(c) if usable => {
                     let d = ned_offset(&out.position, &c.position).xy().norm();
                     self.record(VirtualOutage {
-                        start_us: f.end_us.saturating_sub((self.cfg.horizon_s * 1e6) as u64),
+                        start_us: f.end_us.saturating_sub(self.cfg.horizon_us()),
                         horiz_diff_m: d,
                         fork_sigma_m: horizontal_sigma(&c),
                         reference_sigma_m: horizontal_sigma(out),
                     });
                 }
-                _ => self.abandoned += 1,
+                _ => self.counts.abandoned += 1,
             }
         }
         let due = self
             .last_fork_us
-            .is_none_or(|l| t >= l + (self.cfg.every_s * 1e6) as u64);
+            .is_none_or(|l| t >= l.saturating_add(self.cfg.every_us()) || t < l);
         if fresh && due {
-            let mut est = reference.clone();
-            est.drop_pending_gps();
-            self.forks.push(Fork {
-                est,
-                end_us: t + (self.cfg.horizon_s * 1e6) as u64,
-                reference_resets: reference.health().counters.reset_total(),
-            });
+            if self.forks.len() >= self.cfg.max_in_flight() {
+                self.counts.skipped += 1;
+            } else {
+                let mut est = reference.clone();
+                est.drop_pending_gps();
+                let own_resets = est.health().counters.reset_total();
+                self.forks.push(Fork {
+                    est,
+                    end_us: t.saturating_add(self.cfg.horizon_us()),
+                    reference_resets,
+                    own_resets,
+                    interrupted: false,
+                });
+            }
             self.last_fork_us = Some(t);
         }
+    }
+
+    /// The reference fused GPS outside [`push_imu`](Self::push_imu) (its
+    /// `push_gps`): its σ is the fused one again until the next solution.
+    pub fn gps_fused(&mut self) {
+        self.sigma_ratio = 1.0;
     }
 
     fn record(&mut self, v: VirtualOutage) {
@@ -218,41 +363,55 @@ impl OutageCalibration {
             && v.fork_sigma_m.is_finite()
             && v.reference_sigma_m.is_finite())
         {
-            self.abandoned += 1;
+            self.counts.abandoned += 1;
             return;
         }
         self.completed.push_back(v);
-        self.completed_total += 1;
+        self.counts.completed += 1;
         while self.completed.len() > self.cfg.memory {
             self.completed.pop_front();
         }
     }
 
-    /// The factor κ ≥ 1 on the dead-reckoned variance growth, once
-    /// `min_completed` virtual outages are in the memory.
-    pub fn factor(&self) -> Option<f64> {
+    /// The measured mean normalised square κ̂ over the memory, once
+    /// `min_completed` virtual outages are in it (not clamped, not tested).
+    pub fn measured(&self) -> Option<f64> {
         if self.completed.len() < self.cfg.min_completed.max(1) {
             return None;
         }
-        let ratios: Vec<f64> = self
+        let r: Vec<f64> = self
             .completed
             .iter()
-            .filter_map(|v| {
-                let var = v.fork_sigma_m.powi(2) + v.reference_sigma_m.powi(2);
-                (var > 0.0).then(|| v.horiz_diff_m.powi(2) / var)
-            })
+            .filter_map(VirtualOutage::normalised_square)
             .collect();
-        if ratios.is_empty() {
-            return None;
-        }
-        let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
-        Some(mean.clamp(1.0, self.cfg.max_factor))
+        (!r.is_empty()).then(|| r.iter().sum::<f64>() / r.len() as f64)
+    }
+
+    /// The factor κ on the dead-reckoned variance growth, once
+    /// `min_completed` virtual outages are in the memory: κ̂ when it is
+    /// significantly above 1 (the module documentation's one-sided test
+    /// at 5 %), 1 otherwise; at most `max_factor`.
+    pub fn factor(&self) -> Option<f64> {
+        let mean = self.measured()?;
+        let n = self
+            .completed
+            .iter()
+            .filter(|v| v.normalised_square().is_some())
+            .count() as f64;
+        let n_eff = (n * (self.cfg.every_s / self.cfg.horizon_s).min(1.0)).max(1.0);
+        // Under "honest" each ratio has standard deviation 1 (χ²₂/2).
+        let significant = mean > 1.0 + 1.645 / n_eff.sqrt();
+        Some(if significant {
+            mean.min(self.cfg.max_factor)
+        } else {
+            1.0
+        })
     }
 
     /// The calibrated radial horizontal 1σ for the reference's solution
     /// `out`, m: `√(σ²₀ + κ (σ² − σ²₀))` while no GPS has been fused for
-    /// longer than `max_fusion_age_s`, the filter's own σ otherwise (or
-    /// without a factor yet).
+    /// longer than `max_fusion_age_s` (σ₀ the radial σ of the last solution
+    /// before), the filter's own σ otherwise (or without a factor yet).
     pub fn horizontal_sigma_m(&self, reference: &Estimator, out: &NavOutput) -> f64 {
         let s = horizontal_sigma(out);
         let dead_reckoning = reference.health().time_since_gps_fusion_s > self.cfg.max_fusion_age_s;
@@ -287,11 +446,9 @@ impl OutageCalibration {
         self.completed.iter()
     }
 
-    /// Virtual outages completed over the run, and those abandoned (the
-    /// reference itself lost GPS or was reset before the end, or the copy
-    /// had no solution).
-    pub fn counts(&self) -> (u64, u64) {
-        (self.completed_total, self.abandoned)
+    /// Completed, abandoned and skipped virtual outages so far.
+    pub fn counts(&self) -> OutageCounts {
+        self.counts
     }
 
     /// Virtual outages in flight.
@@ -303,6 +460,7 @@ impl OutageCalibration {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
 
     fn outage(d: f64, fork: f64, reference: f64) -> VirtualOutage {
         VirtualOutage {
@@ -313,58 +471,168 @@ mod tests {
         }
     }
 
-    /// κ is the mean of d² / (σ²_fork + σ²_ref) over the memory: none
-    /// before `min_completed`, never below 1, at most `max_factor`; the
-    /// oldest drop out; non-finite comparisons are abandoned, not counted.
+    /// κ̂ is the mean of d² / (σ²_copy + σ²_ref) over the memory: none
+    /// before `min_completed`, the oldest drop out, non-finite comparisons
+    /// are abandoned, not counted.
     #[test]
-    fn the_factor_is_the_mean_normalised_square_over_the_memory() {
+    fn the_measured_factor_is_the_mean_normalised_square_over_the_memory() {
         let cfg = OutageCalibrationConfig {
             memory: 3,
             min_completed: 2,
-            max_factor: 50.0,
             ..Default::default()
         };
         let mut c = OutageCalibration::new(cfg);
         c.record(outage(3.0, 1.0, 0.0)); // 9
+        assert_eq!(c.measured(), None);
         assert_eq!(c.factor(), None);
         c.record(outage(4.0, 1.0, 1.0)); // 8
-        assert!((c.factor().expect("a factor") - 8.5).abs() < 1e-12);
+        assert!((c.measured().expect("two") - 8.5).abs() < 1e-12);
         c.record(outage(0.0, 1.0, 1.0)); // 0
-        assert!((c.factor().expect("a factor") - 17.0 / 3.0).abs() < 1e-12);
+        assert!((c.measured().expect("three") - 17.0 / 3.0).abs() < 1e-12);
         c.record(outage(1.0, 2.0, 0.0)); // 0.25; the 9 drops out
-        assert!((c.factor().expect("a factor") - 8.25 / 3.0).abs() < 1e-12);
+        assert!((c.measured().expect("three") - 8.25 / 3.0).abs() < 1e-12);
         c.record(outage(f64::NAN, 1.0, 1.0));
-        assert_eq!(c.counts(), (4, 1));
-        for _ in 0..3 {
-            c.record(outage(0.1, 1.0, 1.0));
-        }
         assert_eq!(
-            c.factor(),
-            Some(1.0),
-            "an over-cautious filter is left alone"
+            c.counts(),
+            OutageCounts {
+                completed: 4,
+                abandoned: 1,
+                skipped: 0
+            }
         );
-        for _ in 0..3 {
-            c.record(outage(100.0, 1.0, 0.0));
-        }
-        assert_eq!(c.factor(), Some(50.0));
     }
 
-    /// Off (horizon 0): no forks, no factor, the σ untouched.
+    /// Monte Carlo, 2000 memories of 12 comparisons each: drawn as an
+    /// honest filter's (d²/σ² ~ χ²₂/2), the factor stays 1 in at least
+    /// 95 % of them (the test's 5 % level; conservative here, where the
+    /// draws are independent but `n_eff` assumes a third of them are);
+    /// drawn 4× too large, it is applied in at least 90 % and then within
+    /// 2σ of 4 in 90 % of those; drawn 10⁴× too large, it stops at
+    /// `max_factor`.
     #[test]
-    fn off_does_nothing() {
-        let mut c = OutageCalibration::new(OutageCalibrationConfig {
-            horizon_s: 0.0,
-            ..Default::default()
-        });
-        let est = Estimator::new(super::super::EstimatorConfig::default());
-        let s = ImuSample {
-            t_us: 1_000,
-            gyro_radps: nalgebra::Vector3::zeros(),
-            accel_mps2: nalgebra::Vector3::new(0.0, 0.0, -9.8),
-            temperature_c: None,
+    fn the_factor_is_applied_only_when_significant() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let mut chi2_2_half = || -> f64 {
+            let u: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
+            -u.ln()
         };
-        c.push_imu(&est, &s, None);
-        assert_eq!(c.in_flight(), 0);
-        assert_eq!(c.factor(), None);
+        let (mut false_alarms, mut detected, mut close) = (0, 0, 0);
+        let trials = 2000;
+        for _ in 0..trials {
+            let mut honest = OutageCalibration::new(OutageCalibrationConfig::default());
+            let mut over = OutageCalibration::new(OutageCalibrationConfig::default());
+            for _ in 0..12 {
+                honest.record(outage(chi2_2_half().sqrt(), 1.0, 0.0));
+                over.record(outage((4.0 * chi2_2_half()).sqrt(), 1.0, 0.0));
+            }
+            if honest.factor().expect("12 in memory") > 1.0 {
+                false_alarms += 1;
+            }
+            let k = over.factor().expect("12 in memory");
+            if k > 1.0 {
+                detected += 1;
+                // The mean of 12 draws of 4 · χ²₂/2 has σ 4/√12.
+                if (k - 4.0).abs() < 2.0 * 4.0 / 12f64.sqrt() {
+                    close += 1;
+                }
+            }
+        }
+        assert!(
+            false_alarms * 20 <= trials,
+            "false alarms {false_alarms} of {trials}"
+        );
+        assert!(
+            detected * 10 >= trials * 9,
+            "detected {detected} of {trials}"
+        );
+        assert!(
+            close * 10 >= detected * 9,
+            "near 4 in {close} of {detected}"
+        );
+        let mut huge = OutageCalibration::new(OutageCalibrationConfig::default());
+        for _ in 0..12 {
+            huge.record(outage(100.0 * (1.0 + chi2_2_half()), 1.0, 0.0));
+        }
+        assert_eq!(huge.factor(), Some(100.0));
+    }
+
+    /// Out-of-range settings are named by `validate` and turn the
+    /// calibration off in `new`; horizon 0 is off and valid.
+    #[test]
+    fn bad_settings_are_rejected_by_name() {
+        let ok = OutageCalibrationConfig::default();
+        assert_eq!(ok.validate(), Ok(()));
+        let off = OutageCalibrationConfig {
+            horizon_s: 0.0,
+            every_s: 0.0,
+            ..ok
+        };
+        assert_eq!(off.validate(), Ok(()));
+        for (cfg, field) in [
+            (
+                OutageCalibrationConfig {
+                    horizon_s: -1.0,
+                    ..ok
+                },
+                "horizon_s",
+            ),
+            (
+                OutageCalibrationConfig {
+                    horizon_s: f64::NAN,
+                    ..ok
+                },
+                "horizon_s",
+            ),
+            (
+                OutageCalibrationConfig {
+                    horizon_s: 1e9,
+                    ..ok
+                },
+                "horizon_s",
+            ),
+            (
+                OutageCalibrationConfig {
+                    every_s: 0.001,
+                    ..ok
+                },
+                "every_s",
+            ),
+            (
+                OutageCalibrationConfig {
+                    every_s: f64::INFINITY,
+                    ..ok
+                },
+                "every_s",
+            ),
+            (
+                OutageCalibrationConfig {
+                    max_factor: 0.5,
+                    ..ok
+                },
+                "max_factor",
+            ),
+            (
+                OutageCalibrationConfig {
+                    max_fusion_age_s: 0.0,
+                    ..ok
+                },
+                "max_fusion_age_s",
+            ),
+            (OutageCalibrationConfig { memory: 0, ..ok }, "memory"),
+            (
+                OutageCalibrationConfig {
+                    min_completed: 13,
+                    ..ok
+                },
+                "memory",
+            ),
+        ] {
+            let e = cfg.validate().expect_err(field);
+            assert_eq!(e.field, field, "{e}");
+            assert!(e
+                .to_string()
+                .starts_with(&format!("outage_calibration.{field} = ")));
+            assert_eq!(OutageCalibration::new(cfg).config().horizon_s, 0.0);
+        }
     }
 }
