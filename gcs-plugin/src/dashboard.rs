@@ -257,6 +257,15 @@ fn draw_vehicle(f: &mut Frame<'_>, tr: &HealthTracker, v: &Vehicle, t_s: f64, ar
             num(ob.ttl_onboard_s, 1),
             cfg.limit_m
         )),
+        // κ > 1: the onboard's virtual outages widened its σ growth.
+        Span::styled(
+            format!("  DR κ {}", num(ob.outage_sigma_factor, 1)),
+            Style::default().fg(if ob.outage_sigma_factor > 1.0 {
+                AMBER
+            } else {
+                Color::White
+            }),
+        ),
     ]);
     let ap = &v.autopilot.ratios;
     let ratios_ins = Line::from(ratio_spans(

@@ -71,6 +71,7 @@ fn tracker() -> (HealthTracker, f64) {
         tr.observe(t, &nv("SIG_H_M", sigma(t)));
         tr.observe(t, &nv("SIG_V_M", 1.5 * sigma(t)));
         tr.observe(t, &nv("TTL_S", 25.0));
+        tr.observe(t, &nv("DR_KAPPA", 6.5));
         tr.observe(t, &nv("NIS", 3.2));
         tr.observe(
             t,
@@ -171,6 +172,9 @@ fn dashboard_shows_every_field() {
     // τ = 30.128 s (bisection of the closed form), so 18.1 s remain at τ = 12 s
     assert!(all.contains("time to limit 18.1 s (fit)"), "{all}");
     assert!(all.contains("onboard TTL 25.0 s"), "{all}");
+    // the onboard's virtual-outage factor, amber when it widens the σ
+    assert!(all.contains("DR κ 6.5"), "{all}");
+    assert_eq!(colour_of(&buf, &lines, "onboard TTL", "DR κ"), Some(AMBER));
     // ratios, coloured with Mission Planner's bands
     assert_eq!(
         colour_of(&buf, &lines, "INS vel", "0.12"),
