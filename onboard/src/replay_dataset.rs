@@ -518,6 +518,57 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
     }
 
+    /// GIVEN the real drive, whose filter is over-confident in its outages
+    /// (docs/ACCURACY.md: mean (error/σ)² 9.8 over the nine windows)
+    /// WHEN the protocol runs with the virtual outages
+    /// THEN every window keeps its error (run_protocol checks it bit for
+    /// bit), no calibrated σ is below the filter's own, most windows are
+    /// widened, and the mean (error/σ)² over the windows falls below 3 and
+    /// below a third of the filter's own.
+    #[test]
+    fn virtual_outages_make_the_real_drives_outage_sigma_honest() {
+        let data = crate::dataset::tests::load();
+        let proto = OutageProtocol::drive_0708();
+        let r = run_protocol(
+            &data,
+            &proto,
+            EstimatorConfig::default(),
+            &ReplaySettings::default(),
+            None,
+            Some(OutageCalibrationConfig::default()),
+            |_| {},
+        )
+        .expect("runs");
+        assert_eq!(r.windows.len(), 9);
+        let mut widened = 0;
+        for w in &r.windows {
+            let c = w
+                .horiz_sigma_calibrated_m
+                .expect("a factor by every window");
+            assert!(c >= w.horiz_sigma_m, "{w:?}");
+            if w.calibration_factor.is_some_and(|k| k > 1.0) {
+                widened += 1;
+            }
+        }
+        let mean_sq = |s: &dyn Fn(&WindowResult) -> f64| {
+            r.windows
+                .iter()
+                .map(|w| (w.horiz_err_m / s(w)).powi(2))
+                .sum::<f64>()
+                / r.windows.len() as f64
+        };
+        let own = mean_sq(&|w| w.horiz_sigma_m);
+        let calibrated = mean_sq(&|w| w.horiz_sigma_calibrated_m.unwrap_or(f64::NAN));
+        println!(
+            "mean (error/σ)²: own {own:.2}, calibrated {calibrated:.2}; widened {widened} of 9"
+        );
+        assert!(widened >= 6, "widened {widened}");
+        assert!(
+            calibrated < 3.0 && calibrated < own / 3.0,
+            "own {own:.2}, calibrated {calibrated:.2}"
+        );
+    }
+
     /// A record reads back as the documented 14 little-endian f64.
     #[test]
     fn nav_record_is_fourteen_little_endian_doubles() {
