@@ -159,7 +159,7 @@ pub fn write_report(
         }
         let _ = writeln!(
             md,
-            "| # | start s | detected in s | duration s | peak σh m | warned at τ s | crossed at τ s | lead s | TTL@10 s pred / actual s (err %) | z² | verdict |\n|---|---|---|---|---|---|---|---|---|---|---|"
+            "| # | start s | detected in s | duration s | peak σh m | onboard DR κ | warned at τ s | crossed at τ s | lead s | TTL@10 s pred / actual s (err %) | z² | verdict |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for o in v.all_outages() {
             let ttl = match (o.ttl_check, o.ttl_actual_s) {
@@ -171,13 +171,14 @@ pub fn write_report(
             };
             let _ = writeln!(
                 md,
-                "| {} | {:.1} | {:.2} | {:.1}{} | {:.2} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {:.1} | {:.2} | {:.1}{} | {:.2} | {} | {} | {} | {} | {} | {} | {} |",
                 o.index,
                 o.start_s,
                 o.detect_latency_s,
                 o.duration_s,
                 if o.active() { " (in progress)" } else { "" },
                 o.peak_sigma_h_m,
+                opt(Some(o.onboard_outage_factor), 1),
                 opt(o.warned_tau_s, 1),
                 opt(o.crossed_tau_s, 1),
                 opt(o.lead_time_s, 1),
@@ -490,6 +491,7 @@ mod tests {
             tr.observe(t, &nv("GPS_LOSS_S", if out { tau } else { 0.1 }));
             let s = if out { 1.0 + 0.03 * tau * tau } else { 1.0 };
             tr.observe(t, &nv("SIG_H_M", s));
+            tr.observe(t, &nv("DR_KAPPA", 4.0));
             tr.observe(t, &nv("NIS", 2.0 + (f64::from(k) * 0.37).sin()));
             tr.tick(t);
         }
@@ -514,6 +516,11 @@ mod tests {
         // THEN it has the outage's row and its plots
         let md = std::fs::read_to_string(dir.join("report.md")).expect("md");
         assert!(md.contains("| 1 | 10.0 | 0.60 | 19.9 |"), "{md}");
+        // the onboard's virtual-outage factor at the outage, after peak σh
+        assert!(md.contains("| onboard DR κ |"), "{md}");
+        let row = md.lines().find(|l| l.starts_with("| 1 |")).expect("row");
+        let cells: Vec<&str> = row.split(" | ").collect();
+        assert_eq!(cells[5], "4.0", "{row}");
         for f in ["outage-1-1.png", "nis-1.png"] {
             let b = std::fs::read(dir.join(f)).expect(f);
             assert_eq!(&b[1..4], b"PNG", "{f}");
