@@ -195,6 +195,11 @@ enum Command {
     /// (today: `drive_0708`, see its FORMAT.md) and report the errors
     /// against RTK truth for the nonlinear filter and the baseline.
     ///
+    /// Each outage window reports its horizontal error, the filter's own 1σ
+    /// there and the 1σ calibrated by virtual outages (computed in an
+    /// extra, untimed pass; docs/ESTIMATOR.md), so that you can see whether
+    /// the filter told the truth.
+    ///
     /// Example: `mavins-onboard replay-dataset ../shared/data/drive_0708 --json`
     ReplayDataset {
         /// The dataset folder.
