@@ -52,7 +52,7 @@ pub enum ConfigError {
     Estimator(#[from] mavins_core::estimator::InvalidSetting),
     /// An `[outage_calibration]` setting is outside its allowed range.
     #[error("bad config: {0}")]
-    OutageCalibration(#[from] mavins_core::estimator::outage_calibration::InvalidOutageCalibration),
+    OutageCalibration(mavins_core::estimator::InvalidSetting),
     /// `[calibration] file` could not be used.
     #[error("bad config: calibration.file: {0}")]
     Calibration(#[from] crate::calibration::CalibrationError),
@@ -556,7 +556,9 @@ impl OnboardConfig {
             }
         }
         self.estimator.validate()?;
-        self.outage_calibration.validate()?;
+        self.outage_calibration
+            .validate()
+            .map_err(ConfigError::OutageCalibration)?;
         positive("streams.imu_rate_hz", self.streams.imu_rate_hz)?;
         let m = &self.maneuvers;
         positive("maneuvers.interval_s", m.interval_s)?;
@@ -639,6 +641,18 @@ mod tests {
         assert_eq!(cfg, OnboardConfig::default());
         assert_eq!(cfg.link.compid, 191);
         assert_eq!(cfg.output.mode, OutputMode::None);
+    }
+
+    #[test]
+    fn a_virtual_outage_setting_that_would_pile_up_copies_is_refused() {
+        let text = "[outage_calibration]\nevery_s = 0.001\n";
+        let err = OnboardConfig::from_toml(text, Path::new("x.toml"))
+            .expect_err("30 000 copies in flight")
+            .to_string();
+        assert!(err.contains("outage_calibration.every_s = 0.001"), "{err}");
+        assert!(err.contains("at most 100 copies"), "{err}");
+        let off = "[outage_calibration]\nhorizon_s = 0.0\nevery_s = 0.0\n";
+        assert!(OnboardConfig::from_toml(off, Path::new("x.toml")).is_ok());
     }
 
     #[test]

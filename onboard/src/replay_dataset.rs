@@ -272,9 +272,10 @@ fn run_once(
                         len_s: l,
                         horiz_err_m: d.xy().norm(),
                         horiz_sigma_m: o.sigma_pos_ned_m.xy().norm(),
-                        horiz_sigma_calibrated_m: calibration
-                            .as_deref()
-                            .and_then(|c| c.factor().map(|_| c.horizontal_sigma_m(&est, &o))),
+                        horiz_sigma_calibrated_m: calibration.as_deref().and_then(|c| {
+                            c.factor()
+                                .map(|_| o.sigma_pos_ned_m.xy().norm() * c.sigma_ratio())
+                        }),
                         calibration_factor: calibration.as_deref().and_then(|c| c.factor()),
                     });
                 }

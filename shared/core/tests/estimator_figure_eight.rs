@@ -3,47 +3,17 @@
 //! WHEN the estimator starts with heading unknown
 //! THEN it aligns, converges and tracks the truth, for both filters.
 
+mod common;
+
+use common::{noisy_fix, FigureEight};
 use mavins_core::attitude::{attitude_error_angle, euler_from_quat};
 use mavins_core::estimator::{Estimator, EstimatorConfig, FilterKind};
 use mavins_core::geodesy::{Geodetic, LocalNed};
 use mavins_core::imu_error::{white_noise_sample, ImuErrorModel};
-use mavins_core::kinematics::{TangentKinematics, TangentTrajectory, TruthModel};
-use mavins_core::sample::{GpsFixType, GpsSample};
+use mavins_core::kinematics::TruthModel;
 use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-
-/// A level figure-eight (Gerono lemniscate) rotated by `yaw0`:
-/// `p = R [sin Ωt, ½ sin 2Ωt]`, heading along the velocity, body level.
-/// Acceleration changes direction in the body frame all the time, so heading
-/// and the accelerometer biases are separable (a constant-rate turn alone
-/// would leave heading and a body-fixed accelerometer bias indistinguishable).
-struct FigureEight {
-    yaw0: f64,
-    radius_m: f64,
-    rate_radps: f64,
-}
-
-impl TangentTrajectory for FigureEight {
-    fn kinematics(&self, t: f64) -> TangentKinematics {
-        let (r, w) = (self.radius_m, self.rate_radps);
-        let (s1, c1) = (w * t).sin_cos();
-        let (s2, c2) = (2.0 * w * t).sin_cos();
-        let rot = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw0);
-        let p = Vector3::new(r * s1, 0.5 * r * s2, 0.0);
-        let v = Vector3::new(r * w * c1, r * w * c2, 0.0);
-        let a = Vector3::new(-r * w * w * s1, -2.0 * r * w * w * s2, 0.0);
-        let yaw = v.y.atan2(v.x) + self.yaw0;
-        let yaw_rate = (v.x * a.y - v.y * a.x) / (v.x * v.x + v.y * v.y);
-        TangentKinematics {
-            pos_l_m: rot * p,
-            vel_l_mps: rot * v,
-            acc_l_mps2: rot * a,
-            q_lb: mavins_core::attitude::quat_from_euler(0.0, 0.0, yaw),
-            omega_lb_b_radps: Vector3::new(0.0, 0.0, yaw_rate),
-        }
-    }
-}
 
 struct RunResult {
     final_horiz_err_m: f64,
@@ -214,20 +184,14 @@ fn run_with(config: EstimatorConfig, seed: u64, imp: Impairments) -> RunResult {
             let mut nn = || -> f64 {
                 rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut rng)
             };
-            let noise = Vector3::new(nn() * 0.5, nn() * 0.5, nn() * 0.8);
-            let vnoise = Vector3::new(nn() * 0.1, nn() * 0.1, nn() * 0.15);
-            let pos = frame.ned_to_geodetic(&(frame.geodetic_to_ned(&tp.position) + noise));
-            let _ = est.push_gps(&GpsSample {
-                t_us: t,
-                position: pos,
-                vel_ned_mps: tv.vel_ned_mps + vnoise,
-                vel_down_valid: true,
-                h_acc_m: 0.5,
-                v_acc_m: 0.8,
-                s_acc_mps: 0.1,
-                fix_type: GpsFixType::Fix3d,
-                num_sats: 12,
-            });
+            let _ = est.push_gps(&noisy_fix(
+                &frame,
+                t,
+                &tp.position,
+                tv.vel_ned_mps,
+                Vector3::zeros(),
+                &mut nn,
+            ));
         }
     }
     let (out, tr) = last.expect("estimator produced output");

@@ -8,6 +8,9 @@
 //! real measurements) within 30 % (prints 1.57° predicted, 1.43° reached),
 //! AND the envelope limits decide which candidates may be chosen.
 
+mod common;
+
+use common::noisy_fix;
 use mavins_core::estimator::layout::Block;
 use mavins_core::estimator::planning::{
     choose, flagged_states, predict_along, start_state, state_name, GpsGeometry, PlanError,
@@ -113,19 +116,14 @@ fn a_turn_is_predicted_to_teach_heading_and_does() {
             let mut nn = || -> f64 {
                 rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut rng)
             };
-            let noise = Vector3::new(nn() * 0.5, nn() * 0.5, nn() * 0.8);
-            let vnoise = Vector3::new(nn() * 0.1, nn() * 0.1, nn() * 0.15);
-            let _ = est.push_gps(&GpsSample {
-                t_us: t,
-                position: frame.ned_to_geodetic(&(frame.geodetic_to_ned(&tp.position) + noise)),
-                vel_ned_mps: tp.vel_ned_mps + vnoise,
-                vel_down_valid: true,
-                h_acc_m: 0.5,
-                v_acc_m: 0.8,
-                s_acc_mps: 0.1,
-                fix_type: GpsFixType::Fix3d,
-                num_sats: 12,
-            });
+            let _ = est.push_gps(&noisy_fix(
+                &frame,
+                t,
+                &tp.position,
+                tp.vel_ned_mps,
+                Vector3::zeros(),
+                &mut nn,
+            ));
         }
         if t == plan_us {
             // Plan from the estimator's own state: no truth.

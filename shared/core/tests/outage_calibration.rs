@@ -7,46 +7,21 @@
 //! vibration-dependent offset does), the filter is over-confident in the
 //! real outages and the calibrated σ covers their errors.
 
+mod common;
+
+use common::{noisy_fix, FigureEight};
 use mavins_core::estimator::outage_calibration::{
     OutageCalibration, OutageCalibrationConfig, OutageCounts,
 };
 use mavins_core::estimator::{Estimator, EstimatorConfig};
 use mavins_core::geodesy::{Geodetic, LocalNed};
 use mavins_core::imu_error::{white_noise_sample, ImuErrorModel};
-use mavins_core::kinematics::{TangentKinematics, TangentTrajectory, TruthModel};
-use mavins_core::sample::{GpsFixType, GpsSample};
+use mavins_core::kinematics::TruthModel;
 use mavins_core::strapdown::NavState;
 use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-
-/// A level figure-eight (Gerono lemniscate), heading along the velocity.
-struct FigureEight {
-    radius_m: f64,
-    rate_radps: f64,
-}
-
-impl TangentTrajectory for FigureEight {
-    fn kinematics(&self, t: f64) -> TangentKinematics {
-        let (r, w) = (self.radius_m, self.rate_radps);
-        let (s1, c1) = (w * t).sin_cos();
-        let (s2, c2) = (2.0 * w * t).sin_cos();
-        let v = Vector3::new(r * w * c1, r * w * c2, 0.0);
-        let a = Vector3::new(-r * w * w * s1, -2.0 * r * w * w * s2, 0.0);
-        TangentKinematics {
-            pos_l_m: Vector3::new(r * s1, 0.5 * r * s2, 0.0),
-            vel_l_mps: v,
-            acc_l_mps2: a,
-            q_lb: mavins_core::attitude::quat_from_euler(0.0, 0.0, v.y.atan2(v.x)),
-            omega_lb_b_radps: Vector3::new(
-                0.0,
-                0.0,
-                (v.x * a.y - v.y * a.x) / (v.x * v.x + v.y * v.y),
-            ),
-        }
-    }
-}
 
 /// One real outage: error against the truth, the filter's radial 1σ and
 /// the calibrated one at its end, m, and κ then.
@@ -81,6 +56,7 @@ fn run(
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let truth = TruthModel::new(
         FigureEight {
+            yaw0: 0.0,
             radius_m: 200.0,
             rate_radps: 0.06,
         },
@@ -146,23 +122,19 @@ fn run(
         }
         if t % 200_000 == 0 && !in_outage(t_s) {
             let tr = truth.at(t_s);
-            let mut noise = Vector3::new(normal() * 0.5, normal() * 0.5, normal() * 0.8);
-            if glitch && (100.0..112.0).contains(&t_s) {
-                noise.x += 40.0;
-            }
-            let vnoise = Vector3::new(normal() * 0.1, normal() * 0.1, normal() * 0.15);
-            let pos = frame.ned_to_geodetic(&(frame.geodetic_to_ned(&tr.position) + noise));
-            let _ = est.push_gps(&GpsSample {
-                t_us: t,
-                position: pos,
-                vel_ned_mps: tr.vel_ned_mps + vnoise,
-                vel_down_valid: true,
-                h_acc_m: 0.5,
-                v_acc_m: 0.8,
-                s_acc_mps: 0.1,
-                fix_type: GpsFixType::Fix3d,
-                num_sats: 12,
-            });
+            let glitch_m = if glitch && (100.0..112.0).contains(&t_s) {
+                Vector3::new(40.0, 0.0, 0.0)
+            } else {
+                Vector3::zeros()
+            };
+            let _ = est.push_gps(&noisy_fix(
+                &frame,
+                t,
+                &tr.position,
+                tr.vel_ned_mps,
+                glitch_m,
+                &mut normal,
+            ));
         }
     }
     (judged, cal.counts())

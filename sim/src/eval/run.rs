@@ -304,14 +304,9 @@ fn run_with(
             pos_cov_m2: pos_cov,
             att_cov_rad2: att_cov,
             sigma_h_m: h.sigma_pos_horiz_m,
-            sigma_h_calibration_ratio: calibration.as_ref().map_or(1.0, |c| {
-                let own = o.sigma_pos_ned_m.xy().norm();
-                if own > 0.0 {
-                    (c.horizontal_sigma_m(&est, &o) / own).max(1.0)
-                } else {
-                    1.0
-                }
-            }),
+            sigma_h_calibration_ratio: calibration
+                .as_ref()
+                .map_or(1.0, OutageCalibration::sigma_ratio),
             outage_factor: calibration.as_ref().and_then(OutageCalibration::factor),
             dead_reckoning: h.dead_reckoning,
             latencies_s: (h.gps_pos_latency_s, h.gps_vel_latency_s),

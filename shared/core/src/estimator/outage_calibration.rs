@@ -51,12 +51,11 @@
 use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
-use thiserror::Error;
 
 use super::history::ned_offset;
 use crate::sample::ImuSample;
 
-use super::{Estimator, Health, NavOutput, Phase};
+use super::{Estimator, Health, InvalidSetting, NavOutput, Phase};
 
 /// Settings of the virtual outages.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -94,64 +93,53 @@ impl Default for OutageCalibrationConfig {
 /// completes in any flight).
 pub const MAX_HORIZON_S: f64 = 86_400.0;
 
-/// A setting of [`OutageCalibrationConfig`] outside its range.
-#[derive(Debug, Clone, PartialEq, Error)]
-#[error("outage_calibration.{field} = {value}: {why}")]
-pub struct InvalidOutageCalibration {
-    /// The field's name.
-    pub field: &'static str,
-    /// The value given.
-    pub value: String,
-    /// What is allowed.
-    pub why: &'static str,
-}
-
 impl OutageCalibrationConfig {
     /// Checks every field: `horizon_s` 0 (off) to [`MAX_HORIZON_S`]; when
     /// on, `every_s` at least `horizon_s / 100` (at most 100 copies in
     /// flight), `max_fusion_age_s` positive, `max_factor` ≥ 1, `memory` ≥ 1
     /// and ≥ `min_completed`.
-    pub fn validate(&self) -> Result<(), InvalidOutageCalibration> {
-        let bad = |field, value: String, why| Err(InvalidOutageCalibration { field, value, why });
-        if !(self.horizon_s.is_finite() && (0.0..=MAX_HORIZON_S).contains(&self.horizon_s)) {
-            return bad(
-                "horizon_s",
-                self.horizon_s.to_string(),
-                "must be 0 (off) to 86400 s",
-            );
-        }
-        if self.horizon_s == 0.0 {
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
+        let check = |field: &'static str, value: f64, ok: bool, why: &'static str| {
+            if ok {
+                Ok(())
+            } else {
+                Err(InvalidSetting { field, value, why })
+            }
+        };
+        let h = self.horizon_s;
+        check(
+            "outage_calibration.horizon_s",
+            h,
+            h.is_finite() && (0.0..=MAX_HORIZON_S).contains(&h),
+            "must be 0 (off) to 86400 s",
+        )?;
+        if h == 0.0 {
             return Ok(());
         }
-        if !(self.every_s.is_finite() && self.every_s >= self.horizon_s / 100.0) {
-            return bad(
-                "every_s",
-                self.every_s.to_string(),
-                "must be at least horizon_s / 100 (at most 100 copies in flight)",
-            );
-        }
-        if !(self.max_fusion_age_s.is_finite() && self.max_fusion_age_s > 0.0) {
-            return bad(
-                "max_fusion_age_s",
-                self.max_fusion_age_s.to_string(),
-                "must be a positive number of seconds",
-            );
-        }
-        if !(self.max_factor.is_finite() && self.max_factor >= 1.0) {
-            return bad(
-                "max_factor",
-                self.max_factor.to_string(),
-                "must be a number ≥ 1",
-            );
-        }
-        if self.memory == 0 || self.min_completed > self.memory {
-            return bad(
-                "memory",
-                self.memory.to_string(),
-                "must be at least 1 and at least min_completed",
-            );
-        }
-        Ok(())
+        check(
+            "outage_calibration.every_s",
+            self.every_s,
+            self.every_s.is_finite() && self.every_s >= h / 100.0,
+            "must be at least horizon_s / 100 (at most 100 copies in flight)",
+        )?;
+        check(
+            "outage_calibration.max_fusion_age_s",
+            self.max_fusion_age_s,
+            self.max_fusion_age_s.is_finite() && self.max_fusion_age_s > 0.0,
+            "must be a positive number of seconds",
+        )?;
+        check(
+            "outage_calibration.max_factor",
+            self.max_factor,
+            self.max_factor.is_finite() && self.max_factor >= 1.0,
+            "must be a number ≥ 1",
+        )?;
+        check(
+            "outage_calibration.memory",
+            self.memory as f64,
+            self.memory > 0 && self.min_completed <= self.memory,
+            "must be at least 1 and at least min_completed",
+        )
     }
 
     fn horizon_us(&self) -> u64 {
@@ -231,6 +219,9 @@ pub struct OutageCalibration {
     /// Calibrated over the filter's own horizontal σ at the latest
     /// solution (1 with GPS, or without a factor).
     sigma_ratio: f64,
+    /// [`factor`](Self::factor), recomputed when a comparison is recorded
+    /// (not per IMU sample).
+    factor: Option<f64>,
 }
 
 /// Radial horizontal 1σ of a solution, m.
@@ -259,6 +250,7 @@ impl OutageCalibration {
             counts: OutageCounts::default(),
             var_at_fusion_m2: None,
             sigma_ratio: 1.0,
+            factor: None,
         }
     }
 
@@ -371,6 +363,7 @@ impl OutageCalibration {
         while self.completed.len() > self.cfg.memory {
             self.completed.pop_front();
         }
+        self.factor = self.significant_factor();
     }
 
     /// The measured mean normalised square κ̂ over the memory, once
@@ -392,6 +385,10 @@ impl OutageCalibration {
     /// significantly above 1 (the module documentation's one-sided test
     /// at 5 %), 1 otherwise; at most `max_factor`.
     pub fn factor(&self) -> Option<f64> {
+        self.factor
+    }
+
+    fn significant_factor(&self) -> Option<f64> {
         let mean = self.measured()?;
         let n = self
             .completed
@@ -422,6 +419,12 @@ impl OutageCalibration {
             }
             _ => s,
         }
+    }
+
+    /// The calibrated radial horizontal σ over the filter's own at the
+    /// reference's latest solution (≥ 1; 1 with GPS or without a factor).
+    pub fn sigma_ratio(&self) -> f64 {
+        self.sigma_ratio
     }
 
     /// Applies the calibration to the reference's latest solution: its
@@ -628,7 +631,7 @@ mod tests {
             ),
         ] {
             let e = cfg.validate().expect_err(field);
-            assert_eq!(e.field, field, "{e}");
+            assert_eq!(e.field, format!("outage_calibration.{field}"), "{e}");
             assert!(e
                 .to_string()
                 .starts_with(&format!("outage_calibration.{field} = ")));

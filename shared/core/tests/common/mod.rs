@@ -1,0 +1,70 @@
+//! Helpers shared by the estimator's integration tests (each test file
+//! includes this module with `mod common;`).
+#![allow(dead_code)] // each test file uses part of it
+
+use mavins_core::geodesy::{Geodetic, LocalNed};
+use mavins_core::kinematics::{TangentKinematics, TangentTrajectory};
+use mavins_core::sample::{GpsFixType, GpsSample};
+use nalgebra::Vector3;
+
+/// A level figure-eight (Gerono lemniscate) rotated by `yaw0`:
+/// `p = R [sin Ωt, ½ sin 2Ωt]`, heading along the velocity, body level.
+/// Acceleration changes direction in the body frame all the time, so heading
+/// and the accelerometer biases are separable (a constant-rate turn alone
+/// would leave heading and a body-fixed accelerometer bias indistinguishable).
+pub struct FigureEight {
+    /// Rotation of the whole figure about down, rad.
+    pub yaw0: f64,
+    /// Half-length, m.
+    pub radius_m: f64,
+    /// Angular rate of the parameter, rad/s.
+    pub rate_radps: f64,
+}
+
+impl TangentTrajectory for FigureEight {
+    fn kinematics(&self, t: f64) -> TangentKinematics {
+        let (r, w) = (self.radius_m, self.rate_radps);
+        let (s1, c1) = (w * t).sin_cos();
+        let (s2, c2) = (2.0 * w * t).sin_cos();
+        let rot = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw0);
+        let p = Vector3::new(r * s1, 0.5 * r * s2, 0.0);
+        let v = Vector3::new(r * w * c1, r * w * c2, 0.0);
+        let a = Vector3::new(-r * w * w * s1, -2.0 * r * w * w * s2, 0.0);
+        let yaw = v.y.atan2(v.x) + self.yaw0;
+        let yaw_rate = (v.x * a.y - v.y * a.x) / (v.x * v.x + v.y * v.y);
+        TangentKinematics {
+            pos_l_m: rot * p,
+            vel_l_mps: rot * v,
+            acc_l_mps2: rot * a,
+            q_lb: mavins_core::attitude::quat_from_euler(0.0, 0.0, yaw),
+            omega_lb_b_radps: Vector3::new(0.0, 0.0, yaw_rate),
+        }
+    }
+}
+
+/// A 3-D-fix u-blox-class GPS solution at `t_us` from the truth (position,
+/// NED velocity m/s) with white noise drawn from `normal` (N(0, 1)), in
+/// this order: position N, E, D (σ 0.5, 0.5, 0.8 m), velocity N, E, D (σ
+/// 0.1, 0.1, 0.15 m/s); `pos_offset_m` (NED) added on top, e.g. a glitch.
+pub fn noisy_fix(
+    frame: &LocalNed,
+    t_us: u64,
+    position: &Geodetic,
+    vel_ned_mps: Vector3<f64>,
+    pos_offset_m: Vector3<f64>,
+    normal: &mut impl FnMut() -> f64,
+) -> GpsSample {
+    let noise = Vector3::new(normal() * 0.5, normal() * 0.5, normal() * 0.8);
+    let vnoise = Vector3::new(normal() * 0.1, normal() * 0.1, normal() * 0.15);
+    GpsSample {
+        t_us,
+        position: frame.ned_to_geodetic(&(frame.geodetic_to_ned(position) + noise + pos_offset_m)),
+        vel_ned_mps: vel_ned_mps + vnoise,
+        vel_down_valid: true,
+        h_acc_m: 0.5,
+        v_acc_m: 0.8,
+        s_acc_mps: 0.1,
+        fix_type: GpsFixType::Fix3d,
+        num_sats: 12,
+    }
+}
