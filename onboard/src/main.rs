@@ -225,6 +225,17 @@ enum Command {
         /// sink without this option).
         #[arg(long)]
         nav_out: Option<PathBuf>,
+        /// Virtual outages for the calibrated σ: the length of each, s
+        /// (`[outage_calibration] horizon_s`; 0 skips the pass).
+        #[arg(long, default_value_t = OutageCalibrationConfig::default().horizon_s)]
+        virtual_horizon_s: f64,
+        /// Virtual outages: the interval between them, s (`every_s`).
+        #[arg(long, default_value_t = OutageCalibrationConfig::default().every_s)]
+        virtual_every_s: f64,
+        /// Virtual outages: how many recent ones the factor is computed
+        /// over (`memory`).
+        #[arg(long, default_value_t = OutageCalibrationConfig::default().memory)]
+        virtual_memory: usize,
     },
 }
 
@@ -643,7 +654,23 @@ fn main() -> Result<()> {
             filter,
             config,
             nav_out,
+            virtual_horizon_s,
+            virtual_every_s,
+            virtual_memory,
         } => {
+            let virtual_outages = OutageCalibrationConfig {
+                horizon_s: virtual_horizon_s,
+                every_s: virtual_every_s,
+                memory: virtual_memory,
+                min_completed: OutageCalibrationConfig::default()
+                    .min_completed
+                    .min(virtual_memory),
+                ..Default::default()
+            };
+            virtual_outages
+                .validate()
+                .map_err(|e| anyhow::anyhow!("--virtual-*: {e}"))?;
+            let virtual_outages = (virtual_horizon_s > 0.0).then_some(virtual_outages);
             if let Some(d) = &nav_out {
                 std::fs::create_dir_all(d)
                     .with_context(|| format!("cannot create the folder {}", d.display()))?;
@@ -677,7 +704,7 @@ fn main() -> Result<()> {
                     cfg,
                     &settings,
                     nav_file.as_deref(),
-                    Some(OutageCalibrationConfig::default()),
+                    virtual_outages,
                     |stage| eprintln!("{name}: {stage} …"),
                 )
                 .map_err(anyhow::Error::msg)?;
