@@ -5,8 +5,9 @@
 //! cargo run --release -p mavins-sim --example latency_trace -- 10 [SCENARIO] [CONFIG.toml] > lat.csv
 //! ```
 //!
-//! SCENARIO: a built-in name or `fixedwing-maneuvers` (the suite's own,
-//! default); 200 s. Columns: time (s), position and velocity latency estimates (ms), their
+//! SCENARIO: a built-in name, `fixedwing-latency-eights` (the suite's own,
+//! default) or `fixedwing-maneuvers` (the scenario's testing maneuvers,
+//! reported beside it); 200 s. Columns: time (s), position and velocity latency estimates (ms), their
 //! errors against the simulated 120 / 200 ms (ms), horizontal acceleration
 //! of the truth (m/s²), heading error (°), horizontal position error (m).
 
@@ -21,7 +22,9 @@ fn main() -> Result<(), String> {
         .first()
         .map_or(Ok(1), |s| s.parse())
         .map_err(|e| format!("seed: {e}"))?;
-    let scenario = args.get(1).map_or("fixedwing-maneuvers", String::as_str);
+    let scenario = args
+        .get(1)
+        .map_or("fixedwing-latency-eights", String::as_str);
     let config = match args.get(2) {
         None => EstimatorConfig::default(),
         Some(p) => {
@@ -30,7 +33,9 @@ fn main() -> Result<(), String> {
         }
     };
     // As `mavins_sim::eval::suites::latency`.
-    let mut sc = if scenario == "fixedwing-maneuvers" {
+    let mut sc = if scenario == "fixedwing-latency-eights" {
+        mavins_sim::eval::suites::latency_fixedwing()?
+    } else if scenario == "fixedwing-maneuvers" {
         mavins_sim::eval::suites::maneuvering_fixedwing()?
     } else {
         let mut sc = Scenario::builtin(scenario).map_err(|e| e.to_string())?;

@@ -69,3 +69,38 @@ fn unknown_suite_and_zero_runs_are_clear_errors() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--runs must be at least 1"));
 }
+
+/// The latency suite judges the figure-eights and reports the scenario's
+/// own testing maneuvers and the loiter beside them: on the eights both
+/// latencies come within 10 ms of the simulated 120 / 200 ms in every run
+/// (each run's error stays within 3σ of the filter's own latency 1σ), and
+/// the eights teach the position latency better than the S-turn flight.
+#[test]
+fn latency_suite_judges_the_figure_eights() {
+    let j = eval(&["latency", "--runs", "3", "--seed", "4"]);
+    assert_eq!(j["suite"], "latency");
+    let n = &j["nonlinear"];
+    assert_eq!(n["scenario"], "fixedwing-latency-eights");
+    assert_eq!(n["judged_at_s"], 150.0);
+    assert_eq!(j["pass"], true, "{n}");
+    for r in n["per_run"].as_array().expect("per_run") {
+        for (err, sigma) in [
+            ("pos_latency_err_ms", "pos_latency_sigma_ms"),
+            ("vel_latency_err_ms", "vel_latency_sigma_ms"),
+        ] {
+            let e = r[err].as_f64().expect("error");
+            let s = r[sigma].as_f64().expect("sigma");
+            assert!(e.abs() <= 10.0 && e.abs() <= 3.0 * s, "{r}");
+        }
+    }
+    let own = &n["scenario_maneuvers_not_judged"];
+    assert_eq!(own["scenario"], "fixedwing-maneuvers");
+    let sigma = |v: &serde_json::Value| v["pos_latency_sigma_ms_median"].as_f64().expect("σ");
+    assert!(
+        sigma(n) < 0.7 * sigma(own),
+        "eights {} ms against the S-turn flight's {} ms",
+        sigma(n),
+        sigma(own)
+    );
+    assert!(n["loiter_not_judged"]["runs_within_10_ms"].is_u64());
+}
