@@ -123,7 +123,7 @@ pub struct ManeuverConfig {
     /// before anything the planner picks: advised once in `advise`; in
     /// `fly` offered to the executor until it is engaged, under the same
     /// checks as any manoeuvre — raise `[maneuvers.limits]` and the fence
-    /// to fit it (217 s fixed-wing, 171 s multirotor).
+    /// to fit it (fixed-wing 176 s, banked up to 44°; multirotor 171 s).
     pub calibration_flight: bool,
 }
 
@@ -413,6 +413,7 @@ mod tests {
         assert_ne!(b.candidate.name, CALIBRATION_FLIGHT_NAME, "advised once");
         let raised = LimitsConfig {
             max_duration_s: 300.0,
+            max_tilt_deg: 45.0,
             max_radius_m: 2500.0,
             max_deviation_m: 2500.0,
             ..LimitsConfig::default()

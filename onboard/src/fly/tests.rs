@@ -583,6 +583,7 @@ fn the_calibration_flight_is_one_engagement_inside_raised_limits() {
     assert!(reports(&a)[0].contains("lasts"), "{:?}", reports(&a));
     let raised = EnvelopeLimits {
         max_duration_s: 300.0,
+        max_tilt_rad: 45f64.to_radians(),
         max_radius_m: 2500.0,
         max_deviation_m: 2500.0,
         ..EnvelopeLimits::default()

@@ -16,7 +16,7 @@ pub mod profile;
 pub mod segment;
 pub mod trajectory;
 
-pub use calibration::{calibration_flight, CALIBRATION_SEQUENCE_VERSION};
+pub use calibration::{calibration_flight, CALIBRATION_SEQUENCE_VERSION, FIXEDWING_EIGHT_BANK_DEG};
 pub use catalogue::{catalogue, Candidate, CatalogueParams};
 pub use envelope::{Envelope, EnvelopeLimits};
 pub use segment::{PulseAxis, Segment, VehicleKind, YawMode};

@@ -11,7 +11,8 @@
 //!
 //! Four arms: `with_maneuvers`, the scenario's fixed sequence;
 //! `calibration_flight`, the documented calibration flight of the
-//! manoeuvre library (217 s, its own length; the outage follows it), and
+//! manoeuvre library (176 s, its own length rounded up to a whole second;
+//! the outage follows it), and
 //! `calibration_flight_multirotor`, the multirotor's (171 s, `survey`'s
 //! vehicle and sensors; its outage is flown hovering);
 //! `planned`, straight and level with the planner in the loop
@@ -167,7 +168,11 @@ fn straight_and_level(len_s: f64) -> Result<Scenario, String> {
 
 /// `fixedwing` (or `survey`'s multirotor) flying the documented calibration
 /// flight (`mavins_core::maneuver::calibration_flight`), then straight on
-/// (hovering) for the outage; and the flight's length, s.
+/// (hovering) for the outage; and the flight's length rounded up to a whole
+/// second, s: the outage starts there, so that its end falls on the trace's
+/// grid like every other arm's and the error read at the first sample after
+/// it is still dead-reckoned (off the grid, that sample can come after GPS
+/// is fused again).
 fn calibration_flight_scenario(
     vehicle: mavins_core::maneuver::VehicleKind,
 ) -> Result<(Scenario, f64), String> {
@@ -180,7 +185,11 @@ fn calibration_flight_scenario(
     let mut sc = clean_scenario(base)?;
     sc.name = format!("{}-calibration", vehicle.name());
     sc.segments = calibration_flight(vehicle);
-    let len = sc.trajectory().map_err(|e| e.to_string())?.duration_s();
+    let len = sc
+        .trajectory()
+        .map_err(|e| e.to_string())?
+        .duration_s()
+        .ceil();
     sc.segments.push(if vehicle == VehicleKind::Fixedwing {
         Segment::Straight {
             duration_s: Some(OUTAGE_S + 2.0),
@@ -504,5 +513,50 @@ mod tests {
         let drawn = sc.imu.gyro.misalignment.expect("set");
         assert!((t.true_calibration.0.misalignment[(0, 1)] - drawn[0][1]).abs() < 1e-15);
         assert!(drawn[0][1].abs() > 0.0);
+    }
+
+    /// The calibration flight's outage starts on a whole second after the
+    /// flight, and the error the suite reads at its end is still
+    /// dead-reckoned (GPS not yet fused again), for both vehicles.
+    #[test]
+    fn the_calibration_flights_outage_error_is_read_before_gps_returns() {
+        use mavins_core::maneuver::VehicleKind;
+        for vehicle in [VehicleKind::Fixedwing, VehicleKind::Multirotor] {
+            let (mut sc, seq_s) = calibration_flight_scenario(vehicle).expect("builds");
+            let flight = mavins_core::maneuver::calibration_flight(vehicle);
+            let mut only = sc.clone();
+            only.segments = flight;
+            let flown = only.trajectory().expect("flies").duration_s();
+            assert!(seq_s.fract() == 0.0 && seq_s >= flown && seq_s < flown + 1.0);
+            sc.gps.outages.push(Outage {
+                start_s: seq_s,
+                duration_s: OUTAGE_S,
+            });
+            let t = run(&RunSpec {
+                scenario: sc,
+                seed: 1,
+                config: EstimatorConfig::default(),
+                start: Start::FromTruth {
+                    at_s: 1.0,
+                    sigma_att_rad: nalgebra::Vector3::new(1.0, 1.0, 3.0).map(f64::to_radians),
+                    prior_att_rad: nalgebra::Vector3::new(1.0, 1.0, 3.0).map(f64::to_radians),
+                    sigma_vel_mps: 0.2,
+                    sigma_pos_m: 1.0,
+                    heading_offset_rad: 0.0,
+                },
+                ramp: None,
+                duration_s: seq_s + OUTAGE_S + 0.5,
+                trace_interval_s: 0.5,
+                outage_calibration: None,
+            })
+            .expect("runs");
+            let read = t
+                .samples
+                .iter()
+                .find(|s| s.t_s >= seq_s + OUTAGE_S)
+                .expect("a sample at the end");
+            assert!(read.dead_reckoning, "{vehicle:?}: read at {} s", read.t_s);
+            assert!(read.pos_err_ned_m.xy().norm() > 5.0, "{vehicle:?}");
+        }
     }
 }

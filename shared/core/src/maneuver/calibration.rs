@@ -20,7 +20,8 @@
 //! - accelerometer misalignment: the same changes, read on the other axes
 //!   (a rotation shared by both triads is an attitude error and never
 //!   observable with GPS: only misalignments relative to one triad are);
-//! - GPS latencies: velocity changing quickly (every pulse and turn entry).
+//! - GPS latencies: velocity changing quickly (every pulse and turn entry),
+//!   above all reversing (a fixed-wing's steep figure-eights).
 //!
 //! Both sequences start and end in the state they begin with (multirotor:
 //! hovering; fixed-wing: straight at its speed), so they can be flown from
@@ -31,8 +32,28 @@ use super::segment::{PulseAxis, Segment, VehicleKind};
 /// Version of the sequence below (written into the calibration file, so a
 /// file says which flight produced it).
 /// 1: the first sequence; 2: the multirotor's horizontal pulses 6 m/s over
-/// 3 s each way (were 2 m/s over 2 s).
-pub const CALIBRATION_SEQUENCE_VERSION: u32 = 2;
+/// 3 s each way (were 2 m/s over 2 s); 3: the fixed-wing's two
+/// figure-eights banked [`FIXEDWING_EIGHT_BANK_DEG`] (were 12 °/s, 13.8° at
+/// 20 m/s), 171 s instead of 217 s.
+pub const CALIBRATION_SEQUENCE_VERSION: u32 = 3;
+
+/// Bank of the fixed-wing's figure-eights, degrees. What teaches the GPS
+/// position latency: a latency error δτ puts the GPS track v·δτ behind the
+/// inertial one; on one circle that equals a heading error of ω·δτ, and the
+/// figure-eight flips ω every loop; the faster the velocity reverses
+/// (πv / (g tan φ) at bank φ), the less the receiver's correlated drift
+/// moves in between. At 35° (≈ 20 °/s and 57 m radius at 20 m/s) the roll
+/// reversal between the loops peaks at ≈ 45° for about a second: ArduPlane's
+/// default `ROLL_LIMIT_DEG` (PX4's `FW_R_LIM` is 50°).
+pub const FIXEDWING_EIGHT_BANK_DEG: f64 = 33.0;
+
+fn fixedwing_eight() -> Segment {
+    Segment::FigureEight {
+        rate_dps: None,
+        radius_m: None,
+        bank_deg: Some(FIXEDWING_EIGHT_BANK_DEG),
+    }
+}
 
 fn straight(s: f64) -> Segment {
     Segment::Straight {
@@ -59,8 +80,8 @@ fn pulse(axis: PulseAxis, dv: f64, s: f64) -> Segment {
 /// S-turns, a figure-eight at 20 °/s, roll and pitch doublets of 15° / 10°,
 /// climbs of ±8 m; back to a hover; yaw ±180°.
 ///
-/// Fixed-wing (from cruise, 217 s at 20 m/s): a figure-eight at 12 °/s
-/// (a full circle each way), S-turns, roll doublets of 25°, pitch doublets
+/// Fixed-wing (from cruise, 176 s at 20 m/s): a figure-eight banked
+/// [`FIXEDWING_EIGHT_BANK_DEG`] (a full circle each way), S-turns, roll doublets of 25°, pitch doublets
 /// of 8°, climbs and descents of 15 m, speed pulses of ±4 m/s, a second
 /// figure-eight.
 ///
@@ -140,11 +161,7 @@ pub fn calibration_flight(vehicle: VehicleKind) -> Vec<Segment> {
         ],
         VehicleKind::Fixedwing => vec![
             straight(10.0),
-            Segment::FigureEight {
-                rate_dps: Some(12.0),
-                radius_m: None,
-                bank_deg: None,
-            },
+            fixedwing_eight(),
             straight(5.0),
             Segment::STurn {
                 angle_deg: 45.0,
@@ -174,11 +191,7 @@ pub fn calibration_flight(vehicle: VehicleKind) -> Vec<Segment> {
             pulse(Forward, 4.0, 4.0),
             pulse(Forward, -4.0, 4.0),
             straight(3.0),
-            Segment::FigureEight {
-                rate_dps: Some(12.0),
-                radius_m: None,
-                bank_deg: None,
-            },
+            fixedwing_eight(),
             straight(10.0),
         ],
         VehicleKind::Rover => vec![
@@ -249,7 +262,17 @@ mod tests {
                 env.height_max_m
             );
             assert!(env.duration_s > 60.0 && env.duration_s < 300.0, "{env:?}");
-            assert!(env.tilt_max_rad < 40f64.to_radians(), "{env:?}");
+            // Multirotor: inside ArduPilot's default ANGLE_MAX of 30°;
+            // fixed-wing: its figure-eights' roll reversals inside
+            // ArduPlane's default ROLL_LIMIT_DEG of 45°.
+            let tilt_limit_deg = match vehicle {
+                VehicleKind::Fixedwing => 45.0,
+                _ => 30.0,
+            };
+            assert!(
+                env.tilt_max_rad < f64::to_radians(tilt_limit_deg),
+                "{vehicle:?}: {env:?}"
+            );
             // Rotations about the vertical both ways: the gyro z scale and
             // its misalignments need both signs.
             let (mut pos, mut neg) = (0.0f64, 0.0f64);
