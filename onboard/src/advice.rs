@@ -123,7 +123,8 @@ pub struct ManeuverConfig {
     /// before anything the planner picks: advised once in `advise`; in
     /// `fly` offered to the executor until it is engaged, under the same
     /// checks as any manoeuvre — raise `[maneuvers.limits]` and the fence
-    /// to fit it (fixed-wing 176 s, banked up to 44°; multirotor 171 s).
+    /// to fit it (fixed-wing 176 s at 20 m/s and banked up to 44°, so also
+    /// `max_tilt_deg` 45; multirotor 171 s).
     pub calibration_flight: bool,
 }
 

@@ -185,11 +185,7 @@ fn calibration_flight_scenario(
     let mut sc = clean_scenario(base)?;
     sc.name = format!("{}-calibration", vehicle.name());
     sc.segments = calibration_flight(vehicle);
-    let len = sc
-        .trajectory()
-        .map_err(|e| e.to_string())?
-        .duration_s()
-        .ceil();
+    let len = outage_start_after(sc.trajectory().map_err(|e| e.to_string())?.duration_s());
     sc.segments.push(if vehicle == VehicleKind::Fixedwing {
         Segment::Straight {
             duration_s: Some(OUTAGE_S + 2.0),
@@ -202,6 +198,15 @@ fn calibration_flight_scenario(
     });
     sc.segment_lines.clear();
     Ok((sc, len))
+}
+
+/// Where an arm's outage starts after a flight of `flight_s` seconds: the
+/// next whole second (a length a rounding error past a whole second counts
+/// as that second). On the whole second the outage ends on the trace's
+/// grid, and the error read at the first sample after its end is still
+/// dead-reckoned; off it, that sample can come after GPS is fused again.
+fn outage_start_after(flight_s: f64) -> f64 {
+    (flight_s - 1e-6).ceil()
 }
 
 /// The maneuvering scenario, padded with straight flight to `len_s`.
@@ -515,21 +520,18 @@ mod tests {
         assert!(drawn[0][1].abs() > 0.0);
     }
 
-    /// The calibration flight's outage starts on a whole second after the
-    /// flight, and the error the suite reads at its end is still
-    /// dead-reckoned (GPS not yet fused again), for both vehicles.
+    /// The outage-end error is read while still dead-reckoned when the
+    /// outage starts where [`outage_start_after`] puts it, whatever the
+    /// flight's length; the raw length 170.2 s (the calibration flight
+    /// banked 35°) reads it after GPS is back. Both calibration flights use
+    /// it.
     #[test]
-    fn the_calibration_flights_outage_error_is_read_before_gps_returns() {
-        use mavins_core::maneuver::VehicleKind;
-        for vehicle in [VehicleKind::Fixedwing, VehicleKind::Multirotor] {
-            let (mut sc, seq_s) = calibration_flight_scenario(vehicle).expect("builds");
-            let flight = mavins_core::maneuver::calibration_flight(vehicle);
-            let mut only = sc.clone();
-            only.segments = flight;
-            let flown = only.trajectory().expect("flies").duration_s();
-            assert!(seq_s.fract() == 0.0 && seq_s >= flown && seq_s < flown + 1.0);
+    fn the_outage_end_error_is_read_before_gps_returns() {
+        use mavins_core::maneuver::{calibration_flight, VehicleKind};
+        let read_at_end = |outage_start_s: f64| {
+            let mut sc = straight_and_level(outage_start_s + OUTAGE_S + 2.0).expect("builds");
             sc.gps.outages.push(Outage {
-                start_s: seq_s,
+                start_s: outage_start_s,
                 duration_s: OUTAGE_S,
             });
             let t = run(&RunSpec {
@@ -545,18 +547,32 @@ mod tests {
                     heading_offset_rad: 0.0,
                 },
                 ramp: None,
-                duration_s: seq_s + OUTAGE_S + 0.5,
+                duration_s: outage_start_s + OUTAGE_S + 0.5,
                 trace_interval_s: 0.5,
                 outage_calibration: None,
             })
             .expect("runs");
-            let read = t
+            let end = outage_start_s + OUTAGE_S;
+            let s = t
                 .samples
                 .iter()
-                .find(|s| s.t_s >= seq_s + OUTAGE_S)
+                .find(|s| s.t_s >= end)
                 .expect("a sample at the end");
-            assert!(read.dead_reckoning, "{vehicle:?}: read at {} s", read.t_s);
-            assert!(read.pos_err_ned_m.xy().norm() > 5.0, "{vehicle:?}");
+            (s.dead_reckoning, s.pos_err_ned_m.xy().norm())
+        };
+        for flight_s in [170.2, 175.93, 171.0] {
+            let (dr, err) = read_at_end(outage_start_after(flight_s));
+            assert!(dr && err > 5.0, "{flight_s} s: {dr} {err} m");
+        }
+        let (dr, err) = read_at_end(170.2);
+        assert!(!dr && err < 5.0, "off the grid: {dr} {err} m");
+        assert_eq!(outage_start_after(171.000_000_000_000_03), 171.0);
+        for vehicle in [VehicleKind::Fixedwing, VehicleKind::Multirotor] {
+            let (sc, seq_s) = calibration_flight_scenario(vehicle).expect("builds");
+            let mut only = sc.clone();
+            only.segments = calibration_flight(vehicle);
+            let flown = only.trajectory().expect("flies").duration_s();
+            assert_eq!(seq_s, outage_start_after(flown), "{vehicle:?}");
         }
     }
 }

@@ -422,10 +422,13 @@ pub fn maneuvering_fixedwing() -> Result<Scenario, String> {
     Ok(sc)
 }
 
-/// Bank of the `latency` suite's figure-eights, degrees: the manoeuvre
-/// planner's default limit (`EnvelopeLimits::default`). The roll reversal
-/// between the loops peaks at ≈ 45° for about a second (the simulator's
-/// blend between opposite turns), ArduPlane's default `ROLL_LIMIT_DEG`.
+/// Bank of the `latency` suite's figure-eights, degrees. The bank reversal
+/// between the loops peaks at 44.9° for about a second with `fixedwing`'s
+/// 5 s blends (ArduPlane's default `ROLL_LIMIT_DEG` is 45°; with the
+/// onboard executor's 0.5 s blends it would peak at 46°, which is why the
+/// documented calibration flight banks 33°). Past the manoeuvre planner's
+/// default 35° envelope limit: a purpose-built flight, not one the planner
+/// would pick.
 pub const LATENCY_EIGHT_BANK_DEG: f64 = 35.0;
 
 /// Largest bank of the `latency` suite's flight, degrees: ArduPlane's
@@ -434,7 +437,7 @@ pub const LATENCY_FLIGHT_MAX_BANK_DEG: f64 = 45.0;
 
 /// The `latency` suite's flight: `fixedwing`'s first 30 s straight, then
 /// figure-eights back to back at a [`LATENCY_EIGHT_BANK_DEG`] bank
-/// (radius ≈ 57 m and ≈ 20 °/s at 20 m/s: each loop reverses the velocity
+/// (radius ≈ 58 m and ≈ 20 °/s at 20 m/s: each loop reverses the velocity
 /// in ≈ 9 s), then 30 s straight. Why this flight teaches the position
 /// latency: a latency error δτ puts the GPS track v·δτ behind; on one
 /// circle that is the track rotated by ω·δτ, a heading error; the
@@ -740,10 +743,9 @@ mod latency_scenario_tests {
     use crate::segment::Segment;
 
     /// The latency suite's flight: figure-eights from 30 s, still flying
-    /// one when judged at 150 s, banked 35° in the loops and never beyond
-    /// ArduPlane's default 45° roll limit in the reversals, staying within
-    /// the planner's 300 m of the start (duration and deviation from the
-    /// straight continuation are a mission's limits, not relevant here).
+    /// one when judged at 150 s, banked 35° and turning at g·tan 35° / v
+    /// halfway round each loop, never beyond ArduPlane's default 45° roll
+    /// limit in the reversals, staying within 300 m of the start.
     #[test]
     fn latency_fixedwing_flies_figure_eights_within_the_roll_limit() {
         use mavins_core::kinematics::TangentTrajectory;
@@ -770,22 +772,41 @@ mod latency_scenario_tests {
         let limits = EnvelopeLimits {
             max_duration_s: f64::INFINITY,
             max_deviation_m: f64::INFINITY,
-            max_tilt_rad: (LATENCY_FLIGHT_MAX_BANK_DEG + 0.5).to_radians(),
+            max_tilt_rad: LATENCY_FLIGHT_MAX_BANK_DEG.to_radians(),
             ..EnvelopeLimits::default()
         };
         assert_eq!(env.exceeds(&limits), None, "{env:?}");
-        assert!(
-            env.tilt_max_rad > (LATENCY_EIGHT_BANK_DEG - 1.0).to_radians(),
-            "{env:?}"
-        );
-        // Each loop reverses the velocity within ≈ 9 s: the turn rate.
-        let mid = traj.kinematics(0.5 * (spans[1].0 + spans[1].1));
-        let speed = mid.vel_l_mps.xy().norm();
-        let rate = 9.80665 * LATENCY_EIGHT_BANK_DEG.to_radians().tan() / speed;
-        assert!((0.3..0.4).contains(&rate), "{rate} rad/s at {speed} m/s");
+        // Halfway round each of an eight's two loops (a quarter and three
+        // quarters into the eight, away from the blends): banked 35°,
+        // turning at the coordinated rate g·tan φ / v, the loops opposite
+        // ways.
+        let bank = LATENCY_EIGHT_BANK_DEG.to_radians();
+        for &(a, b) in &spans {
+            let yaw_rates: Vec<f64> = [0.25, 0.75]
+                .iter()
+                .map(|quarter| {
+                    let t = a + quarter * (b - a);
+                    let k = traj.kinematics(t);
+                    let tilt = (k.q_lb * nalgebra::Vector3::z()).z.clamp(-1.0, 1.0).acos();
+                    assert!(
+                        (tilt - bank).abs() < 0.5f64.to_radians(),
+                        "tilt {tilt} at {t} s"
+                    );
+                    let yaw_rate = (k.q_lb * k.omega_lb_b_radps).z;
+                    let want = 9.80665 * bank.tan() / k.vel_l_mps.xy().norm();
+                    assert!(
+                        (yaw_rate.abs() - want).abs() < 0.02 * want,
+                        "yaw rate {yaw_rate} against {want} at {t} s"
+                    );
+                    yaw_rate
+                })
+                .collect();
+            assert!(yaw_rates[0] * yaw_rates[1] < 0.0, "{yaw_rates:?}");
+        }
     }
 
-    /// The latency suite's scenario maneuvers until it is judged: the S-turns
+    /// The scenario's own testing maneuvers, reported beside the latency
+    /// suite's judged flight (and flown by `eval maneuvers`): the S-turns
     /// start at 30 s, the figure-eight before 100 s, the flight is still
     /// maneuvering 120 s after the S-turns began, and no turn of a full
     /// circle (a loiter) is left.

@@ -33,8 +33,8 @@ use super::segment::{PulseAxis, Segment, VehicleKind};
 /// file says which flight produced it).
 /// 1: the first sequence; 2: the multirotor's horizontal pulses 6 m/s over
 /// 3 s each way (were 2 m/s over 2 s); 3: the fixed-wing's two
-/// figure-eights banked [`FIXEDWING_EIGHT_BANK_DEG`] (were 12 °/s, 13.8° at
-/// 20 m/s), 171 s instead of 217 s.
+/// figure-eights banked [`FIXEDWING_EIGHT_BANK_DEG`] (were 12 °/s, a 23°
+/// bank at 20 m/s), 176 s instead of 217 s.
 pub const CALIBRATION_SEQUENCE_VERSION: u32 = 3;
 
 /// Bank of the fixed-wing's figure-eights, degrees. What teaches the GPS
@@ -42,9 +42,11 @@ pub const CALIBRATION_SEQUENCE_VERSION: u32 = 3;
 /// inertial one; on one circle that equals a heading error of ω·δτ, and the
 /// figure-eight flips ω every loop; the faster the velocity reverses
 /// (πv / (g tan φ) at bank φ), the less the receiver's correlated drift
-/// moves in between. At 35° (≈ 20 °/s and 57 m radius at 20 m/s) the roll
-/// reversal between the loops peaks at ≈ 45° for about a second: ArduPlane's
-/// default `ROLL_LIMIT_DEG` (PX4's `FW_R_LIM` is 50°).
+/// moves in between. At 33° (≈ 18 °/s and 63 m radius at 20 m/s) the bank
+/// reversal between the loops peaks at 44° for ≈ 0.3 s with the executor's
+/// 0.5 s blends (43° with the simulator's 5 s ones): inside ArduPlane's
+/// default `ROLL_LIMIT_DEG` of 45° (PX4's `FW_R_LIM` is 50°); 35° would
+/// peak at 46°. The operator's `max_tilt_deg` must allow 45°.
 pub const FIXEDWING_EIGHT_BANK_DEG: f64 = 33.0;
 
 fn fixedwing_eight() -> Segment {
