@@ -12,9 +12,8 @@
 //! of the truth (m/s²), heading error (°), horizontal position error (m).
 
 use mavins_core::estimator::EstimatorConfig;
-use mavins_sim::eval::run::{run, RunSpec, Start};
+use mavins_sim::eval::run::{run, RunSpec};
 use mavins_sim::Scenario;
-use nalgebra::Vector3;
 
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -46,19 +45,11 @@ fn main() -> Result<(), String> {
     };
     sc.gps.latency_pos_s = 0.120;
     sc.gps.latency_vel_s = 0.200;
-    let d = |x: f64| x.to_radians();
     let tr = run(&RunSpec {
         scenario: sc,
         seed,
         config,
-        start: Start::FromTruth {
-            at_s: 1.0,
-            sigma_att_rad: Vector3::new(d(1.0), d(1.0), d(3.0)),
-            prior_att_rad: Vector3::new(d(1.0), d(1.0), d(3.0)),
-            sigma_vel_mps: 0.2,
-            sigma_pos_m: 1.0,
-            heading_offset_rad: 0.0,
-        },
+        start: mavins_sim::eval::suites::start_from_truth(0.0, 3f64.to_radians()),
         ramp: None,
         duration_s: 200.0,
         trace_interval_s: 0.5,

@@ -31,10 +31,11 @@ use rand_distr::{Distribution, Normal};
 use serde_json::{json, Value};
 
 use super::planned::{PlannedManeuver, Planning};
-use super::run::{run, run_planned, RunSpec, RunTrace, Start};
+use super::run::{run, run_planned, RunSpec, RunTrace};
 use super::stats::{median, percentile};
 use super::suites::{
-    clean_scenario, horiz_err_at, maneuvering_fixedwing, SuiteOptions, SuiteReport,
+    clean_scenario, horiz_err_at, maneuvering_fixedwing, start_from_truth, SuiteOptions,
+    SuiteReport,
 };
 use crate::scenario::{Axes, Outage};
 use crate::segment::Segment;
@@ -395,14 +396,7 @@ pub fn maneuvers(
                     scenario,
                     seed,
                     config: cfg,
-                    start: Start::FromTruth {
-                        at_s: 1.0,
-                        sigma_att_rad: nalgebra::Vector3::new(1.0, 1.0, 3.0).map(f64::to_radians),
-                        prior_att_rad: nalgebra::Vector3::new(1.0, 1.0, 3.0).map(f64::to_radians),
-                        sigma_vel_mps: 0.2,
-                        sigma_pos_m: 1.0,
-                        heading_offset_rad: 0.0,
-                    },
+                    start: start_from_truth(0.0, 3f64.to_radians()),
                     ramp: None,
                     duration_s,
                     trace_interval_s: 0.5,
@@ -462,6 +456,7 @@ pub fn maneuvers(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::eval::run::Start;
 
     /// The drawn errors reach the simulated IMU, and the maneuvers teach
     /// the gyro scale factors that straight and level flight leaves at its
@@ -538,14 +533,7 @@ mod tests {
                 scenario: sc,
                 seed: 1,
                 config: EstimatorConfig::default(),
-                start: Start::FromTruth {
-                    at_s: 1.0,
-                    sigma_att_rad: nalgebra::Vector3::new(1.0, 1.0, 3.0).map(f64::to_radians),
-                    prior_att_rad: nalgebra::Vector3::new(1.0, 1.0, 3.0).map(f64::to_radians),
-                    sigma_vel_mps: 0.2,
-                    sigma_pos_m: 1.0,
-                    heading_offset_rad: 0.0,
-                },
+                start: start_from_truth(0.0, 3f64.to_radians()),
                 ramp: None,
                 duration_s: outage_start_s + OUTAGE_S + 0.5,
                 trace_interval_s: 0.5,

@@ -71,7 +71,11 @@ fn deg(x: f64) -> f64 {
     x.to_radians()
 }
 
-fn start_from_truth(heading_offset_rad: f64, prior_heading_rad: f64) -> Start {
+/// The suites' start from the truth at 1 s: attitude errors drawn with 1σ
+/// 1° / 1° / 3° (roll, pitch, yaw) plus `heading_offset_rad`, the filter's
+/// attitude prior 1° / 1° / `prior_heading_rad`, velocity 0.2 m/s and
+/// position 1 m.
+pub fn start_from_truth(heading_offset_rad: f64, prior_heading_rad: f64) -> Start {
     Start::FromTruth {
         at_s: 1.0,
         sigma_att_rad: Vector3::new(deg(1.0), deg(1.0), deg(3.0)),
@@ -536,7 +540,6 @@ struct LatencyErrors {
 /// not the 0.075° that 10 ms at the loiter's 0.13 rad/s would need.
 pub fn latency(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<SuiteReport, String> {
     let mut nl_err = Vec::new();
-    let mut ok = 0usize;
     let mut baseline_note = Vec::new();
     let mut loiter = Vec::new();
     let mut scenario_maneuvers = Vec::new();
@@ -549,58 +552,49 @@ pub fn latency(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
         loiter.push(latency_errors_ms(&plain, seed, opts.filter(true))?);
         scenario_maneuvers.push(latency_errors_ms(&own_maneuvers, seed, opts.filter(true))?);
         for (nonlinear, sink) in [(true, &mut nl_err), (false, &mut baseline_note)] {
-            let e = latency_errors_ms(&maneuvers, seed, opts.filter(nonlinear))?;
-            if nonlinear && e.pos_ms.abs() <= 10.0 && e.vel_ms.abs() <= 10.0 {
-                ok += 1;
-            }
-            sink.push(e);
+            sink.push(latency_errors_ms(&maneuvers, seed, opts.filter(nonlinear))?);
         }
     }
+    let within = |v: &[LatencyErrors], ms: f64| {
+        v.iter()
+            .filter(|e| e.pos_ms.abs() <= ms && e.vel_ms.abs() <= ms)
+            .count()
+    };
     let fig = |v: &[LatencyErrors], estimated: bool| {
         let p: Vec<f64> = v.iter().map(|e| e.pos_ms.abs()).collect();
         let q: Vec<f64> = v.iter().map(|e| e.vel_ms.abs()).collect();
-        json!({"runs": v.len(), "latencies_estimated": estimated,
+        let mut f = json!({"runs": v.len(), "latencies_estimated": estimated,
                "pos_latency_abs_err_ms_median": median(&p), "pos_latency_abs_err_ms_max": p.iter().copied().fold(f64::NAN, f64::max),
-               "vel_latency_abs_err_ms_median": median(&q), "vel_latency_abs_err_ms_max": q.iter().copied().fold(f64::NAN, f64::max)})
+               "vel_latency_abs_err_ms_median": median(&q), "vel_latency_abs_err_ms_max": q.iter().copied().fold(f64::NAN, f64::max)});
+        if estimated {
+            f["runs_within_10_ms"] = json!(within(v, 10.0));
+            f["runs_within_5_ms"] = json!(within(v, 5.0));
+            f["pos_latency_sigma_ms_median"] = json!(median(
+                &v.iter().map(|e| e.pos_sigma_ms).collect::<Vec<_>>()
+            ));
+        }
+        f
     };
+    let ok = within(&nl_err, 10.0);
     let mut n = fig(&nl_err, true);
-    n["runs_within_10_ms"] = json!(ok);
     // The filter's own view: how many errors lie within its 2σ.
     n["pos_within_2_sigma"] = json!(nl_err
         .iter()
         .filter(|e| e.pos_ms.abs() <= 2.0 * e.pos_sigma_ms)
         .count());
-    n["pos_latency_sigma_ms_median"] = json!(median(
-        &nl_err.iter().map(|e| e.pos_sigma_ms).collect::<Vec<_>>()
-    ));
     n["per_run"] = json!(nl_err
         .iter()
         .enumerate()
         .map(|(i, e)| json!({"seed": opts.seed + i as u64, "pos_latency_err_ms": e.pos_ms, "vel_latency_err_ms": e.vel_ms,
                              "pos_latency_sigma_ms": e.pos_sigma_ms, "vel_latency_sigma_ms": e.vel_sigma_ms}))
         .collect::<Vec<_>>());
-    let within = |v: &[LatencyErrors], ms: f64| {
-        v.iter()
-            .filter(|e| e.pos_ms.abs() <= ms && e.vel_ms.abs() <= ms)
-            .count()
-    };
-    n["runs_within_5_ms"] = json!(within(&nl_err, 5.0));
-    let mut l = fig(&loiter, true);
-    l["runs_within_10_ms"] = json!(within(&loiter, 10.0));
     let mut m = fig(&scenario_maneuvers, true);
-    m["runs_within_10_ms"] = json!(within(&scenario_maneuvers, 10.0));
     m["scenario"] = json!(own_maneuvers.name);
     m["judged_at_s"] =
         json!(maneuvering_start_s(&own_maneuvers)? + LATENCY_JUDGED_AFTER_MANEUVERING_S);
-    m["pos_latency_sigma_ms_median"] = json!(median(
-        &scenario_maneuvers
-            .iter()
-            .map(|e| e.pos_sigma_ms)
-            .collect::<Vec<_>>()
-    ));
     n["scenario"] = json!(maneuvers.name);
     n["judged_at_s"] = json!(maneuvering_start_s(&maneuvers)? + LATENCY_JUDGED_AFTER_MANEUVERING_S);
-    n["loiter_not_judged"] = l;
+    n["loiter_not_judged"] = fig(&loiter, true);
     n["scenario_maneuvers_not_judged"] = m;
     Ok(SuiteReport {
         suite: "latency".into(),

@@ -437,6 +437,22 @@ pub struct InvalidSetting {
     pub why: &'static str,
 }
 
+impl InvalidSetting {
+    /// `Ok` when `ok`, else the setting `field` = `value` with `why`.
+    pub(crate) fn unless(
+        ok: bool,
+        field: &'static str,
+        value: f64,
+        why: &'static str,
+    ) -> Result<(), Self> {
+        if ok {
+            Ok(())
+        } else {
+            Err(Self { field, value, why })
+        }
+    }
+}
+
 impl EstimatorConfig {
     /// Checks every number the filter's covariance is built from: noise
     /// densities and σ finite and ≥ 0, correlation times > 0 (∞ allowed: a
@@ -444,13 +460,7 @@ impl EstimatorConfig {
     /// NaN here would turn every covariance into NaN; a negative density
     /// would make it indefinite.
     pub fn validate(&self) -> Result<(), InvalidSetting> {
-        let check = |field: &'static str, value: f64, ok: bool, why: &'static str| {
-            if ok {
-                Ok(())
-            } else {
-                Err(InvalidSetting { field, value, why })
-            }
-        };
+        let check = |field, value, ok, why| InvalidSetting::unless(ok, field, value, why);
         let n = &self.noise;
         for (field, v) in [
             ("noise.gyro_noise_density", n.gyro_noise_density),

@@ -99,13 +99,7 @@ impl OutageCalibrationConfig {
     /// flight), `max_fusion_age_s` positive, `max_factor` ≥ 1, `memory` ≥ 1
     /// and ≥ `min_completed`.
     pub fn validate(&self) -> Result<(), InvalidSetting> {
-        let check = |field: &'static str, value: f64, ok: bool, why: &'static str| {
-            if ok {
-                Ok(())
-            } else {
-                Err(InvalidSetting { field, value, why })
-            }
-        };
+        let check = |field, value, ok, why| InvalidSetting::unless(ok, field, value, why);
         let h = self.horizon_s;
         check(
             "outage_calibration.horizon_s",
