@@ -55,7 +55,9 @@ pub struct LimitsConfig {
     pub max_climb_m: f64,
     /// Largest descent below where it starts, m.
     pub max_descent_m: f64,
-    /// Largest horizontal deviation from flying straight on, m.
+    /// Largest horizontal deviation from the mission, m: from the mission
+    /// line (the course it starts on) for a manoeuvre that ends back on
+    /// that course, else from where flying straight on would have been.
     pub max_deviation_m: f64,
 }
 
@@ -359,10 +361,12 @@ mod tests {
             .is_none());
         assert!(adv.tick(65_000_000, &est, fw).is_none(), "not due yet");
         // Nothing may leave the straight line by a metre, nor its height by
-        // half a metre: carrying on is all there is.
+        // half a metre, nor speed up along it (12 m/s): carrying on is all
+        // there is.
         let boxed = ManeuverConfig {
             limits: LimitsConfig {
                 max_deviation_m: 1.0,
+                max_speed_mps: 12.5,
                 max_climb_m: 0.5,
                 max_descent_m: 0.5,
                 ..LimitsConfig::default()

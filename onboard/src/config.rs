@@ -577,6 +577,13 @@ impl OnboardConfig {
         for (field, v) in m.limits.fields() {
             positive(field, v)?;
         }
+        if !(c.eight_bank_deg > 0.0 && c.eight_bank_deg <= 60.0) {
+            return Err(ConfigError::Invalid {
+                field: "maneuvers.catalogue.eight_bank_deg",
+                value: c.eight_bank_deg.to_string(),
+                why: "must be above 0 and at most 60 degrees",
+            });
+        }
         if !(m.flag_ratio > 0.0 && m.flag_ratio < 1.0) {
             return Err(ConfigError::Invalid {
                 field: "maneuvers.flag_ratio",
@@ -711,6 +718,18 @@ mod tests {
                 .expect_err("zero rate")
                 .to_string();
         assert!(err.contains("maneuvers.catalogue.turn_rate_dps"), "{err}");
+        for bad in ["0", "75", "nan"] {
+            let err = OnboardConfig::from_toml(
+                &format!("[maneuvers.catalogue]\neight_bank_deg = {bad}\n"),
+                Path::new("x"),
+            )
+            .expect_err("bank out of range")
+            .to_string();
+            assert!(
+                err.contains("maneuvers.catalogue.eight_bank_deg"),
+                "{bad}: {err}"
+            );
+        }
         let err = OnboardConfig::from_toml("[maneuvers]\nflag_ratio = 1.5\n", Path::new("x"))
             .expect_err("out of range")
             .to_string();

@@ -194,7 +194,9 @@ fn a_turn_is_predicted_to_teach_heading_and_does() {
                 .contains("deviates"));
             assert!(choice.refused[0].is_none());
             // A tight limit on the horizontal deviation leaves the carry-on
-            // and the vertical manoeuvres, and says why the rest were refused.
+            // and what stays on the mission line (the vertical manoeuvres
+            // and the speed pulse: its lag along the line is not a
+            // deviation), and says why the rest were refused.
             let tight = EnvelopeLimits {
                 max_deviation_m: 1.0,
                 ..limits
@@ -202,14 +204,20 @@ fn a_turn_is_predicted_to_teach_heading_and_does() {
             let only = choose(&est, &cands, &flagged, &tight, 200.0, gps).expect("chooses");
             println!("within 1 m of the mission: {}", only.explanation);
             assert!(cands[only.index].envelope.deviation_max_m <= 1.0);
+            let on_the_line = ["climb", "pitch", "speed pulse"];
             assert!(
-                cands[only.index].name.starts_with("climb")
-                    || cands[only.index].name.starts_with("pitch")
+                on_the_line
+                    .iter()
+                    .any(|p| cands[only.index].name.starts_with(p)),
+                "{}",
+                cands[only.index].name
             );
-            assert!(only.refused[turn_at]
-                .as_deref()
-                .unwrap_or("")
-                .contains("deviates"));
+            for (c, why) in cands.iter().zip(&only.refused) {
+                if c.name.contains("turn") || c.name.starts_with("figure eight") {
+                    let why = why.as_deref().unwrap_or("");
+                    assert!(why.contains("deviates"), "{}: {why}", c.name);
+                }
+            }
             predicted = Some((straight, turn));
         }
         if t <= reach_us {

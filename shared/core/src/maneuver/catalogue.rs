@@ -30,14 +30,25 @@ const BLEND_S: f64 = 0.5;
 /// otherwise extend back to time 0: a turn would start already banked).
 const LEAD_IN_S: f64 = 2.0 * BLEND_S;
 
+/// Straight flight between the figure-eight's two loops, s: each loop's
+/// exit and the next one's entry blend against a straight line instead of
+/// the opposite circle, which caps the roll reversal's peak at about the
+/// loops' bank + 6° instead of 1.32 × it.
+pub const EIGHT_GAP_S: f64 = 2.0 * BLEND_S;
+
 /// The amplitudes the catalogue's manoeuvres are flown at.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CatalogueParams {
     /// Duration of the "carry on" reference, s.
     pub reference_s: f64,
-    /// Rate of level turns, S-turns and the figure-eight, °/s.
+    /// Rate of level turns and S-turns, °/s.
     pub turn_rate_dps: f64,
+    /// Bank of the figure-eight's two loops, degrees. Its loops are joined
+    /// by a [`EIGHT_GAP_S`] straight, so the roll reversal between them
+    /// peaks at about this + 6° (straight into the opposite loop it would
+    /// be ≈ 1.32 × this); 29° keeps it inside the default 35° limit.
+    pub eight_bank_deg: f64,
     /// Yaw rate of yaw turns on the spot, °/s.
     pub yaw_rate_dps: f64,
     /// Speed change of acceleration pulses, m/s.
@@ -55,6 +66,7 @@ impl Default for CatalogueParams {
         Self {
             reference_s: 20.0,
             turn_rate_dps: 9.0,
+            eight_bank_deg: 29.0,
             yaw_rate_dps: 23.0,
             pulse_speed_mps: 3.0,
             pulse_s: 3.0,
@@ -196,13 +208,22 @@ pub fn catalogue(vehicle: VehicleKind, start: StartState, p: &CatalogueParams) -
                 bank_deg: None,
             }],
         ));
+        let eight_loop = |angle_deg: f64| Segment::Turn {
+            angle_deg,
+            rate_dps: None,
+            radius_m: None,
+            bank_deg: Some(p.eight_bank_deg),
+        };
         list.push((
-            "figure eight".into(),
-            vec![Segment::FigureEight {
-                rate_dps: Some(2.0 * p.turn_rate_dps),
-                radius_m: None,
-                bank_deg: None,
-            }],
+            format!("figure eight {:.0} deg", p.eight_bank_deg),
+            vec![
+                eight_loop(360.0),
+                Segment::Straight {
+                    duration_s: Some(EIGHT_GAP_S),
+                    distance_m: None,
+                },
+                eight_loop(-360.0),
+            ],
         ));
         list.push((
             format!("speed pulse +{:.0} m/s", p.pulse_speed_mps),
@@ -272,6 +293,7 @@ pub fn catalogue(vehicle: VehicleKind, start: StartState, p: &CatalogueParams) -
 mod tests {
     use super::*;
     use crate::kinematics::TangentTrajectory;
+    use crate::maneuver::EnvelopeLimits;
     use nalgebra::Vector3;
 
     fn start(v: Vector3<f64>) -> StartState {
@@ -291,7 +313,7 @@ mod tests {
         for want in [
             "right turn 180 deg",
             "left turn 180 deg",
-            "figure eight",
+            "figure eight 29 deg",
             "climb 10 m and back",
         ] {
             assert!(names.contains(&want), "{names:?}");
@@ -333,6 +355,62 @@ mod tests {
             "{:?}",
             climb.envelope
         );
+    }
+
+    #[test]
+    fn the_fixedwing_figure_eight_reverses_the_course_inside_the_default_limits() {
+        let p = CatalogueParams::default();
+        let g = 9.80665;
+        for speed in [15.0, 20.0] {
+            let s = start(Vector3::new(speed, 0.0, 0.0));
+            let c = catalogue(VehicleKind::Fixedwing, s, &p);
+            let eight = c
+                .iter()
+                .find(|c| c.name.starts_with("figure eight"))
+                .expect("an eight");
+            // Two loops at ω = g·tan φ / V, the gap, lead-in and settling.
+            let w = g * p.eight_bank_deg.to_radians().tan() / speed;
+            let want = 2.0 * std::f64::consts::TAU / w + EIGHT_GAP_S + LEAD_IN_S + SETTLE_S;
+            assert!(
+                (eight.duration_s - want).abs() < 1e-6,
+                "{} vs {want}",
+                eight.duration_s
+            );
+            // A quarter into each loop (away from the blends) it is banked
+            // as asked and flies across the mission line; the loops lie on
+            // opposite sides of it.
+            let r = speed / w;
+            let loop_s = std::f64::consts::TAU / w;
+            let quarter = |t: f64| eight.trajectory.kinematics(t);
+            let a = quarter(LEAD_IN_S + 0.5 * loop_s);
+            let b = quarter(LEAD_IN_S + loop_s + EIGHT_GAP_S + 0.5 * loop_s);
+            for k in [&a, &b] {
+                let tilt = (k.q_lb * Vector3::z()).z.acos().to_degrees();
+                assert!(
+                    (tilt - p.eight_bank_deg).abs() < 0.1,
+                    "{speed} m/s: {tilt}°"
+                );
+                assert!(k.vel_l_mps.x < -0.99 * speed, "reversed: {:?}", k.vel_l_mps);
+            }
+            assert!(
+                (a.pos_l_m.y - 2.0 * r).abs() < 1.0 && (b.pos_l_m.y + 2.0 * r).abs() < 1.0,
+                "{speed} m/s: {:?} {:?} (r {r})",
+                a.pos_l_m,
+                b.pos_l_m
+            );
+            // Back on its course at the end: its deviation is the distance
+            // from the mission line, a loop's diameter.
+            let e = eight.envelope;
+            assert!((e.deviation_max_m - 2.0 * r).abs() < 3.0, "{e:?}");
+            // The roll reversal through the gap peaks within 7° of the
+            // loops' bank, inside the default 35°.
+            let peak = e.tilt_max_rad.to_degrees();
+            assert!(
+                peak > p.eight_bank_deg && peak < p.eight_bank_deg + 7.0,
+                "{peak}°"
+            );
+            assert_eq!(e.exceeds(&EnvelopeLimits::default()), None, "{e:?}");
+        }
     }
 
     #[test]

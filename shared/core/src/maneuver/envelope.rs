@@ -32,11 +32,22 @@ pub struct Envelope {
     pub height_min_m: f64,
     /// Highest height relative to the start, m (≥ 0; positive up).
     pub height_max_m: f64,
-    /// Largest horizontal distance from where the vehicle would have been
-    /// flying straight on at its starting velocity, m: the deviation from
-    /// the mission that the stretch costs.
+    /// Largest horizontal deviation from the mission that the stretch
+    /// costs, m. A stretch that ends on the course and speed it started
+    /// with (within [`BACK_ON_COURSE_MPS`]) is measured from the mission
+    /// line, the straight line through its start along the starting
+    /// velocity: falling behind along that line is paid for by its
+    /// duration, not by airspace. One that ends on another course (a 180°
+    /// turn) is measured from where the vehicle would have been flying
+    /// straight on at its starting velocity. Starting from a hover, from
+    /// the start.
     pub deviation_max_m: f64,
 }
+
+/// A stretch whose horizontal velocity at its end is within this of its
+/// starting one, m/s, is back on the mission's course (see
+/// [`Envelope::deviation_max_m`]).
+pub const BACK_ON_COURSE_MPS: f64 = 1.0;
 
 impl Envelope {
     /// The envelope of `trajectory` over `[t0_s, t1_s]`, sampled at 20 Hz
@@ -48,6 +59,8 @@ impl Envelope {
         let k0 = trajectory.kinematics(t0_s);
         let p0 = k0.pos_l_m;
         let v0 = Vector3::new(k0.vel_l_mps.x, k0.vel_l_mps.y, 0.0);
+        // Unit vector along the mission line (none from a hover).
+        let along = (v0.norm() > 1e-6).then(|| v0 / v0.norm());
         let n = ((t1_s - t0_s) * SAMPLES_PER_S).ceil().max(1.0) as usize;
         let mut env = Self {
             duration_s: t1_s - t0_s,
@@ -59,6 +72,10 @@ impl Envelope {
             height_max_m: 0.0,
             deviation_max_m: 0.0,
         };
+        // Largest distances from the mission line and from the point
+        // flying straight on; which one is the deviation is decided at
+        // the end.
+        let (mut off_line_m, mut off_point_m) = (0.0f64, 0.0f64);
         for i in 0..=n {
             let tau = (t1_s - t0_s) * i as f64 / n as f64;
             let k = trajectory.kinematics(t0_s + tau);
@@ -71,8 +88,21 @@ impl Envelope {
             env.radius_max_m = env.radius_max_m.max(d.xy().norm());
             env.height_min_m = env.height_min_m.min(-d.z);
             env.height_max_m = env.height_max_m.max(-d.z);
-            env.deviation_max_m = env.deviation_max_m.max((d - v0 * tau).xy().norm());
+            off_point_m = off_point_m.max((d - v0 * tau).xy().norm());
+            let dh = Vector3::new(d.x, d.y, 0.0);
+            let cross = match along {
+                Some(u) => (dh - u * u.dot(&dh)).norm(),
+                None => dh.norm(),
+            };
+            off_line_m = off_line_m.max(cross);
         }
+        let v1 = trajectory.kinematics(t1_s).vel_l_mps;
+        let back_on_course = (v1.xy() - v0.xy()).norm() <= BACK_ON_COURSE_MPS;
+        env.deviation_max_m = if back_on_course {
+            off_line_m
+        } else {
+            off_point_m
+        };
         let finite = [
             env.speed_min_mps,
             env.speed_max_mps,
@@ -154,7 +184,8 @@ pub struct EnvelopeLimits {
     pub max_climb_m: f64,
     /// Largest descent below the start, m.
     pub max_descent_m: f64,
-    /// Largest deviation from the straight continuation, m.
+    /// Largest deviation from the mission, m (as
+    /// [`Envelope::deviation_max_m`] measures it).
     pub max_deviation_m: f64,
 }
 
@@ -230,10 +261,43 @@ mod tests {
         );
         // The blends of the radius change the speed by ~0.1 %.
         assert!((env.speed_max_mps - 15.0).abs() < 0.05 && (env.speed_min_mps - 15.0).abs() < 0.05);
-        // Straight on it would have gone 15 · 4π = 188 m: the deviation is
-        // at least that minus the circle's diameter.
-        assert!(env.deviation_max_m > 188.0 - 60.0, "{env:?}");
+        // It ends on the course it started on: the deviation is the
+        // distance from the mission line, the circle's diameter (straight
+        // on it would have gone 15 · 4π = 188 m, which is its duration's
+        // cost, not airspace).
+        assert!((env.deviation_max_m - 60.0).abs() < 2.0, "{env:?}");
         assert!(env.height_min_m.abs() < 1e-9 && env.height_max_m.abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_turn_onto_another_course_deviates_from_where_it_would_have_flown() {
+        // 180° at 30 m radius, 15 m/s: π · 2 s. At its end the vehicle is
+        // 60 m across the mission line heading back, while straight on it
+        // would be 15 · 2π = 94 m ahead: √(94² + 60²) = 112 m away.
+        let t = fixedwing(&[
+            Segment::Straight {
+                duration_s: Some(5.0),
+                distance_m: None,
+            },
+            Segment::Turn {
+                angle_deg: 180.0,
+                rate_dps: None,
+                radius_m: Some(30.0),
+                bank_deg: None,
+            },
+            Segment::Straight {
+                duration_s: Some(5.0),
+                distance_m: None,
+            },
+        ]);
+        let (a, b) = t.segment_spans()[1];
+        let env = Envelope::of(&t, a, b).expect("test data");
+        let straight_on = (15.0f64 * (b - a)).hypot(60.0);
+        assert!(
+            (env.deviation_max_m - straight_on).abs() < 3.0,
+            "{env:?} vs {straight_on}"
+        );
+        assert!((env.radius_max_m - 60.0).abs() < 2.0, "{env:?}");
     }
 
     #[test]
