@@ -13,7 +13,7 @@
 //! `calibration_flight`, the documented calibration flight of the
 //! manoeuvre library (176 s, its own length rounded up to a whole second;
 //! the outage follows it), and
-//! `calibration_flight_multirotor`, the multirotor's (171 s, `survey`'s
+//! `calibration_flight_multirotor`, the multirotor's (179 s, outage from 180 s; `survey`'s
 //! vehicle and sensors; its outage is flown hovering);
 //! `planned`, straight and level with the planner in the loop
 //! ([`super::planned`]: every 5 s while nothing is flown it picks from the

@@ -27,6 +27,7 @@
 //! hovering; fixed-wing: straight at its speed), so they can be flown from
 //! a hover or from cruise and inserted into a plan.
 
+use super::catalogue::figure_eight_with_gap;
 use super::segment::{PulseAxis, Segment, VehicleKind};
 
 /// Version of the sequence below (written into the calibration file, so a
@@ -34,8 +35,10 @@ use super::segment::{PulseAxis, Segment, VehicleKind};
 /// 1: the first sequence; 2: the multirotor's horizontal pulses 6 m/s over
 /// 3 s each way (were 2 m/s over 2 s); 3: the fixed-wing's two
 /// figure-eights banked [`FIXEDWING_EIGHT_BANK_DEG`] (were 12 °/s, a 23°
-/// bank at 20 m/s), 176 s instead of 217 s.
-pub const CALIBRATION_SEQUENCE_VERSION: u32 = 3;
+/// bank at 20 m/s), 176 s instead of 217 s; 4: the multirotor's
+/// figure-eight at 20 °/s (a 12° lean at 6 m/s) replaced by two leant
+/// [`MULTIROTOR_EIGHT_BANK_DEG`], 179 s instead of 171 s.
+pub const CALIBRATION_SEQUENCE_VERSION: u32 = 4;
 
 /// Bank of the fixed-wing's figure-eights, degrees. What teaches the GPS
 /// position latency: a latency error δτ puts the GPS track v·δτ behind the
@@ -48,6 +51,16 @@ pub const CALIBRATION_SEQUENCE_VERSION: u32 = 3;
 /// default `ROLL_LIMIT_DEG` of 45° (PX4's `FW_R_LIM` is 50°); 35° would
 /// peak at 46°. The operator's `max_tilt_deg` must allow 45°.
 pub const FIXEDWING_EIGHT_BANK_DEG: f64 = 33.0;
+
+/// Lean of the multirotor's two figure-eights, degrees: each two loops
+/// joined by a straight ([`figure_eight_with_gap`]), at 6 m/s 34 °/s and
+/// a 10 m radius, so the velocity reverses every 5 s (the eight at 20 °/s it
+/// replaced leant 12° and reversed every 9 s). The lean peaks at 29° in the
+/// blends, inside ArduCopter's default `ANGLE_MAX` of 30°.
+pub const MULTIROTOR_EIGHT_BANK_DEG: f64 = 20.0;
+
+/// How many of those figure-eights the multirotor flies.
+const MULTIROTOR_EIGHTS: usize = 2;
 
 fn fixedwing_eight() -> Segment {
     Segment::FigureEight {
@@ -74,12 +87,13 @@ fn pulse(axis: PulseAxis, dv: f64, s: f64) -> Segment {
 
 /// The calibration flight for a `vehicle`, in flying order.
 ///
-/// Multirotor (from a hover, 171 s): yaw +360° and −360°; "hard
+/// Multirotor (from a hover, 179 s): yaw +360° and −360°; "hard
 /// accelerate / stop legs" (ArduPilot's GPS-delay recipe) forward and
 /// right, 0 → 6 → 0 m/s over 6 s (tilt up to 24°, inside ArduPilot's
 /// default `ANGLE_MAX` of 30°), each both
 /// ways; pulses of 2 m/s down and up; then set off at 6 m/s:
-/// S-turns, a figure-eight at 20 °/s, roll and pitch doublets of 15° / 10°,
+/// S-turns, two figure-eights leant [`MULTIROTOR_EIGHT_BANK_DEG`], roll and
+/// pitch doublets of 15° / 10°,
 /// climbs of ±8 m; back to a hover; yaw ±180°.
 ///
 /// Fixed-wing (from cruise, 176 s at 20 m/s): a figure-eight banked
@@ -123,11 +137,12 @@ pub fn calibration_flight(vehicle: VehicleKind) -> Vec<Segment> {
                 radius_m: None,
                 bank_deg: None,
             },
-            Segment::FigureEight {
-                rate_dps: Some(20.0),
-                radius_m: None,
-                bank_deg: None,
-            },
+        ]
+        .into_iter()
+        .chain(
+            (0..MULTIROTOR_EIGHTS).flat_map(|_| figure_eight_with_gap(MULTIROTOR_EIGHT_BANK_DEG)),
+        )
+        .chain([
             Segment::RollDoublet {
                 roll_deg: 15.0,
                 duration_s: 2.0,
@@ -160,7 +175,8 @@ pub fn calibration_flight(vehicle: VehicleKind) -> Vec<Segment> {
                 duration_s: 6.0,
             },
             Segment::Hover { duration_s: 5.0 },
-        ],
+        ])
+        .collect(),
         VehicleKind::Fixedwing => vec![
             straight(10.0),
             fixedwing_eight(),
@@ -256,7 +272,7 @@ mod tests {
             );
             let env = Envelope::of(&t, 0.0, t.duration_s()).expect("envelope");
             println!(
-                "{vehicle:?}: {:.0} s, tilt ≤ {:.0}°, ≤ {:.0} m from the start, height {:+.0}..{:+.0} m",
+                "{vehicle:?}: {:.1} s, tilt ≤ {:.1}°, ≤ {:.0} m from the start, height {:+.0}..{:+.0} m",
                 env.duration_s,
                 env.tilt_max_rad.to_degrees(),
                 env.radius_max_m,
