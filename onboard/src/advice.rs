@@ -125,7 +125,7 @@ pub struct ManeuverConfig {
     /// before anything the planner picks: advised once in `advise`; in
     /// `fly` offered to the executor until it is engaged, under the same
     /// checks as any manoeuvre — raise `[maneuvers.limits]` and the fence
-    /// to fit it (fixed-wing 176 s at 20 m/s and banked up to 44°, so also
+    /// to fit it (fixed-wing 165 s at 20 m/s and banked up to 44°, so also
     /// `max_tilt_deg` 45; multirotor 179 s, leant up to 29°).
     pub calibration_flight: bool,
 }

@@ -555,7 +555,7 @@ fn a_px4_prestream_holds_the_current_state_until_offboard_and_only_when_enabled(
 }
 
 /// GIVEN the documented fixed-wing calibration flight built from cruise at
-/// 15 m/s north (159 s with lead-in and settling, banked up to 44°, up to
+/// 15 m/s north (151 s with lead-in and settling, banked up to 44°, up to
 /// 1.9 km from the start)
 /// WHEN it is offered under the default limits, then under limits and a
 /// fence the operator raised for it

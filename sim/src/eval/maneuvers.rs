@@ -11,7 +11,7 @@
 //!
 //! Four arms: `with_maneuvers`, the scenario's fixed sequence;
 //! `calibration_flight`, the documented calibration flight of the
-//! manoeuvre library (176 s, its own length rounded up to a whole second;
+//! manoeuvre library (165 s, its own length rounded up to a whole second;
 //! the outage follows it), and
 //! `calibration_flight_multirotor`, the multirotor's (179 s, outage from 180 s; `survey`'s
 //! vehicle and sensors; its outage is flown hovering);

@@ -430,7 +430,8 @@ pub fn maneuvering_fixedwing() -> Result<Scenario, String> {
 /// between the loops peaks at 44.9° for about a second with `fixedwing`'s
 /// 5 s blends (ArduPlane's default `ROLL_LIMIT_DEG` is 45°; with the
 /// onboard executor's 0.5 s blends it would peak at 46°, which is why the
-/// documented calibration flight banks 33°). Past the manoeuvre planner's
+/// documented calibration flight joins its loops by a 1 s straight,
+/// banked 38°). Past the manoeuvre planner's
 /// default 35° envelope limit: a purpose-built flight, not one the planner
 /// would pick.
 pub const LATENCY_EIGHT_BANK_DEG: f64 = 35.0;
@@ -460,6 +461,7 @@ pub fn latency_fixedwing() -> Result<Scenario, String> {
         rate_dps: None,
         radius_m: None,
         bank_deg: Some(LATENCY_EIGHT_BANK_DEG),
+        gap_s: None,
     };
     sc.segments = vec![straight(30.0)];
     sc.segments.extend(std::iter::repeat_n(eight, 5));

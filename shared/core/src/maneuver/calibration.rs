@@ -35,9 +35,13 @@ use super::segment::{PulseAxis, Segment, VehicleKind};
 /// 1: the first sequence; 2: the multirotor's horizontal pulses 6 m/s over
 /// 3 s each way (were 2 m/s over 2 s); 3: the fixed-wing's two
 /// figure-eights banked [`FIXEDWING_EIGHT_BANK_DEG`] (were 12 °/s, a 23°
-/// bank at 20 m/s), 176 s instead of 217 s; 4: the multirotor's
-/// figure-eight at 20 °/s (a 12° lean at 6 m/s) replaced by two leant
-/// [`MULTIROTOR_EIGHT_BANK_DEG`], 179 s instead of 171 s.
+/// bank at 20 m/s), 176 s instead of 217 s; 4: every figure-eight flown
+/// as two loops joined by a 1 s straight ([`figure_eight_with_gap`],
+/// whose roll reversal overshoots the bank by ≈ 6° instead of ≈ 1.32×),
+/// the fixed-wing's banked 38° (were 33° loop into loop), 165 s instead of
+/// 176 s; the multirotor's figure-eight at 20 °/s (a 12° lean at 6 m/s)
+/// replaced by two leant [`MULTIROTOR_EIGHT_BANK_DEG`], 179 s instead of
+/// 171 s.
 pub const CALIBRATION_SEQUENCE_VERSION: u32 = 4;
 
 /// Bank of the fixed-wing's figure-eights, degrees. What teaches the GPS
@@ -45,12 +49,13 @@ pub const CALIBRATION_SEQUENCE_VERSION: u32 = 4;
 /// inertial one; on one circle that equals a heading error of ω·δτ, and the
 /// figure-eight flips ω every loop; the faster the velocity reverses
 /// (πv / (g tan φ) at bank φ), the less the receiver's correlated drift
-/// moves in between. At 33° (≈ 18 °/s and 63 m radius at 20 m/s) the bank
-/// reversal between the loops peaks at 44° for ≈ 0.3 s with the executor's
-/// 0.5 s blends (43° with the simulator's 5 s ones): inside ArduPlane's
-/// default `ROLL_LIMIT_DEG` of 45° (PX4's `FW_R_LIM` is 50°); 35° would
-/// peak at 46°. The operator's `max_tilt_deg` must allow 45°.
-pub const FIXEDWING_EIGHT_BANK_DEG: f64 = 33.0;
+/// moves in between. At 38° (22 °/s and a 52 m radius at 20 m/s), with
+/// the loops joined by a 1 s straight, the bank reversal peaks at 44.3°
+/// with the executor's 0.5 s blends: inside ArduPlane's default
+/// `ROLL_LIMIT_DEG` of 45° (PX4's `FW_R_LIM` is 50°). Loop into loop (as
+/// in sequence version 3) 33° already peaked at 44°. The operator's
+/// `max_tilt_deg` must allow 45°.
+pub const FIXEDWING_EIGHT_BANK_DEG: f64 = 38.0;
 
 /// Lean of the multirotor's two figure-eights, degrees: each two loops
 /// joined by a straight ([`figure_eight_with_gap`]), at 6 m/s 34 °/s and
@@ -58,17 +63,6 @@ pub const FIXEDWING_EIGHT_BANK_DEG: f64 = 33.0;
 /// replaced leant 12° and reversed every 9 s). The lean peaks at 29° in the
 /// blends, inside ArduCopter's default `ANGLE_MAX` of 30°.
 pub const MULTIROTOR_EIGHT_BANK_DEG: f64 = 20.0;
-
-/// How many of those figure-eights the multirotor flies.
-const MULTIROTOR_EIGHTS: usize = 2;
-
-fn fixedwing_eight() -> Segment {
-    Segment::FigureEight {
-        rate_dps: None,
-        radius_m: None,
-        bank_deg: Some(FIXEDWING_EIGHT_BANK_DEG),
-    }
-}
 
 fn straight(s: f64) -> Segment {
     Segment::Straight {
@@ -96,8 +90,9 @@ fn pulse(axis: PulseAxis, dv: f64, s: f64) -> Segment {
 /// pitch doublets of 15° / 10°,
 /// climbs of ±8 m; back to a hover; yaw ±180°.
 ///
-/// Fixed-wing (from cruise, 176 s at 20 m/s): a figure-eight banked
-/// [`FIXEDWING_EIGHT_BANK_DEG`] (a full circle each way), S-turns, roll doublets of 25°, pitch doublets
+/// Fixed-wing (from cruise, 165 s at 20 m/s): a figure-eight banked
+/// [`FIXEDWING_EIGHT_BANK_DEG`] (a full circle each way, a 1 s straight
+/// between), S-turns, roll doublets of 25°, pitch doublets
 /// of 8°, climbs and descents of 15 m, speed pulses of ±4 m/s, a second
 /// figure-eight.
 ///
@@ -137,12 +132,8 @@ pub fn calibration_flight(vehicle: VehicleKind) -> Vec<Segment> {
                 radius_m: None,
                 bank_deg: None,
             },
-        ]
-        .into_iter()
-        .chain(
-            (0..MULTIROTOR_EIGHTS).flat_map(|_| figure_eight_with_gap(MULTIROTOR_EIGHT_BANK_DEG)),
-        )
-        .chain([
+            figure_eight_with_gap(MULTIROTOR_EIGHT_BANK_DEG),
+            figure_eight_with_gap(MULTIROTOR_EIGHT_BANK_DEG),
             Segment::RollDoublet {
                 roll_deg: 15.0,
                 duration_s: 2.0,
@@ -175,11 +166,10 @@ pub fn calibration_flight(vehicle: VehicleKind) -> Vec<Segment> {
                 duration_s: 6.0,
             },
             Segment::Hover { duration_s: 5.0 },
-        ])
-        .collect(),
+        ],
         VehicleKind::Fixedwing => vec![
             straight(10.0),
-            fixedwing_eight(),
+            figure_eight_with_gap(FIXEDWING_EIGHT_BANK_DEG),
             straight(5.0),
             Segment::STurn {
                 angle_deg: 45.0,
@@ -209,7 +199,7 @@ pub fn calibration_flight(vehicle: VehicleKind) -> Vec<Segment> {
             pulse(Forward, 4.0, 4.0),
             pulse(Forward, -4.0, 4.0),
             straight(3.0),
-            fixedwing_eight(),
+            figure_eight_with_gap(FIXEDWING_EIGHT_BANK_DEG),
             straight(10.0),
         ],
         VehicleKind::Rover => vec![
@@ -232,6 +222,7 @@ pub fn calibration_flight(vehicle: VehicleKind) -> Vec<Segment> {
                 rate_dps: Some(15.0),
                 radius_m: None,
                 bank_deg: None,
+                gap_s: None,
             },
             Segment::Accelerate {
                 speed_mps: 0.0,

@@ -36,24 +36,16 @@ const LEAD_IN_S: f64 = 2.0 * BLEND_S;
 /// loops' bank + 6° instead of 1.32 × it.
 pub const EIGHT_GAP_S: f64 = 2.0 * BLEND_S;
 
-/// A figure-eight as two full loops banked `bank_deg` (right, then left)
+/// A figure-eight of two full loops banked `bank_deg` (right, then left)
 /// joined by an [`EIGHT_GAP_S`] straight: it ends on the course and speed it
 /// started with, and its roll reversal peaks ≈ 6° above `bank_deg`.
-pub fn figure_eight_with_gap(bank_deg: f64) -> Vec<Segment> {
-    let eight_loop = |angle_deg: f64| Segment::Turn {
-        angle_deg,
+pub fn figure_eight_with_gap(bank_deg: f64) -> Segment {
+    Segment::FigureEight {
         rate_dps: None,
         radius_m: None,
         bank_deg: Some(bank_deg),
-    };
-    vec![
-        eight_loop(360.0),
-        Segment::Straight {
-            duration_s: Some(EIGHT_GAP_S),
-            distance_m: None,
-        },
-        eight_loop(-360.0),
-    ]
+        gap_s: Some(EIGHT_GAP_S),
+    }
 }
 
 /// The amplitudes the catalogue's manoeuvres are flown at.
@@ -230,7 +222,7 @@ pub fn catalogue(vehicle: VehicleKind, start: StartState, p: &CatalogueParams) -
         ));
         list.push((
             format!("figure eight {:.0} deg", p.eight_bank_deg),
-            figure_eight_with_gap(p.eight_bank_deg),
+            vec![figure_eight_with_gap(p.eight_bank_deg)],
         ));
         list.push((
             format!("speed pulse +{:.0} m/s", p.pulse_speed_mps),

@@ -160,6 +160,12 @@ pub enum Segment {
         /// Bank angle, degrees.
         #[serde(default)]
         bank_deg: Option<f64>,
+        /// Straight flight between the two circles, s (none when absent).
+        /// One loop blended straight into the opposite one overshoots the
+        /// bank (or lean) by ≈ 1.32× in the reversal; a 1 s straight
+        /// between them caps it at ≈ the bank + 6°.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        gap_s: Option<f64>,
     },
     /// Testing manoeuvre: change the velocity by `delta_speed_mps` along
     /// `axis` over `duration_s`, then back over another `duration_s`.

@@ -369,9 +369,14 @@ impl Builder {
                 rate_dps,
                 radius_m,
                 bank_deg,
+                gap_s,
             } => {
                 let w = self.turn_rate(rate_dps, radius_m, bank_deg)?;
+                let gap = gap_s.map(|g| check_duration("gap_s", g)).transpose()?;
                 self.arc(TAU, w)?;
+                if let Some(g) = gap {
+                    self.hold(g);
+                }
                 self.arc(-TAU, w)?;
             }
             Segment::AccelPulse {

@@ -62,6 +62,7 @@ fn multirotor_segments() -> Vec<Segment> {
             rate_dps: None,
             radius_m: Some(15.0),
             bank_deg: None,
+            gap_s: None,
         },
         AccelPulse {
             delta_speed_mps: 2.0,
@@ -131,6 +132,7 @@ fn fixedwing_segments() -> Vec<Segment> {
             rate_dps: None,
             radius_m: Some(100.0),
             bank_deg: None,
+            gap_s: Some(1.0),
         },
         RollDoublet {
             roll_deg: 20.0,
@@ -191,6 +193,7 @@ fn rover_segments() -> Vec<Segment> {
             rate_dps: None,
             radius_m: Some(10.0),
             bank_deg: None,
+            gap_s: None,
         },
         AccelPulse {
             delta_speed_mps: 2.0,
@@ -441,6 +444,17 @@ fn given_impossible_segments_when_built_then_errors_name_the_segment() {
                 duration_s: 2.0,
             }],
             "cannot climb",
+        ),
+        (
+            VehicleKind::Fixedwing,
+            start(20.0, 100.0),
+            vec![FigureEight {
+                rate_dps: Some(15.0),
+                radius_m: None,
+                bank_deg: None,
+                gap_s: Some(-1.0),
+            }],
+            "gap_s = -1",
         ),
         (VehicleKind::Multirotor, start(0.0, 0.0), vec![], "empty"),
         (
