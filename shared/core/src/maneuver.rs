@@ -16,8 +16,11 @@ pub mod profile;
 pub mod segment;
 pub mod trajectory;
 
-pub use calibration::{calibration_flight, CALIBRATION_SEQUENCE_VERSION, FIXEDWING_EIGHT_BANK_DEG};
-pub use catalogue::{catalogue, Candidate, CatalogueParams};
+pub use calibration::{
+    calibration_flight, CALIBRATION_SEQUENCE_VERSION, FIXEDWING_EIGHT_BANK_DEG,
+    MULTIROTOR_EIGHT_BANK_DEG,
+};
+pub use catalogue::{catalogue, figure_eight_with_gap, Candidate, CatalogueParams, EIGHT_GAP_S};
 pub use envelope::{Envelope, EnvelopeLimits};
 pub use segment::{PulseAxis, Segment, VehicleKind, YawMode};
 pub use trajectory::{StartState, Trajectory, TrajectoryError};

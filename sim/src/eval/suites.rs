@@ -5,6 +5,7 @@
 
 use mavins_core::estimator::outage_calibration::OutageCalibrationConfig;
 use mavins_core::estimator::{CorrectionScheme, EstimatorConfig};
+use mavins_core::maneuver::{figure_eight_with_gap, EIGHT_GAP_S, FIXEDWING_EIGHT_BANK_DEG};
 use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -426,24 +427,23 @@ pub fn maneuvering_fixedwing() -> Result<Scenario, String> {
     Ok(sc)
 }
 
-/// Bank of the `latency` suite's figure-eights, degrees. The bank reversal
-/// between the loops peaks at 44.9° for about a second with `fixedwing`'s
-/// 5 s blends (ArduPlane's default `ROLL_LIMIT_DEG` is 45°; with the
-/// onboard executor's 0.5 s blends it would peak at 46°, which is why the
-/// documented calibration flight joins its loops by a 1 s straight,
-/// banked 38°). Past the manoeuvre planner's
-/// default 35° envelope limit: a purpose-built flight, not one the planner
-/// would pick.
-pub const LATENCY_EIGHT_BANK_DEG: f64 = 35.0;
+/// Bank of the `latency` suite's figure-eights, degrees, as the documented
+/// calibration flight's ([`FIXEDWING_EIGHT_BANK_DEG`]): every loop is
+/// joined to the next by a 1 s straight, so the bank reversal peaks at
+/// 44.3° (with the onboard executor's 0.5 s blends as with `fixedwing`'s
+/// 5 s ones, which the straight cuts to 0.5 s), inside ArduPlane's default
+/// `ROLL_LIMIT_DEG` of 45°. Past the manoeuvre planner's default 35°
+/// envelope limit: a purpose-built flight, not one the planner would pick.
+pub const LATENCY_EIGHT_BANK_DEG: f64 = FIXEDWING_EIGHT_BANK_DEG;
 
 /// Largest bank of the `latency` suite's flight, degrees: ArduPlane's
 /// default roll limit (`ROLL_LIMIT_DEG`; PX4's `FW_R_LIM` is 50°).
 pub const LATENCY_FLIGHT_MAX_BANK_DEG: f64 = 45.0;
 
 /// The `latency` suite's flight: `fixedwing`'s first 30 s straight, then
-/// figure-eights back to back at a [`LATENCY_EIGHT_BANK_DEG`] bank
-/// (radius ≈ 58 m and ≈ 20 °/s at 20 m/s: each loop reverses the velocity
-/// in ≈ 9 s), then 30 s straight. Why this flight teaches the position
+/// five figure-eights at a [`LATENCY_EIGHT_BANK_DEG`] bank (radius 52 m
+/// and 22 °/s at 20 m/s: each loop reverses the velocity in 8 s), every
+/// loop joined to the next by a 1 s straight, then 30 s straight. Why this flight teaches the position
 /// latency: a latency error δτ puts the GPS track v·δτ behind; on one
 /// circle that is the track rotated by ω·δτ, a heading error; the
 /// figure-eight flips the sign of ω every loop, which separates the two;
@@ -457,14 +457,14 @@ pub fn latency_fixedwing() -> Result<Scenario, String> {
         duration_s: Some(s),
         distance_m: None,
     };
-    let eight = Segment::FigureEight {
-        rate_dps: None,
-        radius_m: None,
-        bank_deg: Some(LATENCY_EIGHT_BANK_DEG),
-        gap_s: None,
-    };
+    let eight = figure_eight_with_gap(LATENCY_EIGHT_BANK_DEG);
     sc.segments = vec![straight(30.0)];
-    sc.segments.extend(std::iter::repeat_n(eight, 5));
+    for k in 0..5 {
+        if k > 0 {
+            sc.segments.push(straight(EIGHT_GAP_S));
+        }
+        sc.segments.push(eight.clone());
+    }
     sc.segments.push(straight(30.0));
     sc.segment_lines.clear();
     Ok(sc)
@@ -530,7 +530,7 @@ struct LatencyErrors {
 }
 
 /// `latency`: 120 ms position and 200 ms velocity latency on `fixedwing`
-/// flying figure-eights at a 35° bank ([`latency_fixedwing`]); both
+/// flying figure-eights at a 38° bank ([`latency_fixedwing`]); both
 /// estimates within 10 ms of the truth after 120 s of maneuvering flight
 /// (the eights start at 30 s: judged at 150 s). Reported beside it, not
 /// judged: the same judgement on `fixedwing`'s own testing maneuvers
@@ -739,9 +739,10 @@ mod latency_scenario_tests {
     use crate::segment::Segment;
 
     /// The latency suite's flight: figure-eights from 30 s, still flying
-    /// one when judged at 150 s, banked 35° and turning at g·tan 35° / v
+    /// one when judged at 150 s, banked 38° and turning at g·tan 38° / v
     /// halfway round each loop, never beyond ArduPlane's default 45° roll
-    /// limit in the reversals, staying within 300 m of the start.
+    /// limit in the reversals — with the scenario's blends and with the
+    /// onboard executor's 0.5 s ones —, staying within 300 m of the start.
     #[test]
     fn latency_fixedwing_flies_figure_eights_within_the_roll_limit() {
         use mavins_core::kinematics::TangentTrajectory;
@@ -772,8 +773,15 @@ mod latency_scenario_tests {
             ..EnvelopeLimits::default()
         };
         assert_eq!(env.exceeds(&limits), None, "{env:?}");
+        let executor = Scenario {
+            blend_s: 0.5,
+            ..sc.clone()
+        };
+        let exec_traj = executor.trajectory().expect("flies");
+        let exec_env = Envelope::of(&exec_traj, t0, t1).expect("an envelope");
+        assert_eq!(exec_env.exceeds(&limits), None, "{exec_env:?}");
         // Halfway round each of an eight's two loops (a quarter and three
-        // quarters into the eight, away from the blends): banked 35°,
+        // quarters into the eight, away from the blends): banked 38°,
         // turning at the coordinated rate g·tan φ / v, the loops opposite
         // ways.
         let bank = LATENCY_EIGHT_BANK_DEG.to_radians();
