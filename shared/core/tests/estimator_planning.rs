@@ -193,9 +193,21 @@ fn a_turn_is_predicted_to_teach_heading_and_does() {
                 .unwrap_or("")
                 .contains("deviates"));
             assert!(choice.refused[0].is_none());
+            // The figure-eight ends back on the course: its deviation is
+            // from the mission line (2 radii), inside the default 300 m,
+            // so it is predicted, not refused.
+            let eight_at = cands
+                .iter()
+                .position(|c| c.name.starts_with("figure eight"))
+                .expect("an eight in the catalogue");
+            assert!(
+                choice.refused[eight_at].is_none(),
+                "{:?}",
+                choice.refused[eight_at]
+            );
             // A tight limit on the horizontal deviation leaves the carry-on
             // and what stays on the mission line (the vertical manoeuvres
-            // and the speed pulse: its lag along the line is not a
+            // and the speed pulse: how far along the line it gets is not a
             // deviation), and says why the rest were refused.
             let tight = EnvelopeLimits {
                 max_deviation_m: 1.0,

@@ -479,7 +479,8 @@ mod tests {
         assert!(m < 0.5 * s, "{m} vs {s}");
         assert!(s > 0.5, "straight flight should leave the 1 % prior: {s}");
         // The planner flies the catalogue's figure-eight inside the default
-        // limits (its loops banked 29°, its deviation measured from the
+        // limits (as many as there are runs; the JSON counts them over all
+        // runs) (its loops banked 29°, its deviation measured from the
         // mission line): the one candidate that reverses the velocity,
         // which is what teaches the position latency.
         let flown = &r.nonlinear["planned"]["planner"]["flown"];
@@ -490,7 +491,7 @@ mod tests {
             .filter(|(name, _)| name.starts_with("figure eight"))
             .filter_map(|(_, n)| n.as_u64())
             .sum::<u64>();
-        assert!(eights >= 2, "no figure-eight in each run: {flown}");
+        assert!(eights >= 2, "fewer figure-eights than runs: {flown}");
         // The per-state report against the physics: a multirotor's thrust is
         // along body z, so its accelerometer x never sees a specific force
         // worth a scale factor (not learnt), while the fixed-wing's full

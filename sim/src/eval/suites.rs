@@ -773,6 +773,9 @@ mod latency_scenario_tests {
             ..EnvelopeLimits::default()
         };
         assert_eq!(env.exceeds(&limits), None, "{env:?}");
+        // With the executor's 0.5 s blends: the straights already cut the
+        // blends at the reversals to 0.5 s (half a neighbouring piece), so
+        // this guards the entries from straight flight into the loops.
         let executor = Scenario {
             blend_s: 0.5,
             ..sc.clone()

@@ -156,3 +156,37 @@ fn given_garbage_when_loaded_then_an_error_not_a_panic() {
         assert!(Scenario::from_toml_str(text, "g.toml").is_err());
     }
 }
+
+/// GIVEN the documented calibration flights (their figure-eights with
+/// `gap_s`) WHEN written as scenario `[[segment]]` tables, as
+/// `mavins-onboard calibrate-flight --print-sequence` prints them, and
+/// loaded THEN they come back segment for segment and fly.
+#[test]
+fn given_the_calibration_flights_when_written_and_loaded_then_the_segments_round_trip() {
+    use mavins_core::maneuver::{calibration_flight, VehicleKind};
+    #[derive(serde::Serialize)]
+    struct Sequence<'a> {
+        segment: &'a [crate::segment::Segment],
+    }
+    for (vehicle, name, initial) in [
+        (
+            VehicleKind::Fixedwing,
+            "fixedwing",
+            "[initial]\nheight_m = 120.0\nspeed_mps = 20.0\n",
+        ),
+        (VehicleKind::Multirotor, "multirotor", ""),
+    ] {
+        let segments = calibration_flight(vehicle);
+        let table = toml::to_string(&Sequence { segment: &segments }).expect("serialises");
+        assert!(table.contains("gap_s = 1.0"), "{table}");
+        let header = MINIMAL
+            .split("[[segment]]")
+            .next()
+            .expect("header")
+            .replace("vehicle = \"multirotor\"", &format!("vehicle = \"{name}\""));
+        let text = format!("{header}{initial}\n{table}");
+        let s = Scenario::from_toml_str(&text, "calibration.toml").expect("loads");
+        assert_eq!(s.segments, segments, "{name}");
+        s.trajectory().expect("flies");
+    }
+}

@@ -35,8 +35,8 @@ use super::segment::{PulseAxis, Segment, VehicleKind};
 /// 1: the first sequence; 2: the multirotor's horizontal pulses 6 m/s over
 /// 3 s each way (were 2 m/s over 2 s); 3: the fixed-wing's two
 /// figure-eights banked [`FIXEDWING_EIGHT_BANK_DEG`] (were 12 °/s, a 23°
-/// bank at 20 m/s), 176 s instead of 217 s; 4: every figure-eight flown
-/// as two loops joined by a 1 s straight ([`figure_eight_with_gap`],
+/// bank at 20 m/s), 176 s instead of 217 s; 4: the fixed-wing's and the
+/// multirotor's figure-eights flown as two loops joined by a 1 s straight ([`figure_eight_with_gap`],
 /// whose roll reversal overshoots the bank by ≈ 6° instead of ≈ 1.32×),
 /// the fixed-wing's banked 38° (were 33° loop into loop), 165 s instead of
 /// 176 s; the multirotor's figure-eight at 20 °/s (a 12° lean at 6 m/s)
@@ -263,10 +263,11 @@ mod tests {
             );
             let env = Envelope::of(&t, 0.0, t.duration_s()).expect("envelope");
             println!(
-                "{vehicle:?}: {:.1} s, tilt ≤ {:.1}°, ≤ {:.0} m from the start, height {:+.0}..{:+.0} m",
+                "{vehicle:?}: {:.1} s, tilt ≤ {:.1}°, ≤ {:.0} m from the start, ≤ {:.0} m from the mission, height {:+.0}..{:+.0} m",
                 env.duration_s,
                 env.tilt_max_rad.to_degrees(),
                 env.radius_max_m,
+                env.deviation_max_m,
                 env.height_min_m,
                 env.height_max_m
             );

@@ -30,15 +30,23 @@ const BLEND_S: f64 = 0.5;
 /// otherwise extend back to time 0: a turn would start already banked).
 const LEAD_IN_S: f64 = 2.0 * BLEND_S;
 
-/// Straight flight between the figure-eight's two loops, s: each loop's
-/// exit and the next one's entry blend against a straight line instead of
-/// the opposite circle, which caps the roll reversal's peak at about the
-/// loops' bank + 6° instead of 1.32 × it.
-pub const EIGHT_GAP_S: f64 = 2.0 * BLEND_S;
+/// Straight flight between the figure-eight's two loops, s (part of
+/// calibration sequence version 4: not to be changed without a new
+/// version). Each loop's exit and the next one's entry then blend against
+/// a straight line instead of the opposite circle, which lowers the
+/// reversal's peak: measured with 0.5 s blends (unit tests
+/// `the_fixedwing_figure_eight_reverses_the_course_inside_the_default_limits`,
+/// `every_sequence_is_flyable_and_ends_as_it_began`), a fixed-wing banked
+/// 29° / 38° peaks at 34.6° / 44.3° (loop into loop: ≈ 1.32 × the bank), a
+/// multirotor leant 20° at 28.6°. The blends on each side of it are 0.5 s
+/// whatever the trajectory's blend width (at most half a neighbouring
+/// piece).
+pub const EIGHT_GAP_S: f64 = 1.0;
 
 /// A figure-eight of two full loops banked `bank_deg` (right, then left)
 /// joined by an [`EIGHT_GAP_S`] straight: it ends on the course and speed it
-/// started with, and its roll reversal peaks ≈ 6° above `bank_deg`.
+/// started with, and its reversal peaks above `bank_deg` by ≈ 6° for a
+/// fixed-wing, ≈ 9° for a multirotor leant 20° ([`EIGHT_GAP_S`]).
 pub fn figure_eight_with_gap(bank_deg: f64) -> Segment {
     Segment::FigureEight {
         rate_dps: None,
@@ -56,10 +64,13 @@ pub struct CatalogueParams {
     pub reference_s: f64,
     /// Rate of level turns and S-turns, °/s.
     pub turn_rate_dps: f64,
-    /// Bank of the figure-eight's two loops, degrees. Its loops are joined
+    /// Bank of a fixed-wing's figure-eight, degrees. Its loops are joined
     /// by a [`EIGHT_GAP_S`] straight, so the roll reversal between them
     /// peaks at about this + 6° (straight into the opposite loop it would
-    /// be ≈ 1.32 × this); 29° keeps it inside the default 35° limit.
+    /// be ≈ 1.32 × this); 29° (34.6°) keeps it inside the default 35°
+    /// limit. Other vehicles fly their figure-eight at twice
+    /// `turn_rate_dps` (a bank set at a multirotor's or rover's low speed
+    /// would ask for a tiny, fast circle).
     pub eight_bank_deg: f64,
     /// Yaw rate of yaw turns on the spot, °/s.
     pub yaw_rate_dps: f64,
@@ -220,10 +231,23 @@ pub fn catalogue(vehicle: VehicleKind, start: StartState, p: &CatalogueParams) -
                 bank_deg: None,
             }],
         ));
-        list.push((
-            format!("figure eight {:.0} deg", p.eight_bank_deg),
-            vec![figure_eight_with_gap(p.eight_bank_deg)],
-        ));
+        let eight = if vehicle == VehicleKind::Fixedwing {
+            (
+                format!("figure eight {:.0} deg", p.eight_bank_deg),
+                figure_eight_with_gap(p.eight_bank_deg),
+            )
+        } else {
+            (
+                "figure eight".to_string(),
+                Segment::FigureEight {
+                    rate_dps: Some(2.0 * p.turn_rate_dps),
+                    radius_m: None,
+                    bank_deg: None,
+                    gap_s: Some(EIGHT_GAP_S),
+                },
+            )
+        };
+        list.push((eight.0, vec![eight.1]));
         list.push((
             format!("speed pulse +{:.0} m/s", p.pulse_speed_mps),
             vec![pulse(PulseAxis::Forward, p.pulse_speed_mps)],
@@ -375,8 +399,8 @@ mod tests {
                 "{} vs {want}",
                 eight.duration_s
             );
-            // A quarter into each loop (away from the blends) it is banked
-            // as asked and flies across the mission line; the loops lie on
+            // Halfway round each loop (away from the blends) it is banked
+            // as asked and flies back along the mission line, the loops on
             // opposite sides of it.
             let r = speed / w;
             let loop_s = std::f64::consts::TAU / w;
@@ -409,6 +433,32 @@ mod tests {
                 "{peak}°"
             );
             assert_eq!(e.exceeds(&EnvelopeLimits::default()), None, "{e:?}");
+        }
+    }
+
+    /// A moving multirotor or rover flies its figure-eight at twice the
+    /// turn rate, not at the fixed-wing's bank (at 3 m/s a 29° bank would
+    /// be a 1.7 m circle at 104 °/s).
+    #[test]
+    fn other_vehicles_fly_the_figure_eight_at_twice_the_turn_rate() {
+        let p = CatalogueParams::default();
+        for vehicle in [VehicleKind::Multirotor, VehicleKind::Rover] {
+            let s = start(Vector3::new(3.0, 0.0, 0.0));
+            let c = catalogue(vehicle, s, &p);
+            let eight = c
+                .iter()
+                .find(|c| c.name.starts_with("figure eight"))
+                .expect("an eight");
+            let w = (2.0 * p.turn_rate_dps).to_radians();
+            let loop_s = std::f64::consts::TAU / w;
+            let k = eight.trajectory.kinematics(LEAD_IN_S + 0.5 * loop_s);
+            let yaw_rate = (k.q_lb * k.omega_lb_b_radps).z;
+            assert!(
+                (yaw_rate - w).abs() < 0.01 * w,
+                "{vehicle:?}: {yaw_rate} vs {w}"
+            );
+            let want = 2.0 * loop_s + EIGHT_GAP_S + LEAD_IN_S + SETTLE_S;
+            assert!((eight.duration_s - want).abs() < 1e-6, "{vehicle:?}");
         }
     }
 

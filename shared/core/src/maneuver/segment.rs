@@ -160,10 +160,11 @@ pub enum Segment {
         /// Bank angle, degrees.
         #[serde(default)]
         bank_deg: Option<f64>,
-        /// Straight flight between the two circles, s (none when absent).
-        /// One loop blended straight into the opposite one overshoots the
-        /// bank (or lean) by ≈ 1.32× in the reversal; a 1 s straight
-        /// between them caps it at ≈ the bank + 6°.
+        /// Straight flight between the two circles, s, > 0 (none when
+        /// absent). One loop blended straight into the opposite one
+        /// overshoots the bank (or lean) by ≈ 1.32× in the reversal; a 1 s
+        /// straight between them lowers that to ≈ the bank + 6° for a
+        /// fixed-wing (see `catalogue::EIGHT_GAP_S`).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         gap_s: Option<f64>,
     },
