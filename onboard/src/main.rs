@@ -187,6 +187,11 @@ enum Command {
         /// into the file; otherwise 0: some other flight).
         #[arg(long)]
         documented_sequence: bool,
+        /// With --documented-sequence: the version of the sequence the
+        /// recording flew, when an earlier program flew it (default: this
+        /// program's, the one --print-sequence prints).
+        #[arg(long, value_name = "N", requires = "documented_sequence")]
+        sequence_version: Option<u32>,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -350,7 +355,7 @@ fn calibrate_command(
     out: Option<PathBuf>,
     print_sequence: bool,
     vehicle: &str,
-    documented_sequence: bool,
+    documented_sequence: Option<u32>,
     quiet: bool,
 ) -> Result<()> {
     use mavins_onboard::calibrate_flight::{calibrate, sequence_toml};
@@ -370,10 +375,13 @@ fn calibrate_command(
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
-    let version = if documented_sequence {
-        mavins_core::maneuver::CALIBRATION_SEQUENCE_VERSION
-    } else {
-        0
+    let current = mavins_core::maneuver::CALIBRATION_SEQUENCE_VERSION;
+    let version = match documented_sequence {
+        Some(v) if (1..=current).contains(&v) => v,
+        Some(v) => bail!(
+            "--sequence-version {v}: the documented sequence has versions 1 to {current} (docs/CALIBRATION.md)"
+        ),
+        None => 0,
     };
     let cal = calibrate(&file, version, now, |done, total| {
         bar.set_length(total);
@@ -594,13 +602,16 @@ fn main() -> Result<()> {
             print_sequence,
             vehicle,
             documented_sequence,
+            sequence_version,
             quiet,
         } => calibrate_command(
             file,
             out,
             print_sequence,
             &vehicle,
-            documented_sequence,
+            documented_sequence.then(|| {
+                sequence_version.unwrap_or(mavins_core::maneuver::CALIBRATION_SEQUENCE_VERSION)
+            }),
             quiet,
         )?,
         Command::Plan {

@@ -114,6 +114,27 @@ fn calibrate_flight_prints_the_documented_sequence_and_needs_a_recording() {
         .expect("run binary");
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--print-sequence"));
+    // A recording flown by an earlier program keeps its sequence version;
+    // one that never existed is refused before the file is read, and the
+    // version needs --documented-sequence.
+    let run = |extra: &[&str]| {
+        let out = Command::new(BIN)
+            .args(["calibrate-flight", "/nonexistent/flight.mcap", "--quiet"])
+            .args(extra)
+            .output()
+            .expect("run binary");
+        assert!(!out.status.success());
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let err = run(&["--documented-sequence", "--sequence-version", "99"]);
+    assert!(
+        err.contains("--sequence-version 99") && err.contains("versions 1 to"),
+        "{err}"
+    );
+    let err = run(&["--documented-sequence", "--sequence-version", "3"]);
+    assert!(err.contains("cannot calibrate from"), "{err}");
+    let err = run(&["--sequence-version", "3"]);
+    assert!(err.contains("--documented-sequence"), "{err}");
 }
 
 #[test]
