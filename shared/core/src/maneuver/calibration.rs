@@ -36,10 +36,10 @@ use super::segment::{PulseAxis, Segment, VehicleKind};
 /// 3 s each way (were 2 m/s over 2 s); 3: the fixed-wing's two
 /// figure-eights banked [`FIXEDWING_EIGHT_BANK_DEG`] (were 12 °/s, a 23°
 /// bank at 20 m/s), 176 s instead of 217 s; 4: the fixed-wing's and the
-/// multirotor's figure-eights flown as two loops joined by a 1 s straight ([`figure_eight_with_gap`],
-/// whose roll reversal overshoots the bank by ≈ 6° instead of ≈ 1.32×),
-/// the fixed-wing's banked 38° (were 33° loop into loop), 165 s instead of
-/// 176 s; the multirotor's figure-eight at 20 °/s (a 12° lean at 6 m/s)
+/// multirotor's figure-eights flown as two loops joined by a 1 s straight
+/// ([`figure_eight_with_gap`], whose roll reversal overshoots the bank by
+/// ≈ 6° instead of ≈ 1.32×), the fixed-wing's banked 38° (were 33° loop
+/// into loop), 165 s instead of 176 s; the multirotor's figure-eight at 20 °/s (a 12° lean at 6 m/s)
 /// replaced by two leant [`MULTIROTOR_EIGHT_BANK_DEG`], 179 s instead of
 /// 171 s.
 pub const CALIBRATION_SEQUENCE_VERSION: u32 = 4;

@@ -37,7 +37,7 @@ const LEAD_IN_S: f64 = 2.0 * BLEND_S;
 /// reversal's peak: measured with 0.5 s blends (unit tests
 /// `the_fixedwing_figure_eight_reverses_the_course_inside_the_default_limits`,
 /// `every_sequence_is_flyable_and_ends_as_it_began`), a fixed-wing banked
-/// 29° / 38° peaks at 34.6° / 44.3° (loop into loop: ≈ 1.32 × the bank), a
+/// 29° / 38° peaks at 34.7° / 44.3° (loop into loop: ≈ 1.32 × the bank), a
 /// multirotor leant 20° at 28.6°. The blends on each side of it are 0.5 s
 /// whatever the trajectory's blend width (at most half a neighbouring
 /// piece).
@@ -67,7 +67,7 @@ pub struct CatalogueParams {
     /// Bank of a fixed-wing's figure-eight, degrees. Its loops are joined
     /// by a [`EIGHT_GAP_S`] straight, so the roll reversal between them
     /// peaks at about this + 6° (straight into the opposite loop it would
-    /// be ≈ 1.32 × this); 29° (34.6°) keeps it inside the default 35°
+    /// be ≈ 1.32 × this); 29° (34.7°) keeps it inside the default 35°
     /// limit. Other vehicles fly their figure-eight at twice
     /// `turn_rate_dps` (a bank set at a multirotor's or rover's low speed
     /// would ask for a tiny, fast circle).
@@ -231,7 +231,7 @@ pub fn catalogue(vehicle: VehicleKind, start: StartState, p: &CatalogueParams) -
                 bank_deg: None,
             }],
         ));
-        let eight = if vehicle == VehicleKind::Fixedwing {
+        let (eight_name, eight) = if vehicle == VehicleKind::Fixedwing {
             (
                 format!("figure eight {:.0} deg", p.eight_bank_deg),
                 figure_eight_with_gap(p.eight_bank_deg),
@@ -247,7 +247,7 @@ pub fn catalogue(vehicle: VehicleKind, start: StartState, p: &CatalogueParams) -
                 },
             )
         };
-        list.push((eight.0, vec![eight.1]));
+        list.push((eight_name, vec![eight]));
         list.push((
             format!("speed pulse +{:.0} m/s", p.pulse_speed_mps),
             vec![pulse(PulseAxis::Forward, p.pulse_speed_mps)],
@@ -404,9 +404,9 @@ mod tests {
             // opposite sides of it.
             let r = speed / w;
             let loop_s = std::f64::consts::TAU / w;
-            let quarter = |t: f64| eight.trajectory.kinematics(t);
-            let a = quarter(LEAD_IN_S + 0.5 * loop_s);
-            let b = quarter(LEAD_IN_S + loop_s + EIGHT_GAP_S + 0.5 * loop_s);
+            let at = |t: f64| eight.trajectory.kinematics(t);
+            let a = at(LEAD_IN_S + 0.5 * loop_s);
+            let b = at(LEAD_IN_S + loop_s + EIGHT_GAP_S + 0.5 * loop_s);
             for k in [&a, &b] {
                 let tilt = (k.q_lb * Vector3::z()).z.acos().to_degrees();
                 assert!(
@@ -428,6 +428,10 @@ mod tests {
             // The roll reversal through the gap peaks within 7° of the
             // loops' bank, inside the default 35°.
             let peak = e.tilt_max_rad.to_degrees();
+            println!(
+                "{speed} m/s: reversal peak {peak:.2}°, deviation {:.0} m",
+                e.deviation_max_m
+            );
             assert!(
                 peak > p.eight_bank_deg && peak < p.eight_bank_deg + 7.0,
                 "{peak}°"

@@ -233,16 +233,15 @@ mod tests {
         .expect("test data")
     }
 
-    #[test]
-    fn a_full_circle_has_its_diameter_bank_and_deviation() {
-        // 360° at 30 m radius, 15 m/s: ω = 0.5 rad/s, bank atan(V ω / g).
-        let t = fixedwing(&[
+    /// 5 s straight, a turn of `angle_deg` at a 30 m radius, 5 s straight.
+    fn turn_between_legs(angle_deg: f64) -> Trajectory {
+        fixedwing(&[
             Segment::Straight {
                 duration_s: Some(5.0),
                 distance_m: None,
             },
             Segment::Turn {
-                angle_deg: 360.0,
+                angle_deg,
                 rate_dps: None,
                 radius_m: Some(30.0),
                 bank_deg: None,
@@ -251,7 +250,13 @@ mod tests {
                 duration_s: Some(5.0),
                 distance_m: None,
             },
-        ]);
+        ])
+    }
+
+    #[test]
+    fn a_full_circle_has_its_diameter_bank_and_deviation() {
+        // 360° at 30 m radius, 15 m/s: ω = 0.5 rad/s, bank atan(V ω / g).
+        let t = turn_between_legs(360.0);
         let (a, b) = t.segment_spans()[1];
         let env = Envelope::of(&t, a, b).expect("test data");
         assert!((env.duration_s - std::f64::consts::TAU * 2.0).abs() < 1e-6);
@@ -281,22 +286,7 @@ mod tests {
         // 180° at 30 m radius, 15 m/s: π · 2 s. At its end the vehicle is
         // 60 m across the mission line heading back, while straight on it
         // would be 15 · 2π = 94 m ahead: √(94² + 60²) = 112 m away.
-        let t = fixedwing(&[
-            Segment::Straight {
-                duration_s: Some(5.0),
-                distance_m: None,
-            },
-            Segment::Turn {
-                angle_deg: 180.0,
-                rate_dps: None,
-                radius_m: Some(30.0),
-                bank_deg: None,
-            },
-            Segment::Straight {
-                duration_s: Some(5.0),
-                distance_m: None,
-            },
-        ]);
+        let t = turn_between_legs(180.0);
         let (a, b) = t.segment_spans()[1];
         let env = Envelope::of(&t, a, b).expect("test data");
         let straight_on = (15.0f64 * (b - a)).hypot(60.0);
