@@ -92,12 +92,43 @@ fn latency_settled_s(t: &RunTrace) -> Option<f64> {
 
 /// Latency figures of an arm: runs within 5 ms at the end of the sequence,
 /// and the median time it took (runs that never settled count as the
-/// sequence's length).
+/// sequence's length); and per latency (position, velocity) at the
+/// sequence's end the runs within 5 ms, the median and largest |error| and
+/// the median of the filter's own 1σ, ms — which of the two misses.
 fn latency_figures(calib: &[RunTrace], seq_s: f64) -> Value {
     let settled: Vec<Option<f64>> = calib.iter().map(latency_settled_s).collect();
     let n = settled.iter().filter(|s| s.is_some()).count();
     let times: Vec<f64> = settled.iter().map(|s| s.unwrap_or(seq_s)).collect();
-    json!({"runs_within_5ms_at_end": n, "median_time_to_5ms_s": median(&times)})
+    // At the end of the sequence, per latency: |error| and the filter's 1σ, ms.
+    let mut err_ms = (Vec::new(), Vec::new());
+    let mut sigma_ms = (Vec::new(), Vec::new());
+    for t in calib {
+        if let Some(s) = t.samples.last() {
+            err_ms
+                .0
+                .push((s.latencies_s.0 - t.true_latencies_s.0).abs() * 1e3);
+            err_ms
+                .1
+                .push((s.latencies_s.1 - t.true_latencies_s.1).abs() * 1e3);
+            sigma_ms.0.push(s.latency_sigmas_s.0 * 1e3);
+            sigma_ms.1.push(s.latency_sigmas_s.1 * 1e3);
+        }
+    }
+    let within = |v: &[f64]| v.iter().filter(|e| **e <= TARGET_LATENCY_S * 1e3).count();
+    let summary = |e: &[f64], s: &[f64]| {
+        json!({
+            "runs_within_5ms": within(e),
+            "median_err_ms": median(e),
+            "max_err_ms": e.iter().cloned().fold(0.0, f64::max),
+            "median_sigma_ms": median(s),
+        })
+    };
+    json!({
+        "runs_within_5ms_at_end": n,
+        "median_time_to_5ms_s": median(&times),
+        "position_at_end": summary(&err_ms.0, &sigma_ms.0),
+        "velocity_at_end": summary(&err_ms.1, &sigma_ms.1),
+    })
 }
 
 /// The planner's prediction against what the filter achieved: per run the
@@ -492,6 +523,34 @@ mod tests {
             .filter_map(|(_, n)| n.as_u64())
             .sum::<u64>();
         assert!(eights >= 2, "fewer figure-eights than runs: {flown}");
+        // Per latency at the sequence's end: a run that settled within 5 ms
+        // of both is within 5 ms of each at its last sample; straight and
+        // level flight teaches neither (its errors stay near the 20 / 100 ms
+        // prior offsets), the fixed-wing calibration flight's eights do.
+        for arm in [
+            "with_maneuvers",
+            "planned",
+            "calibration_flight",
+            "straight_and_level",
+        ] {
+            let l = &r.nonlinear[arm]["latency"];
+            let both = l["runs_within_5ms_at_end"].as_u64().expect("count");
+            for part in ["position_at_end", "velocity_at_end"] {
+                let each = l[part]["runs_within_5ms"].as_u64().expect("count");
+                assert!(both <= each, "{arm} {part}: {l}");
+            }
+        }
+        let pos_err = |arm: &str| {
+            r.nonlinear[arm]["latency"]["position_at_end"]["median_err_ms"]
+                .as_f64()
+                .expect("figure")
+        };
+        assert!(
+            pos_err("calibration_flight") < 0.25 * pos_err("straight_and_level"),
+            "{} vs {}",
+            pos_err("calibration_flight"),
+            pos_err("straight_and_level")
+        );
         // The per-state report against the physics: a multirotor's thrust is
         // along body z, so its accelerometer x never sees a specific force
         // worth a scale factor (not learnt), while the fixed-wing's full
