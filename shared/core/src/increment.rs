@@ -72,6 +72,17 @@ pub struct RateIntegratorConfig {
     /// quadrotor reaching a 2000 °/s flip rate in a tenth of a second
     /// accelerates at about 350 rad/s².
     pub max_angular_accel_radps2: f64,
+    /// Largest change of the specific force between two samples, per
+    /// second of their interval (at least 1 ms), m/s³: the accelerometer's
+    /// spike test, as the gyro's above. Default 20 000 m/s³: 100 m/s²
+    /// (10 g) between two samples at 200 Hz, 20 m/s² at 1 kHz. The rough
+    /// road of drive_0708 peaks at 1000 m/s³ (10 m/s² in 10 ms), and the
+    /// IMU data PX4 and ArduPilot stream is low-pass filtered (30 Hz and
+    /// 20 Hz by default), so even a hard landing's shock reaches it spread
+    /// over tens of milliseconds. One 30 g sample at 200 Hz throws the
+    /// velocity by 1.5 m/s — before the in-motion alignment, enough to turn
+    /// the heading by 80° (the hostile-input test found it).
+    pub max_jerk_mps3: f64,
 }
 
 impl Default for RateIntegratorConfig {
@@ -83,6 +94,7 @@ impl Default for RateIntegratorConfig {
             max_gyro_radps: 4000f64.to_radians(),
             max_accel_mps2: 50.0 * 9.80665,
             max_angular_accel_radps2: 1000.0,
+            max_jerk_mps3: 20_000.0,
         }
     }
 }

@@ -505,6 +505,7 @@ impl EstimatorConfig {
                 "imu.max_angular_accel_radps2",
                 self.imu.max_angular_accel_radps2,
             ),
+            ("imu.max_jerk_mps3", self.imu.max_jerk_mps3),
         ] {
             check(field, v, v > 0.0, "must be > 0 (inf: no limit)")?;
         }

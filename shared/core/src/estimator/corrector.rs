@@ -132,6 +132,14 @@ impl Corrector {
         self.accel.model.calibration.bias = bias_mps2;
     }
 
+    /// Replaces both triads' calibrations (bias, scale factor,
+    /// misalignment; what the filter fed back is lost), keeping the in-run
+    /// parts and drift rates.
+    pub fn set_calibration(&mut self, gyro: TriadCalibration, accel: TriadCalibration) {
+        self.gyro = TriadCompensation::new(gyro);
+        self.accel = TriadCompensation::new(accel);
+    }
+
     /// Learnt gyro bias drift rate (two-loop), rad/s².
     pub fn gyro_bias_rate(&self) -> Vector3<f64> {
         self.gyro_bias_rate

@@ -59,7 +59,7 @@ use self::innovation_matching::InnovationMatching;
 use self::layout::{Block, StateLayout};
 use self::observability::ObservabilityMonitor;
 use self::replay::{back_propagate, BackPropagation, Input, InputLog};
-use self::spike::GyroSpikeFilter;
+use self::spike::SpikeFilter;
 use self::stillness::{StillGyroBias, StillnessConfig, StillnessDetector};
 
 /// Shortest stretch before the alignment worth replaying, s. The aligner's
@@ -85,6 +85,10 @@ const HOLDING_SPEED_MPS: f64 = 0.3;
 /// A learnt calibration further than this many prior 1σ from the prior is
 /// not kept across a restart.
 const PLAUSIBLE_PRIOR_SIGMAS: f64 = 4.0;
+/// A calibration element the filter fed back survives a restart only when
+/// the filter had learnt it: its posterior 1σ at most this fraction of the
+/// prior's (`initial.*`) ([`Estimator::drop_unlearnt_calibration`]).
+const LEARNT_SIGMA_FRACTION: f64 = 0.5;
 /// An in-motion aligner with `config`'s velocity change to wait for, its
 /// outlier test allowing three prior 1σ of accelerometer bias.
 fn new_aligner(config: &EstimatorConfig) -> MotionAligner {
@@ -188,8 +192,9 @@ pub struct Estimator {
     /// holding its horizontal position.
     gps_holding: Option<(u64, bool)>,
     last_raw_imu_us: Option<u64>,
-    /// The angular-rate spike test ([`spike`]).
-    spikes: GyroSpikeFilter,
+    /// The angular-rate and specific-force spike tests ([`spike`]).
+    gyro_spikes: SpikeFilter,
+    accel_spikes: SpikeFilter,
     last_omega_b: Vector3<f64>,
     pending_gps: VecDeque<GpsSample>,
     last_gps_us: Option<u64>,
@@ -262,7 +267,8 @@ impl Estimator {
             hover_posterior: None,
             gps_holding: None,
             last_raw_imu_us: None,
-            spikes: GyroSpikeFilter::default(),
+            gyro_spikes: SpikeFilter::default(),
+            accel_spikes: SpikeFilter::default(),
             last_omega_b: Vector3::zeros(),
             pending_gps: VecDeque::new(),
             last_gps_us: None,
@@ -332,6 +338,14 @@ impl Estimator {
     /// Health at the latest output.
     pub fn health(&self) -> &Health {
         &self.health
+    }
+
+    /// Moves to `phase`, in health too at once (an output is not made
+    /// before the filter runs again, so health would otherwise still say
+    /// `Running` through a restart's whole alignment).
+    fn set_phase(&mut self, phase: Phase) {
+        self.phase = phase;
+        self.health.phase = phase;
     }
 
     /// Starts navigating from a known state (e.g. a dataset's protocol or a
@@ -405,7 +419,7 @@ impl Estimator {
                 -normal_gravity_mps2(state.position.lat_rad, state.position.h_m),
             ),
         );
-        self.phase = Phase::Running;
+        self.set_phase(Phase::Running);
         self.refresh_health();
     }
 
@@ -522,11 +536,24 @@ impl Estimator {
         let checked = if self.replaying {
             None
         } else {
-            self.config.imu.out_of_range(sample).or_else(|| {
-                self.spikes
-                    .is_spike(sample, self.config.imu.max_angular_accel_radps2)
-                    .then_some("an angular-rate step above imu.max_angular_accel_radps2 (a spike)")
-            })
+            let imu = &self.config.imu;
+            imu.out_of_range(sample)
+                .or_else(|| {
+                    self.gyro_spikes
+                        .is_spike(
+                            sample.t_us,
+                            &sample.gyro_radps,
+                            imu.max_angular_accel_radps2,
+                        )
+                        .then_some(
+                            "an angular-rate step above imu.max_angular_accel_radps2 (a spike)",
+                        )
+                })
+                .or_else(|| {
+                    self.accel_spikes
+                        .is_spike(sample.t_us, &sample.accel_mps2, imu.max_jerk_mps3)
+                        .then_some("a specific-force step above imu.max_jerk_mps3 (a spike)")
+                })
         };
         if let Some(what) = checked {
             self.health.counters.imu_rejected += 1;
@@ -701,8 +728,58 @@ impl Estimator {
             )
     }
 
+    /// Puts every calibration element the filter fed back but had not
+    /// learnt — posterior 1σ above [`LEARNT_SIGMA_FRACTION`] of its prior
+    /// 1σ (`initial.*`) — back to the prior calibration's value. Such a value
+    /// is what a short or poorly excited run made of its noise (a gyro bias
+    /// 1.5 posterior σ off after 4 s of driving); kept over a restart, it
+    /// starts the next in-motion alignment from a body frame that drifts,
+    /// and the alignment does not know it (seed 163 of the restart test:
+    /// 73° off against its 10° 1σ). Without a filter nothing was fed back.
+    fn drop_unlearnt_calibration(&mut self) {
+        let Some(f) = &self.filter else { return };
+        let i = &self.config.initial;
+        let layout = &self.layout;
+        let unlearnt = |b: Block, k: usize, prior_sigma: f64| {
+            layout.offset(b).is_some_and(|o| {
+                // A non-finite variance is not learnt either.
+                let var = f.p[(o + k, o + k)];
+                !var.is_finite() || var.max(0.0).sqrt() > LEARNT_SIGMA_FRACTION * prior_sigma
+            })
+        };
+        let (g0, a0) = (*self.prior_corrector.gyro(), *self.prior_corrector.accel());
+        let (mut g, mut a) = (*self.corrector.gyro(), *self.corrector.accel());
+        let accel_scale = i.accel_scale.unwrap_or(i.scale);
+        let accel_mis = i.accel_misalignment_rad.unwrap_or(i.misalignment_rad);
+        for k in 0..3 {
+            if unlearnt(Block::GyroBias, k, i.gyro_bias_radps) {
+                g.bias[k] = g0.bias[k];
+            }
+            if unlearnt(Block::AccelBias, k, i.accel_bias_mps2) {
+                a.bias[k] = a0.bias[k];
+            }
+            if unlearnt(Block::GyroScale, k, i.scale) {
+                g.scale_factor[k] = g0.scale_factor[k];
+            }
+            if unlearnt(Block::AccelScale, k, accel_scale) {
+                a.scale_factor[k] = a0.scale_factor[k];
+            }
+        }
+        for (k, ij) in corrector::MISALIGNMENT_INDEX.iter().enumerate() {
+            if unlearnt(Block::GyroMisalignment, k, i.misalignment_rad) {
+                g.misalignment[*ij] = g0.misalignment[*ij];
+            }
+            if unlearnt(Block::AccelMisalignment, k, accel_mis) {
+                a.misalignment[*ij] = a0.misalignment[*ij];
+            }
+        }
+        self.corrector.set_calibration(g, a);
+    }
+
     /// Starts over (a gap too long to bridge). What the filter learnt of
-    /// the sensors is kept when plausible ([`Self::learnt_calibration_plausible`]);
+    /// the sensors is kept when it had learnt it
+    /// ([`Self::drop_unlearnt_calibration`]) and plausible
+    /// ([`Self::learnt_calibration_plausible`]);
     /// otherwise — learnt from corrupt input, or under an attitude gone
     /// wrong, and it would spoil the next alignment — the corrector goes
     /// back to the prior calibration. (A real calibration beyond 4 prior σ,
@@ -710,10 +787,11 @@ impl Estimator {
     /// too: widen `initial.*` for such a sensor. Only the constant parts
     /// are checked; an in-run part decays by itself.)
     fn restart(&mut self) {
+        self.drop_unlearnt_calibration();
         if !self.learnt_calibration_plausible() {
             self.corrector = self.prior_corrector.clone();
         }
-        self.phase = Phase::WaitingForGps;
+        self.set_phase(Phase::WaitingForGps);
         self.health.heading_aligned = false;
         self.strapdown = None;
         self.filter = None;
@@ -1087,7 +1165,7 @@ impl Estimator {
                     let done = self.aligner.push_gps_velocity(t_vel, &g.vel_ned_mps, grav);
                     self.count_alignment_outliers(before);
                     if done.is_none() {
-                        self.phase = Phase::Aligning;
+                        self.set_phase(Phase::Aligning);
                     }
                 } else if let Some(f) = self.level_accel_mps2 {
                     let q = levelled_attitude(&f);
@@ -1905,9 +1983,9 @@ mod tests {
     }
 
     /// GIVEN a 200 Hz stream WHEN one sample reads beyond the gyro's or the
-    /// accelerometer's range, or jumps 30 rad/s for one sample THEN it is
-    /// refused and counted; a step to a new rate held for three samples is
-    /// taken on the third; the range limits come from `imu.*`.
+    /// accelerometer's range, or jumps 30 rad/s or 30 g for one sample THEN
+    /// it is refused and counted; a step to a new rate held for three
+    /// samples is taken on the third; the range limits come from `imu.*`.
     #[test]
     fn out_of_range_and_spiking_imu_samples_are_refused_and_counted() {
         let mut est = Estimator::new(EstimatorConfig::default());
@@ -1942,6 +2020,22 @@ mod tests {
         s.accel_mps2.x = 60.0 * 9.81;
         assert!(est.push_imu(&s).is_err());
         assert_eq!(rejected(&est), 5);
+        // One sample of 30 g (limit 20 000 m/s³ × 5 ms = 100 m/s² from the
+        // last accepted sample): refused; the next, back at 1 g, taken; a
+        // 5 g step is inside the limit.
+        s.t_us += 5_000;
+        s.accel_mps2.x = 30.0 * 9.81;
+        assert!(matches!(
+            est.push_imu(&s),
+            Err(InputError::Imu(IncrementError::OutOfRange { what, .. })) if what.contains("max_jerk_mps3")
+        ));
+        s.t_us += 5_000;
+        s.accel_mps2.x = 0.0;
+        assert!(est.push_imu(&s).is_ok());
+        s.t_us += 5_000;
+        s.accel_mps2.x = 5.0 * 9.81;
+        assert!(est.push_imu(&s).is_ok());
+        assert_eq!(rejected(&est), 6);
         // A wider configured range takes what the default refuses.
         let mut c = EstimatorConfig::default();
         c.imu.max_gyro_radps = 100.0;
@@ -1971,6 +2065,49 @@ mod tests {
                 assert_eq!(b, 0.0, "{k} σ");
             }
         }
+    }
+
+    /// GIVEN a running filter that fed back a gyro bias on x and y and a
+    /// z scale factor, but had learnt only x (its posterior 1σ a tenth of
+    /// the prior's; y and the scale still at their priors) WHEN the
+    /// estimator restarts THEN x is kept and y and the scale factor go back
+    /// to the prior calibration; and health says at once that the
+    /// estimator is waiting again, not still running.
+    #[test]
+    fn a_restart_keeps_only_what_the_filter_had_learnt() {
+        let cfg = EstimatorConfig::default();
+        let sigma = cfg.initial.gyro_bias_radps;
+        let mut est = Estimator::new(cfg);
+        est.initialise(
+            NavState {
+                t_us: 1_000_000,
+                position: Geodetic::from_degrees(47.0, 8.0, 400.0),
+                vel_ned_mps: Vector3::new(10.0, 0.0, 0.0),
+                q_nb: QuatNb::identity(),
+            },
+            Vector3::new(0.05, 0.05, 0.5),
+            0.5,
+            2.0,
+        );
+        assert_eq!(est.health().phase, Phase::Running);
+        let mut g = *est.corrector.gyro();
+        g.bias = Vector3::new(0.5 * sigma, 0.5 * sigma, 0.0);
+        g.scale_factor.z = 0.004;
+        let a = *est.corrector.accel();
+        est.corrector.set_calibration(g, a);
+        let o = est
+            .layout
+            .offset(Block::GyroBias)
+            .expect("gyro bias states");
+        let f = est.filter.as_mut().expect("running");
+        assert!((f.p[(o, o)].sqrt() - sigma).abs() < 1e-12 * sigma);
+        f.p[(o, o)] = (0.1 * sigma).powi(2);
+        est.restart();
+        let b = est.corrector.gyro();
+        assert_eq!(b.bias.x, 0.5 * sigma, "learnt: kept");
+        assert_eq!(b.bias.y, 0.0, "not learnt: the prior's");
+        assert_eq!(b.scale_factor.z, 0.0, "not learnt: the prior's");
+        assert_eq!(est.health().phase, Phase::WaitingForGps);
     }
 
     #[test]
