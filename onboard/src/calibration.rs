@@ -364,9 +364,9 @@ pub fn from_estimator(est: &Estimator, p: Provenance) -> Option<Calibration> {
             Block::GyroBias => i.gyro_bias_radps,
             Block::AccelBias => i.accel_bias_mps2,
             Block::GyroScale => i.scale,
-            Block::AccelScale => i.accel_scale.unwrap_or(i.scale),
+            Block::AccelScale => i.accel_scale_sigma(),
             Block::GyroMisalignment => i.misalignment_rad,
-            Block::AccelMisalignment => i.accel_misalignment_rad.unwrap_or(i.misalignment_rad),
+            Block::AccelMisalignment => i.accel_misalignment_sigma_rad(),
             Block::GpsPosLatency | Block::GpsVelLatency => i.latency_s,
             _ => f64::NAN,
         }

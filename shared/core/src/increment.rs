@@ -121,9 +121,10 @@ pub enum IncrementError {
         /// Time stamp of the dropped sample, µs.
         t_us: u64,
     },
-    /// A field read beyond what the sensor can, or the angular rate jumped
-    /// further than a body turns between two samples (a spike); the sample
-    /// was dropped (by the estimator's input check).
+    /// A field read beyond what the sensor can, or the angular rate or the
+    /// specific force jumped further than a body turns or is shaken between
+    /// two samples (a spike); the sample was dropped (by the estimator's
+    /// input check).
     #[error("IMU sample at t = {t_us} µs reads {what}; dropped")]
     OutOfRange {
         /// Time stamp of the dropped sample, µs.

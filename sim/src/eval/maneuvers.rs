@@ -523,34 +523,18 @@ mod tests {
             .filter_map(|(_, n)| n.as_u64())
             .sum::<u64>();
         assert!(eights >= 2, "fewer figure-eights than runs: {flown}");
-        // Per latency at the sequence's end: a run that settled within 5 ms
-        // of both is within 5 ms of each at its last sample; straight and
-        // level flight teaches neither (its errors stay near the 20 / 100 ms
-        // prior offsets), the fixed-wing calibration flight's eights do.
-        for arm in [
-            "with_maneuvers",
-            "planned",
-            "calibration_flight",
-            "straight_and_level",
-        ] {
-            let l = &r.nonlinear[arm]["latency"];
-            let both = l["runs_within_5ms_at_end"].as_u64().expect("count");
-            for part in ["position_at_end", "velocity_at_end"] {
-                let each = l[part]["runs_within_5ms"].as_u64().expect("count");
-                assert!(both <= each, "{arm} {part}: {l}");
-            }
+        // Per latency at the sequence's end: straight and level flight
+        // teaches neither (its errors stay near the 20 / 100 ms prior
+        // offsets), the fixed-wing calibration flight's eights both.
+        for part in ["position_at_end", "velocity_at_end"] {
+            let err = |arm: &str| {
+                r.nonlinear[arm]["latency"][part]["median_err_ms"]
+                    .as_f64()
+                    .expect("figure")
+            };
+            let (cal, straight) = (err("calibration_flight"), err("straight_and_level"));
+            assert!(cal < 0.25 * straight, "{part}: {cal} vs {straight} ms");
         }
-        let pos_err = |arm: &str| {
-            r.nonlinear[arm]["latency"]["position_at_end"]["median_err_ms"]
-                .as_f64()
-                .expect("figure")
-        };
-        assert!(
-            pos_err("calibration_flight") < 0.25 * pos_err("straight_and_level"),
-            "{} vs {}",
-            pos_err("calibration_flight"),
-            pos_err("straight_and_level")
-        );
         // The per-state report against the physics: a multirotor's thrust is
         // along body z, so its accelerometer x never sees a specific force
         // worth a scale factor (not learnt), while the fixed-wing's full

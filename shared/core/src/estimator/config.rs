@@ -178,6 +178,19 @@ pub struct InitialUncertainty {
     pub latency_s: f64,
 }
 
+impl InitialUncertainty {
+    /// 1σ of the accelerometer scale factors: `accel_scale`, else `scale`.
+    pub fn accel_scale_sigma(&self) -> f64 {
+        self.accel_scale.unwrap_or(self.scale)
+    }
+
+    /// 1σ of the accelerometer misalignments, rad: `accel_misalignment_rad`,
+    /// else `misalignment_rad`.
+    pub fn accel_misalignment_sigma_rad(&self) -> f64 {
+        self.accel_misalignment_rad.unwrap_or(self.misalignment_rad)
+    }
+}
+
 impl Default for InitialUncertainty {
     fn default() -> Self {
         Self {
@@ -553,10 +566,10 @@ impl EstimatorConfig {
             ("initial.accel_bias_mps2", i.accel_bias_mps2),
             ("initial.scale", i.scale),
             ("initial.misalignment_rad", i.misalignment_rad),
-            ("initial.accel_scale", i.accel_scale.unwrap_or(i.scale)),
+            ("initial.accel_scale", i.accel_scale_sigma()),
             (
                 "initial.accel_misalignment_rad",
-                i.accel_misalignment_rad.unwrap_or(i.misalignment_rad),
+                i.accel_misalignment_sigma_rad(),
             ),
             ("initial.lever_arm_m", i.lever_arm_m),
             ("initial.latency_s", i.latency_s),

@@ -140,6 +140,13 @@ impl Corrector {
         self.accel = TriadCompensation::new(accel);
     }
 
+    /// Replaces the two-loop drift rates (gyro rad/s², accelerometer
+    /// m/s³).
+    pub fn set_bias_rates(&mut self, gyro_radps2: Vector3<f64>, accel_mps3: Vector3<f64>) {
+        self.gyro_bias_rate = gyro_radps2;
+        self.accel_bias_rate = accel_mps3;
+    }
+
     /// Learnt gyro bias drift rate (two-loop), rad/s².
     pub fn gyro_bias_rate(&self) -> Vector3<f64> {
         self.gyro_bias_rate

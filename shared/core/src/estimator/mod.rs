@@ -87,7 +87,7 @@ const HOLDING_SPEED_MPS: f64 = 0.3;
 const PLAUSIBLE_PRIOR_SIGMAS: f64 = 4.0;
 /// A calibration element the filter fed back survives a restart only when
 /// the filter had learnt it: its posterior 1σ at most this fraction of the
-/// prior's (`initial.*`) ([`Estimator::drop_unlearnt_calibration`]).
+/// 1σ the filter started from ([`Estimator::drop_unlearnt_calibration`]).
 const LEARNT_SIGMA_FRACTION: f64 = 0.5;
 /// An in-motion aligner with `config`'s velocity change to wait for, its
 /// outlier test allowing three prior 1σ of accelerometer bias.
@@ -188,13 +188,16 @@ pub struct Estimator {
     /// Layout indices and posterior covariance of the sensor errors the
     /// hover fit measured (kept for the filter's start).
     hover_posterior: Option<(Vec<usize>, DMatrix<f64>)>,
+    /// 1σ of every error state the filter started from (its prior, before
+    /// any data: [`Self::drop_unlearnt_calibration`] measures what it
+    /// learnt against it).
+    start_sigma: Option<DVector<f64>>,
     /// Time of the latest GPS solution and whether it showed the vehicle
     /// holding its horizontal position.
     gps_holding: Option<(u64, bool)>,
     last_raw_imu_us: Option<u64>,
-    /// The angular-rate and specific-force spike tests ([`spike`]).
-    gyro_spikes: SpikeFilter,
-    accel_spikes: SpikeFilter,
+    /// The angular-rate and specific-force spike test ([`spike`]).
+    spikes: SpikeFilter,
     last_omega_b: Vector3<f64>,
     pending_gps: VecDeque<GpsSample>,
     last_gps_us: Option<u64>,
@@ -265,10 +268,10 @@ impl Estimator {
             hover: HoverBiasFit::new(),
             hover_bias: None,
             hover_posterior: None,
+            start_sigma: None,
             gps_holding: None,
             last_raw_imu_us: None,
-            gyro_spikes: SpikeFilter::default(),
-            accel_spikes: SpikeFilter::default(),
+            spikes: SpikeFilter::default(),
             last_omega_b: Vector3::zeros(),
             pending_gps: VecDeque::new(),
             last_gps_us: None,
@@ -393,6 +396,7 @@ impl Estimator {
             }
         }
         let mut p0 = self.initial_covariance(sigma_att, sigma_vel, sigma_pos);
+        self.start_sigma = Some(p0.diagonal().map(|v| v.max(0.0).sqrt()));
         if let Some((idx, post)) = &self.hover_posterior {
             // What the hover fit left of the bias / misalignment uncertainty.
             for (a, &i) in idx.iter().enumerate() {
@@ -483,12 +487,9 @@ impl Estimator {
             &[self.config.noise.accel_bias_rate_sigma; 3],
         );
         set(Block::GyroScale, &[init.scale; 3]);
-        set(
-            Block::AccelScale,
-            &[init.accel_scale.unwrap_or(init.scale); 3],
-        );
+        set(Block::AccelScale, &[init.accel_scale_sigma(); 3]);
         set(Block::GyroMisalignment, &[init.misalignment_rad; 6]);
-        let am = init.accel_misalignment_rad.unwrap_or(init.misalignment_rad);
+        let am = init.accel_misalignment_sigma_rad();
         set(Block::AccelMisalignment, &[am; 6]);
         set(Block::LeverArm, &[init.lever_arm_m; 3]);
         set(Block::GpsPosLatency, &[init.latency_s]);
@@ -537,23 +538,10 @@ impl Estimator {
             None
         } else {
             let imu = &self.config.imu;
-            imu.out_of_range(sample)
-                .or_else(|| {
-                    self.gyro_spikes
-                        .is_spike(
-                            sample.t_us,
-                            &sample.gyro_radps,
-                            imu.max_angular_accel_radps2,
-                        )
-                        .then_some(
-                            "an angular-rate step above imu.max_angular_accel_radps2 (a spike)",
-                        )
-                })
-                .or_else(|| {
-                    self.accel_spikes
-                        .is_spike(sample.t_us, &sample.accel_mps2, imu.max_jerk_mps3)
-                        .then_some("a specific-force step above imu.max_jerk_mps3 (a spike)")
-                })
+            imu.out_of_range(sample).or_else(|| {
+                self.spikes
+                    .spike(sample, imu.max_angular_accel_radps2, imu.max_jerk_mps3)
+            })
         };
         if let Some(what) = checked {
             self.health.counters.imu_rejected += 1;
@@ -669,7 +657,7 @@ impl Estimator {
         let mut idx = vec![ob, ob + 1];
         let mut prior = vec![init.accel_bias_mps2, init.accel_bias_mps2];
         if let Some(om) = self.layout.offset(Block::AccelMisalignment) {
-            let m = init.accel_misalignment_rad.unwrap_or(init.misalignment_rad);
+            let m = init.accel_misalignment_sigma_rad();
             // Order m01, m02, m10, m12, m20, m21: x from z is m02, y from z m12.
             idx.extend([om + 1, om + 3]);
             prior.extend([m, m]);
@@ -716,7 +704,7 @@ impl Estimator {
             && within((g.scale_factor - g0.scale_factor).amax(), i.scale)
             && within(
                 (a.scale_factor - a0.scale_factor).amax(),
-                i.accel_scale.unwrap_or(i.scale),
+                i.accel_scale_sigma(),
             )
             && within(
                 (g.misalignment - g0.misalignment).amax(),
@@ -724,56 +712,66 @@ impl Estimator {
             )
             && within(
                 (a.misalignment - a0.misalignment).amax(),
-                i.accel_misalignment_rad.unwrap_or(i.misalignment_rad),
+                i.accel_misalignment_sigma_rad(),
             )
     }
 
     /// Puts every calibration element the filter fed back but had not
-    /// learnt — posterior 1σ above [`LEARNT_SIGMA_FRACTION`] of its prior
-    /// 1σ (`initial.*`) — back to the prior calibration's value. Such a value
-    /// is what a short or poorly excited run made of its noise (a gyro bias
-    /// 1.5 posterior σ off after 4 s of driving); kept over a restart, it
-    /// starts the next in-motion alignment from a body frame that drifts,
-    /// and the alignment does not know it (seed 163 of the restart test:
-    /// 73° off against its 10° 1σ). Without a filter nothing was fed back.
+    /// learnt — posterior 1σ above [`LEARNT_SIGMA_FRACTION`] of the 1σ the
+    /// filter started from (its prior: `initial.*`, or the still-bias
+    /// measurement) — back to the prior calibration's value, and zeroes a
+    /// two-loop drift rate it had not learnt. Such a value is what a short
+    /// or poorly excited run made of its noise (a gyro bias 1.5 posterior σ
+    /// off after 4 s of driving); kept over a restart, it starts the next
+    /// in-motion alignment from a body frame that drifts, and the alignment
+    /// does not know it (seed 163 of the restart probe: 73° off against its
+    /// 10° 1σ). Without a filter nothing was fed back.
     fn drop_unlearnt_calibration(&mut self) {
-        let Some(f) = &self.filter else { return };
-        let i = &self.config.initial;
+        let (Some(f), Some(start)) = (&self.filter, &self.start_sigma) else {
+            return;
+        };
         let layout = &self.layout;
-        let unlearnt = |b: Block, k: usize, prior_sigma: f64| {
+        let unlearnt = |b: Block, k: usize| {
             layout.offset(b).is_some_and(|o| {
                 // A non-finite variance is not learnt either.
                 let var = f.p[(o + k, o + k)];
-                !var.is_finite() || var.max(0.0).sqrt() > LEARNT_SIGMA_FRACTION * prior_sigma
+                !var.is_finite() || var.max(0.0).sqrt() > LEARNT_SIGMA_FRACTION * start[o + k]
             })
         };
         let (g0, a0) = (*self.prior_corrector.gyro(), *self.prior_corrector.accel());
         let (mut g, mut a) = (*self.corrector.gyro(), *self.corrector.accel());
-        let accel_scale = i.accel_scale.unwrap_or(i.scale);
-        let accel_mis = i.accel_misalignment_rad.unwrap_or(i.misalignment_rad);
+        let mut gr = self.corrector.gyro_bias_rate();
+        let mut ar = self.corrector.accel_bias_rate();
         for k in 0..3 {
-            if unlearnt(Block::GyroBias, k, i.gyro_bias_radps) {
+            if unlearnt(Block::GyroBias, k) {
                 g.bias[k] = g0.bias[k];
             }
-            if unlearnt(Block::AccelBias, k, i.accel_bias_mps2) {
+            if unlearnt(Block::AccelBias, k) {
                 a.bias[k] = a0.bias[k];
             }
-            if unlearnt(Block::GyroScale, k, i.scale) {
+            if unlearnt(Block::GyroScale, k) {
                 g.scale_factor[k] = g0.scale_factor[k];
             }
-            if unlearnt(Block::AccelScale, k, accel_scale) {
+            if unlearnt(Block::AccelScale, k) {
                 a.scale_factor[k] = a0.scale_factor[k];
+            }
+            if unlearnt(Block::GyroBiasRate, k) {
+                gr[k] = 0.0;
+            }
+            if unlearnt(Block::AccelBiasRate, k) {
+                ar[k] = 0.0;
             }
         }
         for (k, ij) in corrector::MISALIGNMENT_INDEX.iter().enumerate() {
-            if unlearnt(Block::GyroMisalignment, k, i.misalignment_rad) {
+            if unlearnt(Block::GyroMisalignment, k) {
                 g.misalignment[*ij] = g0.misalignment[*ij];
             }
-            if unlearnt(Block::AccelMisalignment, k, accel_mis) {
+            if unlearnt(Block::AccelMisalignment, k) {
                 a.misalignment[*ij] = a0.misalignment[*ij];
             }
         }
         self.corrector.set_calibration(g, a);
+        self.corrector.set_bias_rates(gr, ar);
     }
 
     /// Starts over (a gap too long to bridge). What the filter learnt of
@@ -1049,6 +1047,7 @@ impl Estimator {
                 Vector3::repeat(init.vel_mps),
                 Vector3::repeat(init.pos_m),
             );
+            self.start_sigma = Some(p0.diagonal().map(|v| v.max(0.0).sqrt()));
             self.filter = Some(ErrorFilter::new(
                 self.config.filter,
                 self.layout.clone(),
@@ -2108,6 +2107,34 @@ mod tests {
         assert_eq!(b.bias.y, 0.0, "not learnt: the prior's");
         assert_eq!(b.scale_factor.z, 0.0, "not learnt: the prior's");
         assert_eq!(est.health().phase, Phase::WaitingForGps);
+        // Two-loop: a drift rate fed back but not learnt is zeroed, one
+        // learnt kept.
+        let mut est = Estimator::new(EstimatorConfig {
+            correction: CorrectionScheme::TwoLoop,
+            ..cfg
+        });
+        est.initialise(
+            NavState {
+                t_us: 1_000_000,
+                position: Geodetic::from_degrees(47.0, 8.0, 400.0),
+                vel_ned_mps: Vector3::new(10.0, 0.0, 0.0),
+                q_nb: QuatNb::identity(),
+            },
+            Vector3::new(0.05, 0.05, 0.5),
+            0.5,
+            2.0,
+        );
+        let rate = Vector3::new(1e-5, 2e-5, 0.0);
+        est.corrector.set_bias_rates(rate, Vector3::zeros());
+        let o = est
+            .layout
+            .offset(Block::GyroBiasRate)
+            .expect("two-loop states");
+        let f = est.filter.as_mut().expect("running");
+        f.p[(o, o)] *= 0.01;
+        est.restart();
+        let r = est.corrector.gyro_bias_rate();
+        assert_eq!((r.x, r.y), (1e-5, 0.0), "{r}");
     }
 
     #[test]

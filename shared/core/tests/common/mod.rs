@@ -96,3 +96,71 @@ pub fn noisy_fix(
         num_sats: 12,
     }
 }
+
+/// What [`drive_with_imu_gaps`] saw: per solution the time (s), the heading
+/// error (estimate − truth, wrapped to ±π, rad) and the filter's heading
+/// 1σ (rad); and the estimator's restarts.
+pub struct GapDrive {
+    /// (time s, heading error rad, heading 1σ rad) of every solution.
+    pub headings: Vec<(f64, f64, f64)>,
+    /// `counters.filter_resets` at the end.
+    pub filter_resets: u64,
+}
+
+/// The figure-eight drive (rotated by a yaw drawn from `seed`) for 120 s
+/// with the consumer IMU at 200 Hz and a 5 Hz GPS lagging 120 / 200 ms
+/// (one noise stream from `seed`), the default estimator, and no IMU
+/// samples inside `gaps_s` ((start, length), s): the restart test and the
+/// restart probe.
+pub fn drive_with_imu_gaps(seed: u64, gaps_s: &[(f64, f64)]) -> GapDrive {
+    use mavins_core::attitude::euler_from_quat;
+    use mavins_core::estimator::{Estimator, EstimatorConfig};
+    use mavins_core::imu_error::white_noise_sample;
+    use rand::{Rng, SeedableRng};
+    use std::f64::consts::{PI, TAU};
+    const DT_US: u64 = 5_000;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let yaw0 = rng.random_range(-3.1..3.1);
+    let truth = figure_eight_drive(yaw0);
+    let model = consumer_imu();
+    let mut est = Estimator::new(EstimatorConfig::default());
+    let frame = LocalNed::new(truth.at(0.0).position);
+    let mut headings = Vec::new();
+    for k in 0..(120 * 200u64) {
+        let t = k * DT_US;
+        let ts = t as f64 * 1e-6;
+        let ideal = truth.imu_sample(t);
+        let gn = white_noise_sample(&model.gyro.noise, DT_US as f64 * 1e-6, &mut rng);
+        let an = white_noise_sample(&model.accel.noise, DT_US as f64 * 1e-6, &mut rng);
+        let mut s = model.apply(&ideal, &Default::default(), &gn, &an);
+        s.temperature_c = Some(30.0);
+        if !gaps_s.iter().any(|(a, l)| ts >= *a && ts < a + l) {
+            if let Ok(Some(out)) = est.push_imu(&s) {
+                let (_, _, yaw) = euler_from_quat(&out.q_nb);
+                let (_, _, yaw_true) = euler_from_quat(&truth.at(ts).q_nb);
+                let err = (yaw - yaw_true + PI).rem_euclid(TAU) - PI;
+                headings.push((ts, err, out.sigma_att_rad.z));
+            }
+        }
+        if t % 200_000 == 0 && t >= 200_000 {
+            let tp = truth.at((t - 120_000) as f64 * 1e-6);
+            let tv = truth.at((t - 200_000) as f64 * 1e-6);
+            let mut nn = || -> f64 {
+                rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut rng)
+            };
+            let g = noisy_fix(
+                &frame,
+                t,
+                &tp.position,
+                tv.vel_ned_mps,
+                Vector3::zeros(),
+                &mut nn,
+            );
+            let _ = est.push_gps(&g);
+        }
+    }
+    GapDrive {
+        headings,
+        filter_resets: est.health().counters.filter_resets,
+    }
+}
