@@ -2066,16 +2066,10 @@ mod tests {
         }
     }
 
-    /// GIVEN a running filter that fed back a gyro bias on x and y and a
-    /// z scale factor, but had learnt only x (its posterior 1σ a tenth of
-    /// the prior's; y and the scale still at their priors) WHEN the
-    /// estimator restarts THEN x is kept and y and the scale factor go back
-    /// to the prior calibration; and health says at once that the
-    /// estimator is waiting again, not still running.
-    #[test]
-    fn a_restart_keeps_only_what_the_filter_had_learnt() {
-        let cfg = EstimatorConfig::default();
-        let sigma = cfg.initial.gyro_bias_radps;
+    /// An estimator with `cfg` started from a known state: level, heading
+    /// north, 10 m/s north near 47° N 8° E (1σ 0.05 / 0.05 / 0.5 rad,
+    /// 0.5 m/s, 2 m).
+    fn running_at_10_mps(cfg: EstimatorConfig) -> Estimator {
         let mut est = Estimator::new(cfg);
         est.initialise(
             NavState {
@@ -2088,6 +2082,20 @@ mod tests {
             0.5,
             2.0,
         );
+        est
+    }
+
+    /// GIVEN a running filter that fed back a gyro bias on x and y and a
+    /// z scale factor, but had learnt only x (its posterior 1σ a tenth of
+    /// the prior's; y and the scale still at their priors) WHEN the
+    /// estimator restarts THEN x is kept and y and the scale factor go back
+    /// to the prior calibration; and health says at once that the
+    /// estimator is waiting again, not still running.
+    #[test]
+    fn a_restart_keeps_only_what_the_filter_had_learnt() {
+        let cfg = EstimatorConfig::default();
+        let sigma = cfg.initial.gyro_bias_radps;
+        let mut est = running_at_10_mps(cfg);
         assert_eq!(est.health().phase, Phase::Running);
         let mut g = *est.corrector.gyro();
         g.bias = Vector3::new(0.5 * sigma, 0.5 * sigma, 0.0);
@@ -2109,21 +2117,10 @@ mod tests {
         assert_eq!(est.health().phase, Phase::WaitingForGps);
         // Two-loop: a drift rate fed back but not learnt is zeroed, one
         // learnt kept.
-        let mut est = Estimator::new(EstimatorConfig {
+        let mut est = running_at_10_mps(EstimatorConfig {
             correction: CorrectionScheme::TwoLoop,
             ..cfg
         });
-        est.initialise(
-            NavState {
-                t_us: 1_000_000,
-                position: Geodetic::from_degrees(47.0, 8.0, 400.0),
-                vel_ned_mps: Vector3::new(10.0, 0.0, 0.0),
-                q_nb: QuatNb::identity(),
-            },
-            Vector3::new(0.05, 0.05, 0.5),
-            0.5,
-            2.0,
-        );
         let rate = Vector3::new(1e-5, 2e-5, 0.0);
         est.corrector.set_bias_rates(rate, Vector3::zeros());
         let o = est
@@ -2184,7 +2181,6 @@ mod tests {
     /// loop keeps it in the filter.
     #[test]
     fn the_propagations_residual_mean_is_fed_back_at_once() {
-        use crate::geodesy::Geodetic;
         use crate::sample::ImuSample;
         for (scheme, zero_mean) in [
             (CorrectionScheme::ClosedLoop, true),
@@ -2197,18 +2193,7 @@ mod tests {
                 heading_alignment: false,
                 ..EstimatorConfig::default()
             };
-            let mut est = Estimator::new(cfg);
-            est.initialise(
-                NavState {
-                    t_us: 1_000_000,
-                    position: Geodetic::from_degrees(47.0, 8.0, 400.0),
-                    vel_ned_mps: Vector3::new(10.0, 0.0, 0.0),
-                    q_nb: QuatNb::identity(),
-                },
-                Vector3::new(0.05, 0.05, 0.5),
-                0.5,
-                2.0,
-            );
+            let mut est = running_at_10_mps(cfg);
             let mut exact_after = Vec::new();
             for k in 1..=300u64 {
                 let s = ImuSample {
