@@ -229,6 +229,24 @@ impl Default for LinkConfig {
     }
 }
 
+/// Where the cutoffs of the autopilot's low-pass filter on the IMU values
+/// it streams come from (the estimator re-stamps the samples by its delay,
+/// `mavins_core::estimator::upstream_delay`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ImuLowPassSource {
+    /// From the detected autopilot: ArduPilot's `INS_GYRO_FILTER` /
+    /// `INS_ACCEL_FILTER`, read with PARAM_REQUEST_READ (its defaults for
+    /// the vehicle, 20 / 20 Hz on Copter and Plane and 4 / 10 Hz on Rover,
+    /// when it does not answer within `imu_lowpass_wait_s`); none for PX4
+    /// (HIGHRES_IMU is the mean over its integration interval) and for
+    /// other autopilots.
+    Auto,
+    /// `[estimator.imu] gyro_lowpass_hz` / `accel_lowpass_hz` as written
+    /// (0: not filtered): for an ArduPilot whose filters were tuned.
+    Configured,
+}
+
 /// Which IMU message the estimator uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -270,6 +288,12 @@ pub struct StreamConfig {
     /// IMU rate to ask for, Hz. Default 200 (ArduPilot delivers evenly up to
     /// 200 Hz).
     pub imu_rate_hz: f64,
+    /// Where the autopilot's IMU low-pass cutoffs come from. Default `auto`.
+    pub imu_lowpass: ImuLowPassSource,
+    /// `auto` on ArduPilot: longest wait for its answer to the two
+    /// parameter reads before its defaults are taken, s; IMU samples wait
+    /// meanwhile. Default 3.
+    pub imu_lowpass_wait_s: f64,
     /// PX4 only: round the IMU interval down to PX4's 4 ms sensor grid (200
     /// Hz asked gives 100 Hz from PX4; 250 Hz asked gives about 240 Hz), so
     /// the default 200 Hz becomes a 4 ms request. Default true.
@@ -311,6 +335,8 @@ impl Default for StreamConfig {
             imu_message: ImuMessage::Auto,
             imu_index: 0,
             imu_rate_hz: 200.0,
+            imu_lowpass: ImuLowPassSource::Auto,
+            imu_lowpass_wait_s: 3.0,
             px4_imu_grid: true,
             gps_message: GpsMessage::GpsRawInt,
             gps_rate_hz: 5.0,
@@ -561,6 +587,10 @@ impl OnboardConfig {
             .validate()
             .map_err(ConfigError::OutageCalibration)?;
         positive("streams.imu_rate_hz", self.streams.imu_rate_hz)?;
+        positive(
+            "streams.imu_lowpass_wait_s",
+            self.streams.imu_lowpass_wait_s,
+        )?;
         let m = &self.maneuvers;
         positive("maneuvers.interval_s", m.interval_s)?;
         let c = &m.catalogue;

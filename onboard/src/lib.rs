@@ -35,6 +35,7 @@ pub mod clock;
 pub mod config;
 pub mod dataset;
 pub mod fly;
+pub mod imu_filter;
 pub mod links;
 pub mod node;
 pub mod outputs;

@@ -30,6 +30,7 @@ mod flying;
 use crate::autopilot::{Autopilot, StreamAction, StreamSupervisor};
 use crate::clock::ClockStats;
 use crate::config::{OnboardConfig, OutputMode};
+use crate::imu_filter::{CutoffSource, Cutoffs};
 use crate::links::{LinkEvent, LinkSpec, LocalClock};
 use crate::outputs::{self, Gate, OutputContext};
 use crate::pacing::RxPacer;
@@ -481,6 +482,9 @@ impl Node {
         let step = self.pipeline.handle(role, local_us, header, msg);
         if let Some(ap) = step.detected {
             info!(kind = ?ap.kind, sysid = ap.system_id, compid = ap.component_id, "autopilot detected");
+            for m in self.pipeline.imu_filter_requests(local_us) {
+                self.send_autopilot(m);
+            }
             let mut sup = StreamSupervisor::new(ap, &self.cfg.streams);
             let plan = sup.plan().clone();
             for r in &plan.requests {
@@ -506,6 +510,9 @@ impl Node {
                     sup.on_ack(ack);
                 }
             }
+        }
+        if let Some(c) = step.imu_filter {
+            self.on_imu_filter(c);
         }
         if step.rebooted {
             warn!("autopilot reboot detected: requesting streams again");
@@ -735,9 +742,36 @@ impl Node {
         }
     }
 
+    /// The autopilot's IMU filter cutoffs became known: logged, and a
+    /// warning when they are only ArduPilot's defaults.
+    fn on_imu_filter(&mut self, c: Cutoffs) {
+        let delay_ms = self.pipeline.estimator().health().imu_filter_delay_s * 1e3;
+        info!(
+            gyro_hz = c.gyro_hz,
+            accel_hz = c.accel_hz,
+            source = ?c.source,
+            delay_ms,
+            "autopilot IMU filter: samples re-stamped by its delay"
+        );
+        if c.source == CutoffSource::AutopilotDefaults {
+            let ev = Event {
+                kind: EventKind::SensorFault,
+                severity: MavSeverity::MAV_SEVERITY_WARNING,
+                text: format!(
+                    "INS: no INS_GYRO/ACCEL_FILTER answer, {:.0}/{:.0} Hz assumed",
+                    c.gyro_hz, c.accel_hz
+                ),
+            };
+            self.statustext(self.clock.now_us(), ev, false);
+        }
+    }
+
     fn supervise(&mut self) {
         let now = self.clock.now_us();
         self.fly_tick(now, None);
+        for m in self.pipeline.imu_filter_requests(now) {
+            self.send_autopilot(m);
+        }
         if let Some(sup) = self.supervisor.as_mut() {
             let actions = sup.tick(now);
             self.apply_stream_actions(actions);

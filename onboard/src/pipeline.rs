@@ -15,12 +15,14 @@ use mavins_core::geodesy::Geodetic;
 use mavins_core::sample::GpsSample;
 use mavins_link::decode::{self, DecodeOptions, DecodeStats, Decoded, RawImuScaling};
 use mavins_link::dialect::ATTITUDE_DATA;
+use mavins_link::params::decode_param_value;
 use mavins_link::{MavHeader, MavMessage};
 use serde::{Deserialize, Serialize};
 
 use crate::autopilot::{self, Autopilot, StreamPlan};
 use crate::clock::{ClockAligner, ClockStats, StreamId};
 use crate::config::OnboardConfig;
+use crate::imu_filter::{Cutoffs, FilterQuery};
 
 /// Which kind of link a message came in on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -72,6 +74,9 @@ pub struct IngressCounters {
     pub attitude_rejected: u64,
     /// Autopilot reboots handled (streams re-requested).
     pub reboots: u64,
+    /// IMU messages dropped while the autopilot's IMU filter cutoffs were
+    /// not yet known (at most `streams.imu_lowpass_wait_s` after detection).
+    pub imu_waiting_for_filter: u64,
 }
 
 /// What one message did.
@@ -87,6 +92,9 @@ pub struct Step {
     pub decode_error: Option<String>,
     /// The autopilot's clock was re-anchored after a reboot (streams must be re-requested).
     pub rebooted: bool,
+    /// The autopilot's IMU filter cutoffs became known (and the estimator
+    /// was given them).
+    pub imu_filter: Option<Cutoffs>,
 }
 
 /// Ingress + estimator; see the [module documentation](self).
@@ -106,6 +114,10 @@ pub struct Pipeline {
     counters: IngressCounters,
     origin: Option<Geodetic>,
     last_estimate: Option<NavOutput>,
+    /// Learns the autopilot's IMU filter cutoffs (from detection on).
+    imu_filter: Option<FilterQuery>,
+    /// The estimator has them: IMU samples flow.
+    imu_filter_applied: bool,
     last_gps: Option<GpsSample>,
     last_gps_local_us: Option<u64>,
     last_imu_local_us: Option<u64>,
@@ -131,6 +143,8 @@ impl Pipeline {
             counters: IngressCounters::default(),
             origin: None,
             last_estimate: None,
+            imu_filter: None,
+            imu_filter_applied: false,
             last_gps: None,
             last_gps_local_us: None,
             last_imu_local_us: None,
@@ -222,6 +236,40 @@ impl Pipeline {
         self.unix_minus_local_us
     }
 
+    /// The PARAM_REQUEST_READs for the autopilot's IMU filter cutoffs due
+    /// at `local_us` (call once a second, and right after detection).
+    pub fn imu_filter_requests(&mut self, local_us: u64) -> Vec<MavMessage> {
+        self.imu_filter
+            .as_mut()
+            .map_or_else(Vec::new, |q| q.requests(local_us))
+    }
+
+    /// The autopilot's IMU filter cutoffs in force, once known.
+    pub fn imu_filter(&self) -> Option<Cutoffs> {
+        self.imu_filter.as_ref().and_then(FilterQuery::resolved)
+    }
+
+    /// Feeds the filter query a message from the autopilot and, once the
+    /// cutoffs are known, gives them to the estimator (before its first
+    /// IMU sample: those wait until then).
+    fn learn_imu_filter(&mut self, msg: &MavMessage, local_us: u64, step: &mut Step) {
+        if self.imu_filter_applied {
+            return;
+        }
+        let Some(q) = self.imu_filter.as_mut() else {
+            return;
+        };
+        if let Some(p) = decode_param_value(msg) {
+            q.on_param_value(&p);
+        }
+        q.time_out(local_us);
+        if let Some(c) = q.resolved() {
+            self.estimator.set_imu_lowpass(c.gyro_hz, c.accel_hz);
+            self.imu_filter_applied = true;
+            step.imu_filter = Some(c);
+        }
+    }
+
     /// Handles one inbound message received on a `role` link at `local_us`.
     pub fn handle(
         &mut self,
@@ -242,6 +290,13 @@ impl Pipeline {
                     raw_imu: RawImuScaling::for_autopilot(ap.mav_autopilot()),
                 };
                 self.plan = Some(StreamPlan::for_autopilot(ap.kind, &self.cfg.streams));
+                let imu = &self.cfg.estimator.imu;
+                self.imu_filter = Some(FilterQuery::new(
+                    &ap,
+                    self.cfg.streams.imu_lowpass,
+                    (imu.gyro_lowpass_hz, imu.accel_lowpass_hz),
+                    self.cfg.streams.imu_lowpass_wait_s,
+                ));
                 self.autopilot = Some(ap);
                 step.detected = Some(ap);
             }
@@ -260,6 +315,7 @@ impl Pipeline {
         }
         self.counters.from_autopilot += 1;
         step.from_autopilot = true;
+        self.learn_imu_filter(msg, local_us, &mut step);
         match msg {
             MavMessage::TIMESYNC(ts) if ts.tc1 != 0 => {
                 if self.clock.timesync_response(ts.tc1, ts.ts1, local_us) {
@@ -290,6 +346,8 @@ impl Pipeline {
                 let msg_id = mavins_link::frame::message_id(msg);
                 if msg_id != plan.imu.msg_id || imu.imu_index != plan.imu.index {
                     self.counters.other_stream += 1;
+                } else if !self.imu_filter_applied {
+                    self.counters.imu_waiting_for_filter += 1;
                 } else {
                     self.last_imu_local_us = Some(local_us);
                     let stream = StreamId::Imu {
@@ -404,4 +462,143 @@ pub fn nav_is_finite(nav: &NavOutput) -> bool {
         && nav.sigma_vel_ned_mps.iter().all(|v| v.is_finite())
         && nav.sigma_att_rad.iter().all(|v| v.is_finite())
         && nav.omega_b_radps.iter().all(|v| v.is_finite())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::ImuLowPassSource;
+    use crate::imu_filter::CutoffSource;
+    use mavins_link::dialect::{self as apm, MavAutopilot, MavModeFlag, MavState, MavType};
+    use mavins_link::params::param_value;
+
+    const HEADER: MavHeader = MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 0,
+    };
+
+    fn heartbeat(autopilot: MavAutopilot, mavtype: MavType) -> MavMessage {
+        MavMessage::HEARTBEAT(apm::HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype,
+            autopilot,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    }
+
+    fn raw_imu(time_usec: u64) -> MavMessage {
+        MavMessage::RAW_IMU(apm::RAW_IMU_DATA {
+            time_usec,
+            zacc: -1000,
+            ..Default::default()
+        })
+    }
+
+    /// The pipeline after one HEARTBEAT of `autopilot` flying `mavtype` at
+    /// local time 1 ms.
+    fn detected(cfg: &OnboardConfig, autopilot: MavAutopilot, mavtype: MavType) -> Pipeline {
+        let mut p = Pipeline::new(cfg);
+        let step = p.handle(
+            Role::Autopilot,
+            1_000,
+            &HEADER,
+            &heartbeat(autopilot, mavtype),
+        );
+        assert!(step.detected.is_some());
+        p
+    }
+
+    /// The continuous two-pole Butterworth's delay at DC: √2 / (2π f_c), ms.
+    fn delay_ms(f_hz: f64) -> f64 {
+        2f64.sqrt() / (2.0 * std::f64::consts::PI * f_hz) * 1e3
+    }
+
+    /// GIVEN ArduPilot (auto) WHEN it answers the two parameter reads THEN
+    /// its cutoffs are the estimator's, and the IMU messages before the
+    /// answer waited (counted); GIVEN it stays silent THEN its defaults for
+    /// the vehicle after the wait; PX4 and `configured` are known at once.
+    #[test]
+    fn the_autopilots_imu_filter_is_read_from_it_before_the_first_imu_sample() {
+        let auto = OnboardConfig::default();
+        let ardupilot = MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA;
+        let mut p = detected(&auto, ardupilot, MavType::MAV_TYPE_QUADROTOR);
+        let asked: Vec<String> = p
+            .imu_filter_requests(1_000)
+            .iter()
+            .filter_map(|m| mavins_link::params::requested_name(m).map(|r| r.2))
+            .collect();
+        assert_eq!(asked, ["INS_GYRO_FILTER", "INS_ACCEL_FILTER"]);
+        for k in 0..3u64 {
+            p.handle(
+                Role::Autopilot,
+                2_000 + k * 5_000,
+                &HEADER,
+                &raw_imu(10_000_000 + k * 5_000),
+            );
+        }
+        assert_eq!(p.counters().imu_waiting_for_filter, 3);
+        assert_eq!(p.counters().imu_used, 0);
+        let gyro = param_value("INS_GYRO_FILTER", 60.0, 0, 2).expect("valid");
+        let accel = param_value("INS_ACCEL_FILTER", 10.0, 1, 2).expect("valid");
+        assert_eq!(
+            p.handle(Role::Autopilot, 20_000, &HEADER, &gyro).imu_filter,
+            None
+        );
+        let step = p.handle(Role::Autopilot, 21_000, &HEADER, &accel);
+        let c = step.imu_filter.expect("known");
+        assert_eq!(
+            (c.gyro_hz, c.accel_hz, c.source),
+            (60.0, 10.0, CutoffSource::Autopilot)
+        );
+        let got = p.estimator().health().imu_filter_delay_s * 1e3;
+        assert!((got - delay_ms(10.0)).abs() < 0.001, "{got} ms");
+        p.handle(Role::Autopilot, 25_000, &HEADER, &raw_imu(10_020_000));
+        assert_eq!(p.counters().imu_used, 1);
+
+        // Silent: ArduRover's 4 / 10 Hz once 3 s have passed.
+        let mut p = detected(&auto, ardupilot, MavType::MAV_TYPE_GROUND_ROVER);
+        p.imu_filter_requests(1_000);
+        let hb = heartbeat(ardupilot, MavType::MAV_TYPE_GROUND_ROVER);
+        assert_eq!(
+            p.handle(Role::Autopilot, 3_000_000, &HEADER, &hb)
+                .imu_filter,
+            None
+        );
+        let c = p
+            .handle(Role::Autopilot, 3_001_000, &HEADER, &hb)
+            .imu_filter
+            .expect("timed out");
+        assert_eq!(
+            (c.gyro_hz, c.accel_hz, c.source),
+            (4.0, 10.0, CutoffSource::AutopilotDefaults)
+        );
+        let got = p.estimator().health().imu_filter_delay_s * 1e3;
+        assert!((got - delay_ms(4.0)).abs() < 0.001, "{got} ms");
+
+        // PX4: not filtered, nothing asked, IMU at once.
+        let mut p = detected(
+            &auto,
+            MavAutopilot::MAV_AUTOPILOT_PX4,
+            MavType::MAV_TYPE_QUADROTOR,
+        );
+        assert!(p.imu_filter_requests(1_000).is_empty());
+        assert_eq!(
+            p.imu_filter().map(|c| c.source),
+            Some(CutoffSource::NotFiltered)
+        );
+        assert_eq!(p.estimator().health().imu_filter_delay_s, 0.0);
+
+        // Configured: the estimator's own cutoffs, whatever the autopilot.
+        let mut tuned = OnboardConfig::default();
+        tuned.streams.imu_lowpass = ImuLowPassSource::Configured;
+        tuned.estimator.imu.gyro_lowpass_hz = 40.0;
+        tuned.estimator.imu.accel_lowpass_hz = 20.0;
+        let mut p = detected(&tuned, ardupilot, MavType::MAV_TYPE_FIXED_WING);
+        assert!(p.imu_filter_requests(1_000).is_empty());
+        let got = p.estimator().health().imu_filter_delay_s * 1e3;
+        assert!((got - delay_ms(20.0)).abs() < 0.001, "{got} ms");
+    }
 }

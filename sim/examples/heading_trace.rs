@@ -55,6 +55,7 @@ fn main() -> Result<(), String> {
         duration_s: 150.0,
         trace_interval_s: 0.5,
         outage_calibration: None,
+        imu_lowpass: None,
     })?;
     println!(
         "t_s,heading_err_deg,sigma_heading_deg,att_n_deg,att_e_deg,att_d_deg,horiz_accel_mps2"

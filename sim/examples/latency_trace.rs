@@ -54,6 +54,7 @@ fn main() -> Result<(), String> {
         duration_s: 200.0,
         trace_interval_s: 0.5,
         outage_calibration: None,
+        imu_lowpass: None,
     })?;
     let (tp, tv) = tr.true_latencies_s;
     println!("t_s,pos_lat_ms,vel_lat_ms,pos_err_ms,vel_err_ms,accel_h_mps2,heading_deg,horiz_m");

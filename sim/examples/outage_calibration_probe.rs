@@ -55,6 +55,7 @@ fn main() -> Result<(), String> {
         duration_s: 200.0,
         trace_interval_s: 1.0,
         outage_calibration: Some(calibration),
+        imu_lowpass: None,
     })?;
     let s = tr
         .samples

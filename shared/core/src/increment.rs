@@ -83,6 +83,14 @@ pub struct RateIntegratorConfig {
     /// velocity by 1.5 m/s — before the in-motion alignment, enough to turn
     /// the heading by 80° (the hostile-input test found it).
     pub max_jerk_mps3: f64,
+    /// Cutoff of the autopilot's low-pass filter on the gyro values it
+    /// streams (ArduPilot `INS_GYRO_FILTER`), Hz; 0: not filtered. The
+    /// estimator re-stamps each sample by the filter's delay
+    /// ([`crate::estimator::upstream_delay`]; 11.25 ms at 20 Hz). Default
+    /// 0; `mavins-onboard` sets the attached autopilot's.
+    pub gyro_lowpass_hz: f64,
+    /// The same for the accelerometer (ArduPilot `INS_ACCEL_FILTER`), Hz.
+    pub accel_lowpass_hz: f64,
 }
 
 impl Default for RateIntegratorConfig {
@@ -95,6 +103,8 @@ impl Default for RateIntegratorConfig {
             max_accel_mps2: 50.0 * 9.80665,
             max_angular_accel_radps2: 1000.0,
             max_jerk_mps3: 20_000.0,
+            gyro_lowpass_hz: 0.0,
+            accel_lowpass_hz: 0.0,
         }
     }
 }

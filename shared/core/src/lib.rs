@@ -15,6 +15,7 @@ pub mod geodesy;
 pub mod imu_error;
 pub mod increment;
 pub mod kinematics;
+pub mod lowpass;
 pub mod maneuver;
 pub mod sample;
 pub mod strapdown;

@@ -69,6 +69,7 @@ pub mod frame;
 pub mod gcs;
 pub mod modes;
 pub mod outbound;
+pub mod params;
 pub mod signing;
 pub mod url;
 

@@ -46,6 +46,7 @@ use std::str::FromStr;
 
 use mavins_core::attitude::euler_from_quat;
 use mavins_core::geodesy::LocalNed;
+use mavins_core::lowpass::{ardupilot_default_cutoffs_hz, Butterworth2};
 use mavins_core::maneuver::trajectory::FollowLimits;
 use mavins_core::sample::{BaroSample, GpsSample, ImuSample};
 use mavins_link::autopilot::{
@@ -55,6 +56,7 @@ use mavins_link::autopilot::{
 use mavins_link::dialect::{EkfStatusFlags, MavCmd, MavResult};
 use mavins_link::estimate::{decode_estimate, ExternalEstimate};
 use mavins_link::outbound::MessageInterval;
+use mavins_link::params;
 use mavins_link::{MavHeader, MavMessage};
 use nalgebra::Vector2;
 
@@ -158,6 +160,44 @@ pub struct AutopilotConfig {
     /// uses a magnetometer): roll, pitch, yaw offsets from the truth, rad
     /// (default 0.3°, −0.4°, 4°: a typical compass heading error).
     pub attitude_error_rpy_rad: [f64; 3],
+    /// The low-pass filter on the IMU values the autopilot streams; None:
+    /// the stack's default for the vehicle ([`ImuLowPass::stack_default`]).
+    pub imu_lowpass: Option<ImuLowPass>,
+}
+
+/// Cutoffs of an autopilot's two-pole low-pass filter on the IMU values it
+/// streams ([`mavins_core::lowpass`]), Hz; 0 = no filter. The filter runs
+/// at the scenario's IMU rate (the emulated main loop); a cutoff not below
+/// that rate's Nyquist frequency is no filter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuLowPass {
+    /// Gyro cutoff (ArduPilot `INS_GYRO_FILTER`), Hz.
+    pub gyro_hz: f64,
+    /// Accelerometer cutoff (ArduPilot `INS_ACCEL_FILTER`), Hz.
+    pub accel_hz: f64,
+}
+
+impl ImuLowPass {
+    /// No filter.
+    pub const NONE: Self = Self {
+        gyro_hz: 0.0,
+        accel_hz: 0.0,
+    };
+
+    /// What `flavour` streams by default for `vehicle`: ArduPilot's
+    /// RAW_IMU / SCALED_IMU2 are its filtered values (`INS_GYRO_FILTER` /
+    /// `INS_ACCEL_FILTER` 20 / 20 Hz on Copter and Plane, 4 / 10 Hz on
+    /// Rover); PX4's HIGHRES_IMU is the mean over its integration interval,
+    /// which at the emulated main loop's rate is the sample itself.
+    pub fn stack_default(flavour: Flavour, vehicle: VehicleKind) -> Self {
+        match flavour {
+            Flavour::Px4 => Self::NONE,
+            Flavour::ArduPilot => {
+                let (gyro_hz, accel_hz) = ardupilot_default_cutoffs_hz(vehicle);
+                Self { gyro_hz, accel_hz }
+            }
+        }
+    }
 }
 
 /// 2026-06-01T00:00:00Z, µs since the Unix epoch.
@@ -173,6 +213,7 @@ impl AutopilotConfig {
             unix_time_at_start_us: DEFAULT_UNIX_START_US,
             geoid_undulation_m: 0.0,
             attitude_error_rpy_rad: [0.3f64.to_radians(), -0.4f64.to_radians(), 4f64.to_radians()],
+            imu_lowpass: None,
         }
     }
 }
@@ -210,6 +251,10 @@ pub struct Autopilot {
     streams: Streams,
     scorer: Scorer,
     last_imu: Option<ImuSample>,
+    /// The streamed IMU values' low-pass filters (gyro, accelerometer).
+    imu_filters: (Option<Butterworth2>, Option<Butterworth2>),
+    /// Their cutoffs (`INS_GYRO_FILTER`, `INS_ACCEL_FILTER`).
+    imu_lowpass: ImuLowPass,
     last_gps: Option<GpsSample>,
     pending_baro: Option<BaroSample>,
     now_us: u64,
@@ -232,6 +277,14 @@ impl Autopilot {
             limits.cruise_speed_mps = scenario.initial.speed_mps;
         }
         let guidance = Guidance::new(cfg.flavour, airframe, scenario.vehicle, limits);
+        let lowpass = cfg
+            .imu_lowpass
+            .unwrap_or_else(|| ImuLowPass::stack_default(cfg.flavour, scenario.vehicle));
+        let rate_hz = f64::from(scenario.imu.rate_hz);
+        let imu_filters = (
+            Butterworth2::new(rate_hz, lowpass.gyro_hz).ok(),
+            Butterworth2::new(rate_hz, lowpass.accel_hz).ok(),
+        );
         let mut streams = Streams::new(cfg.flavour.rule());
         match cfg.flavour {
             Flavour::Px4 => px4::default_streams(&mut streams),
@@ -260,6 +313,8 @@ impl Autopilot {
                     .collect(),
             ),
             last_imu: None,
+            imu_filters,
+            imu_lowpass: lowpass,
             last_gps: None,
             pending_baro: None,
             now_us: 0,
@@ -336,7 +391,14 @@ impl Autopilot {
         self.now_us = self.now_us.max(ev.t_us());
         match ev {
             SimEvent::Imu(s) => {
-                self.last_imu = Some(*s);
+                let mut streamed = *s;
+                if let Some(f) = &mut self.imu_filters.0 {
+                    streamed.gyro_radps = f.apply(&s.gyro_radps);
+                }
+                if let Some(f) = &mut self.imu_filters.1 {
+                    streamed.accel_mps2 = f.apply(&s.accel_mps2);
+                }
+                self.last_imu = Some(streamed);
                 self.guidance.tick(s.t_us, sim, &mut self.notes);
                 self.tick(s.t_us, sim, out);
             }
@@ -477,6 +539,21 @@ impl Autopilot {
         }
     }
 
+    /// PARAM_VALUE for a read of `name`: ArduPilot's two IMU filter
+    /// cutoffs (the only parameters emulated: index 0 and 1 of 2); nothing
+    /// for any other name, or from PX4 (whose HIGHRES_IMU is not filtered).
+    fn param_value(&self, name: &str) -> Option<MavMessage> {
+        if self.cfg.flavour != Flavour::ArduPilot {
+            return None;
+        }
+        let (index, value) = match name {
+            "INS_GYRO_FILTER" => (0, self.imu_lowpass.gyro_hz),
+            "INS_ACCEL_FILTER" => (1, self.imu_lowpass.accel_hz),
+            _ => return None,
+        };
+        params::param_value(name, value as f32, index, 2).ok()
+    }
+
     /// Handles one message from the companion at simulation time `now_us`
     /// (the autopilot's "now": time answers, scoring and setpoints use it),
     /// appending the answers to `out`. Setpoints and mode changes may
@@ -503,6 +580,12 @@ impl Autopilot {
                     self.scorer.reject(name, &e.to_string());
                     self.notes.push(Note::Refused(e.to_string()));
                 }
+            }
+            return;
+        }
+        if let Some((target, _, name)) = params::requested_name(msg) {
+            if target == self.cfg.system_id || target == 0 {
+                out.extend(self.param_value(&name));
             }
             return;
         }

@@ -6,6 +6,7 @@
 #![allow(deprecated)]
 
 use super::*;
+use mavins_core::lowpass::Butterworth2;
 use mavins_link::autopilot::request_data_stream;
 use mavins_link::decode::{self, DecodeOptions, Decoded, RawImuScaling, SourceTime};
 use mavins_link::dialect::{MavAutopilot, MavDataStream};
@@ -219,13 +220,21 @@ fn ardupilot_is_silent_until_asked() {
         panic!("RAW_IMU does not decode")
     };
     assert_eq!(d.time, SourceTime::Usec(t + 10_000_000));
+    // The sample it carries is the simulated one through ArduCopter's
+    // 20 / 20 Hz filter (`ardupilot_streams_its_imu_late_by_its_filters_delay`).
     let Some(s) = ap.last_imu.filter(|s| s.t_us == t).or_else(|| {
         let mut sim2 = match Simulation::new(&scenario(200), 3) {
             Ok(s) => s,
             Err(e) => panic!("{e}"),
         };
+        let mut g = Butterworth2::new(200.0, 20.0).ok()?;
+        let mut a = Butterworth2::new(200.0, 20.0).ok()?;
         std::iter::from_fn(|| sim2.next_event()).find_map(|e| match e {
-            SimEvent::Imu(s) if s.t_us == t => Some(s),
+            SimEvent::Imu(mut s) => {
+                s.gyro_radps = g.apply(&s.gyro_radps);
+                s.accel_mps2 = a.apply(&s.accel_mps2);
+                (s.t_us == t).then_some(s)
+            }
             _ => None,
         })
     }) else {
@@ -233,6 +242,131 @@ fn ardupilot_is_silent_until_asked() {
     };
     assert!((d.gyro_radps - s.gyro_radps).abs().max() <= 1e-3);
     assert!((d.accel_mps2 - s.accel_mps2).abs().max() <= decode::MILLI_G_MPS2);
+}
+
+/// The lag of `late` behind `early` (both on one time grid), s: the shift
+/// of `early`, linearly interpolated, that fits `late` best in least
+/// squares (every fourth sample of `late`), searched in 0.25 ms steps over
+/// 0–40 ms.
+fn lag_s(early: &[(u64, f64)], late: &[(u64, f64)]) -> f64 {
+    let at = |t_us: f64| -> Option<f64> {
+        let k = early.partition_point(|(t, _)| (*t as f64) <= t_us);
+        let (a, b) = (early.get(k.checked_sub(1)?)?, early.get(k)?);
+        let w = (t_us - a.0 as f64) / (b.0 - a.0) as f64;
+        Some(a.1 + (b.1 - a.1) * w)
+    };
+    let cost = |shift_us: f64| -> f64 {
+        late.iter()
+            .step_by(4)
+            .filter_map(|(t, y)| at(*t as f64 - shift_us).map(|x| (y - x).powi(2)))
+            .sum()
+    };
+    (0..=160)
+        .map(|k| f64::from(k) * 250.0)
+        .min_by(|a, b| cost(*a).total_cmp(&cost(*b)))
+        .unwrap_or(f64::NAN)
+        * 1e-6
+}
+
+#[test]
+fn ardupilot_streams_its_imu_late_by_its_filters_delay() {
+    // GIVEN the survey's take-off, yaw turns and first acceleration on a
+    // noiseless 400 Hz IMU (ArduCopter's loop; noise would pull the fit
+    // towards half-sample shifts, where interpolation averages it down),
+    // seen by ArduPilot with its default filter, by ArduPilot with none,
+    // and by PX4
+    let mut sc = scenario(400);
+    sc.imu.grade = crate::scenario::Grade::Perfect;
+    let mut sims: Vec<Simulation> = (0..3)
+        .map(|_| Simulation::new(&sc, 3).unwrap_or_else(|e| panic!("{e}")))
+        .collect();
+    let mut unfiltered = AutopilotConfig::new(Flavour::ArduPilot);
+    unfiltered.imu_lowpass = Some(ImuLowPass::NONE);
+    let mut aps = [
+        Autopilot::new(AutopilotConfig::new(Flavour::ArduPilot), &sc),
+        Autopilot::new(unfiltered, &sc),
+        Autopilot::new(AutopilotConfig::new(Flavour::Px4), &sc),
+    ];
+    // WHEN 60 s pass, the samples they stream kept beside the simulated ones
+    let mut raw: Vec<(u64, ImuSample)> = Vec::new();
+    let mut streamed: [Vec<(u64, ImuSample)>; 3] = Default::default();
+    let mut out = Vec::new();
+    for ((ap, sim), sink) in aps.iter_mut().zip(&mut sims).zip(&mut streamed) {
+        let first = raw.is_empty();
+        while let Some(ev) = sim.next_event() {
+            if ev.t_us() > 60_000_000 {
+                break;
+            }
+            ap.on_event(&ev, sim, &mut out);
+            out.clear();
+            if let (SimEvent::Imu(s), Some(l)) = (&ev, ap.last_imu) {
+                if first {
+                    raw.push((s.t_us, *s));
+                }
+                sink.push((s.t_us, l));
+            }
+        }
+    }
+    // THEN ArduPilot's gyro z (the yaw turns) and accelerometer x (the
+    // acceleration) lag the sample by the two-pole Butterworth's delay at
+    // DC, √2 / (2π · 20 Hz) = 11.25 ms; unfiltered and PX4 do not lag.
+    let want_s = 2f64.sqrt() / (2.0 * std::f64::consts::PI * 20.0);
+    let series = |v: &[(u64, ImuSample)], f: fn(&ImuSample) -> f64| -> Vec<(u64, f64)> {
+        v.iter().map(|(t, s)| (*t, f(s))).collect()
+    };
+    let gz = |s: &ImuSample| s.gyro_radps.z;
+    let ax = |s: &ImuSample| s.accel_mps2.x;
+    for (i, name) in ["ArduPilot", "ArduPilot unfiltered", "PX4"]
+        .iter()
+        .enumerate()
+    {
+        let lag_g = lag_s(&series(&raw, gz), &series(&streamed[i], gz));
+        let lag_a = lag_s(&series(&raw, ax), &series(&streamed[i], ax));
+        println!(
+            "{name}: gyro z lags {:.2} ms, accel x {:.2} ms",
+            lag_g * 1e3,
+            lag_a * 1e3
+        );
+        let want = if i == 0 { want_s } else { 0.0 };
+        assert!((lag_g - want).abs() < 1e-3 && (lag_a - want).abs() < 1e-3);
+    }
+}
+
+#[test]
+fn ardupilot_answers_reads_of_its_imu_filter_cutoffs_and_px4_does_not() {
+    use mavins_link::params::{decode_param_value, param_request_read};
+    // GIVEN ArduCopter with its defaults, ArduPilot with tuned filters, and PX4
+    let sc = scenario(400);
+    let mut tuned = AutopilotConfig::new(Flavour::ArduPilot);
+    tuned.imu_lowpass = Some(ImuLowPass {
+        gyro_hz: 80.0,
+        accel_hz: 10.0,
+    });
+    for (cfg, want) in [
+        (AutopilotConfig::new(Flavour::ArduPilot), Some((20.0, 20.0))),
+        (tuned, Some((80.0, 10.0))),
+        (AutopilotConfig::new(Flavour::Px4), None),
+    ] {
+        let mut sim = Simulation::new(&sc, 3).unwrap_or_else(|e| panic!("{e}"));
+        let mut ap = Autopilot::new(cfg, &sc);
+        // WHEN the companion reads INS_GYRO_FILTER, INS_ACCEL_FILTER and an
+        // unknown name
+        let mut answers = Vec::new();
+        for name in ["INS_GYRO_FILTER", "INS_ACCEL_FILTER", "INS_NOTHING"] {
+            let req = param_request_read(1, 1, name).expect("valid");
+            let mut out = Vec::new();
+            ap.on_message(&peer(), &req, 1_000_000, &mut sim, &mut out);
+            answers.push(out.iter().find_map(decode_param_value).map(|p| p.value));
+        }
+        // THEN ArduPilot answers the two with its cutoffs and ignores the
+        // third; PX4 answers none
+        println!("{:?}: {answers:?}", cfg.flavour);
+        let want: Vec<Option<f32>> = match want {
+            Some((g, a)) => vec![Some(g), Some(a), None],
+            None => vec![None; 3],
+        };
+        assert_eq!(answers, want);
+    }
 }
 
 #[test]

@@ -15,6 +15,7 @@
 use mavins_core::attitude::{attitude_error_angle, rotation_vector_from_quat};
 use mavins_core::estimator::history::ned_offset;
 use mavins_core::estimator::{Estimator, EstimatorConfig, Phase};
+use mavins_core::lowpass::ardupilot_default_cutoffs_hz;
 use mavins_link::decode::{self, DecodeOptions, Decoded, GpsSampleOptions, RawImuScaling};
 use mavins_link::dialect::MavAutopilot;
 use mavins_link::outbound::{self, DataStream, MessageInterval};
@@ -171,6 +172,12 @@ pub fn run_demo(
     let boot_us = ap_cfg.boot_offset_us;
     let mut ap = Autopilot::new(ap_cfg, scenario);
     let mut est = Estimator::new(config);
+    // As `mavins-onboard`'s `streams.imu_lowpass = "auto"` does once it has
+    // seen the autopilot's HEARTBEAT.
+    if flavour == Flavour::ArduPilot {
+        let (g, a) = ardupilot_default_cutoffs_hz(scenario.vehicle);
+        est.set_imu_lowpass(g, a);
+    }
     let opts = DecodeOptions {
         raw_imu: RawImuScaling::for_autopilot(match flavour {
             Flavour::Px4 => MavAutopilot::MAV_AUTOPILOT_PX4,

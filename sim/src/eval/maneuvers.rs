@@ -432,6 +432,7 @@ pub fn maneuvers(
                     duration_s,
                     trace_interval_s: 0.5,
                     outage_calibration: None,
+                    imu_lowpass: None,
                 }
             };
             if *name == "planned" {
@@ -565,6 +566,7 @@ mod tests {
             duration_s: 2.0,
             trace_interval_s: 1.0,
             outage_calibration: None,
+            imu_lowpass: None,
         })
         .expect("runs");
         let drawn = sc.imu.gyro.misalignment.expect("set");
@@ -595,6 +597,7 @@ mod tests {
                 duration_s: outage_start_s + OUTAGE_S + 0.5,
                 trace_interval_s: 0.5,
                 outage_calibration: None,
+                imu_lowpass: None,
             })
             .expect("runs");
             let end = outage_start_s + OUTAGE_S;

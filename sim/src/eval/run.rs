@@ -8,11 +8,13 @@ use mavins_core::estimator::outage_calibration::{OutageCalibration, OutageCalibr
 use mavins_core::estimator::{Counters, Estimator, EstimatorConfig, Observability, Phase};
 use mavins_core::geodesy::wrap_pi;
 use mavins_core::imu_error::TriadCalibration;
+use mavins_core::lowpass::Butterworth2;
 use mavins_core::strapdown::NavState;
 use nalgebra::{Matrix3, Vector3};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+use crate::autopilot::ImuLowPass;
 use crate::{Scenario, SimEvent, Simulation};
 
 /// How the estimator starts.
@@ -69,6 +71,11 @@ pub struct RunSpec {
     /// `[outage_calibration]`); `None`: not run. They never change the
     /// estimate, only [`TraceSample::sigma_h_calibration_ratio`].
     pub outage_calibration: Option<OutageCalibrationConfig>,
+    /// An autopilot's low-pass filter on the IMU samples (ArduPilot's),
+    /// run at the scenario's IMU rate before the estimator sees them;
+    /// `None`: as simulated. The estimator is told of it only through its
+    /// own `imu.*_lowpass_hz`.
+    pub imu_lowpass: Option<ImuLowPass>,
 }
 
 /// One trace sample (truth against estimate).
@@ -172,6 +179,15 @@ fn run_with(
     let mut next_trace = 0u64;
     let mut out = RunTrace::default();
     let mut started = matches!(spec.start, Start::Own);
+    let rate_hz = f64::from(spec.scenario.imu.rate_hz);
+    let mut lowpass = spec.imu_lowpass.map(|f| {
+        (
+            Butterworth2::new(rate_hz, f.gyro_hz).ok(),
+            Butterworth2::new(rate_hz, f.accel_hz).ok(),
+        )
+    });
+    // The estimator's time line runs this far behind the samples' stamps.
+    let restamp_us = (est.health().imu_filter_delay_s * 1e6).round() as u64;
     while let Some(ev) = sim.next_event() {
         let t = ev.t_us();
         if t > end_us {
@@ -194,6 +210,7 @@ fn run_with(
             } = spec.start
             {
                 if t as f64 * 1e-6 >= at_s {
+                    let t = t.saturating_sub(restamp_us);
                     let tr = sim.truth_at(t);
                     let d_att = Vector3::new(
                         normal(&mut rng) * sigma_att_rad.x,
@@ -230,6 +247,14 @@ fn run_with(
             SimEvent::Imu(mut s) => {
                 if let Some(r) = spec.ramp {
                     s.gyro_radps += r.constant_radps + r.rate_radps2 * (t as f64 * 1e-6);
+                }
+                if let Some((g, a)) = lowpass.as_mut() {
+                    if let Some(g) = g {
+                        s.gyro_radps = g.apply(&s.gyro_radps);
+                    }
+                    if let Some(a) = a {
+                        s.accel_mps2 = a.apply(&s.accel_mps2);
+                    }
                 }
                 let out = est.push_imu(&s).ok().flatten();
                 if let Some(c) = calibration.as_mut() {

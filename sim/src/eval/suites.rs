@@ -13,6 +13,7 @@ use serde_json::{json, Value};
 
 use super::run::{run, GyroRamp, RunSpec, RunTrace, Start};
 use super::stats::{mean, median, nees_band, percentile, std_dev};
+use crate::autopilot::{Flavour, ImuLowPass};
 use crate::scenario::Outage;
 use crate::Scenario;
 
@@ -127,6 +128,7 @@ pub fn heading(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
             duration_s: 150.0,
             trace_interval_s: 0.5,
             outage_calibration: None,
+            imu_lowpass: None,
         })
     })?;
     // Per run: largest heading error 30–60 s after the first horizontal
@@ -376,6 +378,7 @@ pub fn consistency(
             duration_s: 241.0,
             trace_interval_s: 0.5,
             outage_calibration: None,
+            imu_lowpass: None,
         })
     };
     // The nonlinear runs carry the onboard program's virtual outages
@@ -494,6 +497,7 @@ fn latency_errors_ms(
     sc: &Scenario,
     seed: u64,
     config: EstimatorConfig,
+    imu_lowpass: Option<ImuLowPass>,
 ) -> Result<LatencyErrors, String> {
     let mut sc = sc.clone();
     sc.gps.latency_pos_s = 0.120;
@@ -508,6 +512,7 @@ fn latency_errors_ms(
         duration_s: judged_s + 5.0,
         trace_interval_s: 0.5,
         outage_calibration: None,
+        imu_lowpass,
     })?;
     let Some(last) = tr.samples.iter().find(|s| s.t_s >= judged_s) else {
         return Err(format!("run ended before {judged_s:.0} s"));
@@ -545,17 +550,41 @@ pub fn latency(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
     let mut baseline_note = Vec::new();
     let mut loiter = Vec::new();
     let mut scenario_maneuvers = Vec::new();
+    let (mut filtered_untold, mut filtered_told) = (Vec::new(), Vec::new());
     let maneuvers = latency_fixedwing()?;
     let own_maneuvers = maneuvering_fixedwing()?;
     let plain = clean_scenario("fixedwing")?;
     for i in 0..opts.runs {
         progress(i);
         let seed = opts.seed + i as u64;
-        loiter.push(latency_errors_ms(&plain, seed, opts.filter(true))?);
-        scenario_maneuvers.push(latency_errors_ms(&own_maneuvers, seed, opts.filter(true))?);
+        loiter.push(latency_errors_ms(&plain, seed, opts.filter(true), None)?);
+        scenario_maneuvers.push(latency_errors_ms(
+            &own_maneuvers,
+            seed,
+            opts.filter(true),
+            None,
+        )?);
         for (nonlinear, sink) in [(true, &mut nl_err), (false, &mut baseline_note)] {
-            sink.push(latency_errors_ms(&maneuvers, seed, opts.filter(nonlinear))?);
+            sink.push(latency_errors_ms(
+                &maneuvers,
+                seed,
+                opts.filter(nonlinear),
+                None,
+            )?);
         }
+        // ArduPlane's IMU stream: its 20 / 20 Hz filter, with the estimator
+        // told of it and not.
+        let lowpass = ImuLowPass::stack_default(Flavour::ArduPilot, maneuvers.vehicle);
+        let mut told = opts.filter(true);
+        told.imu.gyro_lowpass_hz = lowpass.gyro_hz;
+        told.imu.accel_lowpass_hz = lowpass.accel_hz;
+        filtered_untold.push(latency_errors_ms(
+            &maneuvers,
+            seed,
+            opts.filter(true),
+            Some(lowpass),
+        )?);
+        filtered_told.push(latency_errors_ms(&maneuvers, seed, told, Some(lowpass))?);
     }
     let within = |v: &[LatencyErrors], ms: f64| {
         v.iter()
@@ -598,6 +627,13 @@ pub fn latency(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
     n["judged_at_s"] = json!(maneuvering_start_s(&maneuvers)? + LATENCY_JUDGED_AFTER_MANEUVERING_S);
     n["loiter_not_judged"] = fig(&loiter, true);
     n["scenario_maneuvers_not_judged"] = m;
+    n["ardupilot_filtered_imu_not_judged"] = json!({
+        "imu_lowpass_hz": [20.0, 20.0],
+        "filter_delay_compensated": fig(&filtered_told, true),
+        "filter_delay_ignored": fig(&filtered_untold, true),
+        "pos_latency_err_ms_mean_ignored": filtered_untold.iter().map(|e| e.pos_ms).sum::<f64>() / filtered_untold.len().max(1) as f64,
+        "vel_latency_err_ms_mean_ignored": filtered_untold.iter().map(|e| e.vel_ms).sum::<f64>() / filtered_untold.len().max(1) as f64,
+    });
     Ok(SuiteReport {
         suite: "latency".into(),
         pass: ok == opts.runs,
@@ -671,6 +707,7 @@ pub fn astatism(
                         duration_s: 400.0,
                         trace_interval_s: 1.0,
                         outage_calibration: None,
+                        imu_lowpass: None,
                     })?);
                 }
                 by_scheme.insert(sname.into(), steady_state(&traces, 200.0));
@@ -717,6 +754,7 @@ pub fn outage(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Sui
             duration_s: 240.5,
             trace_interval_s: 0.5,
             outage_calibration: None,
+            imu_lowpass: None,
         })
     })?;
     let (n, b) = (horiz_err_at(&nl, 240.0), horiz_err_at(&bl, 240.0));
@@ -737,6 +775,46 @@ pub fn outage(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Sui
 mod latency_scenario_tests {
     use super::*;
     use crate::segment::Segment;
+
+    /// GIVEN the latency suite's flight with ArduPlane's 20 / 20 Hz IMU
+    /// filter on the samples, run at the scenario's 200 Hz
+    /// WHEN the estimator is not told of it
+    /// THEN both latencies come out short by the filter's delay (the
+    /// filter's own, from its coefficients: 10.9 ms at 200 Hz), as the GPS
+    /// looks that much fresher against the late IMU
+    /// AND WHEN it is told (`imu.*_lowpass_hz`)
+    /// THEN both are within 5 ms of the truth, as without the filter.
+    #[test]
+    fn an_imu_filter_the_estimator_is_not_told_of_shortens_both_latencies_by_its_delay() {
+        use mavins_core::lowpass::Butterworth2;
+        let sc = latency_fixedwing().expect("builds");
+        let lowpass = ImuLowPass::stack_default(Flavour::ArduPilot, sc.vehicle);
+        let tau_ms = Butterworth2::new(f64::from(sc.imu.rate_hz), lowpass.gyro_hz)
+            .expect("filter")
+            .dc_group_delay_s()
+            * 1e3;
+        let mut told = EstimatorConfig::default();
+        told.imu.gyro_lowpass_hz = lowpass.gyro_hz;
+        told.imu.accel_lowpass_hz = lowpass.accel_hz;
+        let (mut untold_sum, mut n) = (0.0, 0.0);
+        for seed in 1..=3 {
+            let untold = latency_errors_ms(&sc, seed, EstimatorConfig::default(), Some(lowpass))
+                .expect("runs");
+            let fixed = latency_errors_ms(&sc, seed, told, Some(lowpass)).expect("runs");
+            println!(
+                "seed {seed}: untold {:+.2} / {:+.2} ms, told {:+.2} / {:+.2} ms (filter delay {tau_ms:.2} ms)",
+                untold.pos_ms, untold.vel_ms, fixed.pos_ms, fixed.vel_ms
+            );
+            assert!(fixed.pos_ms.abs() <= 5.0 && fixed.vel_ms.abs() <= 5.0);
+            untold_sum += untold.pos_ms + untold.vel_ms;
+            n += 2.0;
+        }
+        let mean = untold_sum / n;
+        assert!(
+            (mean + tau_ms).abs() < 3.0,
+            "mean {mean} ms against −{tau_ms} ms"
+        );
+    }
 
     /// The latency suite's flight: figure-eights from 30 s, still flying
     /// one when judged at 150 s, banked 38° and turning at g·tan 38° / v
@@ -873,6 +951,7 @@ mod alignment_replay_tests {
             duration_s: 100.0,
             trace_interval_s: 0.5,
             outage_calibration: None,
+            imu_lowpass: None,
         })
         .expect("runs");
         let t0 = t.first_horiz_accel_s.expect("accelerates");
@@ -955,6 +1034,7 @@ mod observability_tests {
             duration_s: 160.0,
             trace_interval_s: 0.5,
             outage_calibration: None,
+            imu_lowpass: None,
         })
         .expect("runs");
         // Longest stretches after 40 s with the truth straight (< 0.05 m/s²)
@@ -1015,6 +1095,7 @@ mod astatism_tests {
             duration_s: 400.0,
             trace_interval_s: 1.0,
             outage_calibration: None,
+            imu_lowpass: None,
         })
         .expect("runs");
         let w: Vec<_> = t.samples.iter().filter(|s| s.t_s >= 200.0).collect();

@@ -522,6 +522,17 @@ impl EstimatorConfig {
         ] {
             check(field, v, v > 0.0, "must be > 0 (inf: no limit)")?;
         }
+        for (field, v) in [
+            ("imu.gyro_lowpass_hz", self.imu.gyro_lowpass_hz),
+            ("imu.accel_lowpass_hz", self.imu.accel_lowpass_hz),
+        ] {
+            check(
+                field,
+                v,
+                v.is_finite() && v >= 0.0,
+                "must be a finite cutoff ≥ 0 Hz (0: the autopilot does not filter)",
+            )?;
+        }
         let m = &self.innovation_matching;
         check(
             "innovation_matching.time_constant_s",

@@ -140,6 +140,11 @@ pub struct Health {
     pub accel_scale: Vector3<f64>,
     /// Measured IMU rate, Hz.
     pub imu_rate_hz: f64,
+    /// How much earlier than their stamps the IMU samples are taken to
+    /// describe the motion, s: the delay of the autopilot's low-pass filter
+    /// on them (`imu.gyro_lowpass_hz` / `imu.accel_lowpass_hz`), undone by
+    /// re-stamping. Every output is stamped on that time line. 0: none.
+    pub imu_filter_delay_s: f64,
     /// White horizontal velocity noise innovation matching adds to the
     /// configured accelerometer density, m/s²/√Hz (0 while the GPS velocity
     /// innovations agree with the covariance; above 0 e.g. on a rough road).
@@ -222,6 +227,7 @@ impl Default for Health {
             gyro_scale: Vector3::zeros(),
             accel_scale: Vector3::zeros(),
             imu_rate_hz: 0.0,
+            imu_filter_delay_s: 0.0,
             innovation_matched_accel_noise: 0.0,
             outage_sigma_factor: 1.0,
             faults: Faults::default(),

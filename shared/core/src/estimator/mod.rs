@@ -27,6 +27,7 @@ pub mod planning;
 pub mod replay;
 pub mod spike;
 pub mod stillness;
+pub mod upstream_delay;
 
 use std::collections::VecDeque;
 
@@ -61,6 +62,7 @@ use self::observability::ObservabilityMonitor;
 use self::replay::{back_propagate, BackPropagation, Input, InputLog};
 use self::spike::SpikeFilter;
 use self::stillness::{StillGyroBias, StillnessConfig, StillnessDetector};
+use self::upstream_delay::UpstreamDelay;
 
 /// Shortest stretch before the alignment worth replaying, s. The aligner's
 /// own window is up to 8 s long: a replay of no more than that shows the
@@ -198,6 +200,8 @@ pub struct Estimator {
     last_raw_imu_us: Option<u64>,
     /// The angular-rate and specific-force spike test ([`spike`]).
     spikes: SpikeFilter,
+    /// Re-stamps the samples by the autopilot's IMU filter delay.
+    upstream: UpstreamDelay,
     last_omega_b: Vector3<f64>,
     pending_gps: VecDeque<GpsSample>,
     last_gps_us: Option<u64>,
@@ -250,6 +254,8 @@ impl Estimator {
                 c
             }
         };
+        let upstream = UpstreamDelay::new(config.imu.gyro_lowpass_hz, config.imu.accel_lowpass_hz);
+        let upstream_shift_s = upstream.shift_us() as f64 * 1e-6;
         Self {
             observability: ObservabilityMonitor::new(layout.dim(), config.observability_window_s),
             layout,
@@ -272,6 +278,7 @@ impl Estimator {
             gps_holding: None,
             last_raw_imu_us: None,
             spikes: SpikeFilter::default(),
+            upstream,
             last_omega_b: Vector3::zeros(),
             pending_gps: VecDeque::new(),
             last_gps_us: None,
@@ -291,7 +298,10 @@ impl Estimator {
             }),
             replaying: false,
             innovation_matching: InnovationMatching::default(),
-            health: Health::default(),
+            health: Health {
+                imu_filter_delay_s: upstream_shift_s,
+                ..Health::default()
+            },
             config,
         }
     }
@@ -527,6 +537,23 @@ impl Estimator {
         Some(q * quat_from_rotation_vector(&(self.last_omega_b * ahead_s)))
     }
 
+    /// Sets the cutoffs of the autopilot's low-pass filter on the IMU values
+    /// it streams (`imu.gyro_lowpass_hz`, `imu.accel_lowpass_hz`), Hz, once
+    /// the autopilot is known. Only before the first IMU sample: later the
+    /// re-stamping would move the time line under the filter. False (and
+    /// nothing changed) then, or for a cutoff not finite or below 0.
+    pub fn set_imu_lowpass(&mut self, gyro_hz: f64, accel_hz: f64) -> bool {
+        let ok = |f: f64| f.is_finite() && f >= 0.0;
+        if self.last_raw_imu_us.is_some() || !ok(gyro_hz) || !ok(accel_hz) {
+            return false;
+        }
+        self.config.imu.gyro_lowpass_hz = gyro_hz;
+        self.config.imu.accel_lowpass_hz = accel_hz;
+        self.upstream = UpstreamDelay::new(gyro_hz, accel_hz);
+        self.health.imu_filter_delay_s = self.upstream.shift_us() as f64 * 1e-6;
+        true
+    }
+
     /// Feeds one IMU sample. Returns the corrected solution when navigating.
     pub fn push_imu(&mut self, sample: &ImuSample) -> Result<Option<NavOutput>, InputError> {
         if !sample.is_finite() {
@@ -551,6 +578,14 @@ impl Estimator {
             }
             .into());
         }
+        // The logged inputs are already re-stamped.
+        let restamped;
+        let sample = if self.replaying {
+            sample
+        } else {
+            restamped = self.upstream.compensate(sample);
+            &restamped
+        };
         if self.phase != Phase::Running && !self.replaying {
             self.inputs.push(Input::Imu(*sample));
         }
@@ -2083,6 +2118,32 @@ mod tests {
             2.0,
         );
         est
+    }
+
+    /// GIVEN an autopilot whose IMU filter delays its samples by 11.25 ms
+    /// (20 Hz), set before the first sample
+    /// WHEN samples stamped t arrive THEN each output is stamped t − 11 254
+    /// µs, and health says by how much; a cutoff not finite, or any
+    /// setting after the first sample, is refused.
+    #[test]
+    fn the_autopilots_imu_filter_delay_restamps_every_sample_once_set() {
+        let mut est = running_at_10_mps(EstimatorConfig::default());
+        assert!(!est.set_imu_lowpass(f64::NAN, 20.0));
+        assert!(!est.set_imu_lowpass(20.0, -1.0));
+        assert!(est.set_imu_lowpass(20.0, 20.0));
+        let shift_us = 11_254;
+        assert!((est.health().imu_filter_delay_s - 11.254e-3).abs() < 1e-12);
+        let mut outputs = 0;
+        for k in 1..=40u64 {
+            let t_us = 1_000_000 + shift_us + k * 5_000;
+            if let Ok(Some(o)) = est.push_imu(&imu(t_us, [0.0; 3])) {
+                assert_eq!(o.t_us, t_us - shift_us);
+                outputs += 1;
+            }
+        }
+        assert!(outputs > 30, "{outputs} outputs");
+        assert!(!est.set_imu_lowpass(0.0, 0.0));
+        assert!((est.health().imu_filter_delay_s - 11.254e-3).abs() < 1e-12);
     }
 
     /// GIVEN a running filter that fed back a gyro bias on x and y and a
