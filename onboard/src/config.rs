@@ -291,8 +291,8 @@ pub struct StreamConfig {
     /// Where the autopilot's IMU low-pass cutoffs come from. Default `auto`.
     pub imu_lowpass: ImuLowPassSource,
     /// `auto` on ArduPilot: longest wait for its answer to the two
-    /// parameter reads before its defaults are taken, s; IMU samples wait
-    /// meanwhile. Default 3.
+    /// parameter reads before its defaults are taken, s (0: at once); the
+    /// IMU messages meanwhile are dropped, counted. Default 3.
     pub imu_lowpass_wait_s: f64,
     /// PX4 only: round the IMU interval down to PX4's 4 ms sensor grid (200
     /// Hz asked gives 100 Hz from PX4; 250 Hz asked gives about 240 Hz), so
@@ -587,10 +587,14 @@ impl OnboardConfig {
             .validate()
             .map_err(ConfigError::OutageCalibration)?;
         positive("streams.imu_rate_hz", self.streams.imu_rate_hz)?;
-        positive(
-            "streams.imu_lowpass_wait_s",
-            self.streams.imu_lowpass_wait_s,
-        )?;
+        let wait = self.streams.imu_lowpass_wait_s;
+        if !(wait.is_finite() && wait >= 0.0) {
+            return Err(ConfigError::Invalid {
+                field: "streams.imu_lowpass_wait_s",
+                value: wait.to_string(),
+                why: "must be a number of seconds ≥ 0 (0: ArduPilot's defaults at once)",
+            });
+        }
         let m = &self.maneuvers;
         positive("maneuvers.interval_s", m.interval_s)?;
         let c = &m.catalogue;

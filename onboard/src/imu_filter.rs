@@ -4,13 +4,15 @@
 //! - `auto` on ArduPilot: `INS_GYRO_FILTER` and `INS_ACCEL_FILTER` are
 //!   read with PARAM_REQUEST_READ, asked again every second; without both
 //!   answers within `imu_lowpass_wait_s` ArduPilot's defaults for the
-//!   vehicle type are taken (and a warning raised). IMU samples wait for
-//!   the answer: the estimator's time line is fixed at its first sample.
+//!   vehicle type are taken (and a warning raised). IMU messages until
+//!   then are dropped, counted in the pipeline's `imu_waiting_for_filter`:
+//!   the estimator's time line is fixed at its first sample. The wait runs from the detection, whether or not the
+//!   requests are sent (a replay sends none).
 //! - `auto` on PX4 and other autopilots: not filtered (PX4's HIGHRES_IMU is
 //!   the mean over its integration interval), known at once.
 //! - `configured`: `[estimator.imu]`'s cutoffs, known at once.
 
-use mavins_core::lowpass::ardupilot_default_cutoffs_hz;
+use mavins_core::lowpass::{ardupilot_default_cutoffs_hz, is_valid_cutoff_hz};
 use mavins_link::params::{param_request_read, ParamValue};
 use mavins_link::MavMessage;
 use serde::Serialize;
@@ -58,27 +60,38 @@ pub struct FilterQuery {
     gyro_hz: Option<f64>,
     accel_hz: Option<f64>,
     wait_us: u64,
-    started_us: Option<u64>,
+    started_us: u64,
     last_ask_us: Option<u64>,
     resolved: Option<Cutoffs>,
 }
 
 /// A cutoff as a parameter carries it: ArduPilot's 0 disables the filter;
-/// negative or not finite is not a cutoff.
+/// anything but 0 or 1–1000 Hz is no cutoff (and ignored).
 fn cutoff(value: f32) -> Option<f64> {
     let v = f64::from(value);
-    (v.is_finite() && v >= 0.0).then_some(v)
+    is_valid_cutoff_hz(v).then_some(v)
+}
+
+/// The STATUSTEXT when ArduPilot did not answer both reads (≤ 50 bytes).
+pub fn fallback_text(c: &Cutoffs) -> String {
+    format!(
+        "INS: INS_*_FILTER unread, {:.0}/{:.0} Hz assumed",
+        c.gyro_hz, c.accel_hz
+    )
 }
 
 impl FilterQuery {
-    /// The query for `autopilot` under `source`; `configured` are
-    /// `[estimator.imu]`'s cutoffs (gyro, accelerometer), Hz; `wait_s` the
-    /// longest wait for the parameters.
+    /// The query for `autopilot` under `source`, detected at `now_us`
+    /// (local µs: the wait runs from here, whether or not the requests are
+    /// sent — a replay sends none); `configured` are `[estimator.imu]`'s
+    /// cutoffs (gyro, accelerometer), Hz; `wait_s` the longest wait for
+    /// the parameters.
     pub fn new(
         autopilot: &Autopilot,
         source: ImuLowPassSource,
         configured: (f64, f64),
         wait_s: f64,
+        now_us: u64,
     ) -> Self {
         let defaults = ardupilot_default_cutoffs_hz(autopilot.vehicle_kind());
         let resolved = match (source, autopilot.kind) {
@@ -100,7 +113,7 @@ impl FilterQuery {
             gyro_hz: None,
             accel_hz: None,
             wait_us: (wait_s.max(0.0) * 1e6) as u64,
-            started_us: None,
+            started_us: now_us,
             last_ask_us: None,
             resolved,
         }
@@ -114,7 +127,6 @@ impl FilterQuery {
     /// The requests to send at `now_us` (local µs): both parameters at
     /// the start, the unanswered ones again every second while waiting.
     pub fn requests(&mut self, now_us: u64) -> Vec<MavMessage> {
-        self.started_us.get_or_insert(now_us);
         if self.resolved.is_some()
             || self
                 .last_ask_us
@@ -157,12 +169,11 @@ impl FilterQuery {
         true
     }
 
-    /// Resolves to ArduPilot's defaults once `now_us` is `wait_s` past the
-    /// first request without both answers; the cutoffs then, or None
-    /// while waiting (or already resolved before).
+    /// Resolves to ArduPilot's defaults (for what did not answer) once
+    /// `now_us` is `wait_s` past the detection without both answers; the
+    /// cutoffs then, or None while waiting (or already resolved before).
     pub fn time_out(&mut self, now_us: u64) -> Option<Cutoffs> {
-        let started = self.started_us?;
-        if self.resolved.is_some() || now_us.saturating_sub(started) < self.wait_us {
+        if self.resolved.is_some() || now_us.saturating_sub(self.started_us) < self.wait_us {
             return None;
         }
         let c = Cutoffs {
@@ -204,7 +215,13 @@ mod tests {
 
     #[test]
     fn ardupilot_is_asked_until_both_cutoffs_answer() {
-        let mut q = FilterQuery::new(&ardupilot(2), ImuLowPassSource::Auto, (0.0, 0.0), 3.0);
+        let mut q = FilterQuery::new(
+            &ardupilot(2),
+            ImuLowPassSource::Auto,
+            (0.0, 0.0),
+            3.0,
+            1_000_000,
+        );
         assert_eq!(
             names(&q.requests(1_000_000)),
             [GYRO_FILTER_PARAM, ACCEL_FILTER_PARAM]
@@ -213,8 +230,9 @@ mod tests {
         assert!(q.requests(1_500_000).is_empty());
         assert!(q.on_param_value(&value(GYRO_FILTER_PARAM, 80.0)));
         assert!(!q.on_param_value(&value("INS_GYRO_ROT", 1.0)));
-        // A negative cutoff is no answer.
+        // A negative or sub-hertz cutoff is no answer.
         assert!(!q.on_param_value(&value(ACCEL_FILTER_PARAM, -5.0)));
+        assert!(!q.on_param_value(&value(ACCEL_FILTER_PARAM, 1e-30)));
         assert_eq!(q.resolved(), None);
         assert_eq!(names(&q.requests(2_000_000)), [ACCEL_FILTER_PARAM]);
         assert!(q.on_param_value(&value(ACCEL_FILTER_PARAM, 10.0)));
@@ -233,15 +251,29 @@ mod tests {
     #[test]
     fn a_silent_ardupilot_gets_its_defaults_after_the_wait() {
         // A rover (HEARTBEAT type 10): 4 Hz gyro, 10 Hz accelerometer.
-        let mut q = FilterQuery::new(&ardupilot(10), ImuLowPassSource::Auto, (0.0, 0.0), 3.0);
-        assert_eq!(q.time_out(0), None, "nothing asked yet");
-        q.requests(1_000_000);
+        // Detected at 1 s; nothing need be sent (a replay sends nothing).
+        let mut q = FilterQuery::new(
+            &ardupilot(10),
+            ImuLowPassSource::Auto,
+            (0.0, 0.0),
+            3.0,
+            1_000_000,
+        );
         q.on_param_value(&value(ACCEL_FILTER_PARAM, 15.0));
         assert_eq!(q.time_out(3_999_999), None);
         let c = q.time_out(4_000_000).expect("timed out");
         assert_eq!((c.gyro_hz, c.accel_hz), (4.0, 15.0), "the answer kept");
         assert_eq!(c.source, CutoffSource::AutopilotDefaults);
         assert_eq!(q.time_out(5_000_000), None, "once");
+        // The warning fits one STATUSTEXT (50 bytes) at the widest values.
+        let wide = Cutoffs {
+            gyro_hz: 1000.0,
+            accel_hz: 1000.0,
+            ..c
+        };
+        let text = fallback_text(&wide);
+        println!("{text} ({} bytes)", text.len());
+        assert!(text.len() <= 50);
     }
 
     #[test]
@@ -250,7 +282,7 @@ mod tests {
             kind: AutopilotKind::Px4,
             ..ardupilot(2)
         };
-        let mut q = FilterQuery::new(&px4, ImuLowPassSource::Auto, (20.0, 20.0), 3.0);
+        let mut q = FilterQuery::new(&px4, ImuLowPassSource::Auto, (20.0, 20.0), 3.0, 0);
         assert_eq!(
             q.resolved().map(|c| c.source),
             Some(CutoffSource::NotFiltered)
@@ -261,6 +293,7 @@ mod tests {
             ImuLowPassSource::Configured,
             (40.0, 20.0),
             3.0,
+            0,
         );
         assert_eq!(
             q.resolved(),

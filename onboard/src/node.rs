@@ -29,8 +29,8 @@ use crate::advice::{Advisor, ADVICE_IMU_RATE_HZ};
 mod flying;
 use crate::autopilot::{Autopilot, StreamAction, StreamSupervisor};
 use crate::clock::ClockStats;
-use crate::config::{OnboardConfig, OutputMode};
-use crate::imu_filter::{CutoffSource, Cutoffs};
+use crate::config::{ImuLowPassSource, OnboardConfig, OutputMode};
+use crate::imu_filter::{fallback_text, CutoffSource, Cutoffs};
 use crate::links::{LinkEvent, LinkSpec, LocalClock};
 use crate::outputs::{self, Gate, OutputContext};
 use crate::pacing::RxPacer;
@@ -155,8 +155,8 @@ impl fmt::Display for RunSummary {
         let i = &self.ingress;
         writeln!(
             f,
-            "  ingress: {} IMU / {} GPS used, {} estimates ({} non-finite dropped), clock drops IMU {} GPS {}, estimator rejects IMU {} GPS {}",
-            i.imu_used, i.gps_used, i.estimates, i.nonfinite_estimates, i.imu_clock_drops, i.gps_clock_drops, i.imu_rejected, i.gps_rejected
+            "  ingress: {} IMU / {} GPS used, {} estimates ({} non-finite dropped), clock drops IMU {} GPS {}, estimator rejects IMU {} GPS {}, IMU before the filter cutoffs were known {}",
+            i.imu_used, i.gps_used, i.estimates, i.nonfinite_estimates, i.imu_clock_drops, i.gps_clock_drops, i.imu_rejected, i.gps_rejected, i.imu_waiting_for_filter
         )?;
         let d = &self.decode;
         writeln!(
@@ -514,6 +514,15 @@ impl Node {
         if let Some(c) = step.imu_filter {
             self.on_imu_filter(c);
         }
+        if let Some(p) = &step.imu_filter_changed {
+            let ev = Event {
+                kind: EventKind::SensorFault,
+                severity: MavSeverity::MAV_SEVERITY_WARNING,
+                text: format!("INS: {} changed: restart onboard", p.name),
+            };
+            warn!(param = %p.name, value = p.value, "autopilot IMU filter changed; its delay is re-stamped only at start");
+            self.statustext(self.clock.now_us(), ev, true);
+        }
         if step.rebooted {
             warn!("autopilot reboot detected: requesting streams again");
             if let Some(sup) = self.supervisor.as_mut() {
@@ -746,21 +755,28 @@ impl Node {
     /// warning when they are only ArduPilot's defaults.
     fn on_imu_filter(&mut self, c: Cutoffs) {
         let delay_ms = self.pipeline.estimator().health().imu_filter_delay_s * 1e3;
-        info!(
-            gyro_hz = c.gyro_hz,
-            accel_hz = c.accel_hz,
-            source = ?c.source,
-            delay_ms,
-            "autopilot IMU filter: samples re-stamped by its delay"
-        );
+        let imu = &self.cfg.estimator.imu;
+        if self.cfg.streams.imu_lowpass == ImuLowPassSource::Auto
+            && (imu.gyro_lowpass_hz != 0.0 || imu.accel_lowpass_hz != 0.0)
+        {
+            warn!("[estimator.imu] gyro_lowpass_hz / accel_lowpass_hz are not used with [streams] imu_lowpass = \"auto\"; set \"configured\" to use them");
+        }
+        if delay_ms == 0.0 {
+            info!(source = ?c.source, "autopilot IMU stream taken as unfiltered");
+        } else {
+            info!(
+                gyro_hz = c.gyro_hz,
+                accel_hz = c.accel_hz,
+                source = ?c.source,
+                delay_ms,
+                "autopilot IMU filter: samples re-stamped by its delay"
+            );
+        }
         if c.source == CutoffSource::AutopilotDefaults {
             let ev = Event {
                 kind: EventKind::SensorFault,
                 severity: MavSeverity::MAV_SEVERITY_WARNING,
-                text: format!(
-                    "INS: no INS_GYRO/ACCEL_FILTER answer, {:.0}/{:.0} Hz assumed",
-                    c.gyro_hz, c.accel_hz
-                ),
+                text: fallback_text(&c),
             };
             self.statustext(self.clock.now_us(), ev, false);
         }

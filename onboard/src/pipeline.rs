@@ -15,14 +15,16 @@ use mavins_core::geodesy::Geodetic;
 use mavins_core::sample::GpsSample;
 use mavins_link::decode::{self, DecodeOptions, DecodeStats, Decoded, RawImuScaling};
 use mavins_link::dialect::ATTITUDE_DATA;
-use mavins_link::params::decode_param_value;
+use mavins_link::params::{decode_param_value, ParamValue};
 use mavins_link::{MavHeader, MavMessage};
 use serde::{Deserialize, Serialize};
 
 use crate::autopilot::{self, Autopilot, StreamPlan};
 use crate::clock::{ClockAligner, ClockStats, StreamId};
 use crate::config::OnboardConfig;
-use crate::imu_filter::{Cutoffs, FilterQuery};
+use crate::imu_filter::{
+    CutoffSource, Cutoffs, FilterQuery, ACCEL_FILTER_PARAM, GYRO_FILTER_PARAM,
+};
 
 /// Which kind of link a message came in on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -95,6 +97,9 @@ pub struct Step {
     /// The autopilot's IMU filter cutoffs became known (and the estimator
     /// was given them).
     pub imu_filter: Option<Cutoffs>,
+    /// A cutoff the estimator uses changed on the autopilot since (its new
+    /// value is not used: restart `mavins-onboard`).
+    pub imu_filter_changed: Option<ParamValue>,
 }
 
 /// Ingress + estimator; see the [module documentation](self).
@@ -254,6 +259,23 @@ impl Pipeline {
     /// IMU sample: those wait until then).
     fn learn_imu_filter(&mut self, msg: &MavMessage, local_us: u64, step: &mut Step) {
         if self.imu_filter_applied {
+            // A cutoff changed on the autopilot (ArduPilot announces every
+            // set): the time line cannot follow, so it is only reported.
+            let (Some(p), Some(c)) = (decode_param_value(msg), self.imu_filter()) else {
+                return;
+            };
+            let applied = match p.name.as_str() {
+                GYRO_FILTER_PARAM => c.gyro_hz,
+                ACCEL_FILTER_PARAM => c.accel_hz,
+                _ => return,
+            };
+            let from_autopilot = matches!(
+                c.source,
+                CutoffSource::Autopilot | CutoffSource::AutopilotDefaults
+            );
+            if from_autopilot && (f64::from(p.value) - applied).abs() > 1e-3 {
+                step.imu_filter_changed = Some(p);
+            }
             return;
         }
         let Some(q) = self.imu_filter.as_mut() else {
@@ -296,6 +318,7 @@ impl Pipeline {
                     self.cfg.streams.imu_lowpass,
                     (imu.gyro_lowpass_hz, imu.accel_lowpass_hz),
                     self.cfg.streams.imu_lowpass_wait_s,
+                    local_us,
                 ));
                 self.autopilot = Some(ap);
                 step.detected = Some(ap);
@@ -558,9 +581,17 @@ mod tests {
         p.handle(Role::Autopilot, 25_000, &HEADER, &raw_imu(10_020_000));
         assert_eq!(p.counters().imu_used, 1);
 
-        // Silent: ArduRover's 4 / 10 Hz once 3 s have passed.
+        // Set on the autopilot later: reported, not used.
+        let changed = param_value("INS_GYRO_FILTER", 40.0, 0, 2).expect("valid");
+        let step = p.handle(Role::Autopilot, 30_000, &HEADER, &changed);
+        assert_eq!(step.imu_filter_changed.map(|p| p.value), Some(40.0));
+        assert_eq!(p.imu_filter().map(|c| c.gyro_hz), Some(60.0));
+        let same = p.handle(Role::Autopilot, 31_000, &HEADER, &accel);
+        assert_eq!(same.imu_filter_changed, None);
+
+        // Silent, and nothing ever sent (a replay): ArduRover's 4 / 10 Hz
+        // once 3 s have passed since the detection.
         let mut p = detected(&auto, ardupilot, MavType::MAV_TYPE_GROUND_ROVER);
-        p.imu_filter_requests(1_000);
         let hb = heartbeat(ardupilot, MavType::MAV_TYPE_GROUND_ROVER);
         assert_eq!(
             p.handle(Role::Autopilot, 3_000_000, &HEADER, &hb)

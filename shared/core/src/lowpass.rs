@@ -30,6 +30,17 @@ pub enum LowPassError {
     },
 }
 
+/// Lowest cutoff taken for an autopilot's filter, Hz (its delay 225 ms).
+pub const MIN_CUTOFF_HZ: f64 = 1.0;
+/// Highest cutoff taken for an autopilot's filter, Hz.
+pub const MAX_CUTOFF_HZ: f64 = 1000.0;
+
+/// Whether `f_hz` can be an autopilot filter's cutoff: 0 (no filter, as
+/// ArduPilot's 0 disables it) or [`MIN_CUTOFF_HZ`]–[`MAX_CUTOFF_HZ`].
+pub fn is_valid_cutoff_hz(f_hz: f64) -> bool {
+    f_hz == 0.0 || (MIN_CUTOFF_HZ..=MAX_CUTOFF_HZ).contains(&f_hz)
+}
+
 /// Group delay at DC of the continuous two-pole Butterworth low-pass with
 /// cutoff `cutoff_hz`: √2 / (2π f_c), s (11.25 ms at 20 Hz). The digital
 /// filter run at `f_s` ≥ 10 f_c delays within 4 % of it (within 0.4 ms at

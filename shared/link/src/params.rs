@@ -138,8 +138,13 @@ mod tests {
                 })
             );
         }
-        // 16 bytes: no terminating NUL on the wire.
-        assert_eq!("INS_ACCEL_FILTER".len(), PARAM_ID_MAX_LEN);
+        // 16 bytes: no terminating NUL on the wire, and still read whole.
+        let full = param_value("INS_ACCEL_FILTER", 20.0, 1, 2).expect("valid");
+        let MavMessage::PARAM_VALUE(v) = wire(&full) else {
+            panic!("not a PARAM_VALUE")
+        };
+        assert_eq!(v.param_id.len(), PARAM_ID_MAX_LEN);
+        assert_ne!(v.param_id[PARAM_ID_MAX_LEN - 1], 0);
     }
 
     #[test]

@@ -13,11 +13,11 @@
 //! |---|---|---|
 //! | HEARTBEAT | `MAV_AUTOPILOT_PX4`, armed, AUTO.MISSION at start, 1 Hz | `MAV_AUTOPILOT_ARDUPILOTMEGA`, armed, AUTO at start, 1 Hz |
 //! | streams at start | HIGHRES_IMU 50 Hz, ATTITUDE 100 Hz, GPS_RAW_INT every fix, SYSTEM_TIME 1 Hz, TIMESYNC 10 Hz | none |
-//! | IMU | HIGHRES_IMU: `time_usec` = sample time; temperature = the barometer's | RAW_IMU (`time_usec`), SCALED_IMU / SCALED_IMU2 (`time_boot_ms`) = send time; counts truncated toward zero |
+//! | IMU | HIGHRES_IMU: `time_usec` = sample time; temperature = the barometer's; the sample as simulated | RAW_IMU (`time_usec`), SCALED_IMU / SCALED_IMU2 (`time_boot_ms`) = send time; counts truncated toward zero; the sample through `LowPassFilter2p` at `INS_GYRO_FILTER` / `INS_ACCEL_FILTER` ([`ImuLowPass`]) |
 //! | GPS_RAW_INT | each new fix once, `time_usec` = arrival (µs) | at the stream rate, repeating the last fix (same `time_usec` = arrival ms × 1000) |
 //! | also | ATTITUDE (truth + the autopilot's own attitude error, `attitude_error_rpy_rad`) | ATTITUDE (the same), SIMSTATE (truth), SYSTEM_TIME, EKF_STATUS_REPORT |
 //! | rate rule | [`streams::Rule::Px4`] | [`streams::Rule::ArduPilot`], ≤ 200 Hz |
-//! | requests | SET_MESSAGE_INTERVAL, REQUEST_MESSAGE | + REQUEST_DATA_STREAM |
+//! | requests | SET_MESSAGE_INTERVAL, REQUEST_MESSAGE | + REQUEST_DATA_STREAM, PARAM_REQUEST_READ of `INS_GYRO_FILTER` / `INS_ACCEL_FILTER` |
 //! | flight | DO_SET_MODE / SET_MODE (AUTO.MISSION, AUTO.LOITER, OFFBOARD), ARM_DISARM, setpoints in OFFBOARD | the same (AUTO, LOITER / HOLD, GUIDED), setpoints in GUIDED |
 //!
 //! Both answer TIMESYNC requests (`tc1` = boot clock in ns, `ts1` echoed)
@@ -281,6 +281,19 @@ impl Autopilot {
             .imu_lowpass
             .unwrap_or_else(|| ImuLowPass::stack_default(cfg.flavour, scenario.vehicle));
         let rate_hz = f64::from(scenario.imu.rate_hz);
+        // What is not filtered (a cutoff at or above Nyquist) answers 0.
+        let answered = ImuLowPass {
+            gyro_hz: if Butterworth2::new(rate_hz, lowpass.gyro_hz).is_ok() {
+                lowpass.gyro_hz
+            } else {
+                0.0
+            },
+            accel_hz: if Butterworth2::new(rate_hz, lowpass.accel_hz).is_ok() {
+                lowpass.accel_hz
+            } else {
+                0.0
+            },
+        };
         let imu_filters = (
             Butterworth2::new(rate_hz, lowpass.gyro_hz).ok(),
             Butterworth2::new(rate_hz, lowpass.accel_hz).ok(),
@@ -314,7 +327,7 @@ impl Autopilot {
             ),
             last_imu: None,
             imu_filters,
-            imu_lowpass: lowpass,
+            imu_lowpass: answered,
             last_gps: None,
             pending_baro: None,
             now_us: 0,

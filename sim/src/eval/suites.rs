@@ -552,6 +552,7 @@ pub fn latency(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
     let mut scenario_maneuvers = Vec::new();
     let (mut filtered_untold, mut filtered_told) = (Vec::new(), Vec::new());
     let maneuvers = latency_fixedwing()?;
+    let ardupilot_lowpass = ImuLowPass::stack_default(Flavour::ArduPilot, maneuvers.vehicle);
     let own_maneuvers = maneuvering_fixedwing()?;
     let plain = clean_scenario("fixedwing")?;
     for i in 0..opts.runs {
@@ -574,7 +575,7 @@ pub fn latency(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
         }
         // ArduPlane's IMU stream: its 20 / 20 Hz filter, with the estimator
         // told of it and not.
-        let lowpass = ImuLowPass::stack_default(Flavour::ArduPilot, maneuvers.vehicle);
+        let lowpass = ardupilot_lowpass;
         let mut told = opts.filter(true);
         told.imu.gyro_lowpass_hz = lowpass.gyro_hz;
         told.imu.accel_lowpass_hz = lowpass.accel_hz;
@@ -628,7 +629,7 @@ pub fn latency(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
     n["loiter_not_judged"] = fig(&loiter, true);
     n["scenario_maneuvers_not_judged"] = m;
     n["ardupilot_filtered_imu_not_judged"] = json!({
-        "imu_lowpass_hz": [20.0, 20.0],
+        "imu_lowpass_hz": [ardupilot_lowpass.gyro_hz, ardupilot_lowpass.accel_hz],
         "filter_delay_compensated": fig(&filtered_told, true),
         "filter_delay_ignored": fig(&filtered_untold, true),
         "pos_latency_err_ms_mean_ignored": filtered_untold.iter().map(|e| e.pos_ms).sum::<f64>() / filtered_untold.len().max(1) as f64,
@@ -814,6 +815,23 @@ mod latency_scenario_tests {
             (mean + tau_ms).abs() < 3.0,
             "mean {mean} ms against −{tau_ms} ms"
         );
+        // Unequal cutoffs (ArduRover's 4 / 10 Hz, the accelerometer read
+        // 33.8 ms earlier than the gyro, interpolated): told, as good.
+        let rover = ImuLowPass {
+            gyro_hz: 4.0,
+            accel_hz: 10.0,
+        };
+        let mut told = EstimatorConfig::default();
+        told.imu.gyro_lowpass_hz = rover.gyro_hz;
+        told.imu.accel_lowpass_hz = rover.accel_hz;
+        for seed in 1..=2 {
+            let e = latency_errors_ms(&sc, seed, told, Some(rover)).expect("runs");
+            println!(
+                "seed {seed}, 4 / 10 Hz told: {:+.2} / {:+.2} ms",
+                e.pos_ms, e.vel_ms
+            );
+            assert!(e.pos_ms.abs() <= 5.0 && e.vel_ms.abs() <= 5.0);
+        }
     }
 
     /// The latency suite's flight: figure-eights from 30 s, still flying

@@ -529,8 +529,8 @@ impl EstimatorConfig {
             check(
                 field,
                 v,
-                v.is_finite() && v >= 0.0,
-                "must be a finite cutoff ≥ 0 Hz (0: the autopilot does not filter)",
+                crate::lowpass::is_valid_cutoff_hz(v),
+                "must be 0 (the autopilot does not filter) or a cutoff of 1–1000 Hz",
             )?;
         }
         let m = &self.innovation_matching;

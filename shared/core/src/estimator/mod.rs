@@ -540,11 +540,17 @@ impl Estimator {
     /// Sets the cutoffs of the autopilot's low-pass filter on the IMU values
     /// it streams (`imu.gyro_lowpass_hz`, `imu.accel_lowpass_hz`), Hz, once
     /// the autopilot is known. Only before the first IMU sample: later the
-    /// re-stamping would move the time line under the filter. False (and
-    /// nothing changed) then, or for a cutoff not finite or below 0.
+    /// re-stamping would move the time line under the filter (and under a
+    /// state given to [`Self::initialise`]). False (and nothing changed)
+    /// then, or for a cutoff neither 0 nor 1–1000 Hz
+    /// ([`crate::lowpass::is_valid_cutoff_hz`]).
     pub fn set_imu_lowpass(&mut self, gyro_hz: f64, accel_hz: f64) -> bool {
-        let ok = |f: f64| f.is_finite() && f >= 0.0;
-        if self.last_raw_imu_us.is_some() || !ok(gyro_hz) || !ok(accel_hz) {
+        let ok = crate::lowpass::is_valid_cutoff_hz;
+        if self.last_raw_imu_us.is_some()
+            || self.strapdown.is_some()
+            || !ok(gyro_hz)
+            || !ok(accel_hz)
+        {
             return false;
         }
         self.config.imu.gyro_lowpass_hz = gyro_hz;
@@ -578,10 +584,14 @@ impl Estimator {
             }
             .into());
         }
-        // The logged inputs are already re-stamped.
+        // The logged inputs are already re-stamped. A sample describing
+        // motion before the time line's zero (the first milliseconds of a
+        // simulation) is skipped, uncounted.
         let restamped;
         let sample = if self.replaying {
             sample
+        } else if sample.t_us < self.upstream.shift_us() {
+            return Ok(None);
         } else {
             restamped = self.upstream.compensate(sample);
             &restamped
@@ -820,6 +830,7 @@ impl Estimator {
     /// too: widen `initial.*` for such a sensor. Only the constant parts
     /// are checked; an in-run part decays by itself.)
     fn restart(&mut self) {
+        self.upstream.clear();
         self.drop_unlearnt_calibration();
         if !self.learnt_calibration_plausible() {
             self.corrector = self.prior_corrector.clone();
@@ -2121,16 +2132,23 @@ mod tests {
     }
 
     /// GIVEN an autopilot whose IMU filter delays its samples by 11.25 ms
-    /// (20 Hz), set before the first sample
-    /// WHEN samples stamped t arrive THEN each output is stamped t − 11 254
-    /// µs, and health says by how much; a cutoff not finite, or any
-    /// setting after the first sample, is refused.
+    /// (20 Hz) WHEN samples stamped t arrive THEN each output is stamped
+    /// t − 11 254 µs, and health says by how much; the cutoffs are set
+    /// only before the first sample and before a state is given, and only
+    /// to 0 or 1–1000 Hz.
     #[test]
-    fn the_autopilots_imu_filter_delay_restamps_every_sample_once_set() {
-        let mut est = running_at_10_mps(EstimatorConfig::default());
-        assert!(!est.set_imu_lowpass(f64::NAN, 20.0));
-        assert!(!est.set_imu_lowpass(20.0, -1.0));
-        assert!(est.set_imu_lowpass(20.0, 20.0));
+    fn the_autopilots_imu_filter_delay_restamps_every_sample() {
+        let mut fresh = Estimator::new(EstimatorConfig::default());
+        for bad in [f64::NAN, -1.0, 0.5, 2000.0] {
+            assert!(!fresh.set_imu_lowpass(bad, 20.0), "{bad}");
+        }
+        assert!(fresh.set_imu_lowpass(20.0, 0.0));
+        assert!(fresh.set_imu_lowpass(20.0, 20.0));
+        let mut cfg = EstimatorConfig::default();
+        cfg.imu.gyro_lowpass_hz = 20.0;
+        cfg.imu.accel_lowpass_hz = 20.0;
+        let mut est = running_at_10_mps(cfg);
+        assert!(!est.set_imu_lowpass(0.0, 0.0), "after the state was given");
         let shift_us = 11_254;
         assert!((est.health().imu_filter_delay_s - 11.254e-3).abs() < 1e-12);
         let mut outputs = 0;
@@ -2142,8 +2160,8 @@ mod tests {
             }
         }
         assert!(outputs > 30, "{outputs} outputs");
-        assert!(!est.set_imu_lowpass(0.0, 0.0));
-        assert!((est.health().imu_filter_delay_s - 11.254e-3).abs() < 1e-12);
+        assert!(fresh.push_imu(&imu(1_000_000, [0.0; 3])).is_ok());
+        assert!(!fresh.set_imu_lowpass(0.0, 0.0), "after the first sample");
     }
 
     /// GIVEN a running filter that fed back a gyro bias on x and y and a

@@ -14,6 +14,12 @@ use std::collections::VecDeque;
 use crate::lowpass::butterworth2_delay_s;
 use crate::sample::ImuSample;
 
+/// Longest interval between two kept samples that is interpolated across,
+/// µs: over a longer one (a bridged gap) the later sample is taken.
+const MAX_INTERPOLATED_US: u64 = 50_000;
+/// Most samples kept (Δ is at most 225 ms, cutoffs being at least 1 Hz).
+const MAX_KEPT: usize = 4096;
+
 /// Re-stamps IMU samples by the upstream filter's delay; see the
 /// [module documentation](self).
 #[derive(Debug, Clone, PartialEq)]
@@ -50,8 +56,14 @@ impl UpstreamDelay {
         self.gyro_delay_us.max(self.accel_delay_us)
     }
 
+    /// Forgets the samples kept (after a gap the estimator restarts at).
+    pub fn clear(&mut self) {
+        self.read.clear();
+    }
+
     /// The sample `s` (as read) re-stamped at the time its values describe.
-    /// Samples must come in time order (the estimator checks that first).
+    /// A sample not after the last kept one (the estimator refuses it
+    /// later) is re-stamped but not kept.
     pub fn compensate(&mut self, s: &ImuSample) -> ImuSample {
         let shift = self.shift_us();
         let mut out = *s;
@@ -60,9 +72,11 @@ impl UpstreamDelay {
         if lead_us == 0 {
             return out;
         }
-        self.read.push_back(*s);
+        if self.read.back().is_none_or(|b| s.t_us > b.t_us) {
+            self.read.push_back(*s);
+        }
         let want_us = s.t_us.saturating_sub(lead_us);
-        while self.read.len() > 2 && self.read[1].t_us <= want_us {
+        while (self.read.len() > 2 && self.read[1].t_us <= want_us) || self.read.len() > MAX_KEPT {
             self.read.pop_front();
         }
         let earlier = self.read_at(want_us).unwrap_or(*s);
@@ -75,7 +89,7 @@ impl UpstreamDelay {
     }
 
     /// The reading at `t_us`, interpolated between the kept samples (the
-    /// oldest one before them, after a gap).
+    /// oldest one before them; the later one across a gap).
     fn read_at(&self, t_us: u64) -> Option<ImuSample> {
         let a = self.read.front()?;
         let Some(b) = self
@@ -85,6 +99,9 @@ impl UpstreamDelay {
         else {
             return Some(*a);
         };
+        if b.t_us - a.t_us > MAX_INTERPOLATED_US {
+            return Some(*b);
+        }
         let w = ((t_us - a.t_us) as f64 / (b.t_us - a.t_us) as f64).min(1.0);
         Some(ImuSample {
             t_us,
@@ -159,6 +176,35 @@ mod tests {
             // and its delay's frequency dependence, both second order.
             assert!(fixed.0 < 0.1 * raw.0 && fixed.1 < 0.1 * raw.1, "{fixed:?}");
         }
+    }
+
+    /// GIVEN Rover's 4 / 10 Hz filters (the accelerometer read 33.8 ms
+    /// earlier than the gyro) WHEN a 0.5 s gap, a repeated stamp and one
+    /// going back come in THEN no reading from before the gap is mixed in,
+    /// and stamps out of order are re-stamped but not kept.
+    #[test]
+    fn gaps_and_stamps_out_of_order_do_not_leak_into_the_interpolation() {
+        let mut c = UpstreamDelay::new(4.0, 10.0);
+        let at = |t_us: u64, a: f64| ImuSample {
+            t_us,
+            gyro_radps: Vector3::zeros(),
+            accel_mps2: Vector3::new(a, 0.0, -9.8),
+            temperature_c: None,
+        };
+        for k in 0..100u64 {
+            c.compensate(&at(1_000_000 + k * 2_500, 1.0));
+        }
+        // After the gap the accelerometer reads 5 m/s²: what came 33.8 ms
+        // earlier is inside the gap, so the later sample, not a blend.
+        let after = c.compensate(&at(1_750_000, 5.0));
+        assert_eq!(after.accel_mps2.x, 5.0);
+        assert_eq!(after.t_us, 1_750_000 - 56_270);
+        // A repeat and a step back: re-stamped, not kept.
+        assert_eq!(c.compensate(&at(1_750_000, 7.0)).t_us, 1_750_000 - 56_270);
+        assert_eq!(c.compensate(&at(1_740_000, 9.0)).t_us, 1_740_000 - 56_270);
+        assert_eq!(c.read.back().map(|s| s.accel_mps2.x), Some(5.0));
+        c.clear();
+        assert!(c.read.is_empty());
     }
 
     #[test]
