@@ -38,6 +38,7 @@ struct Observed {
     names: BTreeSet<String>,
     values: BTreeMap<String, f32>,
     statustext: Vec<String>,
+    param_reads: Vec<String>,
 }
 
 fn horizontal_errors(o: &Observed, settle: usize) -> (f64, f64) {
@@ -93,6 +94,7 @@ async fn observe(
                     let d = frame.geodetic_to_ned(&g);
                     o.gps_input.push((t_s, d.xy().norm()));
                 }
+                Seen::ParamRead(name) => o.param_reads.push(name),
                 Seen::Other(..) => {}
             },
             g = gcs.recv() => {
@@ -253,6 +255,18 @@ async fn ardupilot_refusing_set_interval_gets_request_data_stream_and_a_virtual_
         Some(&5_000.0),
         "RAW_IMU at 200 Hz: {:?}",
         o.intervals
+    );
+    // The IMU filter cutoffs were read, once each (answered at once), and
+    // the answer (0: unfiltered) is what the estimator used.
+    assert_eq!(
+        o.param_reads,
+        ["INS_GYRO_FILTER", "INS_ACCEL_FILTER"],
+        "{:?}",
+        o.param_reads
+    );
+    assert!(
+        stderr.contains("autopilot IMU stream taken as unfiltered"),
+        "the answer used"
     );
     assert_eq!(
         o.intervals.get(&24),

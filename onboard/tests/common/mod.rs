@@ -60,6 +60,9 @@ pub enum Seen {
     Odometry { m: apm::ODOMETRY_DATA, t_s: f64 },
     /// A GPS_INPUT, with the trajectory time at reception, s.
     GpsInput { m: apm::GPS_INPUT_DATA, t_s: f64 },
+    /// A PARAM_REQUEST_READ by name (ArduPilot answers its IMU filter
+    /// cutoffs with 0: the fake's IMU values are not filtered).
+    ParamRead(String),
     /// Any other message from the onboard program (header, message).
     Other(MavHeader, MavMessage),
 }
@@ -161,6 +164,16 @@ async fn run_fake(flavour: Flavour, link: MavLink, tx: mpsc::UnboundedSender<See
                                 2 if gps.is_none() => gps = Some(s),
                                 _ => {}
                             }
+                        }
+                    }
+                    MavMessage::PARAM_REQUEST_READ(_) => {
+                        if let Some((_, _, name)) = mavins_link::params::requested_name(&msg) {
+                            if flavour == Flavour::ArduPilot && name.starts_with("INS_") {
+                                if let Ok(v) = mavins_link::params::param_value(&name, 0.0, 0, 2) {
+                                    let _ = link.send(&ap_header(), &v).await;
+                                }
+                            }
+                            let _ = tx.send(Seen::ParamRead(name));
                         }
                     }
                     MavMessage::TIMESYNC(t) if t.tc1 == 0 => {
