@@ -16,7 +16,7 @@
 //! acceleration above 1 m/s² and the suite's verdict go to stderr.
 
 use mavins_core::estimator::EstimatorConfig;
-use mavins_sim::eval::run::{run, RunSpec, Start};
+use mavins_sim::eval::run::{run, ImuDelivery, RunSpec, Start};
 use mavins_sim::eval::suites::clean_scenario;
 
 fn main() -> Result<(), String> {
@@ -55,7 +55,7 @@ fn main() -> Result<(), String> {
         duration_s: 150.0,
         trace_interval_s: 0.5,
         outage_calibration: None,
-        imu_lowpass: None,
+        imu_delivery: ImuDelivery::AS_SIMULATED,
     })?;
     println!(
         "t_s,heading_err_deg,sigma_heading_deg,att_n_deg,att_e_deg,att_d_deg,horiz_accel_mps2"

@@ -12,7 +12,7 @@
 //! of the truth (m/s²), heading error (°), horizontal position error (m).
 
 use mavins_core::estimator::EstimatorConfig;
-use mavins_sim::eval::run::{run, RunSpec};
+use mavins_sim::eval::run::{run, ImuDelivery, RunSpec};
 use mavins_sim::Scenario;
 
 fn main() -> Result<(), String> {
@@ -54,7 +54,7 @@ fn main() -> Result<(), String> {
         duration_s: 200.0,
         trace_interval_s: 0.5,
         outage_calibration: None,
-        imu_lowpass: None,
+        imu_delivery: ImuDelivery::AS_SIMULATED,
     })?;
     let (tp, tv) = tr.true_latencies_s;
     println!("t_s,pos_lat_ms,vel_lat_ms,pos_err_ms,vel_err_ms,accel_h_mps2,heading_deg,horiz_m");

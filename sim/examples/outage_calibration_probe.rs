@@ -13,7 +13,7 @@
 
 use mavins_core::estimator::outage_calibration::OutageCalibrationConfig;
 use mavins_core::estimator::EstimatorConfig;
-use mavins_sim::eval::run::{run, RunSpec, Start};
+use mavins_sim::eval::run::{run, ImuDelivery, RunSpec, Start};
 
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -55,7 +55,7 @@ fn main() -> Result<(), String> {
         duration_s: 200.0,
         trace_interval_s: 1.0,
         outage_calibration: Some(calibration),
-        imu_lowpass: None,
+        imu_delivery: ImuDelivery::AS_SIMULATED,
     })?;
     let s = tr
         .samples

@@ -54,7 +54,9 @@ enum Command {
     /// Suites: heading, consistency, latency, astatism, outage, demo (the
     /// end-to-end demo through the emulated autopilots' MAVLink, in process),
     /// maneuvers (testing maneuvers against straight flight for the
-    /// misalignments and scale factors).
+    /// misalignments and scale factors), imu-input (the IMU as autopilots
+    /// deliver it: 50 Hz, drops, stamp jitter, ArduPilot's filter, gaps,
+    /// and a 25 Hz stream that must be flagged).
     /// Example: `mavins-sim eval outage --runs 50 --seed 1 --json`
     Eval {
         /// The suite.

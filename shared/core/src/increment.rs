@@ -91,6 +91,20 @@ pub struct RateIntegratorConfig {
     pub gyro_lowpass_hz: f64,
     /// The same for the accelerometer (ArduPilot `INS_ACCEL_FILTER`), Hz.
     pub accel_lowpass_hz: f64,
+    /// What a gap the estimator bridges (over `max_gap_s`, up to 1 s)
+    /// cannot know of the body rate:
+    /// the density of a random walk pinned at the interval's two samples,
+    /// rad/s/√s. The attitude covariance grows by q² T³ / 12 per axis (and
+    /// by the rate's change across the gap, (Δω T)² / 12). Default 1: a
+    /// 0.5 s gap adds 5.9° (1σ), a 0.3 s one 2.7°. Shorter gaps are
+    /// interpolated linearly and add nothing: a smooth motion's rate departs
+    /// from a line over tens of milliseconds by far less than a random walk
+    /// of this density would (the bridge on every 25 ms drop at 200 Hz made
+    /// the filter 2.5× too cautious, `eval imu-input`).
+    pub gap_rate_random_walk: f64,
+    /// The same for the specific force, m/s²/√s, into the velocity
+    /// covariance. Default 5: a 0.5 s gap adds 0.5 m/s.
+    pub gap_accel_random_walk: f64,
 }
 
 impl Default for RateIntegratorConfig {
@@ -105,6 +119,8 @@ impl Default for RateIntegratorConfig {
             max_jerk_mps3: 20_000.0,
             gyro_lowpass_hz: 0.0,
             accel_lowpass_hz: 0.0,
+            gap_rate_random_walk: 1.0,
+            gap_accel_random_walk: 5.0,
         }
     }
 }

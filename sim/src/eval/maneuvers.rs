@@ -31,7 +31,7 @@ use rand_distr::{Distribution, Normal};
 use serde_json::{json, Value};
 
 use super::planned::{PlannedManeuver, Planning};
-use super::run::{run, run_planned, RunSpec, RunTrace};
+use super::run::{run, run_planned, ImuDelivery, RunSpec, RunTrace};
 use super::stats::{median, percentile};
 use super::suites::{
     clean_scenario, horiz_err_at, maneuvering_fixedwing, start_from_truth, SuiteOptions,
@@ -432,7 +432,7 @@ pub fn maneuvers(
                     duration_s,
                     trace_interval_s: 0.5,
                     outage_calibration: None,
-                    imu_lowpass: None,
+                    imu_delivery: ImuDelivery::AS_SIMULATED,
                 }
             };
             if *name == "planned" {
@@ -566,7 +566,7 @@ mod tests {
             duration_s: 2.0,
             trace_interval_s: 1.0,
             outage_calibration: None,
-            imu_lowpass: None,
+            imu_delivery: ImuDelivery::AS_SIMULATED,
         })
         .expect("runs");
         let drawn = sc.imu.gyro.misalignment.expect("set");
@@ -597,7 +597,7 @@ mod tests {
                 duration_s: outage_start_s + OUTAGE_S + 0.5,
                 trace_interval_s: 0.5,
                 outage_calibration: None,
-                imu_lowpass: None,
+                imu_delivery: ImuDelivery::AS_SIMULATED,
             })
             .expect("runs");
             let end = outage_start_s + OUTAGE_S;

@@ -3,6 +3,7 @@
 //! and the linear baseline on the same seeded runs.
 
 pub mod demo;
+pub mod imu_input;
 pub mod maneuvers;
 pub mod planned;
 pub mod run;
@@ -12,7 +13,7 @@ pub mod suites;
 pub use suites::{SuiteOptions, SuiteReport};
 
 /// The suites, by name.
-pub const SUITES: [&str; 7] = [
+pub const SUITES: [&str; 8] = [
     "heading",
     "consistency",
     "latency",
@@ -20,6 +21,7 @@ pub const SUITES: [&str; 7] = [
     "outage",
     "demo",
     "maneuvers",
+    "imu-input",
 ];
 
 /// Default number of runs of each suite (the figures).
@@ -45,6 +47,7 @@ pub fn run_suite(
         "outage" => suites::outage(opts, progress),
         "demo" => demo::demo(opts, progress),
         "maneuvers" => maneuvers::maneuvers(opts, progress),
+        "imu-input" => imu_input::imu_input(opts, progress),
         other => Err(format!(
             "unknown suite '{other}': use one of {}",
             SUITES.join(", ")

@@ -71,11 +71,60 @@ pub struct RunSpec {
     /// `[outage_calibration]`); `None`: not run. They never change the
     /// estimate, only [`TraceSample::sigma_h_calibration_ratio`].
     pub outage_calibration: Option<OutageCalibrationConfig>,
-    /// An autopilot's low-pass filter on the IMU samples (ArduPilot's),
-    /// run at the scenario's IMU rate before the estimator sees them;
-    /// `None`: as simulated. The estimator is told of it only through its
-    /// own `imu.*_lowpass_hz`.
-    pub imu_lowpass: Option<ImuLowPass>,
+    /// How the IMU samples reach the estimator (an autopilot's filter,
+    /// rate, drops, gaps, stamps); [`ImuDelivery::AS_SIMULATED`]: as they
+    /// are simulated.
+    pub imu_delivery: ImuDelivery,
+}
+
+/// How the simulated IMU samples reach the estimator, as autopilots
+/// deliver them over MAVLink. Applied in this order: the filter (on every
+/// sample, as the autopilot runs it), the gaps, the decimation, the drops,
+/// the stamp resolution.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuDelivery {
+    /// An autopilot's low-pass filter (ArduPilot's), run at the scenario's
+    /// IMU rate. The estimator is told of it only through its own
+    /// `imu.*_lowpass_hz`.
+    pub lowpass: Option<ImuLowPass>,
+    /// Every `decimate`-th sample is delivered (1: all): a stream rate
+    /// below the IMU's.
+    pub decimate: u32,
+    /// Fraction of the samples dropped at random (irregular intervals).
+    pub drop_fraction: f64,
+    /// Every stamp moved by this, µs (positive: later).
+    pub stamp_offset_us: i64,
+    /// Every stamp moved by a uniform draw in ±this, µs: SCALED_IMU's
+    /// millisecond stamps of send times (500).
+    pub stamp_jitter_us: f64,
+    /// Length of the gaps, s (0: none) …
+    pub gap_s: f64,
+    /// … one every this many seconds, from the first.
+    pub gap_every_s: f64,
+}
+
+impl ImuDelivery {
+    /// Every sample, as simulated.
+    pub const AS_SIMULATED: Self = Self {
+        lowpass: None,
+        decimate: 1,
+        drop_fraction: 0.0,
+        stamp_offset_us: 0,
+        stamp_jitter_us: 0.0,
+        gap_s: 0.0,
+        gap_every_s: f64::INFINITY,
+    };
+
+    /// Whether the `k`-th sample, taken at `t_us`, is delivered (`u` a
+    /// uniform draw in [0, 1) for the drops).
+    fn delivers(&self, k: u64, t_us: u64, u: f64) -> bool {
+        let t_s = t_us as f64 * 1e-6;
+        let in_gap = self.gap_s > 0.0
+            && self.gap_every_s.is_finite()
+            && t_s >= self.gap_every_s
+            && (t_s % self.gap_every_s) < self.gap_s;
+        !in_gap && k % u64::from(self.decimate.max(1)) == 0 && u >= self.drop_fraction
+    }
 }
 
 /// One trace sample (truth against estimate).
@@ -103,6 +152,8 @@ pub struct TraceSample {
     pub outage_factor: Option<f64>,
     /// No GPS fused recently.
     pub dead_reckoning: bool,
+    /// The estimator said its IMU rate is too low (`faults.imu_rate_low`).
+    pub imu_rate_low: bool,
     /// Estimated latencies (position, velocity), s.
     pub latencies_s: (f64, f64),
     /// Their 1σ (position, velocity), s.
@@ -180,7 +231,10 @@ fn run_with(
     let mut out = RunTrace::default();
     let mut started = matches!(spec.start, Start::Own);
     let rate_hz = f64::from(spec.scenario.imu.rate_hz);
-    let mut lowpass = spec.imu_lowpass.map(|f| {
+    let delivery = spec.imu_delivery;
+    let mut imu_k = 0u64;
+    let mut drop_rng: ChaCha8Rng = rand::SeedableRng::seed_from_u64(spec.seed ^ 0xd1ce_d1ce);
+    let mut lowpass = delivery.lowpass.map(|f| {
         (
             Butterworth2::new(rate_hz, f.gyro_hz).ok(),
             Butterworth2::new(rate_hz, f.accel_hz).ok(),
@@ -256,6 +310,15 @@ fn run_with(
                         s.accel_mps2 = a.apply(&s.accel_mps2);
                     }
                 }
+                let u: f64 = rand::Rng::random(&mut drop_rng);
+                imu_k += 1;
+                if !delivery.delivers(imu_k - 1, t, u) {
+                    continue;
+                }
+                let j: f64 = rand::Rng::random(&mut drop_rng);
+                let moved =
+                    delivery.stamp_offset_us as f64 + delivery.stamp_jitter_us * (2.0 * j - 1.0);
+                s.t_us = (s.t_us as f64 + moved).round().max(0.0) as u64;
                 let out = est.push_imu(&s).ok().flatten();
                 if let Some(c) = calibration.as_mut() {
                     c.push_imu(&est, &s, out.as_ref());
@@ -334,6 +397,7 @@ fn run_with(
                 .map_or(1.0, OutageCalibration::sigma_ratio),
             outage_factor: calibration.as_ref().and_then(OutageCalibration::factor),
             dead_reckoning: h.dead_reckoning,
+            imu_rate_low: h.faults.imu_rate_low,
             latencies_s: (h.gps_pos_latency_s, h.gps_vel_latency_s),
             latency_sigmas_s: (h.gps_pos_latency_sigma_s, h.gps_vel_latency_sigma_s),
             truth_horiz_accel_mps2: k.acc_l_mps2.xy().norm(),

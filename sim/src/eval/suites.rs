@@ -11,7 +11,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
 
-use super::run::{run, GyroRamp, RunSpec, RunTrace, Start};
+use super::run::{run, GyroRamp, ImuDelivery, RunSpec, RunTrace, Start};
 use super::stats::{mean, median, nees_band, percentile, std_dev};
 use crate::autopilot::{Flavour, ImuLowPass};
 use crate::scenario::Outage;
@@ -128,7 +128,7 @@ pub fn heading(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
             duration_s: 150.0,
             trace_interval_s: 0.5,
             outage_calibration: None,
-            imu_lowpass: None,
+            imu_delivery: ImuDelivery::AS_SIMULATED,
         })
     })?;
     // Per run: largest heading error 30–60 s after the first horizontal
@@ -378,7 +378,7 @@ pub fn consistency(
             duration_s: 241.0,
             trace_interval_s: 0.5,
             outage_calibration: None,
-            imu_lowpass: None,
+            imu_delivery: ImuDelivery::AS_SIMULATED,
         })
     };
     // The nonlinear runs carry the onboard program's virtual outages
@@ -499,6 +499,10 @@ fn latency_errors_ms(
     config: EstimatorConfig,
     imu_lowpass: Option<ImuLowPass>,
 ) -> Result<LatencyErrors, String> {
+    let imu_delivery = ImuDelivery {
+        lowpass: imu_lowpass,
+        ..ImuDelivery::AS_SIMULATED
+    };
     let mut sc = sc.clone();
     sc.gps.latency_pos_s = 0.120;
     sc.gps.latency_vel_s = 0.200;
@@ -512,7 +516,7 @@ fn latency_errors_ms(
         duration_s: judged_s + 5.0,
         trace_interval_s: 0.5,
         outage_calibration: None,
-        imu_lowpass,
+        imu_delivery,
     })?;
     let Some(last) = tr.samples.iter().find(|s| s.t_s >= judged_s) else {
         return Err(format!("run ended before {judged_s:.0} s"));
@@ -708,7 +712,7 @@ pub fn astatism(
                         duration_s: 400.0,
                         trace_interval_s: 1.0,
                         outage_calibration: None,
-                        imu_lowpass: None,
+                        imu_delivery: ImuDelivery::AS_SIMULATED,
                     })?);
                 }
                 by_scheme.insert(sname.into(), steady_state(&traces, 200.0));
@@ -755,7 +759,7 @@ pub fn outage(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Sui
             duration_s: 240.5,
             trace_interval_s: 0.5,
             outage_calibration: None,
-            imu_lowpass: None,
+            imu_delivery: ImuDelivery::AS_SIMULATED,
         })
     })?;
     let (n, b) = (horiz_err_at(&nl, 240.0), horiz_err_at(&bl, 240.0));
@@ -969,7 +973,7 @@ mod alignment_replay_tests {
             duration_s: 100.0,
             trace_interval_s: 0.5,
             outage_calibration: None,
-            imu_lowpass: None,
+            imu_delivery: ImuDelivery::AS_SIMULATED,
         })
         .expect("runs");
         let t0 = t.first_horiz_accel_s.expect("accelerates");
@@ -1052,7 +1056,7 @@ mod observability_tests {
             duration_s: 160.0,
             trace_interval_s: 0.5,
             outage_calibration: None,
-            imu_lowpass: None,
+            imu_delivery: ImuDelivery::AS_SIMULATED,
         })
         .expect("runs");
         // Longest stretches after 40 s with the truth straight (< 0.05 m/s²)
@@ -1113,7 +1117,7 @@ mod astatism_tests {
             duration_s: 400.0,
             trace_interval_s: 1.0,
             outage_calibration: None,
-            imu_lowpass: None,
+            imu_delivery: ImuDelivery::AS_SIMULATED,
         })
         .expect("runs");
         let w: Vec<_> = t.samples.iter().filter(|s| s.t_s >= 200.0).collect();
@@ -1202,6 +1206,7 @@ mod consistency_figure_tests {
                             sigma_h_calibration_ratio: if k < 60 { 1.0 } else { 2.0 },
                             outage_factor: Some(if k < 60 { 1.0 } else { 4.0 }),
                             dead_reckoning: true,
+                            imu_rate_low: false,
                             latencies_s: (0.0, 0.0),
                             latency_sigmas_s: (0.0, 0.0),
                             truth_horiz_accel_mps2: 0.0,

@@ -499,6 +499,8 @@ impl EstimatorConfig {
             ("noise.latency_random_walk", n.latency_random_walk),
             ("noise.lever_arm_random_walk", n.lever_arm_random_walk),
             ("noise.scale", n.scale),
+            ("imu.gap_rate_random_walk", self.imu.gap_rate_random_walk),
+            ("imu.gap_accel_random_walk", self.imu.gap_accel_random_walk),
         ] {
             check(
                 field,

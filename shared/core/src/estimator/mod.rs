@@ -603,18 +603,28 @@ impl Estimator {
         let comp = self.corrector.compensate(sample);
         self.observe_hover(&comp);
         self.health.faults.imu_gap = false;
+        // The last sample before this one: the interval's other end.
+        let before = self.integrator.last_sample().copied();
+        let mut bridged = false;
         let inc = match self.integrator.push(&comp) {
             Ok(Some(inc)) => inc,
             Ok(None) => return Ok(None),
             Err(IncrementError::Gap { gap_s, .. }) if gap_s <= MAX_BRIDGED_GAP_S => {
                 self.health.counters.imu_gaps += 1;
                 self.health.faults.imu_gap = true;
+                // Both ends, linearly between them (the trapezoid the
+                // integrator uses inside `max_gap_s`); what the motion did
+                // besides is covered below (`widen_for_interval`).
                 let start = sample.t_us.saturating_sub((gap_s * 1e6).round() as u64);
+                let (w0, f0) = before.map_or((comp.gyro_radps, comp.accel_mps2), |b| {
+                    (b.gyro_radps, b.accel_mps2)
+                });
+                bridged = true;
                 ImuIncrement {
                     t_start_us: start,
                     t_us: sample.t_us,
-                    dtheta_rad: comp.gyro_radps * gap_s,
-                    dvel_mps: comp.accel_mps2 * gap_s,
+                    dtheta_rad: (w0 + comp.gyro_radps) * (0.5 * gap_s),
+                    dvel_mps: (f0 + comp.accel_mps2) * (0.5 * gap_s),
                 }
             }
             Err(IncrementError::Gap { .. }) => {
@@ -641,7 +651,16 @@ impl Estimator {
                 });
                 self.aligner.push_increment(&inc);
             }
-            Phase::Running => self.navigate(&inc),
+            Phase::Running => {
+                self.navigate(&inc);
+                if let (true, Some(b)) = (bridged, before) {
+                    self.widen_for_interval(
+                        inc.dt_s(),
+                        &(comp.gyro_radps - b.gyro_radps),
+                        &(comp.accel_mps2 - b.accel_mps2),
+                    );
+                }
+            }
         }
         self.process_pending_gps(inc.t_us);
         Ok(self.output())
@@ -847,6 +866,43 @@ impl Estimator {
         self.hover_posterior = None;
         self.inputs.clear();
         self.health.counters.filter_resets += 1;
+    }
+
+    /// Widens the attitude and velocity covariance by what a bridged IMU
+    /// gap of `dt` s (over `imu.max_gap_s`, up to 1 s) cannot know. The body rate and specific
+    /// force are taken as linear between the interval's ends (which differ
+    /// by `dw_b`, rad/s, and `df_b`, m/s², body FRD); what they did besides
+    /// is a random walk pinned at both ends (a Brownian bridge) of
+    /// densities `imu.gap_rate_random_walk` and `imu.gap_accel_random_walk`.
+    /// Per body axis the integral's error variance is then
+    /// (Δ · dt)² / 12 + q · dt³ / 12, rotated into the navigation frame.
+    /// Without this a 0.5 s gap in a roll reversal left the attitude 40°
+    /// off with the filter sure of it to a degree (`eval imu-input`).
+    fn widen_for_interval(&mut self, dt: f64, dw_b: &Vector3<f64>, df_b: &Vector3<f64>) {
+        let Some(ins) = self.strapdown.as_ref() else {
+            return;
+        };
+        let c_bn = ins.state().q_nb.to_rotation_matrix().into_inner();
+        let imu = &self.config.imu;
+        let var = |d: &Vector3<f64>, q: f64| {
+            let diag = d
+                .map(|x| (x * dt).powi(2) / 12.0)
+                .add_scalar(q * q * dt.powi(3) / 12.0);
+            c_bn * nalgebra::Matrix3::from_diagonal(&diag) * c_bn.transpose()
+        };
+        let att = var(dw_b, imu.gap_rate_random_walk);
+        let vel = var(df_b, imu.gap_accel_random_walk);
+        self.flush_segment();
+        let layout = self.layout.clone();
+        let Some(f) = self.filter.as_mut() else {
+            return;
+        };
+        for (block, add) in [(Block::Attitude, att), (Block::Velocity, vel)] {
+            if let Some(o) = layout.offset(block) {
+                let mut v = f.p.view_mut((o, o), (3, 3));
+                v += add;
+            }
+        }
     }
 
     fn track_imu_rate(&mut self, dt: f64) {
@@ -2162,6 +2218,49 @@ mod tests {
         assert!(outputs > 30, "{outputs} outputs");
         assert!(fresh.push_imu(&imu(1_000_000, [0.0; 3])).is_ok());
         assert!(!fresh.set_imu_lowpass(0.0, 0.0), "after the first sample");
+    }
+
+    /// GIVEN a running filter at 200 Hz WHEN a 0.5 s gap (bridged) ends with
+    /// the body rate 0.4 rad/s higher on x THEN the attitude covariance
+    /// grows by the bridge's (Δω T)² / 12 + q² T³ / 12 on x and by
+    /// q² T³ / 12 on y and z (level, heading north: body = NED axes), on
+    /// top of the ordinary process noise; a 0.2 s gap (interpolated) adds
+    /// nothing beyond the process noise.
+    #[test]
+    fn a_bridged_gap_widens_the_attitude_by_what_it_hides() {
+        let att_var = |est: &Estimator| {
+            let o = est.layout().offset(Block::Attitude).expect("attitude");
+            let p = est.covariance().expect("running");
+            Vector3::new(p[(o, o)], p[(o + 1, o + 1)], p[(o + 2, o + 2)])
+        };
+        let growth = |gap_us: u64, after: [f64; 3]| {
+            let mut est = running_at_10_mps(EstimatorConfig::default());
+            let mut t = 1_000_000;
+            for _ in 0..20 {
+                t += 5_000;
+                est.push_imu(&imu(t, [0.0; 3])).expect("taken");
+            }
+            est.flush_segment();
+            let before = att_var(&est);
+            t += gap_us;
+            est.push_imu(&imu(t, after)).expect("taken");
+            est.flush_segment();
+            att_var(&est) - before
+        };
+        let q = EstimatorConfig::default().imu.gap_rate_random_walk;
+        let (t, dw): (f64, f64) = (0.5, 0.4);
+        let want = Vector3::new(
+            (dw * t).powi(2) / 12.0 + q * q * t.powi(3) / 12.0,
+            q * q * t.powi(3) / 12.0,
+            q * q * t.powi(3) / 12.0,
+        );
+        let bridged = growth(500_000, [dw, 0.0, 0.0]);
+        let plain = growth(200_000, [0.0; 3]);
+        println!("attitude variance growth, rad²: bridged {bridged:?}, want {want:?} + process noise; 0.2 s gap {plain:?}");
+        for i in 0..3 {
+            assert!((bridged[i] - want[i]).abs() < 0.05 * want[i] + 10.0 * plain[i].abs());
+            assert!(plain[i] < 0.01 * want[i]);
+        }
     }
 
     /// GIVEN a running filter that fed back a gyro bias on x and y and a
