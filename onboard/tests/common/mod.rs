@@ -169,7 +169,8 @@ async fn run_fake(flavour: Flavour, link: MavLink, tx: mpsc::UnboundedSender<See
                     MavMessage::PARAM_REQUEST_READ(_) => {
                         if let Some((_, _, name)) = mavins_link::params::requested_name(&msg) {
                             if flavour == Flavour::ArduPilot && name.starts_with("INS_") {
-                                if let Ok(v) = mavins_link::params::param_value(&name, 0.0, 0, 2) {
+                                let index = u16::from(name == "INS_ACCEL_FILTER");
+                                if let Ok(v) = mavins_link::params::param_value(&name, 0.0, index, 2) {
                                     let _ = link.send(&ap_header(), &v).await;
                                 }
                             }

@@ -95,15 +95,22 @@ pub struct RateIntegratorConfig {
     /// cannot know of the body rate:
     /// the density of a random walk pinned at the interval's two samples,
     /// rad/s/√s. The attitude covariance grows by q² T³ / 12 per axis (and
-    /// by the rate's change across the gap, (Δω T)² / 12). Default 1: a
-    /// 0.5 s gap adds 5.9° (1σ), a 0.3 s one 2.7°. Shorter gaps are
+    /// by the rate's change across the gap, (Δω T)² / 12, a step at an
+    /// unknown time). Default 0.3: a 0.5 s gap adds 1.8° (1σ) beyond the
+    /// step term, a 0.3 s one 0.8°. Chosen with `eval imu-input`: at 1 the
+    /// filter came out of gaps at random phases 13× too cautious (outage
+    /// NEES per dof 0.003), at 0.1 gaps in roll reversals left it 2.2× too
+    /// sure (NEES 5.0); 0.3 gives 0.016 and 2.3. Shorter gaps are
     /// interpolated linearly and add nothing: a smooth motion's rate departs
     /// from a line over tens of milliseconds by far less than a random walk
-    /// of this density would (the bridge on every 25 ms drop at 200 Hz made
-    /// the filter 2.5× too cautious, `eval imu-input`).
+    /// would (widening every interval over three times the usual and 20 ms
+    /// — at 200 Hz with 20 % dropped, the 25 ms holes of four drops in a
+    /// row — made that stream's filter 2.5× too cautious). So the treatment
+    /// steps at `max_gap_s`.
     pub gap_rate_random_walk: f64,
     /// The same for the specific force, m/s²/√s, into the velocity
-    /// covariance. Default 5: a 0.5 s gap adds 0.5 m/s.
+    /// covariance. Default 1.5: a 0.5 s gap adds 0.15 m/s beyond the step
+    /// term.
     pub gap_accel_random_walk: f64,
 }
 
@@ -119,8 +126,8 @@ impl Default for RateIntegratorConfig {
             max_jerk_mps3: 20_000.0,
             gyro_lowpass_hz: 0.0,
             accel_lowpass_hz: 0.0,
-            gap_rate_random_walk: 1.0,
-            gap_accel_random_walk: 5.0,
+            gap_rate_random_walk: 0.3,
+            gap_accel_random_walk: 1.5,
         }
     }
 }

@@ -17,10 +17,12 @@
 //! ms in every run and its median outage error and attitude RMS within 1.5×
 //! the 200 Hz reference; when the bridged 0.5 s gaps (two fall inside the
 //! outage, in roll reversals of the 38° eights: what the vehicle did then is
-//! lost, whatever the estimator) keep the latencies and leave the filter
-//! honest at the outage's end, median NEES per degree of freedom ≤ 3
-//! (77 000 before the bridge widened the covariance); and when the 25 Hz
-//! stream is flagged in at least 99 % of its solutions.
+//! lost, whatever the estimator) keep the latencies and keep the filter
+//! from a silent wrong answer at the outage's end: median NEES per degree
+//! of freedom ≤ 3 (a consistent filter's median is ln 2 ≈ 0.69: this bar
+//! allows σ about 2× too small, against 280× before the bridge widened the
+//! covariance); and when the 25 Hz stream is flagged in at least 99 % of
+//! its solutions. A NEES that is not finite fails.
 
 use mavins_core::estimator::EstimatorConfig;
 use serde_json::{json, Value};
@@ -86,6 +88,9 @@ fn variants(lowpass: ImuLowPass) -> Vec<Variant> {
             false,
             true,
         ),
+        // The first gap 2–13 s in, drawn per seed: clear of the judgement
+        // at 150 s and the outage's end at 180 s, and at a different phase
+        // of the eights each run.
         Variant {
             lossy: true,
             ..v(
@@ -93,6 +98,22 @@ fn variants(lowpass: ImuLowPass) -> Vec<Variant> {
                 ImuDelivery {
                     gap_s: 0.5,
                     gap_every_s: 15.0,
+                    ..d
+                },
+                false,
+                true,
+            )
+        },
+        // From 15 s on the eights' grid: two of them, at 150 and 165 s,
+        // fall in roll reversals inside the outage — the worst case.
+        Variant {
+            lossy: true,
+            ..v(
+                "gaps_0.5_s_in_roll_reversals",
+                ImuDelivery {
+                    gap_s: 0.5,
+                    gap_every_s: 15.0,
+                    gap_phase_s: 15.0,
                     ..d
                 },
                 false,
@@ -245,6 +266,14 @@ pub fn imu_input(
                     config.imu.gyro_lowpass_hz = lowpass.gyro_hz;
                     config.imu.accel_lowpass_hz = lowpass.accel_hz;
                 }
+                let mut delivery = v.delivery;
+                if delivery.gap_s > 0.0 {
+                    let mut rng: rand_chacha::ChaCha8Rng =
+                        rand::SeedableRng::seed_from_u64(seed ^ 0x6a95);
+                    if delivery.gap_phase_s == 0.0 {
+                        delivery.gap_phase_s = 2.0 + 11.0 * rand::Rng::random::<f64>(&mut rng);
+                    }
+                }
                 let tr = run(&RunSpec {
                     scenario: sc.clone(),
                     seed,
@@ -254,7 +283,7 @@ pub fn imu_input(
                     duration_s: judged_s + OUTAGE_S + 2.0,
                     trace_interval_s: 0.5,
                     outage_calibration: None,
-                    imu_delivery: v.delivery,
+                    imu_delivery: delivery,
                 })?;
                 sink.push(figures(&tr, judged_s)?);
             }
@@ -288,7 +317,9 @@ pub fn imu_input(
                     .map(|f| f.outage_nees_per_dof)
                     .collect::<Vec<_>>(),
             );
+            let finite = nl[k].iter().all(|f| f.outage_nees_per_dof.is_finite());
             let ok = latencies_ok
+                && finite
                 && if v.lossy {
                     nees <= 3.0
                 } else {
@@ -340,8 +371,13 @@ mod tests {
             assert_eq!(f(k, "rate_low_fraction_median"), 0.0, "{k}");
         }
         assert!(f("too_poor_25_hz", "rate_low_fraction_median") >= 0.99);
-        // 15, 30, … 180 s: twelve gaps.
+        // One every 15 s from 2–13 s in: twelve in the 182 s.
         assert_eq!(f("gaps_0.5_s_every_15_s", "imu_gaps_median"), 12.0);
+        // The bridge widened the covariance: no silent wrong answer (the
+        // outage's NEES per dof was 77 000 without).
+        let nees = f("gaps_0.5_s_every_15_s", "outage_nees_per_dof_median");
+        println!("gaps: outage NEES per dof {nees:.2}");
+        assert!(nees < 10.0, "{nees}");
         assert_eq!(f("reference_200_hz", "imu_gaps_median"), 0.0);
         let untold = f("ardupilot_filter_not_told", "pos_latency_err_ms_mean")
             + f("ardupilot_filter_not_told", "vel_latency_err_ms_mean");

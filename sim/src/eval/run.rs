@@ -80,7 +80,7 @@ pub struct RunSpec {
 /// How the simulated IMU samples reach the estimator, as autopilots
 /// deliver them over MAVLink. Applied in this order: the filter (on every
 /// sample, as the autopilot runs it), the gaps, the decimation, the drops,
-/// the stamp resolution.
+/// the stamp offset and jitter.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ImuDelivery {
     /// An autopilot's low-pass filter (ArduPilot's), run at the scenario's
@@ -94,13 +94,16 @@ pub struct ImuDelivery {
     pub drop_fraction: f64,
     /// Every stamp moved by this, µs (positive: later).
     pub stamp_offset_us: i64,
-    /// Every stamp moved by a uniform draw in ±this, µs: SCALED_IMU's
-    /// millisecond stamps of send times (500).
+    /// Every stamp moved by an independent uniform draw in ±this, µs
+    /// (500: about what millisecond stamps of send times carry; not a
+    /// model of their floor, whose mean is −0.5 ms).
     pub stamp_jitter_us: f64,
     /// Length of the gaps, s (0: none) …
     pub gap_s: f64,
-    /// … one every this many seconds, from the first.
+    /// … one every this many seconds …
     pub gap_every_s: f64,
+    /// … the first this many seconds in (0: at `gap_every_s`).
+    pub gap_phase_s: f64,
 }
 
 impl ImuDelivery {
@@ -113,16 +116,22 @@ impl ImuDelivery {
         stamp_jitter_us: 0.0,
         gap_s: 0.0,
         gap_every_s: f64::INFINITY,
+        gap_phase_s: 0.0,
     };
 
     /// Whether the `k`-th sample, taken at `t_us`, is delivered (`u` a
     /// uniform draw in [0, 1) for the drops).
     fn delivers(&self, k: u64, t_us: u64, u: f64) -> bool {
-        let t_s = t_us as f64 * 1e-6;
-        let in_gap = self.gap_s > 0.0
-            && self.gap_every_s.is_finite()
-            && t_s >= self.gap_every_s
-            && (t_s % self.gap_every_s) < self.gap_s;
+        let in_gap = self.gap_s > 0.0 && self.gap_every_s.is_finite() && {
+            let every_us = (self.gap_every_s * 1e6).round() as u64;
+            let first_us = if self.gap_phase_s > 0.0 {
+                (self.gap_phase_s * 1e6).round() as u64
+            } else {
+                every_us
+            };
+            let gap_us = (self.gap_s * 1e6).round() as u64;
+            every_us > 0 && t_us >= first_us && (t_us - first_us) % every_us < gap_us
+        };
         !in_gap && k % u64::from(self.decimate.max(1)) == 0 && u >= self.drop_fraction
     }
 }

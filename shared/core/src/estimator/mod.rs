@@ -15,6 +15,7 @@ pub mod config;
 pub mod corrector;
 pub mod error_dynamics;
 pub mod filter;
+pub mod gap;
 pub mod gps;
 pub mod health;
 pub mod history;
@@ -52,6 +53,10 @@ pub use self::config::{
 use self::corrector::Corrector;
 use self::error_dynamics::{markov_decay, BiasDecay, Segment};
 use self::filter::{ErrorFilter, FilterError};
+use self::gap::{
+    bridge_increment, bridge_variance, to_navigation_frame, MAX_BRIDGED_ATTITUDE_SIGMA_RAD,
+    MAX_BRIDGED_GAP_S,
+};
 use self::gps::{GpsModel, GpsParts, NominalAt};
 pub use self::health::{Counters, Faults, Health, Observability, Phase};
 use self::history::{ned_offset, shift_position, History, Snapshot};
@@ -70,10 +75,6 @@ use self::upstream_delay::UpstreamDelay;
 /// which aligns 6 s after starting to move: largest heading error after
 /// 60 s 3.7° without the replay, 6.6° with it).
 pub const MIN_REPLAY_S: f64 = 10.0;
-
-/// Longest IMU gap bridged by holding the last sample; a longer one restarts
-/// the estimator, s.
-const MAX_BRIDGED_GAP_S: f64 = 1.0;
 
 /// Largest σ of a hover accelerometer-bias fit that is applied, m/s².
 const HOVER_BIAS_MAX_SIGMA_MPS2: f64 = 0.02;
@@ -609,26 +610,22 @@ impl Estimator {
         let inc = match self.integrator.push(&comp) {
             Ok(Some(inc)) => inc,
             Ok(None) => return Ok(None),
-            Err(IncrementError::Gap { gap_s, .. }) if gap_s <= MAX_BRIDGED_GAP_S => {
+            Err(IncrementError::Gap { gap_s, .. })
+                if gap_s <= MAX_BRIDGED_GAP_S
+                    && self.bridge_attitude_sigma_rad(gap_s, before.as_ref(), &comp)
+                        <= MAX_BRIDGED_ATTITUDE_SIGMA_RAD =>
+            {
                 self.health.counters.imu_gaps += 1;
                 self.health.faults.imu_gap = true;
                 // Both ends, linearly between them (the trapezoid the
                 // integrator uses inside `max_gap_s`); what the motion did
                 // besides is covered below (`widen_for_interval`).
-                let start = sample.t_us.saturating_sub((gap_s * 1e6).round() as u64);
-                let (w0, f0) = before.map_or((comp.gyro_radps, comp.accel_mps2), |b| {
-                    (b.gyro_radps, b.accel_mps2)
-                });
                 bridged = true;
-                ImuIncrement {
-                    t_start_us: start,
-                    t_us: sample.t_us,
-                    dtheta_rad: (w0 + comp.gyro_radps) * (0.5 * gap_s),
-                    dvel_mps: (f0 + comp.accel_mps2) * (0.5 * gap_s),
-                }
+                bridge_increment(before.as_ref(), &comp, gap_s)
             }
             Err(IncrementError::Gap { .. }) => {
-                // Too long to bridge: start over.
+                // Too long to bridge, or hiding too much rotation: start
+                // over.
                 self.health.counters.imu_gaps += 1;
                 self.health.faults.imu_gap = true;
                 self.restart();
@@ -643,6 +640,11 @@ impl Estimator {
         self.track_imu_rate(inc.dt_s());
         self.last_omega_b = comp.gyro_radps;
         match self.phase {
+            Phase::WaitingForGps | Phase::Aligning if bridged => {
+                // The alignment's window cannot hold what the gap hid:
+                // it starts afresh after it.
+                self.aligner = new_aligner(&self.config);
+            }
             Phase::WaitingForGps | Phase::Aligning => {
                 let a = comp.accel_mps2;
                 self.level_accel_mps2 = Some(match self.level_accel_mps2 {
@@ -869,30 +871,25 @@ impl Estimator {
     }
 
     /// Widens the attitude and velocity covariance by what a bridged IMU
-    /// gap of `dt` s (over `imu.max_gap_s`, up to 1 s) cannot know. The body rate and specific
-    /// force are taken as linear between the interval's ends (which differ
-    /// by `dw_b`, rad/s, and `df_b`, m/s², body FRD); what they did besides
-    /// is a random walk pinned at both ends (a Brownian bridge) of
-    /// densities `imu.gap_rate_random_walk` and `imu.gap_accel_random_walk`.
-    /// Per body axis the integral's error variance is then
-    /// (Δ · dt)² / 12 + q · dt³ / 12, rotated into the navigation frame.
-    /// Without this a 0.5 s gap in a roll reversal left the attitude 40°
-    /// off with the filter sure of it to a degree (`eval imu-input`).
+    /// gap of `dt` s (over `imu.max_gap_s`, up to 1 s) cannot know
+    /// ([`gap`]): the body rate and specific force, whose ends differ by
+    /// `dw_b` (rad/s) and `df_b` (m/s², body FRD), as a step at an unknown
+    /// time plus a random walk of density `imu.gap_rate_random_walk` /
+    /// `imu.gap_accel_random_walk` pinned at both samples; per body axis
+    /// (Δ · dt)² / 12 + q² · dt³ / 12, rotated into the navigation frame with
+    /// the attitude after the gap. (Not added: the cross-covariance the
+    /// attitude's share of the velocity would bring.) Without this a 0.5 s
+    /// gap in a roll reversal left the attitude 40° off with the filter sure
+    /// of it to a degree (`eval imu-input`).
     fn widen_for_interval(&mut self, dt: f64, dw_b: &Vector3<f64>, df_b: &Vector3<f64>) {
+        self.flush_segment();
         let Some(ins) = self.strapdown.as_ref() else {
             return;
         };
         let c_bn = ins.state().q_nb.to_rotation_matrix().into_inner();
         let imu = &self.config.imu;
-        let var = |d: &Vector3<f64>, q: f64| {
-            let diag = d
-                .map(|x| (x * dt).powi(2) / 12.0)
-                .add_scalar(q * q * dt.powi(3) / 12.0);
-            c_bn * nalgebra::Matrix3::from_diagonal(&diag) * c_bn.transpose()
-        };
-        let att = var(dw_b, imu.gap_rate_random_walk);
-        let vel = var(df_b, imu.gap_accel_random_walk);
-        self.flush_segment();
+        let att = to_navigation_frame(&c_bn, &bridge_variance(dw_b, imu.gap_rate_random_walk, dt));
+        let vel = to_navigation_frame(&c_bn, &bridge_variance(df_b, imu.gap_accel_random_walk, dt));
         let layout = self.layout.clone();
         let Some(f) = self.filter.as_mut() else {
             return;
@@ -903,6 +900,21 @@ impl Estimator {
                 v += add;
             }
         }
+        self.refresh_health();
+    }
+
+    /// The largest 1σ a bridge of `gap_s` from `before` to `after` adds to
+    /// the attitude on a body axis, rad ([`gap`]).
+    fn bridge_attitude_sigma_rad(
+        &self,
+        gap_s: f64,
+        before: Option<&ImuSample>,
+        after: &ImuSample,
+    ) -> f64 {
+        let dw = before.map_or(Vector3::zeros(), |b| after.gyro_radps - b.gyro_radps);
+        bridge_variance(&dw, self.config.imu.gap_rate_random_walk, gap_s)
+            .amax()
+            .sqrt()
     }
 
     fn track_imu_rate(&mut self, dt: f64) {
@@ -2220,47 +2232,97 @@ mod tests {
         assert!(!fresh.set_imu_lowpass(0.0, 0.0), "after the first sample");
     }
 
-    /// GIVEN a running filter at 200 Hz WHEN a 0.5 s gap (bridged) ends with
-    /// the body rate 0.4 rad/s higher on x THEN the attitude covariance
-    /// grows by the bridge's (Δω T)² / 12 + q² T³ / 12 on x and by
-    /// q² T³ / 12 on y and z (level, heading north: body = NED axes), on
-    /// top of the ordinary process noise; a 0.2 s gap (interpolated) adds
-    /// nothing beyond the process noise.
+    /// GIVEN a running filter at 200 Hz, yawed 30° and pitched 10° WHEN a
+    /// 0.5 s gap (bridged) ends with the body rate 0.4 rad/s higher on x
+    /// and the specific force 2 m/s² higher on y THEN the attitude and
+    /// velocity covariance grow by the bridge's body-axis variances
+    /// ((Δ T)² / 12 + q² T³ / 12) turned into NED by C D Cᵀ, C written out
+    /// from the Euler angles (the off-diagonal terms tell C from Cᵀ), on
+    /// top of the ordinary propagation (small: the filter starts with a
+    /// 1 mrad attitude); a 0.2 s gap (interpolated) adds nothing beyond
+    /// it.
     #[test]
     fn a_bridged_gap_widens_the_attitude_by_what_it_hides() {
-        let att_var = |est: &Estimator| {
-            let o = est.layout().offset(Block::Attitude).expect("attitude");
+        let (yaw, pitch): (f64, f64) = (30f64.to_radians(), 10f64.to_radians());
+        let blocks = |est: &Estimator| {
             let p = est.covariance().expect("running");
-            Vector3::new(p[(o, o)], p[(o + 1, o + 1)], p[(o + 2, o + 2)])
+            let at = |b: Block| {
+                let o = est.layout().offset(b).expect("block");
+                p.fixed_view::<3, 3>(o, o).into_owned()
+            };
+            (at(Block::Attitude), at(Block::Velocity))
         };
-        let growth = |gap_us: u64, after: [f64; 3]| {
-            let mut est = running_at_10_mps(EstimatorConfig::default());
+        let growth = |gap_us: u64, dw: [f64; 3], df: [f64; 3]| {
+            // The accelerometer errors known well, so that the ordinary
+            // propagation hardly moves the velocity over the gap.
+            let mut cfg = EstimatorConfig::default();
+            cfg.initial.accel_bias_mps2 = 1e-4;
+            cfg.initial.accel_scale = Some(1e-6);
+            cfg.initial.accel_misalignment_rad = Some(1e-6);
+            let mut est = Estimator::new(cfg);
+            est.initialise(
+                NavState {
+                    t_us: 1_000_000,
+                    position: Geodetic::from_degrees(47.0, 8.0, 400.0),
+                    vel_ned_mps: Vector3::new(10.0, 0.0, 0.0),
+                    q_nb: crate::attitude::quat_from_euler(0.0, pitch, yaw),
+                },
+                Vector3::new(1e-3, 1e-3, 1e-3),
+                0.5,
+                2.0,
+            );
             let mut t = 1_000_000;
             for _ in 0..20 {
                 t += 5_000;
                 est.push_imu(&imu(t, [0.0; 3])).expect("taken");
             }
             est.flush_segment();
-            let before = att_var(&est);
+            let (a0, v0) = blocks(&est);
             t += gap_us;
-            est.push_imu(&imu(t, after)).expect("taken");
+            let mut s = imu(t, dw);
+            s.accel_mps2 += Vector3::from(df);
+            est.push_imu(&s).expect("taken");
             est.flush_segment();
-            att_var(&est) - before
+            let (a1, v1) = blocks(&est);
+            (a1 - a0, v1 - v0)
         };
-        let q = EstimatorConfig::default().imu.gap_rate_random_walk;
-        let (t, dw): (f64, f64) = (0.5, 0.4);
-        let want = Vector3::new(
-            (dw * t).powi(2) / 12.0 + q * q * t.powi(3) / 12.0,
-            q * q * t.powi(3) / 12.0,
-            q * q * t.powi(3) / 12.0,
+        // C (body → NED) after the gap, written out: the bridge turned the
+        // body by ½ (0 + 0.4 rad/s) · 0.5 s = 0.1 rad about x, so roll 0.1,
+        // pitch θ, yaw ψ (C = R_z(ψ) R_y(θ) R_x(φ)).
+        let roll: f64 = 0.1;
+        let (cr, sr) = (roll.cos(), roll.sin());
+        let (cp, sp, cy, sy) = (pitch.cos(), pitch.sin(), yaw.cos(), yaw.sin());
+        let c = nalgebra::Matrix3::new(
+            cy * cp,
+            cy * sp * sr - sy * cr,
+            cy * sp * cr + sy * sr,
+            sy * cp,
+            sy * sp * sr + cy * cr,
+            sy * sp * cr - cy * sr,
+            -sp,
+            cp * sr,
+            cp * cr,
         );
-        let bridged = growth(500_000, [dw, 0.0, 0.0]);
-        let plain = growth(200_000, [0.0; 3]);
-        println!("attitude variance growth, rad²: bridged {bridged:?}, want {want:?} + process noise; 0.2 s gap {plain:?}");
-        for i in 0..3 {
-            assert!((bridged[i] - want[i]).abs() < 0.05 * want[i] + 10.0 * plain[i].abs());
-            assert!(plain[i] < 0.01 * want[i]);
-        }
+        let cfg = EstimatorConfig::default().imu;
+        let t: f64 = 0.5;
+        let body = |d: [f64; 3], q: f64| {
+            Vector3::from(d)
+                .map(|x| (x * t).powi(2) / 12.0)
+                .add_scalar(q * q * t.powi(3) / 12.0)
+        };
+        let want_att = c
+            * nalgebra::Matrix3::from_diagonal(&body([0.4, 0.0, 0.0], cfg.gap_rate_random_walk))
+            * c.transpose();
+        let want_vel = c
+            * nalgebra::Matrix3::from_diagonal(&body([0.0, 2.0, 0.0], cfg.gap_accel_random_walk))
+            * c.transpose();
+        let (att, vel) = growth(500_000, [0.4, 0.0, 0.0], [0.0, 2.0, 0.0]);
+        let (att_plain, vel_plain) = growth(200_000, [0.0; 3], [0.0; 3]);
+        println!("attitude growth {att:.5} want {want_att:.5} (0.2 s gap: {:.2e}); velocity growth {vel:.4} want {want_vel:.4} (0.2 s gap: {:.2e})", att_plain.amax(), vel_plain.amax());
+        assert!((att - want_att).amax() < 0.02 * want_att.amax(), "attitude");
+        assert!((vel - want_vel).amax() < 0.02 * want_vel.amax(), "velocity");
+        assert!(att_plain.amax() < 0.01 * want_att.amax());
+        assert!(vel_plain.amax() < 0.01 * want_vel.amax());
     }
 
     /// GIVEN a running filter that fed back a gyro bias on x and y and a

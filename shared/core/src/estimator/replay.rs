@@ -19,11 +19,12 @@ use std::collections::VecDeque;
 use nalgebra::{Matrix3, Matrix3x6, UnitQuaternion};
 
 use crate::attitude::{quat_from_rotation_vector, QuatNb};
-use crate::increment::{RateIntegrator, RateIntegratorConfig};
+use crate::increment::{IncrementError, RateIntegrator, RateIntegratorConfig};
 use crate::sample::{GpsSample, ImuSample};
 
 use super::corrector::Corrector;
 use super::error_dynamics::misalignment_map;
+use super::gap::{bridge_increment, MAX_BRIDGED_GAP_S};
 
 /// One input as it was pushed (raw: IMU samples before compensation).
 #[derive(Debug, Clone)]
@@ -152,8 +153,15 @@ pub fn back_propagate(
     let mut s_mis = Matrix3x6::zeros();
     let mut steps = 0usize;
     for s in samples {
-        let Ok(Some(inc)) = integ.push(&corrector.compensate(s)) else {
-            continue;
+        let comp = corrector.compensate(s);
+        let before = integ.last_sample().copied();
+        let inc = match integ.push(&comp) {
+            Ok(Some(inc)) => inc,
+            // Bridged as the forward pass bridges it.
+            Err(IncrementError::Gap { gap_s, .. }) if gap_s <= MAX_BRIDGED_GAP_S => {
+                bridge_increment(before.as_ref(), &comp, gap_s)
+            }
+            _ => continue,
         };
         let c = q_0b.to_rotation_matrix().into_inner();
         let dt = inc.dt_s();
