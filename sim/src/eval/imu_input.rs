@@ -62,6 +62,21 @@ fn variants(lowpass: ImuLowPass) -> Vec<Variant> {
         supported,
         lossy: false,
     };
+    // 0.5 s every 15 s, the first `phase_s` in; judged on honesty.
+    let gaps = |name, phase_s| Variant {
+        lossy: true,
+        ..v(
+            name,
+            ImuDelivery {
+                gap_s: 0.5,
+                gap_every_s: 15.0,
+                gap_phase_s: phase_s,
+                ..d
+            },
+            false,
+            true,
+        )
+    };
     vec![
         v("reference_200_hz", d, false, true),
         v(
@@ -88,38 +103,13 @@ fn variants(lowpass: ImuLowPass) -> Vec<Variant> {
             false,
             true,
         ),
-        // The first gap 2–13 s in, drawn per seed: clear of the judgement
-        // at 150 s and the outage's end at 180 s, and at a different phase
-        // of the eights each run.
-        Variant {
-            lossy: true,
-            ..v(
-                "gaps_0.5_s_every_15_s",
-                ImuDelivery {
-                    gap_s: 0.5,
-                    gap_every_s: 15.0,
-                    ..d
-                },
-                false,
-                true,
-            )
-        },
+        // The first gap 2–13 s in, drawn per seed (phase 0): clear of the
+        // judgement at 150 s and the outage's end at 180 s, and at a
+        // different phase of the eights each run.
+        gaps("gaps_0.5_s_every_15_s", 0.0),
         // From 15 s on the eights' grid: two of them, at 150 and 165 s,
         // fall in roll reversals inside the outage — the worst case.
-        Variant {
-            lossy: true,
-            ..v(
-                "gaps_0.5_s_in_roll_reversals",
-                ImuDelivery {
-                    gap_s: 0.5,
-                    gap_every_s: 15.0,
-                    gap_phase_s: 15.0,
-                    ..d
-                },
-                false,
-                true,
-            )
-        },
+        gaps("gaps_0.5_s_in_roll_reversals", 15.0),
         v(
             "ardupilot_filter_told",
             ImuDelivery {

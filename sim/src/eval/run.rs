@@ -80,7 +80,7 @@ pub struct RunSpec {
 /// How the simulated IMU samples reach the estimator, as autopilots
 /// deliver them over MAVLink. Applied in this order: the filter (on every
 /// sample, as the autopilot runs it), the gaps, the decimation, the drops,
-/// the stamp offset and jitter.
+/// the stamp jitter.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ImuDelivery {
     /// An autopilot's low-pass filter (ArduPilot's), run at the scenario's
@@ -92,8 +92,6 @@ pub struct ImuDelivery {
     pub decimate: u32,
     /// Fraction of the samples dropped at random (irregular intervals).
     pub drop_fraction: f64,
-    /// Every stamp moved by this, µs (positive: later).
-    pub stamp_offset_us: i64,
     /// Every stamp moved by an independent uniform draw in ±this, µs
     /// (500: about what millisecond stamps of send times carry; not a
     /// model of their floor, whose mean is −0.5 ms).
@@ -112,7 +110,6 @@ impl ImuDelivery {
         lowpass: None,
         decimate: 1,
         drop_fraction: 0.0,
-        stamp_offset_us: 0,
         stamp_jitter_us: 0.0,
         gap_s: 0.0,
         gap_every_s: f64::INFINITY,
@@ -325,8 +322,7 @@ fn run_with(
                     continue;
                 }
                 let j: f64 = rand::Rng::random(&mut drop_rng);
-                let moved =
-                    delivery.stamp_offset_us as f64 + delivery.stamp_jitter_us * (2.0 * j - 1.0);
+                let moved = delivery.stamp_jitter_us * (2.0 * j - 1.0);
                 s.t_us = (s.t_us as f64 + moved).round().max(0.0) as u64;
                 let out = est.push_imu(&s).ok().flatten();
                 if let Some(c) = calibration.as_mut() {

@@ -13,7 +13,7 @@ use serde_json::{json, Value};
 
 use super::run::{run, GyroRamp, ImuDelivery, RunSpec, RunTrace, Start};
 use super::stats::{mean, median, nees_band, percentile, std_dev};
-use crate::autopilot::{Flavour, ImuLowPass};
+use crate::autopilot::ImuLowPass;
 use crate::scenario::Outage;
 use crate::Scenario;
 
@@ -554,9 +554,7 @@ pub fn latency(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
     let mut baseline_note = Vec::new();
     let mut loiter = Vec::new();
     let mut scenario_maneuvers = Vec::new();
-    let (mut filtered_untold, mut filtered_told) = (Vec::new(), Vec::new());
     let maneuvers = latency_fixedwing()?;
-    let ardupilot_lowpass = ImuLowPass::stack_default(Flavour::ArduPilot, maneuvers.vehicle);
     let own_maneuvers = maneuvering_fixedwing()?;
     let plain = clean_scenario("fixedwing")?;
     for i in 0..opts.runs {
@@ -577,19 +575,6 @@ pub fn latency(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
                 None,
             )?);
         }
-        // ArduPlane's IMU stream: its 20 / 20 Hz filter, with the estimator
-        // told of it and not.
-        let lowpass = ardupilot_lowpass;
-        let mut told = opts.filter(true);
-        told.imu.gyro_lowpass_hz = lowpass.gyro_hz;
-        told.imu.accel_lowpass_hz = lowpass.accel_hz;
-        filtered_untold.push(latency_errors_ms(
-            &maneuvers,
-            seed,
-            opts.filter(true),
-            Some(lowpass),
-        )?);
-        filtered_told.push(latency_errors_ms(&maneuvers, seed, told, Some(lowpass))?);
     }
     let within = |v: &[LatencyErrors], ms: f64| {
         v.iter()
@@ -632,13 +617,6 @@ pub fn latency(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
     n["judged_at_s"] = json!(maneuvering_start_s(&maneuvers)? + LATENCY_JUDGED_AFTER_MANEUVERING_S);
     n["loiter_not_judged"] = fig(&loiter, true);
     n["scenario_maneuvers_not_judged"] = m;
-    n["ardupilot_filtered_imu_not_judged"] = json!({
-        "imu_lowpass_hz": [ardupilot_lowpass.gyro_hz, ardupilot_lowpass.accel_hz],
-        "filter_delay_compensated": fig(&filtered_told, true),
-        "filter_delay_ignored": fig(&filtered_untold, true),
-        "pos_latency_err_ms_mean_ignored": filtered_untold.iter().map(|e| e.pos_ms).sum::<f64>() / filtered_untold.len().max(1) as f64,
-        "vel_latency_err_ms_mean_ignored": filtered_untold.iter().map(|e| e.vel_ms).sum::<f64>() / filtered_untold.len().max(1) as f64,
-    });
     Ok(SuiteReport {
         suite: "latency".into(),
         pass: ok == opts.runs,
@@ -791,6 +769,7 @@ mod latency_scenario_tests {
     /// THEN both are within 5 ms of the truth, as without the filter.
     #[test]
     fn an_imu_filter_the_estimator_is_not_told_of_shortens_both_latencies_by_its_delay() {
+        use crate::autopilot::Flavour;
         use mavins_core::lowpass::Butterworth2;
         let sc = latency_fixedwing().expect("builds");
         let lowpass = ImuLowPass::stack_default(Flavour::ArduPilot, sc.vehicle);

@@ -2184,15 +2184,24 @@ mod tests {
     /// north, 10 m/s north near 47° N 8° E (1σ 0.05 / 0.05 / 0.5 rad,
     /// 0.5 m/s, 2 m).
     fn running_at_10_mps(cfg: EstimatorConfig) -> Estimator {
+        started_at_10_mps(cfg, QuatNb::identity(), Vector3::new(0.05, 0.05, 0.5))
+    }
+
+    /// The same start with attitude `q_nb` known to `sigma_att_rad`.
+    fn started_at_10_mps(
+        cfg: EstimatorConfig,
+        q_nb: QuatNb,
+        sigma_att_rad: Vector3<f64>,
+    ) -> Estimator {
         let mut est = Estimator::new(cfg);
         est.initialise(
             NavState {
                 t_us: 1_000_000,
                 position: Geodetic::from_degrees(47.0, 8.0, 400.0),
                 vel_ned_mps: Vector3::new(10.0, 0.0, 0.0),
-                q_nb: QuatNb::identity(),
+                q_nb,
             },
-            Vector3::new(0.05, 0.05, 0.5),
+            sigma_att_rad,
             0.5,
             2.0,
         );
@@ -2259,17 +2268,10 @@ mod tests {
             cfg.initial.accel_bias_mps2 = 1e-4;
             cfg.initial.accel_scale = Some(1e-6);
             cfg.initial.accel_misalignment_rad = Some(1e-6);
-            let mut est = Estimator::new(cfg);
-            est.initialise(
-                NavState {
-                    t_us: 1_000_000,
-                    position: Geodetic::from_degrees(47.0, 8.0, 400.0),
-                    vel_ned_mps: Vector3::new(10.0, 0.0, 0.0),
-                    q_nb: crate::attitude::quat_from_euler(0.0, pitch, yaw),
-                },
-                Vector3::new(1e-3, 1e-3, 1e-3),
-                0.5,
-                2.0,
+            let mut est = started_at_10_mps(
+                cfg,
+                crate::attitude::quat_from_euler(0.0, pitch, yaw),
+                Vector3::repeat(1e-3),
             );
             let mut t = 1_000_000;
             for _ in 0..20 {
