@@ -229,21 +229,22 @@ impl Default for LinkConfig {
     }
 }
 
-/// Where the cutoffs of the autopilot's low-pass filter on the IMU values
-/// it streams come from (the estimator re-stamps the samples by its delay,
-/// `mavins_core::estimator::upstream_delay`).
+/// Where what the autopilot does to the IMU values it streams is learnt
+/// (its low-pass filter, its integration interval: the estimator re-stamps
+/// the samples by their delay, `mavins_core::estimator::upstream_delay`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ImuLowPassSource {
     /// From the detected autopilot: ArduPilot's `INS_GYRO_FILTER` /
     /// `INS_ACCEL_FILTER`, read with PARAM_REQUEST_READ (its defaults for
     /// the vehicle, 20 / 20 Hz on Copter and Plane and 4 / 10 Hz on Rover,
-    /// when it does not answer within `imu_lowpass_wait_s`); none for PX4
-    /// (HIGHRES_IMU is the mean over its integration interval) and for
-    /// other autopilots.
+    /// when it does not answer within `imu_lowpass_wait_s`); PX4's
+    /// `IMU_INTEG_RATE` (HIGHRES_IMU is the mean over its integration
+    /// interval; 200 Hz when it does not answer); instantaneous, unfiltered
+    /// samples from other autopilots.
     Auto,
-    /// `[estimator.imu] gyro_lowpass_hz` / `accel_lowpass_hz` as written
-    /// (0: not filtered): for an ArduPilot whose filters were tuned.
+    /// `[estimator.imu] gyro_lowpass_hz` / `accel_lowpass_hz` /
+    /// `integration_interval_s` as written (0: none).
     Configured,
 }
 
@@ -288,9 +289,10 @@ pub struct StreamConfig {
     /// IMU rate to ask for, Hz. Default 200 (ArduPilot delivers evenly up to
     /// 200 Hz).
     pub imu_rate_hz: f64,
-    /// Where the autopilot's IMU low-pass cutoffs come from. Default `auto`.
+    /// Where what the autopilot does to its IMU stream (low-pass cutoffs,
+    /// integration interval) is learnt. Default `auto`.
     pub imu_lowpass: ImuLowPassSource,
-    /// `auto` on ArduPilot: longest wait for its answer to the two
+    /// `auto` on ArduPilot and PX4: longest wait for its answers to the
     /// parameter reads before its defaults are taken, s (0: at once); the
     /// IMU messages meanwhile are dropped, counted. Default 3.
     pub imu_lowpass_wait_s: f64,

@@ -30,7 +30,7 @@ mod flying;
 use crate::autopilot::{Autopilot, StreamAction, StreamSupervisor};
 use crate::clock::ClockStats;
 use crate::config::{ImuLowPassSource, OnboardConfig, OutputMode};
-use crate::imu_filter::{fallback_text, CutoffSource, Cutoffs};
+use crate::imu_filter::{fallback_text, ImuUpstream, UpstreamSource};
 use crate::links::{LinkEvent, LinkSpec, LocalClock};
 use crate::outputs::{self, Gate, OutputContext};
 use crate::pacing::RxPacer;
@@ -520,7 +520,7 @@ impl Node {
                 severity: MavSeverity::MAV_SEVERITY_WARNING,
                 text: format!("INS: {} changed: restart onboard", p.name),
             };
-            warn!(param = %p.name, value = p.value, "autopilot IMU filter changed; its delay is re-stamped only at start");
+            warn!(param = %p.name, raw = p.value, "autopilot IMU filter or integration rate changed; its delay is re-stamped only at start");
             self.statustext(self.clock.now_us(), ev, true);
         }
         if step.rebooted {
@@ -751,28 +751,31 @@ impl Node {
         }
     }
 
-    /// The autopilot's IMU filter cutoffs became known: logged, and a
-    /// warning when they are only ArduPilot's defaults.
-    fn on_imu_filter(&mut self, c: Cutoffs) {
+    /// What the autopilot does to its IMU stream became known: logged, and
+    /// a warning when it is only the autopilot's defaults.
+    fn on_imu_filter(&mut self, c: ImuUpstream) {
         let delay_ms = self.pipeline.estimator().health().imu_filter_delay_s * 1e3;
         let imu = &self.cfg.estimator.imu;
         if self.cfg.streams.imu_lowpass == ImuLowPassSource::Auto
-            && (imu.gyro_lowpass_hz != 0.0 || imu.accel_lowpass_hz != 0.0)
+            && (imu.gyro_lowpass_hz != 0.0
+                || imu.accel_lowpass_hz != 0.0
+                || imu.integration_interval_s != 0.0)
         {
-            warn!("[estimator.imu] gyro_lowpass_hz / accel_lowpass_hz are not used with [streams] imu_lowpass = \"auto\"; set \"configured\" to use them");
+            warn!("[estimator.imu] gyro_lowpass_hz / accel_lowpass_hz / integration_interval_s are not used with [streams] imu_lowpass = \"auto\"; set \"configured\" to use them");
         }
         if delay_ms == 0.0 {
-            info!(source = ?c.source, "autopilot IMU stream taken as unfiltered");
+            info!(source = ?c.source, "autopilot IMU stream taken as unfiltered, instantaneous samples");
         } else {
             info!(
                 gyro_hz = c.gyro_hz,
                 accel_hz = c.accel_hz,
+                integration_interval_ms = c.integration_interval_s * 1e3,
                 source = ?c.source,
                 delay_ms,
-                "autopilot IMU filter: samples re-stamped by its delay"
+                "autopilot IMU processing: samples re-stamped by its delay"
             );
         }
-        if c.source == CutoffSource::AutopilotDefaults {
+        if c.source == UpstreamSource::AutopilotDefaults {
             let ev = Event {
                 kind: EventKind::SensorFault,
                 severity: MavSeverity::MAV_SEVERITY_WARNING,

@@ -10,7 +10,7 @@
 
 use mavins_core::attitude::quat_from_euler;
 use mavins_core::estimator::outage_calibration::OutageCalibration;
-use mavins_core::estimator::{Estimator, Health, NavOutput};
+use mavins_core::estimator::{Estimator, Health, NavOutput, UpstreamImu};
 use mavins_core::geodesy::Geodetic;
 use mavins_core::sample::GpsSample;
 use mavins_link::decode::{self, DecodeOptions, DecodeStats, Decoded, RawImuScaling};
@@ -22,9 +22,7 @@ use serde::{Deserialize, Serialize};
 use crate::autopilot::{self, Autopilot, StreamPlan};
 use crate::clock::{ClockAligner, ClockStats, StreamId};
 use crate::config::OnboardConfig;
-use crate::imu_filter::{
-    CutoffSource, Cutoffs, FilterQuery, ACCEL_FILTER_PARAM, GYRO_FILTER_PARAM,
-};
+use crate::imu_filter::{param_encoding, FilterQuery, ImuUpstream, UpstreamSource};
 
 /// Which kind of link a message came in on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -96,7 +94,7 @@ pub struct Step {
     pub rebooted: bool,
     /// The autopilot's IMU filter cutoffs became known (and the estimator
     /// was given them).
-    pub imu_filter: Option<Cutoffs>,
+    pub imu_filter: Option<ImuUpstream>,
     /// A cutoff the estimator uses changed on the autopilot since (its new
     /// value is not used: restart `mavins-onboard`).
     pub imu_filter_changed: Option<ParamValue>,
@@ -250,7 +248,7 @@ impl Pipeline {
     }
 
     /// The autopilot's IMU filter cutoffs in force, once known.
-    pub fn imu_filter(&self) -> Option<Cutoffs> {
+    pub fn imu_filter(&self) -> Option<ImuUpstream> {
         self.imu_filter.as_ref().and_then(FilterQuery::resolved)
     }
 
@@ -264,16 +262,16 @@ impl Pipeline {
             let (Some(p), Some(c)) = (decode_param_value(msg), self.imu_filter()) else {
                 return;
             };
-            let applied = match p.name.as_str() {
-                GYRO_FILTER_PARAM => c.gyro_hz,
-                ACCEL_FILTER_PARAM => c.accel_hz,
-                _ => return,
+            let (Some(applied), Some(kind)) = (c.param(&p.name), self.autopilot.map(|a| a.kind))
+            else {
+                return;
             };
             let from_autopilot = matches!(
                 c.source,
-                CutoffSource::Autopilot | CutoffSource::AutopilotDefaults
+                UpstreamSource::Autopilot | UpstreamSource::AutopilotDefaults
             );
-            if from_autopilot && (f64::from(p.value) - applied).abs() > 1e-3 {
+            let now = p.number(param_encoding(kind));
+            if from_autopilot && now.is_some_and(|v| (v - applied).abs() > 1e-3) {
                 step.imu_filter_changed = Some(p);
             }
             return;
@@ -286,7 +284,7 @@ impl Pipeline {
         }
         q.time_out(local_us);
         if let Some(c) = q.resolved() {
-            self.estimator.set_imu_lowpass(c.gyro_hz, c.accel_hz);
+            self.estimator.set_imu_upstream(c.to_estimator());
             self.imu_filter_applied = true;
             step.imu_filter = Some(c);
         }
@@ -316,7 +314,7 @@ impl Pipeline {
                 self.imu_filter = Some(FilterQuery::new(
                     &ap,
                     self.cfg.streams.imu_lowpass,
-                    (imu.gyro_lowpass_hz, imu.accel_lowpass_hz),
+                    UpstreamImu::of_config(imu),
                     self.cfg.streams.imu_lowpass_wait_s,
                     local_us,
                 ));
@@ -491,9 +489,9 @@ pub fn nav_is_finite(nav: &NavOutput) -> bool {
 mod tests {
     use super::*;
     use crate::config::ImuLowPassSource;
-    use crate::imu_filter::CutoffSource;
+    use crate::imu_filter::UpstreamSource;
     use mavins_link::dialect::{self as apm, MavAutopilot, MavModeFlag, MavState, MavType};
-    use mavins_link::params::param_value;
+    use mavins_link::params::{param_value, param_value_int32_bytewise};
 
     const HEADER: MavHeader = MavHeader {
         system_id: 1,
@@ -574,7 +572,7 @@ mod tests {
         let c = step.imu_filter.expect("known");
         assert_eq!(
             (c.gyro_hz, c.accel_hz, c.source),
-            (60.0, 10.0, CutoffSource::Autopilot)
+            (60.0, 10.0, UpstreamSource::Autopilot)
         );
         let got = p.estimator().health().imu_filter_delay_s * 1e3;
         assert!((got - delay_ms(10.0)).abs() < 0.001, "{got} ms");
@@ -604,21 +602,46 @@ mod tests {
             .expect("timed out");
         assert_eq!(
             (c.gyro_hz, c.accel_hz, c.source),
-            (4.0, 10.0, CutoffSource::AutopilotDefaults)
+            (4.0, 10.0, UpstreamSource::AutopilotDefaults)
         );
         let got = p.estimator().health().imu_filter_delay_s * 1e3;
         assert!((got - delay_ms(4.0)).abs() < 0.001, "{got} ms");
 
-        // PX4: not filtered, nothing asked, IMU at once.
+        // PX4: IMU_INTEG_RATE asked; its bytewise answer of 200 Hz is a
+        // 5 ms mean, 2.5 ms late. Changed later: reported, not used.
         let mut p = detected(
             &auto,
             MavAutopilot::MAV_AUTOPILOT_PX4,
             MavType::MAV_TYPE_QUADROTOR,
         );
+        let asked: Vec<String> = p
+            .imu_filter_requests(1_000)
+            .iter()
+            .filter_map(|m| mavins_link::params::requested_name(m).map(|r| r.2))
+            .collect();
+        assert_eq!(asked, ["IMU_INTEG_RATE"]);
+        assert_eq!(p.imu_filter(), None);
+        let rate = |hz| param_value_int32_bytewise("IMU_INTEG_RATE", hz, 0, 1).expect("valid");
+        let step = p.handle(Role::Autopilot, 2_000, &HEADER, &rate(200));
+        let c = step.imu_filter.expect("known");
+        assert_eq!(c.source, UpstreamSource::Autopilot);
+        let got = p.estimator().health().imu_filter_delay_s * 1e3;
+        assert!((got - 2.5).abs() < 1e-9, "{got} ms");
+        let changed = p.handle(Role::Autopilot, 3_000, &HEADER, &rate(400));
+        assert!(changed.imu_filter_changed.is_some());
+        let same = p.handle(Role::Autopilot, 4_000, &HEADER, &rate(200));
+        assert_eq!(same.imu_filter_changed, None);
+
+        // Another autopilot: instantaneous and unfiltered, nothing asked.
+        let mut p = detected(
+            &auto,
+            MavAutopilot::MAV_AUTOPILOT_GENERIC,
+            MavType::MAV_TYPE_QUADROTOR,
+        );
         assert!(p.imu_filter_requests(1_000).is_empty());
         assert_eq!(
             p.imu_filter().map(|c| c.source),
-            Some(CutoffSource::NotFiltered)
+            Some(UpstreamSource::NotFiltered)
         );
         assert_eq!(p.estimator().health().imu_filter_delay_s, 0.0);
 

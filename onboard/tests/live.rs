@@ -172,6 +172,30 @@ async fn px4_detected_streams_set_odometry_back_and_health_to_the_gcs() {
     );
     assert_eq!(o.intervals.get(&30), Some(&100_000.0), "{:?}", o.intervals);
     assert!(o.data_streams.is_empty(), "no REQUEST_DATA_STREAM for PX4");
+    // The integration rate was read once (answered at once, 250 Hz in
+    // PX4's bytewise encoding) and its 4 ms mean re-stamps by 2 ms.
+    assert_eq!(o.param_reads, ["IMU_INTEG_RATE"], "{:?}", o.param_reads);
+    // The log line without its colour codes (ESC … m).
+    let mut plain = String::new();
+    let mut in_escape = false;
+    for c in stderr.chars() {
+        match (in_escape, c) {
+            (false, '\u{1b}') => in_escape = true,
+            (true, 'm') => in_escape = false,
+            (false, c) => plain.push(c),
+            (true, _) => {}
+        }
+    }
+    let delay_ms = plain
+        .lines()
+        .find(|l| l.contains("samples re-stamped"))
+        .and_then(|l| l.split("delay_ms=").nth(1))
+        .and_then(|v| v.split_whitespace().next())
+        .and_then(|v| v.parse::<f64>().ok());
+    assert!(
+        delay_ms.is_some_and(|d| (d - 2.0).abs() < 1e-6),
+        "the answer used: {delay_ms:?}"
+    );
     assert!(
         o.odometry_types_ok,
         "ODOMETRY frames / estimator type / covariance"

@@ -174,6 +174,12 @@ async fn run_fake(flavour: Flavour, link: MavLink, tx: mpsc::UnboundedSender<See
                                     let _ = link.send(&ap_header(), &v).await;
                                 }
                             }
+                            // PX4's integration on its 4 ms grid, bytewise.
+                            if flavour == Flavour::Px4 && name == "IMU_INTEG_RATE" {
+                                if let Ok(v) = mavins_link::params::param_value_int32_bytewise(&name, 250, 0, 1) {
+                                    let _ = link.send(&ap_header(), &v).await;
+                                }
+                            }
                             let _ = tx.send(Seen::ParamRead(name));
                         }
                     }

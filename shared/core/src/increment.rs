@@ -77,9 +77,9 @@ pub struct RateIntegratorConfig {
     /// spike test, as the gyro's above. Default 20 000 m/s³: 100 m/s²
     /// (10 g) between two samples at 200 Hz, 20 m/s² at 1 kHz. The rough
     /// road of drive_0708 peaks at 1000 m/s³ (10 m/s² in 10 ms), and the
-    /// IMU data PX4 and ArduPilot stream is low-pass filtered (30 Hz and
-    /// 20 Hz by default), so even a hard landing's shock reaches it spread
-    /// over tens of milliseconds. One 30 g sample at 200 Hz throws the
+    /// IMU data the autopilots stream is smoothed (ArduPilot's low-pass
+    /// filtered at 20 Hz by default, PX4's a 5 ms mean), so even a hard
+    /// landing's shock reaches it spread over 5 to tens of milliseconds. One 30 g sample at 200 Hz throws the
     /// velocity by 1.5 m/s — before the in-motion alignment, enough to turn
     /// the heading by 80° (the hostile-input test found it).
     pub max_jerk_mps3: f64,
@@ -91,6 +91,11 @@ pub struct RateIntegratorConfig {
     pub gyro_lowpass_hz: f64,
     /// The same for the accelerometer (ArduPilot `INS_ACCEL_FILTER`), Hz.
     pub accel_lowpass_hz: f64,
+    /// Each IMU sample is the mean over this interval ending at its stamp,
+    /// s (PX4's HIGHRES_IMU: 1 / `IMU_INTEG_RATE`, 5 ms by default); the
+    /// estimator re-stamps by half of it. 0 (default): instantaneous
+    /// samples; else 0.1–50 ms. `mavins-onboard` sets the attached PX4's.
+    pub integration_interval_s: f64,
     /// What a gap the estimator bridges (over `max_gap_s`, up to 1 s)
     /// cannot know of the body rate:
     /// the density of a random walk pinned at the interval's two samples,
@@ -126,6 +131,7 @@ impl Default for RateIntegratorConfig {
             max_jerk_mps3: 20_000.0,
             gyro_lowpass_hz: 0.0,
             accel_lowpass_hz: 0.0,
+            integration_interval_s: 0.0,
             gap_rate_random_walk: 0.3,
             gap_accel_random_walk: 1.5,
         }

@@ -13,7 +13,7 @@
 //! |---|---|---|
 //! | HEARTBEAT | `MAV_AUTOPILOT_PX4`, armed, AUTO.MISSION at start, 1 Hz | `MAV_AUTOPILOT_ARDUPILOTMEGA`, armed, AUTO at start, 1 Hz |
 //! | streams at start | HIGHRES_IMU 50 Hz, ATTITUDE 100 Hz, GPS_RAW_INT every fix, SYSTEM_TIME 1 Hz, TIMESYNC 10 Hz | none |
-//! | IMU | HIGHRES_IMU: `time_usec` = sample time; temperature = the barometer's; the sample as simulated | RAW_IMU (`time_usec`), SCALED_IMU / SCALED_IMU2 (`time_boot_ms`) = send time; counts truncated toward zero; the sample through `LowPassFilter2p` at `INS_GYRO_FILTER` / `INS_ACCEL_FILTER` ([`ImuLowPass`]) |
+//! | IMU | HIGHRES_IMU: `time_usec` = sample time; temperature = the barometer's; the mean of the sample and the one before (PX4's trapezoidal integration over `IMU_INTEG_RATE` = the IMU's rate, stamped at the interval's end: half a sample interval late) | RAW_IMU (`time_usec`), SCALED_IMU / SCALED_IMU2 (`time_boot_ms`) = send time; counts truncated toward zero; the sample through `LowPassFilter2p` at `INS_GYRO_FILTER` / `INS_ACCEL_FILTER` ([`ImuLowPass`]) |
 //! | GPS_RAW_INT | each new fix once, `time_usec` = arrival (µs) | at the stream rate, repeating the last fix (same `time_usec` = arrival ms × 1000) |
 //! | also | ATTITUDE (truth + the autopilot's own attitude error, `attitude_error_rpy_rad`) | ATTITUDE (the same), SIMSTATE (truth), SYSTEM_TIME, EKF_STATUS_REPORT |
 //! | rate rule | [`streams::Rule::Px4`] | [`streams::Rule::ArduPilot`], ≤ 200 Hz |
@@ -187,8 +187,8 @@ impl ImuLowPass {
     /// What `flavour` streams by default for `vehicle`: ArduPilot's
     /// RAW_IMU / SCALED_IMU2 are its filtered values (`INS_GYRO_FILTER` /
     /// `INS_ACCEL_FILTER` 20 / 20 Hz on Copter and Plane, 4 / 10 Hz on
-    /// Rover); PX4's HIGHRES_IMU is the mean over its integration interval,
-    /// which at the emulated main loop's rate is the sample itself.
+    /// Rover); PX4 does not low-pass filter HIGHRES_IMU (it is the mean
+    /// over its integration interval instead, [`Autopilot`]).
     pub fn stack_default(flavour: Flavour, vehicle: VehicleKind) -> Self {
         match flavour {
             Flavour::Px4 => Self::NONE,
@@ -236,6 +236,9 @@ pub enum Note {
     Guidance(String),
 }
 
+/// PX4's IMU integration rate parameter, Hz (INT32).
+pub const PX4_INTEGRATION_RATE_PARAM: &str = "IMU_INTEG_RATE";
+
 /// Helper: GPS age after which ArduPilot's EKF loses absolute position, µs.
 const EKF_GPS_TIMEOUT_US: u64 = 1_000_000;
 /// ArduPilot's GPS timeout (`AP_GPS` reports no fix after it), µs.
@@ -251,6 +254,10 @@ pub struct Autopilot {
     streams: Streams,
     scorer: Scorer,
     last_imu: Option<ImuSample>,
+    /// The last simulated sample (PX4's interval mean starts from it).
+    last_raw_imu: Option<ImuSample>,
+    /// The simulated IMU's rate, Hz.
+    imu_rate_hz: u32,
     /// The streamed IMU values' low-pass filters (gyro, accelerometer).
     imu_filters: (Option<Butterworth2>, Option<Butterworth2>),
     /// Their cutoffs (`INS_GYRO_FILTER`, `INS_ACCEL_FILTER`).
@@ -326,6 +333,8 @@ impl Autopilot {
                     .collect(),
             ),
             last_imu: None,
+            last_raw_imu: None,
+            imu_rate_hz: scenario.imu.rate_hz,
             imu_filters,
             imu_lowpass: answered,
             last_gps: None,
@@ -405,6 +414,18 @@ impl Autopilot {
         match ev {
             SimEvent::Imu(s) => {
                 let mut streamed = *s;
+                if self.cfg.flavour == Flavour::Px4 {
+                    // PX4's `vehicle_imu`: the raw samples integrated
+                    // trapezoidally over its interval (here one sample, as
+                    // `IMU_INTEG_RATE` = the IMU's rate) and divided by it,
+                    // stamped at the interval's last sample — the motion
+                    // half an interval before the stamp.
+                    if let Some(p) = self.last_raw_imu {
+                        streamed.gyro_radps = (p.gyro_radps + s.gyro_radps) * 0.5;
+                        streamed.accel_mps2 = (p.accel_mps2 + s.accel_mps2) * 0.5;
+                    }
+                }
+                self.last_raw_imu = Some(*s);
                 if let Some(f) = &mut self.imu_filters.0 {
                     streamed.gyro_radps = f.apply(&s.gyro_radps);
                 }
@@ -553,11 +574,16 @@ impl Autopilot {
     }
 
     /// PARAM_VALUE for a read of `name`: ArduPilot's two IMU filter
-    /// cutoffs (the only parameters emulated: index 0 and 1 of 2); nothing
-    /// for any other name, or from PX4 (whose HIGHRES_IMU is not filtered).
+    /// cutoffs (the only parameters emulated: index 0 and 1 of 2), PX4's
+    /// `IMU_INTEG_RATE` (the IMU's rate: one sample per integration; INT32,
+    /// bytewise as PX4 encodes it); nothing for any other name.
     fn param_value(&self, name: &str) -> Option<MavMessage> {
-        if self.cfg.flavour != Flavour::ArduPilot {
-            return None;
+        if self.cfg.flavour == Flavour::Px4 {
+            return (name == PX4_INTEGRATION_RATE_PARAM)
+                .then(|| {
+                    params::param_value_int32_bytewise(name, self.imu_rate_hz as i32, 0, 1).ok()
+                })
+                .flatten();
         }
         let (index, value) = match name {
             "INS_GYRO_FILTER" => (0, self.imu_lowpass.gyro_hz),

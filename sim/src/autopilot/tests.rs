@@ -309,7 +309,8 @@ fn ardupilot_streams_its_imu_late_by_its_filters_delay() {
     }
     // THEN ArduPilot's gyro z (the yaw turns) and accelerometer x (the
     // acceleration) lag the sample by the two-pole Butterworth's delay at
-    // DC, √2 / (2π · 20 Hz) = 11.25 ms; unfiltered and PX4 do not lag.
+    // DC, √2 / (2π · 20 Hz) = 11.25 ms; unfiltered it does not lag; PX4's
+    // mean over one 2.5 ms sample interval lags half of it, 1.25 ms.
     let want_s = 2f64.sqrt() / (2.0 * std::f64::consts::PI * 20.0);
     let series = |v: &[(u64, ImuSample)], f: fn(&ImuSample) -> f64| -> Vec<(u64, f64)> {
         v.iter().map(|(t, s)| (*t, f(s))).collect()
@@ -327,14 +328,16 @@ fn ardupilot_streams_its_imu_late_by_its_filters_delay() {
             lag_g * 1e3,
             lag_a * 1e3
         );
-        let want = if i == 0 { want_s } else { 0.0 };
-        assert!((lag_g - want).abs() < 1e-3 && (lag_a - want).abs() < 1e-3);
+        // The digital filter at 400 Hz delays 11.16 ms, not the analogue
+        // 11.25; the others are on the fit's 0.25 ms grid.
+        let (want, tol) = [(want_s, 1e-3), (0.0, 0.2e-3), (1.25e-3, 0.2e-3)][i];
+        assert!((lag_g - want).abs() < tol && (lag_a - want).abs() < tol);
     }
 }
 
 #[test]
-fn ardupilot_answers_reads_of_its_imu_filter_cutoffs_and_px4_does_not() {
-    use mavins_link::params::{decode_param_value, param_request_read};
+fn ardupilot_answers_reads_of_its_imu_filter_cutoffs_and_px4_of_its_integration_rate() {
+    use mavins_link::params::{decode_param_value, param_request_read, ParamEncoding};
     // GIVEN ArduCopter with its defaults, ArduPilot with tuned filters, and PX4
     let sc = scenario(400);
     let mut tuned = AutopilotConfig::new(Flavour::ArduPilot);
@@ -366,6 +369,19 @@ fn ardupilot_answers_reads_of_its_imu_filter_cutoffs_and_px4_does_not() {
             None => vec![None; 3],
         };
         assert_eq!(answers, want);
+        // AND PX4 alone answers IMU_INTEG_RATE: the IMU's 400 Hz, an INT32
+        // in PX4's bytewise encoding
+        let req = param_request_read(1, 1, "IMU_INTEG_RATE").expect("valid");
+        let mut out = Vec::new();
+        ap.on_message(&peer(), &req, 1_000_000, &mut sim, &mut out);
+        let rate = out.iter().find_map(decode_param_value);
+        match cfg.flavour {
+            Flavour::Px4 => {
+                let p = rate.expect("answered");
+                assert_eq!(p.number(ParamEncoding::Bytewise), Some(400.0));
+            }
+            Flavour::ArduPilot => assert_eq!(rate, None),
+        }
     }
 }
 

@@ -14,7 +14,7 @@
 
 use mavins_core::attitude::{attitude_error_angle, rotation_vector_from_quat};
 use mavins_core::estimator::history::ned_offset;
-use mavins_core::estimator::{Estimator, EstimatorConfig, Phase};
+use mavins_core::estimator::{Estimator, EstimatorConfig, Phase, UpstreamImu};
 use mavins_core::lowpass::ardupilot_default_cutoffs_hz;
 use mavins_link::decode::{self, DecodeOptions, Decoded, GpsSampleOptions, RawImuScaling};
 use mavins_link::dialect::MavAutopilot;
@@ -173,11 +173,14 @@ pub fn run_demo(
     let mut ap = Autopilot::new(ap_cfg, scenario);
     let mut est = Estimator::new(config);
     // As `mavins-onboard`'s `streams.imu_lowpass = "auto"` does once it has
-    // seen the autopilot's HEARTBEAT.
-    if flavour == Flavour::ArduPilot {
-        let (g, a) = ardupilot_default_cutoffs_hz(scenario.vehicle);
-        est.set_imu_lowpass(g, a);
-    }
+    // seen the autopilot's HEARTBEAT and read its parameters.
+    est.set_imu_upstream(match flavour {
+        Flavour::ArduPilot => {
+            let (g, a) = ardupilot_default_cutoffs_hz(scenario.vehicle);
+            UpstreamImu::lowpass(g, a)
+        }
+        Flavour::Px4 => UpstreamImu::interval_mean(1.0 / f64::from(scenario.imu.rate_hz)),
+    });
     let opts = DecodeOptions {
         raw_imu: RawImuScaling::for_autopilot(match flavour {
             Flavour::Px4 => MavAutopilot::MAV_AUTOPILOT_PX4,

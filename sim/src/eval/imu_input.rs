@@ -1,7 +1,8 @@
 //! `imu-input`: the estimator on IMU data as autopilots deliver it over
 //! MAVLink — a lower stream rate, irregular intervals, stamps off by up to
 //! half a millisecond (SCALED_IMU's `time_boot_ms` of the send time),
-//! ArduPilot's low-pass filter (told and not), bridged gaps — against the same
+//! ArduPilot's low-pass filter and PX4's interval mean (each told and
+//! not), bridged gaps — against the same
 //! flights at the simulated 200 Hz, and whether it says when the input is
 //! too poor (a 25 Hz stream, below `min_imu_rate_hz`).
 //!
@@ -13,7 +14,7 @@
 //! `imu_rate_low`, the IMU gaps counted and the filter restarts.
 //!
 //! Passes when every input the estimator is built for (all but the 25 Hz
-//! stream and the filter nobody told it of) keeps both latencies within 10
+//! stream and the upstream processing nobody told it of) keeps both latencies within 10
 //! ms in every run and its median outage error and attitude RMS within 1.5×
 //! the 200 Hz reference; when the bridged 0.5 s gaps (two fall inside the
 //! outage, in roll reversals of the 38° eights: what the vehicle did then is
@@ -123,6 +124,24 @@ fn variants(lowpass: ImuLowPass) -> Vec<Variant> {
             "ardupilot_filter_not_told",
             ImuDelivery {
                 lowpass: Some(lowpass),
+                ..d
+            },
+            false,
+            false,
+        ),
+        v(
+            "px4_interval_mean_told",
+            ImuDelivery {
+                interval_mean: true,
+                ..d
+            },
+            true,
+            true,
+        ),
+        v(
+            "px4_interval_mean_not_told",
+            ImuDelivery {
+                interval_mean: true,
                 ..d
             },
             false,
@@ -252,9 +271,12 @@ pub fn imu_input(
                 } else {
                     opts.config.as_baseline()
                 };
-                if v.told {
+                if v.told && v.delivery.lowpass.is_some() {
                     config.imu.gyro_lowpass_hz = lowpass.gyro_hz;
                     config.imu.accel_lowpass_hz = lowpass.accel_hz;
+                }
+                if v.told && v.delivery.interval_mean {
+                    config.imu.integration_interval_s = 1.0 / f64::from(sc.imu.rate_hz);
                 }
                 let mut delivery = v.delivery;
                 if delivery.gap_s > 0.0 {
@@ -376,5 +398,18 @@ mod tests {
         println!("latency errors summed: untold {untold:.2} ms, told {told:.2} ms");
         assert!((untold / 2.0 + 10.9).abs() < 4.0, "{untold}");
         assert!((told / 2.0).abs() < 4.0, "{told}");
+        // PX4's HIGHRES_IMU, the mean over one 5 ms sample interval: not
+        // told, both latencies come out half of it short, told they do
+        // not. Same seed, same noise: the difference is the 2.5 ms alone.
+        let mean =
+            |k: &str| (f(k, "pos_latency_err_ms_mean") + f(k, "vel_latency_err_ms_mean")) / 2.0;
+        let px4_untold = mean("px4_interval_mean_not_told");
+        let px4_told = mean("px4_interval_mean_told");
+        let reference = mean("reference_200_hz");
+        println!(
+            "PX4 interval mean: untold {px4_untold:.2} ms, told {px4_told:.2} ms, reference {reference:.2} ms"
+        );
+        assert!((px4_told - px4_untold - 2.5).abs() < 1.0);
+        assert!((px4_told - reference).abs() < 0.5);
     }
 }

@@ -9,6 +9,7 @@ use mavins_core::estimator::{Counters, Estimator, EstimatorConfig, Observability
 use mavins_core::geodesy::wrap_pi;
 use mavins_core::imu_error::TriadCalibration;
 use mavins_core::lowpass::Butterworth2;
+use mavins_core::sample::ImuSample;
 use mavins_core::strapdown::NavState;
 use nalgebra::{Matrix3, Vector3};
 use rand_chacha::ChaCha8Rng;
@@ -87,6 +88,11 @@ pub struct ImuDelivery {
     /// IMU rate. The estimator is told of it only through its own
     /// `imu.*_lowpass_hz`.
     pub lowpass: Option<ImuLowPass>,
+    /// PX4's HIGHRES_IMU: each sample the mean of it and the one before
+    /// (trapezoidal integration over one sample interval), stamped at its
+    /// own time. The estimator is told of it only through its own
+    /// `imu.integration_interval_s`.
+    pub interval_mean: bool,
     /// Every `decimate`-th sample is delivered (1: all): a stream rate
     /// below the IMU's.
     pub decimate: u32,
@@ -108,6 +114,7 @@ impl ImuDelivery {
     /// Every sample, as simulated.
     pub const AS_SIMULATED: Self = Self {
         lowpass: None,
+        interval_mean: false,
         decimate: 1,
         drop_fraction: 0.0,
         stamp_jitter_us: 0.0,
@@ -246,6 +253,7 @@ fn run_with(
             Butterworth2::new(rate_hz, f.accel_hz).ok(),
         )
     });
+    let mut last_raw: Option<ImuSample> = None;
     // The estimator's time line runs this far behind the samples' stamps.
     let restamp_us = (est.health().imu_filter_delay_s * 1e6).round() as u64;
     while let Some(ev) = sim.next_event() {
@@ -307,6 +315,14 @@ fn run_with(
             SimEvent::Imu(mut s) => {
                 if let Some(r) = spec.ramp {
                     s.gyro_radps += r.constant_radps + r.rate_radps2 * (t as f64 * 1e-6);
+                }
+                if delivery.interval_mean {
+                    let raw = s;
+                    if let Some(p) = last_raw {
+                        s.gyro_radps = (p.gyro_radps + raw.gyro_radps) * 0.5;
+                        s.accel_mps2 = (p.accel_mps2 + raw.accel_mps2) * 0.5;
+                    }
+                    last_raw = Some(raw);
                 }
                 if let Some((g, a)) = lowpass.as_mut() {
                     if let Some(g) = g {

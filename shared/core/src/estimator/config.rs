@@ -5,6 +5,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use super::layout::{StateLayout, StateSelection};
+use super::upstream_delay;
 use crate::increment::RateIntegratorConfig;
 use crate::strapdown::MechanisationConfig;
 
@@ -535,6 +536,12 @@ impl EstimatorConfig {
                 "must be 0 (the autopilot does not filter) or a cutoff of 1–1000 Hz",
             )?;
         }
+        check(
+            "imu.integration_interval_s",
+            self.imu.integration_interval_s,
+            upstream_delay::is_valid_integration_interval_s(self.imu.integration_interval_s),
+            "must be 0 (instantaneous samples) or 0.0001–0.05 s (PX4: 1 / IMU_INTEG_RATE)",
+        )?;
         let m = &self.innovation_matching;
         check(
             "innovation_matching.time_constant_s",

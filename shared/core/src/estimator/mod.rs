@@ -68,6 +68,7 @@ use self::replay::{back_propagate, BackPropagation, Input, InputLog};
 use self::spike::SpikeFilter;
 use self::stillness::{StillGyroBias, StillnessConfig, StillnessDetector};
 use self::upstream_delay::UpstreamDelay;
+pub use self::upstream_delay::UpstreamImu;
 
 /// Shortest stretch before the alignment worth replaying, s. The aligner's
 /// own window is up to 8 s long: a replay of no more than that shows the
@@ -255,7 +256,7 @@ impl Estimator {
                 c
             }
         };
-        let upstream = UpstreamDelay::new(config.imu.gyro_lowpass_hz, config.imu.accel_lowpass_hz);
+        let upstream = UpstreamDelay::new(&UpstreamImu::of_config(&config.imu));
         let upstream_shift_s = upstream.shift_us() as f64 * 1e-6;
         Self {
             observability: ObservabilityMonitor::new(layout.dim(), config.observability_window_s),
@@ -538,25 +539,21 @@ impl Estimator {
         Some(q * quat_from_rotation_vector(&(self.last_omega_b * ahead_s)))
     }
 
-    /// Sets the cutoffs of the autopilot's low-pass filter on the IMU values
-    /// it streams (`imu.gyro_lowpass_hz`, `imu.accel_lowpass_hz`), Hz, once
-    /// the autopilot is known. Only before the first IMU sample: later the
-    /// re-stamping would move the time line under the filter (and under a
-    /// state given to [`Self::initialise`]). False (and nothing changed)
-    /// then, or for a cutoff neither 0 nor 1–1000 Hz
-    /// ([`crate::lowpass::is_valid_cutoff_hz`]).
-    pub fn set_imu_lowpass(&mut self, gyro_hz: f64, accel_hz: f64) -> bool {
-        let ok = crate::lowpass::is_valid_cutoff_hz;
-        if self.last_raw_imu_us.is_some()
-            || self.strapdown.is_some()
-            || !ok(gyro_hz)
-            || !ok(accel_hz)
-        {
+    /// Sets what the autopilot did to the IMU values it streams
+    /// (`imu.gyro_lowpass_hz`, `imu.accel_lowpass_hz`,
+    /// `imu.integration_interval_s`), once the autopilot is known. Only
+    /// before the first IMU sample: later the re-stamping would move the
+    /// time line under the filter (and under a state given to
+    /// [`Self::initialise`]). False (and nothing changed) then, or for
+    /// values [`UpstreamImu::is_valid`] refuses.
+    pub fn set_imu_upstream(&mut self, upstream: UpstreamImu) -> bool {
+        if self.last_raw_imu_us.is_some() || self.strapdown.is_some() || !upstream.is_valid() {
             return false;
         }
-        self.config.imu.gyro_lowpass_hz = gyro_hz;
-        self.config.imu.accel_lowpass_hz = accel_hz;
-        self.upstream = UpstreamDelay::new(gyro_hz, accel_hz);
+        self.config.imu.gyro_lowpass_hz = upstream.gyro_lowpass_hz;
+        self.config.imu.accel_lowpass_hz = upstream.accel_lowpass_hz;
+        self.config.imu.integration_interval_s = upstream.integration_interval_s;
+        self.upstream = UpstreamDelay::new(&upstream);
         self.health.imu_filter_delay_s = self.upstream.shift_us() as f64 * 1e-6;
         true
     }
@@ -2212,20 +2209,29 @@ mod tests {
     /// (20 Hz) WHEN samples stamped t arrive THEN each output is stamped
     /// t − 11 254 µs, and health says by how much; the cutoffs are set
     /// only before the first sample and before a state is given, and only
-    /// to 0 or 1–1000 Hz.
+    /// to 0 or 1–1000 Hz. PX4's 5 ms interval mean on top adds 2.5 ms.
     #[test]
     fn the_autopilots_imu_filter_delay_restamps_every_sample() {
         let mut fresh = Estimator::new(EstimatorConfig::default());
         for bad in [f64::NAN, -1.0, 0.5, 2000.0] {
-            assert!(!fresh.set_imu_lowpass(bad, 20.0), "{bad}");
+            assert!(
+                !fresh.set_imu_upstream(UpstreamImu::lowpass(bad, 20.0)),
+                "{bad}"
+            );
         }
-        assert!(fresh.set_imu_lowpass(20.0, 0.0));
-        assert!(fresh.set_imu_lowpass(20.0, 20.0));
+        assert!(!fresh.set_imu_upstream(UpstreamImu::interval_mean(-0.005)));
+        assert!(fresh.set_imu_upstream(UpstreamImu::interval_mean(0.005)));
+        assert!((fresh.health().imu_filter_delay_s - 2.5e-3).abs() < 1e-12);
+        assert!(fresh.set_imu_upstream(UpstreamImu::lowpass(20.0, 0.0)));
+        assert!(fresh.set_imu_upstream(UpstreamImu::lowpass(20.0, 20.0)));
         let mut cfg = EstimatorConfig::default();
         cfg.imu.gyro_lowpass_hz = 20.0;
         cfg.imu.accel_lowpass_hz = 20.0;
         let mut est = running_at_10_mps(cfg);
-        assert!(!est.set_imu_lowpass(0.0, 0.0), "after the state was given");
+        assert!(
+            !est.set_imu_upstream(UpstreamImu::NONE),
+            "after the state was given"
+        );
         let shift_us = 11_254;
         assert!((est.health().imu_filter_delay_s - 11.254e-3).abs() < 1e-12);
         let mut outputs = 0;
@@ -2238,7 +2244,10 @@ mod tests {
         }
         assert!(outputs > 30, "{outputs} outputs");
         assert!(fresh.push_imu(&imu(1_000_000, [0.0; 3])).is_ok());
-        assert!(!fresh.set_imu_lowpass(0.0, 0.0), "after the first sample");
+        assert!(
+            !fresh.set_imu_upstream(UpstreamImu::NONE),
+            "after the first sample"
+        );
     }
 
     /// GIVEN a running filter at 200 Hz, yawed 30° and pitched 10° WHEN a

@@ -1,13 +1,21 @@
-//! Undoes the delay of the autopilot's low-pass filter on the IMU values it
-//! streams ([`crate::lowpass`]): each sample is re-stamped at the time its
-//! values describe, so the strapdown, the GPS latencies and every output
-//! live on the vehicle's own time line.
+//! Undoes the delay of what the autopilot does to the IMU values before it
+//! streams them ([`UpstreamImu`]): each sample is re-stamped at the time
+//! its values describe, so the strapdown, the GPS latencies and every
+//! output live on the vehicle's own time line.
 //!
-//! A gyro filtered at cutoff f_g reads at t what the body did at
-//! t − τ_g, τ_g = √2 / (2π f_g) (and the accelerometer τ_a likewise). With
-//! τ = max(τ_g, τ_a) the sample read at t becomes a sample at t − τ: the
-//! more delayed triad as read, the other one read Δ = |τ_g − τ_a| earlier,
-//! interpolated linearly between the samples around that time.
+//! - ArduPilot low-pass filters them ([`crate::lowpass`]): a gyro filtered
+//!   at cutoff f_g reads at t what the body did at t − τ_g,
+//!   τ_g = √2 / (2π f_g) (and the accelerometer τ_a likewise).
+//! - PX4's HIGHRES_IMU is the mean over its integration interval T
+//!   (`IMU_INTEG_RATE`, 200 Hz by default: T = 5 ms), stamped at the
+//!   interval's last raw sample: the trapezoidal integral of the samples
+//!   over [t − T, t] divided by T is, for any motion linear over T, the
+//!   value at t − T / 2 ([`interval_mean_delay_s`]), 2.5 ms by default.
+//!
+//! The two add per triad. With τ = max(τ_g, τ_a) the sample read at t
+//! becomes a sample at t − τ: the more delayed triad as read, the other one
+//! read Δ = |τ_g − τ_a| earlier, interpolated linearly between the samples
+//! around that time.
 
 use std::collections::VecDeque;
 
@@ -20,7 +28,97 @@ const MAX_INTERPOLATED_US: u64 = 50_000;
 /// Most samples kept (Δ is at most 225 ms, cutoffs being at least 1 Hz).
 const MAX_KEPT: usize = 4096;
 
-/// Re-stamps IMU samples by the upstream filter's delay; see the
+/// What the autopilot did to the IMU values it streams; see the
+/// [module documentation](self).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct UpstreamImu {
+    /// Cutoff of its two-pole low-pass filter on the gyro (ArduPilot
+    /// `INS_GYRO_FILTER`), Hz; 0: none.
+    pub gyro_lowpass_hz: f64,
+    /// The same on the accelerometer (ArduPilot `INS_ACCEL_FILTER`), Hz.
+    pub accel_lowpass_hz: f64,
+    /// Each sample is the mean over this interval ending at its stamp, s
+    /// (PX4's HIGHRES_IMU: 1 / `IMU_INTEG_RATE`); 0: instantaneous samples.
+    pub integration_interval_s: f64,
+}
+
+impl UpstreamImu {
+    /// Nothing done upstream.
+    pub const NONE: Self = Self {
+        gyro_lowpass_hz: 0.0,
+        accel_lowpass_hz: 0.0,
+        integration_interval_s: 0.0,
+    };
+
+    /// What `imu` says.
+    pub fn of_config(imu: &crate::increment::RateIntegratorConfig) -> Self {
+        Self {
+            gyro_lowpass_hz: imu.gyro_lowpass_hz,
+            accel_lowpass_hz: imu.accel_lowpass_hz,
+            integration_interval_s: imu.integration_interval_s,
+        }
+    }
+
+    /// Low-pass filters only (ArduPilot), Hz.
+    pub fn lowpass(gyro_hz: f64, accel_hz: f64) -> Self {
+        Self {
+            gyro_lowpass_hz: gyro_hz,
+            accel_lowpass_hz: accel_hz,
+            integration_interval_s: 0.0,
+        }
+    }
+
+    /// An interval mean only (PX4), s.
+    pub fn interval_mean(interval_s: f64) -> Self {
+        Self {
+            integration_interval_s: interval_s,
+            ..Self::NONE
+        }
+    }
+
+    /// Cutoffs 0 or 1–1000 Hz ([`crate::lowpass::is_valid_cutoff_hz`]) and an
+    /// interval 0 or within [`INTEGRATION_INTERVAL_RANGE_S`].
+    pub fn is_valid(&self) -> bool {
+        crate::lowpass::is_valid_cutoff_hz(self.gyro_lowpass_hz)
+            && crate::lowpass::is_valid_cutoff_hz(self.accel_lowpass_hz)
+            && is_valid_integration_interval_s(self.integration_interval_s)
+    }
+
+    /// The gyro's and the accelerometer's delays, s: each low-pass filter's
+    /// DC group delay plus half the integration interval.
+    pub fn delays_s(&self) -> (f64, f64) {
+        let mean = interval_mean_delay_s(self.integration_interval_s);
+        (
+            butterworth2_delay_s(self.gyro_lowpass_hz) + mean,
+            butterworth2_delay_s(self.accel_lowpass_hz) + mean,
+        )
+    }
+}
+
+/// Integration intervals taken, s: PX4 constrains `IMU_INTEG_RATE` to
+/// 100–1000 Hz (10–1 ms); 0.1–50 ms leaves room for other stacks.
+pub const INTEGRATION_INTERVAL_RANGE_S: (f64, f64) = (1e-4, 0.05);
+
+/// 0 (instantaneous samples) or an interval within
+/// [`INTEGRATION_INTERVAL_RANGE_S`], s.
+pub fn is_valid_integration_interval_s(interval_s: f64) -> bool {
+    let (lo, hi) = INTEGRATION_INTERVAL_RANGE_S;
+    interval_s == 0.0 || (lo..=hi).contains(&interval_s)
+}
+
+/// The time a mean over the `interval_s` before its stamp describes, as a
+/// delay behind the stamp, s: half the interval (exact for a motion linear
+/// over it; PX4's trapezoidal integration of its raw samples keeps that).
+/// 0 for 0 or a value that is not finite and positive.
+pub fn interval_mean_delay_s(interval_s: f64) -> f64 {
+    if interval_s.is_finite() && interval_s > 0.0 {
+        0.5 * interval_s
+    } else {
+        0.0
+    }
+}
+
+/// Re-stamps IMU samples by the upstream delay; see the
 /// [module documentation](self).
 #[derive(Debug, Clone, PartialEq)]
 pub struct UpstreamDelay {
@@ -31,14 +129,14 @@ pub struct UpstreamDelay {
 }
 
 impl UpstreamDelay {
-    /// The compensation of filters with cutoffs `gyro_lowpass_hz` and
-    /// `accel_lowpass_hz` (Hz; 0 or not finite: that triad is not
-    /// filtered).
-    pub fn new(gyro_lowpass_hz: f64, accel_lowpass_hz: f64) -> Self {
-        let us = |f| (butterworth2_delay_s(f) * 1e6).round() as u64;
+    /// The compensation of `upstream` (a cutoff of 0 or not finite: that
+    /// triad is not filtered; an interval of 0: instantaneous samples).
+    pub fn new(upstream: &UpstreamImu) -> Self {
+        let (g, a) = upstream.delays_s();
+        let us = |d: f64| (d * 1e6).round() as u64;
         Self {
-            gyro_delay_us: us(gyro_lowpass_hz),
-            accel_delay_us: us(accel_lowpass_hz),
+            gyro_delay_us: us(g),
+            accel_delay_us: us(a),
             read: VecDeque::new(),
         }
     }
@@ -133,11 +231,11 @@ mod tests {
     fn worst_after_compensation(fs: f64, fg: f64, fa: f64, on: bool) -> (f64, f64) {
         let mut g = Butterworth2::new(fs, fg).expect("gyro filter");
         let mut a = Butterworth2::new(fs, fa).expect("accel filter");
-        let mut comp = if on {
-            UpstreamDelay::new(fg, fa)
+        let mut comp = UpstreamDelay::new(&if on {
+            UpstreamImu::lowpass(fg, fa)
         } else {
-            UpstreamDelay::new(0.0, 0.0)
-        };
+            UpstreamImu::NONE
+        });
         let (mut eg, mut ea) = (0.0f64, 0.0f64);
         for k in 0..(6.0 * fs) as u64 {
             let t_us = (k as f64 * 1e6 / fs).round() as u64;
@@ -184,7 +282,7 @@ mod tests {
     /// and stamps out of order are re-stamped but not kept.
     #[test]
     fn gaps_and_stamps_out_of_order_do_not_leak_into_the_interpolation() {
-        let mut c = UpstreamDelay::new(4.0, 10.0);
+        let mut c = UpstreamDelay::new(&UpstreamImu::lowpass(4.0, 10.0));
         let at = |t_us: u64, a: f64| ImuSample {
             t_us,
             gyro_radps: Vector3::zeros(),
@@ -207,9 +305,70 @@ mod tests {
         assert!(c.read.is_empty());
     }
 
+    /// GIVEN PX4's HIGHRES_IMU — raw samples at 1 kHz, integrated
+    /// trapezoidally over 5 ms and divided by it, stamped at the interval's
+    /// last raw sample — of a smooth motion WHEN compensated for a 5 ms
+    /// interval mean THEN each sample matches the motion at its new stamp,
+    /// 2.5 ms earlier, where the stamps as sent are off by the motion's
+    /// change over 2.5 ms.
+    #[test]
+    fn an_interval_mean_describes_the_middle_of_its_interval() {
+        let mut comp = UpstreamDelay::new(&UpstreamImu::interval_mean(0.005));
+        assert_eq!(comp.shift_us(), 2_500);
+        let (mut raw_err, mut fixed_err) = (0.0f64, 0.0f64);
+        let raw_at = |k: u64| truth(k as f64 * 1e-3);
+        for n in 1..1200u64 {
+            // Raw samples k = 5(n−1) … 5n; the trapezoid over them.
+            let (mut w, mut f) = (Vector3::zeros(), Vector3::zeros());
+            for k in 5 * (n - 1)..5 * n {
+                let (w0, f0) = raw_at(k);
+                let (w1, f1) = raw_at(k + 1);
+                w += (w0 + w1) * 0.5e-3;
+                f += (f0 + f1) * 0.5e-3;
+            }
+            let read = ImuSample {
+                t_us: 5_000 * n,
+                gyro_radps: w / 0.005,
+                accel_mps2: f / 0.005,
+                temperature_c: None,
+            };
+            let s = comp.compensate(&read);
+            let (w_stamp, _) = truth(read.t_us as f64 * 1e-6);
+            let (w_new, f_new) = truth(s.t_us as f64 * 1e-6);
+            raw_err = raw_err.max((read.gyro_radps - w_stamp).amax());
+            fixed_err = fixed_err
+                .max((s.gyro_radps - w_new).amax())
+                .max((s.accel_mps2 - f_new).amax() / 2.0);
+        }
+        println!("5 ms mean of a 0.5 Hz motion: worst error {raw_err:.2e} as stamped, {fixed_err:.2e} re-stamped");
+        // As stamped: 2π·0.5 Hz · 2.5 ms of the unit amplitude.
+        assert!(raw_err > 0.9 * std::f64::consts::PI * 2.5e-3, "{raw_err}");
+        // Re-stamped: the mean's curvature term, (πT)²/24 ≈ 1e-5, and the
+        // trapezoid's.
+        assert!(fixed_err < 0.01 * raw_err, "{fixed_err}");
+    }
+
+    #[test]
+    fn filters_and_an_interval_mean_add_and_bad_values_are_refused() {
+        let both = UpstreamImu {
+            gyro_lowpass_hz: 20.0,
+            accel_lowpass_hz: 0.0,
+            integration_interval_s: 0.004,
+        };
+        let (g, a) = both.delays_s();
+        assert!((g - (butterworth2_delay_s(20.0) + 0.002)).abs() < 1e-15);
+        assert_eq!(a, 0.002);
+        assert!(both.is_valid() && UpstreamImu::NONE.is_valid());
+        for bad in [-0.001, 5e-5, 0.06, f64::NAN, f64::INFINITY] {
+            assert!(!UpstreamImu::interval_mean(bad).is_valid(), "{bad}");
+        }
+        assert!(!UpstreamImu::lowpass(0.5, 0.0).is_valid());
+        assert_eq!(interval_mean_delay_s(f64::NAN), 0.0);
+    }
+
     #[test]
     fn without_filters_samples_pass_unchanged() {
-        let mut c = UpstreamDelay::new(0.0, f64::NAN);
+        let mut c = UpstreamDelay::new(&UpstreamImu::lowpass(0.0, f64::NAN));
         let s = ImuSample {
             t_us: 12_345,
             gyro_radps: Vector3::new(0.1, 0.2, 0.3),
@@ -222,7 +381,7 @@ mod tests {
 
     #[test]
     fn the_shift_is_the_larger_delay_and_never_goes_below_zero() {
-        let mut c = UpstreamDelay::new(4.0, 10.0);
+        let mut c = UpstreamDelay::new(&UpstreamImu::lowpass(4.0, 10.0));
         let (g, a) = c.delays_s();
         println!("4 Hz gyro {:.2} ms, 10 Hz accel {:.2} ms", g * 1e3, a * 1e3);
         assert_eq!(c.shift_us(), 56_270);
