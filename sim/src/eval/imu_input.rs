@@ -4,7 +4,9 @@
 //! ArduPilot's low-pass filter and PX4's interval mean (each told and
 //! not), bridged gaps — against the same
 //! flights at the simulated 200 Hz, and whether it says when the input is
-//! too poor (a 25 Hz stream, below `min_imu_rate_hz`).
+//! too poor (a 25 Hz stream, below `min_imu_rate_hz`). Reported beside
+//! them, not judged: a 0.3 °/s step of the gyro bias on every axis at 100
+//! s (PX4 switching IMUs, or EKF2 resetting the bias it subtracts).
 //!
 //! The flight: the `latency` suite's (fixed-wing figure-eights at a 38°
 //! bank from 30 s, GPS 120 / 200 ms late), judged at 150 s, then a 30 s GPS
@@ -142,6 +144,19 @@ fn variants(lowpass: ImuLowPass) -> Vec<Variant> {
             "px4_interval_mean_not_told",
             ImuDelivery {
                 interval_mean: true,
+                ..d
+            },
+            false,
+            false,
+        ),
+        // A fault, reported: PX4 switching to another IMU, or EKF2
+        // resetting the bias it subtracts from HIGHRES_IMU, steps the bias
+        // the estimator sees; nothing detects it (yet).
+        v(
+            "gyro_bias_step_0.3_deg_s_at_100_s",
+            ImuDelivery {
+                bias_step_at_s: 100.0,
+                gyro_bias_step_radps: [0.3f64.to_radians(); 3],
                 ..d
             },
             false,
@@ -411,5 +426,15 @@ mod tests {
         );
         assert!((px4_told - px4_untold - 2.5).abs() < 1.0);
         assert!((px4_told - reference).abs() < 0.5);
+        // The bias step is injected (the attitude suffers) and reported,
+        // not judged.
+        let step = "gyro_bias_step_0.3_deg_s_at_100_s";
+        println!(
+            "bias step: attitude RMS {:.2}° against {:.2}°",
+            f(step, "att_rms_deg_median"),
+            f("reference_200_hz", "att_rms_deg_median")
+        );
+        assert!(f(step, "att_rms_deg_median") > 1.5 * f("reference_200_hz", "att_rms_deg_median"));
+        assert_eq!(n[step]["judged"], json!(false));
     }
 }

@@ -93,6 +93,12 @@ pub struct ImuDelivery {
     /// own time. The estimator is told of it only through its own
     /// `imu.integration_interval_s`.
     pub interval_mean: bool,
+    /// From this time on, s (∞: never) …
+    pub bias_step_at_s: f64,
+    /// … every gyro sample reads this much more, rad/s (body axes): a
+    /// bias step, as when PX4 switches to another IMU or EKF2 resets the
+    /// bias it subtracts from HIGHRES_IMU.
+    pub gyro_bias_step_radps: [f64; 3],
     /// Every `decimate`-th sample is delivered (1: all): a stream rate
     /// below the IMU's.
     pub decimate: u32,
@@ -115,6 +121,8 @@ impl ImuDelivery {
     pub const AS_SIMULATED: Self = Self {
         lowpass: None,
         interval_mean: false,
+        bias_step_at_s: f64::INFINITY,
+        gyro_bias_step_radps: [0.0; 3],
         decimate: 1,
         drop_fraction: 0.0,
         stamp_jitter_us: 0.0,
@@ -315,6 +323,9 @@ fn run_with(
             SimEvent::Imu(mut s) => {
                 if let Some(r) = spec.ramp {
                     s.gyro_radps += r.constant_radps + r.rate_radps2 * (t as f64 * 1e-6);
+                }
+                if t as f64 * 1e-6 >= delivery.bias_step_at_s {
+                    s.gyro_radps += Vector3::from(delivery.gyro_bias_step_radps);
                 }
                 if delivery.interval_mean {
                     let raw = s;
