@@ -62,6 +62,9 @@ pub struct FilterReport {
     pub innovation_matching_active_fraction: f64,
     /// The largest velocity noise it added, m/s²/√Hz.
     pub innovation_matching_max_mps2_rthz: f64,
+    /// Gyro-bias steps the with-GNSS run flagged (`faults.gyro_bias_step`:
+    /// corrections leaning beyond their predicted variance).
+    pub gyro_bias_steps_flagged: u64,
 }
 
 /// Settings of a dataset replay beyond the estimator configuration.
@@ -105,6 +108,8 @@ struct RunOutput {
     solutions: u64,
     matched: u64,
     matched_max: f64,
+    /// Gyro-bias steps the estimator flagged.
+    gyro_bias_steps: u64,
 }
 
 fn antenna(out: &NavOutput, lever_b_m: &Vector3<f64>) -> mavins_core::geodesy::Geodetic {
@@ -222,6 +227,7 @@ fn run_once(
         solutions: 0,
         matched: 0,
         matched_max: 0.0,
+        gyro_bias_steps: 0,
     };
     let mut pending_rms: Option<u64> = None;
     let settle_us = t0 + (settings.rms_settle_s * 1e6) as u64;
@@ -288,6 +294,7 @@ fn run_once(
     nav.flush()
         .map_err(|e| format!("writing the solution: {e}"))?;
     out.wall_s = wall.elapsed().as_secs_f64();
+    out.gyro_bias_steps = est.health().counters.gyro_bias_steps;
     out.recorded_s = data.imu.last().map_or(0.0, |l| (l.t_us - t0) as f64 * 1e-6);
     Ok(out)
 }
@@ -394,6 +401,7 @@ pub fn run_protocol(
         states: config.layout().dim(),
         innovation_matching_active_fraction: full.matched as f64 / full.solutions.max(1) as f64,
         innovation_matching_max_mps2_rthz: full.matched_max,
+        gyro_bias_steps_flagged: full.gyro_bias_steps,
     })
 }
 

@@ -275,6 +275,7 @@ pub struct EventMonitor {
     filter_resets: u64,
     sensor_rejects: u64,
     imu_rate_low: bool,
+    gyro_bias_steps: u64,
     reboots: u64,
     running: bool,
     suppressed: u64,
@@ -296,6 +297,7 @@ impl EventMonitor {
             filter_resets: 0,
             sensor_rejects: 0,
             imu_rate_low: false,
+            gyro_bias_steps: 0,
             reboots: 0,
             running: false,
             suppressed: 0,
@@ -431,6 +433,14 @@ impl EventMonitor {
             );
         }
         self.imu_rate_low = low;
+        if c.gyro_bias_steps > self.gyro_bias_steps {
+            push(
+                EventKind::SensorFault,
+                MAV_SEVERITY_WARNING,
+                format!("INS: gyro bias step detected (#{})", c.gyro_bias_steps),
+            );
+        }
+        self.gyro_bias_steps = c.gyro_bias_steps;
         if s.reboots > self.reboots {
             push(
                 EventKind::Reboot,
@@ -524,6 +534,24 @@ mod tests {
         let s = estimator_status(&Health::default(), 5, 10.0, false);
         assert_eq!(s.flags.bits(), 0);
         assert!(s.pos_horiz_accuracy_m.is_nan());
+    }
+
+    /// GIVEN a running filter WHEN its gyro-bias step counter rises THEN
+    /// one warning names it (fits a STATUSTEXT), and not again while the
+    /// counter holds.
+    #[test]
+    fn a_gyro_bias_step_is_reported_once() {
+        let mut m = EventMonitor::new(TelemetryConfig::default());
+        let mut h = running_health();
+        m.update(&snap(&h, 0));
+        h.counters.gyro_bias_steps = 1;
+        let evs = m.update(&snap(&h, 20_000_000));
+        assert_eq!(evs.len(), 1, "{evs:?}");
+        assert_eq!(evs[0].kind, EventKind::SensorFault);
+        assert_eq!(evs[0].severity, MavSeverity::MAV_SEVERITY_WARNING);
+        assert_eq!(evs[0].text, "INS: gyro bias step detected (#1)");
+        assert!(evs[0].text.len() <= 50);
+        assert!(m.update(&snap(&h, 40_000_000)).is_empty());
     }
 
     #[test]

@@ -183,6 +183,9 @@ struct Figures {
     rate_low_fraction: f64,
     imu_gaps: u64,
     filter_resets: u64,
+    gyro_bias_steps: u64,
+    /// When the first gyro-bias step was flagged, s (NaN: never).
+    first_bias_step_s: f64,
 }
 
 fn figures(tr: &RunTrace, judged_s: f64) -> Result<Figures, String> {
@@ -227,6 +230,12 @@ fn figures(tr: &RunTrace, judged_s: f64) -> Result<Figures, String> {
         rate_low_fraction: flagged as f64 / tr.samples.len().max(1) as f64,
         imu_gaps: tr.counters.imu_gaps,
         filter_resets: tr.counters.filter_resets,
+        gyro_bias_steps: tr.counters.gyro_bias_steps,
+        first_bias_step_s: tr
+            .samples
+            .iter()
+            .find(|s| s.gyro_bias_step)
+            .map_or(f64::NAN, |s| s.t_s),
     })
 }
 
@@ -244,6 +253,17 @@ fn summary(f: &[Figures], latencies: bool) -> Value {
         "filter_resets_max": f.iter().map(|x| x.filter_resets).max().unwrap_or(0),
     });
     out["outage_horiz_m_per_run"] = json!(col(|x| x.outage_horiz_m));
+    out["gyro_bias_steps_per_run"] = json!(f.iter().map(|x| x.gyro_bias_steps).collect::<Vec<_>>());
+    out["runs_flagging_a_gyro_bias_step"] =
+        json!(f.iter().filter(|x| x.gyro_bias_steps > 0).count());
+    let firsts: Vec<f64> = f
+        .iter()
+        .map(|x| x.first_bias_step_s)
+        .filter(|t| t.is_finite())
+        .collect();
+    if !firsts.is_empty() {
+        out["first_gyro_bias_step_s_median"] = json!(median(&firsts));
+    }
     if latencies {
         out["runs_latencies_within_10_ms"] = json!(f
             .iter()
@@ -436,5 +456,9 @@ mod tests {
         );
         assert!(f(step, "att_rms_deg_median") > 1.5 * f("reference_200_hz", "att_rms_deg_median"));
         assert_eq!(n[step]["judged"], json!(false));
+        // … and flagged, after the step; the reference is not.
+        assert_eq!(f(step, "runs_flagging_a_gyro_bias_step"), 1.0);
+        assert!(f(step, "first_gyro_bias_step_s_median") > 100.0);
+        assert_eq!(f("reference_200_hz", "runs_flagging_a_gyro_bias_step"), 0.0);
     }
 }

@@ -175,6 +175,8 @@ pub struct TraceSample {
     pub dead_reckoning: bool,
     /// The estimator said its IMU rate is too low (`faults.imu_rate_low`).
     pub imu_rate_low: bool,
+    /// The estimator flagged a gyro-bias step (`faults.gyro_bias_step`).
+    pub gyro_bias_step: bool,
     /// Estimated latencies (position, velocity), s.
     pub latencies_s: (f64, f64),
     /// Their 1σ (position, velocity), s.
@@ -430,6 +432,7 @@ fn run_with(
             outage_factor: calibration.as_ref().and_then(OutageCalibration::factor),
             dead_reckoning: h.dead_reckoning,
             imu_rate_low: h.faults.imu_rate_low,
+            gyro_bias_step: h.faults.gyro_bias_step,
             latencies_s: (h.gps_pos_latency_s, h.gps_vel_latency_s),
             latency_sigmas_s: (h.gps_pos_latency_sigma_s, h.gps_vel_latency_sigma_s),
             truth_horiz_accel_mps2: k.acc_l_mps2.xy().norm(),

@@ -1186,6 +1186,7 @@ mod consistency_figure_tests {
                             outage_factor: Some(if k < 60 { 1.0 } else { 4.0 }),
                             dead_reckoning: true,
                             imu_rate_low: false,
+                            gyro_bias_step: false,
                             latencies_s: (0.0, 0.0),
                             latency_sigmas_s: (0.0, 0.0),
                             truth_horiz_accel_mps2: 0.0,

@@ -326,6 +326,9 @@ pub struct EstimatorConfig {
     pub gps: GpsFusionConfig,
     /// Process noise raised while the innovations exceed the covariance.
     pub innovation_matching: InnovationMatchingConfig,
+    /// The test for a step of the gyro bias ([`super::bias_step`]),
+    /// reported in health.
+    pub bias_step: super::bias_step::BiasStepConfig,
     /// IMU stream limits.
     pub imu: RateIntegratorConfig,
     /// Lowest IMU rate the estimator accepts before it reports the input as
@@ -430,6 +433,7 @@ impl Default for EstimatorConfig {
             initial: InitialUncertainty::default(),
             gps: GpsFusionConfig::default(),
             innovation_matching: InnovationMatchingConfig::default(),
+            bias_step: super::bias_step::BiasStepConfig::default(),
             imu: RateIntegratorConfig::default(),
             min_imu_rate_hz: 40.0,
             covariance_interval_s: 0.25,
@@ -541,6 +545,25 @@ impl EstimatorConfig {
             self.imu.integration_interval_s,
             upstream_delay::is_valid_integration_interval_s(self.imu.integration_interval_s),
             "must be 0 (instantaneous samples) or 0.0001–0.05 s (PX4: 1 / IMU_INTEG_RATE)",
+        )?;
+        let b = &self.bias_step;
+        check(
+            "bias_step.window_s",
+            b.window_s,
+            b.window_s.is_finite() && b.window_s >= 0.0,
+            "must be a finite number ≥ 0 s (0: the test is off)",
+        )?;
+        check(
+            "bias_step.threshold",
+            b.threshold,
+            b.threshold.is_finite() && b.threshold > 0.0,
+            "must be a finite χ² threshold > 0 (30: 4e-8 per axis and update)",
+        )?;
+        check(
+            "bias_step.min_updates",
+            f64::from(b.min_updates),
+            b.min_updates >= 1,
+            "must be at least 1",
         )?;
         let m = &self.innovation_matching;
         check(

@@ -19,6 +19,7 @@ pub enum Phase {
 
 /// Fault and status flags.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct Faults {
     /// The IMU rate fell below the configured minimum.
     pub imu_rate_low: bool,
@@ -30,10 +31,15 @@ pub struct Faults {
     pub gps_vel_rejected: bool,
     /// The covariance needed numerical repair at least once.
     pub covariance_repaired: bool,
+    /// The gyro bias stepped by more than the filter believed possible
+    /// within the last `bias_step.window_s` ([`super::bias_step`]); its
+    /// covariance was widened back to the prior.
+    pub gyro_bias_step: bool,
 }
 
 /// Counters since start (monotonic).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct Counters {
     /// IMU samples accepted.
     pub imu_samples: u64,
@@ -65,6 +71,10 @@ pub struct Counters {
     pub att_resets: u64,
     /// Filter re-initialisations after numerical trouble.
     pub filter_resets: u64,
+    /// Gyro-bias steps detected ([`super::bias_step`]): the bias
+    /// covariance widened (not a state reset: not in
+    /// [`Counters::reset_total`]).
+    pub gyro_bias_steps: u64,
 }
 
 impl Counters {
@@ -156,6 +166,9 @@ pub struct Health {
     /// estimator alone always reports 1). While dead reckoning,
     /// `sigma_pos_horiz_m` already includes it.
     pub outage_sigma_factor: f64,
+    /// The gyro-bias step test's ratio ([`super::bias_step`]; < 1 accepted,
+    /// as EKF2's test ratios).
+    pub gyro_bias_step_test_ratio: f64,
     /// Flags.
     pub faults: Faults,
     /// Counters.
@@ -229,6 +242,7 @@ impl Default for Health {
             accel_scale: Vector3::zeros(),
             imu_rate_hz: 0.0,
             imu_filter_delay_s: 0.0,
+            gyro_bias_step_test_ratio: 0.0,
             innovation_matched_accel_noise: 0.0,
             outage_sigma_factor: 1.0,
             faults: Faults::default(),

@@ -11,6 +11,7 @@
 //! [`error_dynamics`], [`filter`], [`gps`], [`align`] and [`corrector`].
 
 pub mod align;
+pub mod bias_step;
 pub mod config;
 pub mod corrector;
 pub mod error_dynamics;
@@ -47,6 +48,7 @@ use crate::sample::{GpsSample, ImuSample};
 use crate::strapdown::{NavState, Strapdown};
 
 use self::align::{levelled_attitude, Alignment, MotionAligner};
+use self::bias_step::BiasStepTest;
 pub use self::config::{
     AttitudeReset, CorrectionScheme, EstimatorConfig, ExternalAttitude, FilterKind, InvalidSetting,
 };
@@ -224,6 +226,9 @@ pub struct Estimator {
     observability: ObservabilityMonitor,
     /// Adds velocity process noise while the GPS innovations exceed `S`.
     innovation_matching: InnovationMatching,
+    /// The gyro-bias step test, and when it last failed (µs).
+    bias_step: BiasStepTest,
+    last_bias_step_us: Option<u64>,
     health: Health,
 }
 
@@ -300,6 +305,8 @@ impl Estimator {
             }),
             replaying: false,
             innovation_matching: InnovationMatching::default(),
+            bias_step: BiasStepTest::default(),
+            last_bias_step_us: None,
             health: Health {
                 imu_filter_delay_s: upstream_shift_s,
                 ..Health::default()
@@ -422,6 +429,7 @@ impl Estimator {
             self.layout.clone(),
             p0,
         ));
+        self.bias_step.clear();
         self.observability =
             ObservabilityMonitor::new(self.layout.dim(), self.config.observability_window_s);
         self.strapdown = Some(Strapdown::new(self.config.mechanisation, state));
@@ -857,6 +865,7 @@ impl Estimator {
         self.health.heading_aligned = false;
         self.strapdown = None;
         self.filter = None;
+        self.bias_step.clear();
         self.history.clear();
         self.aligner = new_aligner(&self.config);
         self.integrator.reset();
@@ -1624,9 +1633,42 @@ impl Estimator {
             let y = DVector::from_iterator(idx.len(), idx.iter().map(|&i| y_all[i]));
             let r = DVector::from_iterator(idx.len(), idx.iter().map(|&i| r_all[i]));
             let prior = filter.p.clone();
+            let x_prior = filter.x.clone();
             match filter.update_rows(&pred, &idx, &y, &r) {
                 Ok(o) => {
                     self.observability.record_update(now_us, &prior, &filter.p);
+                    if let Some(rg) = layout.range(Block::GyroBias) {
+                        let o = rg.start;
+                        let dx = Vector3::from_fn(|i, _| filter.x[o + i] - x_prior[o + i]);
+                        let dp = Vector3::from_fn(|i, _| {
+                            prior[(o + i, o + i)] - filter.p[(o + i, o + i)]
+                        });
+                        if self
+                            .bias_step
+                            .record(&self.config.bias_step, now_us, &dx, &dp)
+                        {
+                            // A step: what the filter had learnt of the bias
+                            // no longer holds. Reported; if configured, its
+                            // variance is widened back to the prior (adding
+                            // to the diagonal keeps P positive definite and
+                            // the cross terms). The window starts afresh.
+                            if self.config.bias_step.widen_to_prior {
+                                let prior_var = self.config.initial.gyro_bias_radps.powi(2);
+                                for i in rg {
+                                    let v = filter.p[(i, i)];
+                                    filter.p[(i, i)] = v.max(prior_var);
+                                }
+                            }
+                            self.bias_step.clear();
+                            self.last_bias_step_us = Some(now_us);
+                            self.health.counters.gyro_bias_steps += 1;
+                        }
+                    }
+                    self.health.gyro_bias_step_test_ratio = self.bias_step.ratio();
+                    let window_us = (self.config.bias_step.window_s * 1e6) as u64;
+                    self.health.faults.gyro_bias_step = self
+                        .last_bias_step_us
+                        .is_some_and(|t| now_us.saturating_sub(t) < window_us);
                     self.health.nis = o.nis;
                     self.health.nis_dof = idx.len() as u32;
                     self.last_fusion_us = Some(now_us);
