@@ -461,4 +461,33 @@ mod tests {
         assert!(f(step, "first_gyro_bias_step_s_median") > 100.0);
         assert_eq!(f("reference_200_hz", "runs_flagging_a_gyro_bias_step"), 0.0);
     }
+
+    /// GIVEN the 0.3 °/s gyro-bias step WHEN the estimator acts on the flag
+    /// (`bias_step.widen`: bias back to its prior, attitude widened by what
+    /// it turns over the window) THEN the outage after it ends nearer the
+    /// reference than with the flag only, and the filter is not
+    /// over-confident there.
+    #[test]
+    fn acting_on_a_gyro_bias_step_recovers_the_outage_after_it() {
+        let opts = |widen| {
+            let mut config = EstimatorConfig::default();
+            config.bias_step.widen = widen;
+            SuiteOptions {
+                runs: 1,
+                seed: 3,
+                config,
+            }
+        };
+        let step = "gyro_bias_step_0.3_deg_s_at_100_s";
+        let get = |widen: bool, field: &str| {
+            let r = imu_input(opts(widen), |_| {}).expect("runs");
+            r.nonlinear[step][field].as_f64().unwrap_or(f64::NAN)
+        };
+        let flag_only = get(false, "outage_horiz_m_median");
+        let widened = get(true, "outage_horiz_m_median");
+        let nees = get(true, "outage_nees_per_dof_median");
+        println!("outage after the step: flag only {flag_only:.1} m, widened {widened:.1} m (NEES {nees:.2})");
+        assert!(widened < 0.7 * flag_only, "{widened} vs {flag_only}");
+        assert!(nees.is_finite() && nees < 3.0, "{nees}");
+    }
 }

@@ -17,7 +17,8 @@
 //! Sans I/O, pure: the estimator feeds it its updates, reports a detection
 //! (`faults.gyro_bias_step`, `counters.gyro_bias_steps`,
 //! `gyro_bias_step_test_ratio`) and, only if configured
-//! (`widen_to_prior`), widens the gyro-bias covariance back to its prior.
+//! (`widen`), widens the gyro-bias covariance back to its prior and the
+//! attitude's by what such a bias turns it by over the window.
 
 use std::collections::VecDeque;
 
@@ -38,12 +39,16 @@ pub struct BiasStepConfig {
     /// windows' tests are correlated, so fewer in practice).
     pub threshold: f64,
     /// On a detection, widen the gyro-bias variance back to
-    /// `initial.gyro_bias_radps`. Default off: measured on `eval
-    /// imu-input`'s 0.3 °/s step it made the outage that followed worse
-    /// (median 15.8 → 46.6 m, NEES per dof 2.5 → 5.8): the attitude error
-    /// the step caused before the detection is not covered by widening the
-    /// bias alone.
-    pub widen_to_prior: bool,
+    /// `initial.gyro_bias_radps` σ_b and each attitude axis's by
+    /// (σ_b · `window_s`)² (10° at the defaults). On `eval imu-input`'s
+    /// 0.3 °/s step this recovers the reference's accuracy (the outage
+    /// after it 15.8 → 5.0 m, NEES per dof 2.5 → 0.29; widening the bias
+    /// alone gave 46.6 m, NEES 5.8). Default off: on the real drive
+    /// (drive_0708), whose gyro offset wanders with the road's vibration,
+    /// the test flags 12–25 times and the 10° widening before an outage
+    /// costs more than it buys (60 s windows 217 / 585 / 224 → 586 / 523 /
+    /// 4623 m).
+    pub widen: bool,
 }
 
 impl Default for BiasStepConfig {
@@ -52,7 +57,7 @@ impl Default for BiasStepConfig {
             window_s: 20.0,
             min_updates: 25,
             threshold: 30.0,
-            widen_to_prior: false,
+            widen: false,
         }
     }
 }

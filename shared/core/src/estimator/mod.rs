@@ -1648,15 +1648,26 @@ impl Estimator {
                             .record(&self.config.bias_step, now_us, &dx, &dp)
                         {
                             // A step: what the filter had learnt of the bias
-                            // no longer holds. Reported; if configured, its
-                            // variance is widened back to the prior (adding
-                            // to the diagonal keeps P positive definite and
-                            // the cross terms). The window starts afresh.
-                            if self.config.bias_step.widen_to_prior {
+                            // no longer holds, nor the attitude it integrated.
+                            // Reported; if configured, the bias variance is
+                            // widened back to the prior and the attitude's by
+                            // what that bias turns it by over the window
+                            // (adding to the diagonal keeps P positive
+                            // definite and the cross terms). The window
+                            // starts afresh.
+                            if self.config.bias_step.widen {
                                 let prior_var = self.config.initial.gyro_bias_radps.powi(2);
                                 for i in rg {
                                     let v = filter.p[(i, i)];
                                     filter.p[(i, i)] = v.max(prior_var);
+                                }
+                                // What such a bias, unmodelled over the
+                                // window, can have turned the attitude by.
+                                if let Some(oa) = layout.offset(Block::Attitude) {
+                                    let add = prior_var * self.config.bias_step.window_s.powi(2);
+                                    for i in oa..oa + 3 {
+                                        filter.p[(i, i)] += add;
+                                    }
                                 }
                             }
                             self.bias_step.clear();
