@@ -94,11 +94,13 @@ impl ImuUpstream {
     }
 }
 
-/// The parameter encoding of `kind` (PX4 bytewise, ArduPilot C-cast).
+/// The parameter encoding of `kind`: PX4 bytewise, ArduPilot C-cast; the
+/// MAVLink parameter protocol's bytewise for others (not read: nothing is
+/// asked of them).
 pub fn param_encoding(kind: AutopilotKind) -> ParamEncoding {
     match kind {
         AutopilotKind::ArduPilot => ParamEncoding::CCast,
-        _ => ParamEncoding::Bytewise,
+        AutopilotKind::Px4 | AutopilotKind::Other(_) => ParamEncoding::Bytewise,
     }
 }
 

@@ -520,7 +520,11 @@ impl Node {
                 severity: MavSeverity::MAV_SEVERITY_WARNING,
                 text: format!("INS: {} changed: restart onboard", p.name),
             };
-            warn!(param = %p.name, raw = p.value, "autopilot IMU filter or integration rate changed; its delay is re-stamped only at start");
+            let value = self
+                .pipeline
+                .autopilot()
+                .and_then(|a| p.number(crate::imu_filter::param_encoding(a.kind)));
+            warn!(param = %p.name, ?value, "autopilot IMU filter or integration rate changed; its delay is re-stamped only at start (PX4 applies IMU_INTEG_RATE after a reboot: restart onboard after it)");
             self.statustext(self.clock.now_us(), ev, true);
         }
         if step.rebooted {

@@ -92,11 +92,12 @@ pub struct Step {
     pub decode_error: Option<String>,
     /// The autopilot's clock was re-anchored after a reboot (streams must be re-requested).
     pub rebooted: bool,
-    /// The autopilot's IMU filter cutoffs became known (and the estimator
-    /// was given them).
+    /// What the autopilot does to its IMU stream became known (and the
+    /// estimator was given it).
     pub imu_filter: Option<ImuUpstream>,
-    /// A cutoff the estimator uses changed on the autopilot since (its new
-    /// value is not used: restart `mavins-onboard`).
+    /// A parameter of it the estimator uses (a cutoff, PX4's integration
+    /// rate) changed on the autopilot since (its new value is not used:
+    /// restart `mavins-onboard`).
     pub imu_filter_changed: Option<ParamValue>,
 }
 
@@ -117,7 +118,7 @@ pub struct Pipeline {
     counters: IngressCounters,
     origin: Option<Geodetic>,
     last_estimate: Option<NavOutput>,
-    /// Learns the autopilot's IMU filter cutoffs (from detection on).
+    /// Learns what the autopilot does to its IMU stream (from detection on).
     imu_filter: Option<FilterQuery>,
     /// The estimator has them: IMU samples flow.
     imu_filter_applied: bool,
@@ -239,7 +240,7 @@ impl Pipeline {
         self.unix_minus_local_us
     }
 
-    /// The PARAM_REQUEST_READs for the autopilot's IMU filter cutoffs due
+    /// The PARAM_REQUEST_READs for the autopilot's IMU processing due
     /// at `local_us` (call once a second, and right after detection).
     pub fn imu_filter_requests(&mut self, local_us: u64) -> Vec<MavMessage> {
         self.imu_filter
@@ -247,17 +248,17 @@ impl Pipeline {
             .map_or_else(Vec::new, |q| q.requests(local_us))
     }
 
-    /// The autopilot's IMU filter cutoffs in force, once known.
+    /// The autopilot's IMU processing in force, once known.
     pub fn imu_filter(&self) -> Option<ImuUpstream> {
         self.imu_filter.as_ref().and_then(FilterQuery::resolved)
     }
 
     /// Feeds the filter query a message from the autopilot and, once the
-    /// cutoffs are known, gives them to the estimator (before its first
+    /// values are known, gives them to the estimator (before its first
     /// IMU sample: those wait until then).
     fn learn_imu_filter(&mut self, msg: &MavMessage, local_us: u64, step: &mut Step) {
         if self.imu_filter_applied {
-            // A cutoff changed on the autopilot (ArduPilot announces every
+            // A value changed on the autopilot (ArduPilot announces every
             // set): the time line cannot follow, so it is only reported.
             let (Some(p), Some(c)) = (decode_param_value(msg), self.imu_filter()) else {
                 return;
@@ -284,7 +285,10 @@ impl Pipeline {
         }
         q.time_out(local_us);
         if let Some(c) = q.resolved() {
-            self.estimator.set_imu_upstream(c.to_estimator());
+            // Validated on the way in, and set before the first IMU
+            // sample (they wait for it): refused only by a bug.
+            let set = self.estimator.set_imu_upstream(c.to_estimator());
+            debug_assert!(set, "upstream IMU processing {c:?} refused");
             self.imu_filter_applied = true;
             step.imu_filter = Some(c);
         }

@@ -247,6 +247,10 @@ pub enum EventKind {
     Fly,
     /// Fly mode refused to start one (rate-limited: repeats with the advice).
     FlyRefused,
+    /// The estimator's gyro-bias step test started failing (its own kind,
+    /// so that a sensor fault in the same seconds does not rate-limit it
+    /// away).
+    GyroBiasStep,
 }
 
 /// One STATUSTEXT event.
@@ -435,7 +439,7 @@ impl EventMonitor {
         self.imu_rate_low = low;
         if c.gyro_bias_steps > self.gyro_bias_steps {
             push(
-                EventKind::SensorFault,
+                EventKind::GyroBiasStep,
                 MAV_SEVERITY_WARNING,
                 format!("INS: gyro bias step detected (#{})", c.gyro_bias_steps),
             );
@@ -536,18 +540,26 @@ mod tests {
         assert!(s.pos_horiz_accuracy_m.is_nan());
     }
 
-    /// GIVEN a running filter WHEN its gyro-bias step counter rises THEN
-    /// one warning names it (fits a STATUSTEXT), and not again while the
-    /// counter holds.
+    /// GIVEN a running filter WHEN its gyro-bias step counter rises in the
+    /// same update as a sensor fault THEN both warnings go out (their own
+    /// kinds: neither rate-limits the other), the bias step's fits a
+    /// STATUSTEXT, and not again while the counter holds.
     #[test]
     fn a_gyro_bias_step_is_reported_once() {
         let mut m = EventMonitor::new(TelemetryConfig::default());
         let mut h = running_health();
         m.update(&snap(&h, 0));
         h.counters.gyro_bias_steps = 1;
-        let evs = m.update(&snap(&h, 20_000_000));
-        assert_eq!(evs.len(), 1, "{evs:?}");
-        assert_eq!(evs[0].kind, EventKind::SensorFault);
+        let mut s = snap(&h, 20_000_000);
+        s.sensor_rejects = 3;
+        let evs = m.update(&s);
+        let kinds: Vec<_> = evs.iter().map(|e| e.kind).collect();
+        assert_eq!(
+            kinds,
+            [EventKind::SensorFault, EventKind::GyroBiasStep],
+            "{evs:?}"
+        );
+        let evs: Vec<_> = evs.into_iter().skip(1).collect();
         assert_eq!(evs[0].severity, MavSeverity::MAV_SEVERITY_WARNING);
         assert_eq!(evs[0].text, "INS: gyro bias step detected (#1)");
         assert!(evs[0].text.len() <= 50);

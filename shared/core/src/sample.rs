@@ -1,8 +1,11 @@
 //! Timestamped sensor samples in SI units, as the estimator receives them.
 //!
 //! Every sample carries `t_us`, microseconds in **one** monotonic time base
-//! (the link layer maps autopilot clocks into it). Samples are *instantaneous
-//! values* (rates, specific forces), not increments: MAVLink delivers them so.
+//! (the link layer maps autopilot clocks into it). Samples are *values*
+//! (rates, specific forces), not increments: MAVLink delivers them so — taken
+//! as instantaneous unless the estimator is told what the autopilot did to
+//! them (a low-pass filter, PX4's mean over its integration interval:
+//! [`crate::estimator::upstream_delay`]).
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};

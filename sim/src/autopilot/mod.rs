@@ -419,18 +419,23 @@ impl Autopilot {
                     // trapezoidally over its interval (here one sample, as
                     // `IMU_INTEG_RATE` = the IMU's rate) and divided by it,
                     // stamped at the interval's last sample — the motion
-                    // half an interval before the stamp.
+                    // half an interval before the stamp. (The first sample
+                    // has nothing before it and goes as it is: the
+                    // estimator re-stamps it by half an interval too, a
+                    // negligible error once.)
                     if let Some(p) = self.last_raw_imu {
                         streamed.gyro_radps = (p.gyro_radps + s.gyro_radps) * 0.5;
                         streamed.accel_mps2 = (p.accel_mps2 + s.accel_mps2) * 0.5;
                     }
                 }
                 self.last_raw_imu = Some(*s);
+                // The low-pass filter (ArduPilot's; PX4 only when configured
+                // for a test) runs on what the stack has made of the sample.
                 if let Some(f) = &mut self.imu_filters.0 {
-                    streamed.gyro_radps = f.apply(&s.gyro_radps);
+                    streamed.gyro_radps = f.apply(&streamed.gyro_radps);
                 }
                 if let Some(f) = &mut self.imu_filters.1 {
-                    streamed.accel_mps2 = f.apply(&s.accel_mps2);
+                    streamed.accel_mps2 = f.apply(&streamed.accel_mps2);
                 }
                 self.last_imu = Some(streamed);
                 self.guidance.tick(s.t_us, sim, &mut self.notes);

@@ -221,7 +221,7 @@ fn ardupilot_is_silent_until_asked() {
     };
     assert_eq!(d.time, SourceTime::Usec(t + 10_000_000));
     // The sample it carries is the simulated one through ArduCopter's
-    // 20 / 20 Hz filter (`ardupilot_streams_its_imu_late_by_its_filters_delay`).
+    // 20 / 20 Hz filter (`the_autopilots_stream_their_imu_late_by_what_they_do_to_it`).
     let Some(s) = ap.last_imu.filter(|s| s.t_us == t).or_else(|| {
         let mut sim2 = match Simulation::new(&scenario(200), 3) {
             Ok(s) => s,
@@ -269,7 +269,7 @@ fn lag_s(early: &[(u64, f64)], late: &[(u64, f64)]) -> f64 {
 }
 
 #[test]
-fn ardupilot_streams_its_imu_late_by_its_filters_delay() {
+fn the_autopilots_stream_their_imu_late_by_what_they_do_to_it() {
     // GIVEN the survey's take-off, yaw turns and first acceleration on a
     // noiseless 400 Hz IMU (ArduCopter's loop; noise would pull the fit
     // towards half-sample shifts, where interpolation averages it down),

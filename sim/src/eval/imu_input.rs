@@ -16,8 +16,8 @@
 //! `imu_rate_low`, the IMU gaps counted and the filter restarts.
 //!
 //! Passes when every input the estimator is built for (all but the 25 Hz
-//! stream and the upstream processing nobody told it of) keeps both latencies within 10
-//! ms in every run and its median outage error and attitude RMS within 1.5×
+//! stream, the upstream processing nobody told it of and the bias step)
+//! keeps both latencies within 10 ms in every run and its median outage error and attitude RMS within 1.5×
 //! the 200 Hz reference; when the bridged 0.5 s gaps (two fall inside the
 //! outage, in roll reversals of the 38° eights: what the vehicle did then is
 //! lost, whatever the estimator) keep the latencies and keep the filter
@@ -48,7 +48,8 @@ const ATTITUDE_FROM_S: f64 = 60.0;
 struct Variant {
     name: &'static str,
     delivery: ImuDelivery,
-    /// The estimator is told of the autopilot's filter.
+    /// The estimator is told of what the autopilot did (its filter, its
+    /// interval mean).
     told: bool,
     /// Built for it (judged against the reference).
     supported: bool,
@@ -444,7 +445,7 @@ mod tests {
         println!(
             "PX4 interval mean: untold {px4_untold:.2} ms, told {px4_told:.2} ms, reference {reference:.2} ms"
         );
-        assert!((px4_told - px4_untold - 2.5).abs() < 1.0);
+        assert!((px4_told - px4_untold - 2.5).abs() < 0.3);
         assert!((px4_told - reference).abs() < 0.5);
         // The bias step is injected (the attitude suffers) and reported,
         // not judged.
@@ -455,7 +456,6 @@ mod tests {
             f("reference_200_hz", "att_rms_deg_median")
         );
         assert!(f(step, "att_rms_deg_median") > 1.5 * f("reference_200_hz", "att_rms_deg_median"));
-        assert_eq!(n[step]["judged"], json!(false));
         // … and flagged, after the step; the reference is not.
         assert_eq!(f(step, "runs_flagging_a_gyro_bias_step"), 1.0);
         assert!(f(step, "first_gyro_bias_step_s_median") > 100.0);

@@ -25,7 +25,9 @@ use std::collections::VecDeque;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-/// The test's settings (`bias_step` in the estimator configuration).
+/// The test's settings (`bias_step` in the estimator configuration). The
+/// window reaches back `window_s` but always holds at least `min_updates`
+/// (at 1 Hz GPS the default 20 s would hold 21: it stretches to 25 s).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BiasStepConfig {
@@ -40,14 +42,15 @@ pub struct BiasStepConfig {
     pub threshold: f64,
     /// On a detection, widen the gyro-bias variance back to
     /// `initial.gyro_bias_radps` σ_b and each attitude axis's by
-    /// (σ_b · `window_s`)² (10° at the defaults). On `eval imu-input`'s
+    /// (σ_b · `window_s`)² (10° at the defaults, at most 30°; an attitude
+    /// reset: `att_resets` counts it and the heading must align again). On `eval imu-input`'s
     /// 0.3 °/s step this recovers the reference's accuracy (the outage
     /// after it 15.8 → 5.0 m, NEES per dof 2.5 → 0.29; widening the bias
     /// alone gave 46.6 m, NEES 5.8). Default off: on the real drive
     /// (drive_0708), whose gyro offset wanders with the road's vibration,
-    /// the test flags 12–25 times and the 10° widening before an outage
+    /// the test flags 12–17 episodes and the 10° widening before an outage
     /// costs more than it buys (60 s windows 217 / 585 / 224 → 586 / 523 /
-    /// 4623 m).
+    /// 814 m).
     pub widen: bool,
 }
 
@@ -71,19 +74,40 @@ struct Entry {
 }
 
 /// The test's state; see the [module documentation](self).
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct BiasStepTest {
     entries: VecDeque<Entry>,
     sum: Vector3<f64>,
     variance: Vector3<f64>,
     ratio: f64,
+    /// A failing test starts an episode only after it passed again.
+    armed: bool,
+    /// Records since the running sums were last recomputed.
+    since_resum: u32,
 }
+
+impl Default for BiasStepTest {
+    fn default() -> Self {
+        Self {
+            entries: VecDeque::new(),
+            sum: Vector3::zeros(),
+            variance: Vector3::zeros(),
+            ratio: 0.0,
+            armed: true,
+            since_resum: 0,
+        }
+    }
+}
+
+/// Records between recomputations of the running sums from the window.
+const RESUM_EVERY: u32 = 256;
 
 impl BiasStepTest {
     /// Records the update at `t_us` that corrected the gyro bias by
     /// `correction` (rad/s, body axes) while its covariance's diagonal
     /// shrank by `variance_drop` (P⁻ − P⁺, (rad/s)²). True when the test
-    /// fails: a bias step. Entries not finite are ignored.
+    /// starts failing: a bias step (one per episode: the test must pass
+    /// again before the next counts). Entries not finite are ignored.
     pub fn record(
         &mut self,
         cfg: &BiasStepConfig,
@@ -106,27 +130,39 @@ impl BiasStepTest {
         self.sum += e.correction;
         self.variance += e.variance;
         let window_us = (cfg.window_s * 1e6) as u64;
+        let keep = (cfg.min_updates as usize).max(1);
         while let Some(old) = self.entries.front().copied() {
-            if t_us.saturating_sub(old.t_us) <= window_us {
+            if t_us.saturating_sub(old.t_us) <= window_us || self.entries.len() <= keep {
                 break;
             }
             self.entries.pop_front();
             self.sum -= old.correction;
             self.variance -= old.variance;
         }
-        if self.entries.len() < cfg.min_updates as usize {
-            self.ratio = 0.0;
-            return false;
-        }
-        // The running sums are recomputed now and then: subtracting what
-        // leaves the window accumulates rounding.
-        if self.entries.len() % 64 == 0 {
+        // Subtracting what leaves the window accumulates rounding (the
+        // first corrections after the start are large): recompute now and
+        // then.
+        self.since_resum += 1;
+        if self.since_resum >= RESUM_EVERY {
             self.resum();
+        }
+        if self.entries.len() < keep {
+            self.ratio = 0.0;
+            self.armed = true;
+            return false;
         }
         self.ratio = (0..3)
             .filter(|&i| self.variance[i] > 0.0)
             .map(|i| self.sum[i] * self.sum[i] / (self.variance[i] * cfg.threshold))
             .fold(0.0, f64::max);
+        let failing = self.ratio >= 1.0;
+        let starts = failing && self.armed;
+        self.armed = !failing;
+        starts
+    }
+
+    /// Whether the test fails at the last update.
+    pub fn failing(&self) -> bool {
         self.ratio >= 1.0
     }
 
@@ -149,6 +185,7 @@ impl BiasStepTest {
     fn resum(&mut self) {
         self.sum = self.entries.iter().map(|e| e.correction).sum();
         self.variance = self.entries.iter().map(|e| e.variance).sum();
+        self.since_resum = 0;
     }
 }
 
@@ -164,8 +201,8 @@ mod tests {
 
     /// GIVEN corrections drawn as a consistent filter makes them, 5 Hz for
     /// an hour, with per-axis variances spanning four decades WHEN tested
-    /// THEN no alarm, and the ratio's distribution is χ²(1)-like (its
-    /// median S²/V near 0.45 on each window).
+    /// THEN no alarm, and the statistic behaves as the largest of three
+    /// χ²(1) draws (median ≈ 1.64).
     #[test]
     fn a_consistent_filter_raises_no_alarm_in_an_hour() {
         let cfg = BiasStepConfig::default();
@@ -195,7 +232,8 @@ mod tests {
     /// wrong about) WHEN tested THEN S²/V ≈ n·lean²: at a fifth of their
     /// own σ it would pass 30 only at n ≈ 750, more than the 100 updates of
     /// the 20 s window, so no alarm; at 1 σ it passes once the window holds
-    /// its fewest 25; off, never.
+    /// its fewest 25, once (one episode while it keeps failing); off,
+    /// never.
     #[test]
     fn a_persistent_lean_is_detected_and_the_off_switch_holds() {
         let cfg = BiasStepConfig::default();
@@ -204,17 +242,23 @@ mod tests {
         for (lean, want) in [(0.2, None), (1.0, Some(25..=60))] {
             let mut t = BiasStepTest::default();
             let mut first = None;
+            let mut episodes = 0;
             for k in 0..500u64 {
                 let mut c = normal3(&mut rng) * 1e-6;
                 c.y += lean * 1e-6;
-                if t.record(&cfg, k * 200_000, &c, &var) && first.is_none() {
-                    first = Some(k + 1);
+                if t.record(&cfg, k * 200_000, &c, &var) {
+                    episodes += 1;
+                    first.get_or_insert(k + 1);
                 }
             }
-            println!("lean {lean} σ: first alarm at update {first:?}");
+            println!("lean {lean} σ: first alarm at update {first:?}, {episodes} episodes");
             match want {
                 None => assert_eq!(first, None),
-                Some(r) => assert!(first.is_some_and(|n| r.contains(&n)), "{first:?}"),
+                Some(r) => {
+                    assert!(first.is_some_and(|n| r.contains(&n)), "{first:?}");
+                    assert_eq!(episodes, 1);
+                    assert!(t.failing());
+                }
             }
         }
         let off = BiasStepConfig {
@@ -225,6 +269,16 @@ mod tests {
         for k in 0..200u64 {
             assert!(!t.record(&off, k * 200_000, &Vector3::repeat(1.0), &var));
         }
+        // At 1 Hz the 20 s window stretches to hold its fewest 25.
+        let mut t = BiasStepTest::default();
+        let mut alarm = None;
+        for k in 0..40u64 {
+            let c = Vector3::new(0.0, 2e-6, 0.0);
+            if t.record(&cfg, k * 1_000_000, &c, &var) {
+                alarm = Some(k + 1);
+            }
+        }
+        assert_eq!(alarm, Some(25), "tested once 25 are in, 24 s apart");
         // NaN ignored, not summed.
         let mut t = BiasStepTest::default();
         assert!(!t.record(&cfg, 0, &Vector3::new(f64::NAN, 0.0, 0.0), &var));

@@ -31,9 +31,9 @@ pub struct Faults {
     pub gps_vel_rejected: bool,
     /// The covariance needed numerical repair at least once.
     pub covariance_repaired: bool,
-    /// The gyro bias stepped by more than the filter believed possible
-    /// within the last `bias_step.window_s` ([`super::bias_step`]); its
-    /// covariance was widened back to the prior.
+    /// The gyro-bias step test ([`super::bias_step`]) failed at the last
+    /// update, or an episode began within the last `bias_step.window_s`:
+    /// the bias moved by more than the filter believed possible.
     pub gyro_bias_step: bool,
 }
 
@@ -71,9 +71,8 @@ pub struct Counters {
     pub att_resets: u64,
     /// Filter re-initialisations after numerical trouble.
     pub filter_resets: u64,
-    /// Gyro-bias steps detected ([`super::bias_step`]): the bias
-    /// covariance widened (not a state reset: not in
-    /// [`Counters::reset_total`]).
+    /// Gyro-bias step episodes ([`super::bias_step`]; with
+    /// `bias_step.widen` each also counts in `att_resets`).
     pub gyro_bias_steps: u64,
 }
 
@@ -86,6 +85,7 @@ impl Counters {
 
 /// Health at one output.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct Health {
     /// Phase.
     pub phase: Phase,

@@ -866,6 +866,7 @@ impl Estimator {
         self.strapdown = None;
         self.filter = None;
         self.bias_step.clear();
+        self.last_bias_step_us = None;
         self.history.clear();
         self.aligner = new_aligner(&self.config);
         self.integrator.reset();
@@ -1637,49 +1638,6 @@ impl Estimator {
             match filter.update_rows(&pred, &idx, &y, &r) {
                 Ok(o) => {
                     self.observability.record_update(now_us, &prior, &filter.p);
-                    if let Some(rg) = layout.range(Block::GyroBias) {
-                        let o = rg.start;
-                        let dx = Vector3::from_fn(|i, _| filter.x[o + i] - x_prior[o + i]);
-                        let dp = Vector3::from_fn(|i, _| {
-                            prior[(o + i, o + i)] - filter.p[(o + i, o + i)]
-                        });
-                        if self
-                            .bias_step
-                            .record(&self.config.bias_step, now_us, &dx, &dp)
-                        {
-                            // A step: what the filter had learnt of the bias
-                            // no longer holds, nor the attitude it integrated.
-                            // Reported; if configured, the bias variance is
-                            // widened back to the prior and the attitude's by
-                            // what that bias turns it by over the window
-                            // (adding to the diagonal keeps P positive
-                            // definite and the cross terms). The window
-                            // starts afresh.
-                            if self.config.bias_step.widen {
-                                let prior_var = self.config.initial.gyro_bias_radps.powi(2);
-                                for i in rg {
-                                    let v = filter.p[(i, i)];
-                                    filter.p[(i, i)] = v.max(prior_var);
-                                }
-                                // What such a bias, unmodelled over the
-                                // window, can have turned the attitude by.
-                                if let Some(oa) = layout.offset(Block::Attitude) {
-                                    let add = prior_var * self.config.bias_step.window_s.powi(2);
-                                    for i in oa..oa + 3 {
-                                        filter.p[(i, i)] += add;
-                                    }
-                                }
-                            }
-                            self.bias_step.clear();
-                            self.last_bias_step_us = Some(now_us);
-                            self.health.counters.gyro_bias_steps += 1;
-                        }
-                    }
-                    self.health.gyro_bias_step_test_ratio = self.bias_step.ratio();
-                    let window_us = (self.config.bias_step.window_s * 1e6) as u64;
-                    self.health.faults.gyro_bias_step = self
-                        .last_bias_step_us
-                        .is_some_and(|t| now_us.saturating_sub(t) < window_us);
                     self.health.nis = o.nis;
                     self.health.nis_dof = idx.len() as u32;
                     self.last_fusion_us = Some(now_us);
@@ -1689,6 +1647,7 @@ impl Estimator {
                     return;
                 }
             }
+            self.test_bias_step(now_us, &prior, &x_prior);
         }
         if vel_ok {
             self.innovation_matching.observe(
@@ -1716,6 +1675,57 @@ impl Estimator {
         self.feedback();
         self.recover_from_rejections(g, now_us, t_pos);
         self.refresh_health();
+    }
+
+    /// The gyro-bias step test ([`bias_step`]) on the update just made at
+    /// `now_us` from `prior` / `x_prior`; on a new episode it is counted
+    /// and, with `bias_step.widen`, acted on.
+    fn test_bias_step(&mut self, now_us: u64, prior: &DMatrix<f64>, x_prior: &DVector<f64>) {
+        let (Some(f), Some(rg)) = (self.filter.as_mut(), self.layout.range(Block::GyroBias)) else {
+            return;
+        };
+        // The bias is the constant part plus, when estimated, the in-run
+        // part: the test takes their sum.
+        let o = rg.start;
+        let r = self.layout.offset(Block::GyroBiasInRun);
+        let sum_x = |x: &DVector<f64>, i: usize| x[o + i] + r.map_or(0.0, |r| x[r + i]);
+        let sum_var = |p: &DMatrix<f64>, i: usize| match r {
+            Some(r) => p[(o + i, o + i)] + p[(r + i, r + i)] + 2.0 * p[(o + i, r + i)],
+            None => p[(o + i, o + i)],
+        };
+        let dx = Vector3::from_fn(|i, _| sum_x(&f.x, i) - sum_x(x_prior, i));
+        let dp = Vector3::from_fn(|i, _| sum_var(prior, i) - sum_var(&f.p, i));
+        let cfg = self.config.bias_step;
+        let starts = self.bias_step.record(&cfg, now_us, &dx, &dp);
+        self.health.gyro_bias_step_test_ratio = self.bias_step.ratio();
+        if !starts {
+            return;
+        }
+        // A step: what the filter had learnt of the bias no longer holds,
+        // nor the attitude it integrated. Counted; with `widen` the bias
+        // variance goes back to its prior and the attitude's grows by what
+        // that bias turns it by over the window (at most 30°: an attitude
+        // reset, so the heading must align again). Adding to the diagonal
+        // keeps P positive definite and the cross terms; the window starts
+        // afresh.
+        self.last_bias_step_us = Some(now_us);
+        self.health.counters.gyro_bias_steps += 1;
+        if !cfg.widen {
+            return;
+        }
+        let prior_var = self.config.initial.gyro_bias_radps.powi(2);
+        for i in rg.chain(r.map_or(0..0, |r| r..r + 3)) {
+            f.p[(i, i)] = f.p[(i, i)].max(prior_var);
+        }
+        if let Some(oa) = self.layout.offset(Block::Attitude) {
+            let add = (prior_var * cfg.window_s.powi(2)).min(DIVERGED_HEADING_SIGMA_RAD.powi(2));
+            for i in oa..oa + 3 {
+                f.p[(i, i)] += add;
+            }
+        }
+        self.health.heading_aligned = false;
+        self.health.counters.att_resets += 1;
+        self.bias_step.clear();
     }
 
     /// Glitch recovery: a position rejected for `glitch_reset_s` while the
@@ -1879,6 +1889,15 @@ impl Estimator {
             let m = Matrix2::new(p[(i, i)], p[(i, i + 1)], p[(i + 1, i)], p[(i + 1, i + 1)]);
             m.symmetric_eigenvalues().max().max(0.0).sqrt()
         };
+        // Failing at the last update, or started within the window; both
+        // expire with time during an outage too (this runs at every
+        // propagation).
+        let window_us = (self.config.bias_step.window_s * 1e6) as u64;
+        let now = self.last_raw_imu_us.unwrap_or(0);
+        let recent = |t: Option<u64>| t.is_some_and(|t| now.saturating_sub(t) < window_us);
+        self.health.faults.gyro_bias_step = (self.bias_step.failing()
+            && recent(self.last_fusion_us))
+            || recent(self.last_bias_step_us);
         let h = &mut self.health;
         h.innovation_matched_accel_noise = self
             .innovation_matching
@@ -2301,6 +2320,19 @@ mod tests {
             !fresh.set_imu_upstream(UpstreamImu::NONE),
             "after the first sample"
         );
+        // PX4's 5 ms mean: every output 2.5 ms before its sample's stamp.
+        let mut cfg = EstimatorConfig::default();
+        cfg.imu.integration_interval_s = 0.005;
+        let mut px4 = running_at_10_mps(cfg);
+        let mut outputs = 0;
+        for k in 1..=40u64 {
+            let t_us = 1_002_500 + k * 5_000;
+            if let Ok(Some(o)) = px4.push_imu(&imu(t_us, [0.0; 3])) {
+                assert_eq!(o.t_us, t_us - 2_500);
+                outputs += 1;
+            }
+        }
+        assert!(outputs > 30, "{outputs} outputs");
     }
 
     /// GIVEN a running filter at 200 Hz, yawed 30° and pitched 10° WHEN a
