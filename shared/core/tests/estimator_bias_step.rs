@@ -10,12 +10,9 @@
 
 mod common;
 
-use common::{consumer_imu, figure_eight_drive, noisy_fix};
+use common::run_figure_eight_drive;
 use mavins_core::estimator::{Estimator, EstimatorConfig};
-use mavins_core::geodesy::LocalNed;
-use mavins_core::imu_error::white_noise_sample;
 use nalgebra::Vector3;
-use rand::{Rng, SeedableRng};
 
 /// When the step comes, s.
 const STEP_AT_S: f64 = 60.0;
@@ -28,55 +25,35 @@ struct Outcome {
 }
 
 fn drive(step_dps: f64, widen: bool) -> Outcome {
-    const DT_US: u64 = 5_000;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    let yaw0 = rng.random_range(-3.1..3.1);
-    let truth = figure_eight_drive(yaw0);
-    let model = consumer_imu();
     let mut cfg = EstimatorConfig::default();
     cfg.bias_step.widen = widen;
     let mut est = Estimator::new(cfg);
-    let frame = LocalNed::new(truth.at(0.0).position);
     let step = Vector3::repeat(step_dps.to_radians());
     let mut first_flag_s = None;
     let mut att_resets_at_step = None;
     let mut largest_ratio_before_step = 0.0f64;
-    for k in 0..(120 * 200u64) {
-        let t = k * DT_US;
-        let ts = t as f64 * 1e-6;
-        let ideal = truth.imu_sample(t);
-        let gn = white_noise_sample(&model.gyro.noise, DT_US as f64 * 1e-6, &mut rng);
-        let an = white_noise_sample(&model.accel.noise, DT_US as f64 * 1e-6, &mut rng);
-        let mut s = model.apply(&ideal, &Default::default(), &gn, &an);
-        s.temperature_c = Some(30.0);
-        if ts >= STEP_AT_S {
-            s.gyro_radps += step;
-            att_resets_at_step.get_or_insert(est.health().counters.att_resets);
-        } else {
-            largest_ratio_before_step =
-                largest_ratio_before_step.max(est.health().gyro_bias_step_test_ratio);
-        }
-        let _ = est.push_imu(&s);
-        if est.health().faults.gyro_bias_step && first_flag_s.is_none() {
-            first_flag_s = Some(ts);
-        }
-        if t % 200_000 == 0 && t >= 200_000 {
-            let tp = truth.at((t - 120_000) as f64 * 1e-6);
-            let tv = truth.at((t - 200_000) as f64 * 1e-6);
-            let mut nn = || -> f64 {
-                rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut rng)
-            };
-            let g = noisy_fix(
-                &frame,
-                t,
-                &tp.position,
-                tv.vel_ned_mps,
-                Vector3::zeros(),
-                &mut nn,
-            );
-            let _ = est.push_gps(&g);
-        }
-    }
+    run_figure_eight_drive(
+        7,
+        &mut est,
+        |ts, s| {
+            if ts >= STEP_AT_S {
+                s.gyro_radps += step;
+            }
+            true
+        },
+        |ts, est, _| {
+            let h = est.health();
+            if ts < STEP_AT_S {
+                largest_ratio_before_step =
+                    largest_ratio_before_step.max(h.gyro_bias_step_test_ratio);
+            } else {
+                att_resets_at_step.get_or_insert(h.counters.att_resets);
+            }
+            if h.faults.gyro_bias_step && first_flag_s.is_none() {
+                first_flag_s = Some(ts);
+            }
+        },
+    );
     let c = est.health().counters;
     Outcome {
         steps: c.gyro_bias_steps,

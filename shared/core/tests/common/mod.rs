@@ -109,23 +109,27 @@ pub struct GapDrive {
 
 /// The figure-eight drive (rotated by a yaw drawn from `seed`) for 120 s
 /// with the consumer IMU at 200 Hz and a 5 Hz GPS lagging 120 / 200 ms
-/// (one noise stream from `seed`), the default estimator, and no IMU
-/// samples inside `gaps_s` ((start, length), s): the restart test and the
-/// restart probe.
-pub fn drive_with_imu_gaps(seed: u64, gaps_s: &[(f64, f64)]) -> GapDrive {
-    use mavins_core::attitude::euler_from_quat;
-    use mavins_core::estimator::{Estimator, EstimatorConfig};
+/// (one noise stream from `seed`), fed to `est`. Each IMU sample passes
+/// `imu_hook(t_s, sample)` first (false: not delivered); after each one
+/// delivered, `observe(t_s, est, output)`.
+pub fn run_figure_eight_drive(
+    seed: u64,
+    est: &mut mavins_core::estimator::Estimator,
+    mut imu_hook: impl FnMut(f64, &mut mavins_core::sample::ImuSample) -> bool,
+    mut observe: impl FnMut(
+        f64,
+        &mavins_core::estimator::Estimator,
+        Option<&mavins_core::estimator::NavOutput>,
+    ),
+) -> TruthModel<FigureEight> {
     use mavins_core::imu_error::white_noise_sample;
     use rand::{Rng, SeedableRng};
-    use std::f64::consts::{PI, TAU};
     const DT_US: u64 = 5_000;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let yaw0 = rng.random_range(-3.1..3.1);
     let truth = figure_eight_drive(yaw0);
     let model = consumer_imu();
-    let mut est = Estimator::new(EstimatorConfig::default());
     let frame = LocalNed::new(truth.at(0.0).position);
-    let mut headings = Vec::new();
     for k in 0..(120 * 200u64) {
         let t = k * DT_US;
         let ts = t as f64 * 1e-6;
@@ -134,13 +138,9 @@ pub fn drive_with_imu_gaps(seed: u64, gaps_s: &[(f64, f64)]) -> GapDrive {
         let an = white_noise_sample(&model.accel.noise, DT_US as f64 * 1e-6, &mut rng);
         let mut s = model.apply(&ideal, &Default::default(), &gn, &an);
         s.temperature_c = Some(30.0);
-        if !gaps_s.iter().any(|(a, l)| ts >= *a && ts < a + l) {
-            if let Ok(Some(out)) = est.push_imu(&s) {
-                let (_, _, yaw) = euler_from_quat(&out.q_nb);
-                let (_, _, yaw_true) = euler_from_quat(&truth.at(ts).q_nb);
-                let err = (yaw - yaw_true + PI).rem_euclid(TAU) - PI;
-                headings.push((ts, err, out.sigma_att_rad.z));
-            }
+        if imu_hook(ts, &mut s) {
+            let out = est.push_imu(&s);
+            observe(ts, est, out.as_ref().ok().and_then(|o| o.as_ref()));
         }
         if t % 200_000 == 0 && t >= 200_000 {
             let tp = truth.at((t - 120_000) as f64 * 1e-6);
@@ -159,6 +159,37 @@ pub fn drive_with_imu_gaps(seed: u64, gaps_s: &[(f64, f64)]) -> GapDrive {
             let _ = est.push_gps(&g);
         }
     }
+    truth
+}
+
+/// [`run_figure_eight_drive`] with the default estimator and no IMU
+/// samples inside `gaps_s` ((start, length), s): the restart test and the
+/// restart probe.
+pub fn drive_with_imu_gaps(seed: u64, gaps_s: &[(f64, f64)]) -> GapDrive {
+    use mavins_core::attitude::euler_from_quat;
+    use mavins_core::estimator::{Estimator, EstimatorConfig};
+    use std::f64::consts::{PI, TAU};
+    let mut est = Estimator::new(EstimatorConfig::default());
+    let mut outputs = Vec::new();
+    let truth = run_figure_eight_drive(
+        seed,
+        &mut est,
+        |ts, _| !gaps_s.iter().any(|(a, l)| ts >= *a && ts < a + l),
+        |ts, _, out| {
+            if let Some(o) = out {
+                outputs.push((ts, *o));
+            }
+        },
+    );
+    let headings = outputs
+        .iter()
+        .map(|(ts, out)| {
+            let (_, _, yaw) = euler_from_quat(&out.q_nb);
+            let (_, _, yaw_true) = euler_from_quat(&truth.at(*ts).q_nb);
+            let err = (yaw - yaw_true + PI).rem_euclid(TAU) - PI;
+            (*ts, err, out.sigma_att_rad.z)
+        })
+        .collect();
     GapDrive {
         headings,
         filter_resets: est.health().counters.filter_resets,
