@@ -59,6 +59,7 @@ use mavins_link::outbound::MessageInterval;
 use mavins_link::params;
 use mavins_link::{MavHeader, MavMessage};
 use nalgebra::Vector2;
+use nalgebra::Vector3;
 
 use crate::scenario::Scenario;
 use crate::score::{Score, Scored, Scorer};
@@ -163,6 +164,11 @@ pub struct AutopilotConfig {
     /// The low-pass filter on the IMU values the autopilot streams; None:
     /// the stack's default for the vehicle ([`ImuLowPass::stack_default`]).
     pub imu_lowpass: Option<ImuLowPass>,
+    /// PX4 only: HIGHRES_IMU has EKF2's bias estimates subtracted, here
+    /// modelled as a first-order lag of the true effective biases with this
+    /// time constant, s, started from zero at boot (EKF2 starts knowing no
+    /// bias). None (default): not subtracted.
+    pub ekf2_bias_tau_s: Option<f64>,
 }
 
 /// Cutoffs of an autopilot's two-pole low-pass filter on the IMU values it
@@ -214,6 +220,7 @@ impl AutopilotConfig {
             geoid_undulation_m: 0.0,
             attitude_error_rpy_rad: [0.3f64.to_radians(), -0.4f64.to_radians(), 4f64.to_radians()],
             imu_lowpass: None,
+            ekf2_bias_tau_s: None,
         }
     }
 }
@@ -258,6 +265,9 @@ pub struct Autopilot {
     last_raw_imu: Option<ImuSample>,
     /// The simulated IMU's rate, Hz.
     imu_rate_hz: u32,
+    /// PX4's EKF2 bias estimates (gyro rad/s, accelerometer m/s²) and
+    /// when they were last advanced (µs), when modelled.
+    ekf2_bias: Option<(Vector3<f64>, Vector3<f64>, u64)>,
     /// The streamed IMU values' low-pass filters (gyro, accelerometer).
     imu_filters: (Option<Butterworth2>, Option<Butterworth2>),
     /// Their cutoffs (`INS_GYRO_FILTER`, `INS_ACCEL_FILTER`).
@@ -335,6 +345,7 @@ impl Autopilot {
             last_imu: None,
             last_raw_imu: None,
             imu_rate_hz: scenario.imu.rate_hz,
+            ekf2_bias: None,
             imu_filters,
             imu_lowpass: answered,
             last_gps: None,
@@ -429,6 +440,22 @@ impl Autopilot {
                     }
                 }
                 self.last_raw_imu = Some(*s);
+                if let (Flavour::Px4, Some(tau_s)) = (self.cfg.flavour, self.cfg.ekf2_bias_tau_s) {
+                    // EKF2 has run since boot (`boot_offset_us` before the
+                    // simulation's start), from zero.
+                    let e = sim.sensor_errors();
+                    let boot_us = self.boot_us(s.t_us);
+                    let (g, a, last) =
+                        self.ekf2_bias
+                            .get_or_insert((Vector3::zeros(), Vector3::zeros(), 0));
+                    let k = 1.0
+                        - (-(boot_us.saturating_sub(*last) as f64 * 1e-6) / tau_s.max(1e-3)).exp();
+                    *g += (e.gyro_bias_radps - *g) * k;
+                    *a += (e.accel_bias_mps2 - *a) * k;
+                    *last = boot_us;
+                    streamed.gyro_radps -= *g;
+                    streamed.accel_mps2 -= *a;
+                }
                 // The low-pass filter (ArduPilot's; PX4 only when configured
                 // for a test) runs on what the stack has made of the sample.
                 if let Some(f) = &mut self.imu_filters.0 {

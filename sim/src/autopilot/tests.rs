@@ -546,3 +546,53 @@ fn output_is_a_function_of_seed_and_request_times() {
         assert!(a == b, "{flavour}: runs differ");
     }
 }
+
+/// GIVEN PX4 subtracting EKF2's bias estimates from HIGHRES_IMU, EKF2
+/// converging from zero at boot (10 s before the simulation's start) with
+/// τ = 5 s WHEN samples are streamed THEN what is subtracted (the interval
+/// mean of the simulated samples minus the streamed value) is the true
+/// effective bias times 1 − e^(−10 s / τ) at the first sample and the bias
+/// itself a minute later; without the model nothing is subtracted.
+#[test]
+fn px4_subtracts_ekf2s_bias_estimates_as_they_converge() {
+    let sc = scenario(200);
+    for tau in [Some(5.0), None] {
+        let mut cfg = AutopilotConfig::new(Flavour::Px4);
+        cfg.ekf2_bias_tau_s = tau;
+        let mut ap = Autopilot::new(cfg, &sc);
+        let mut sim = Simulation::new(&sc, 3).unwrap_or_else(|e| panic!("{e}"));
+        let mut out = Vec::new();
+        let mut prev: Option<ImuSample> = None;
+        let mut checked = 0;
+        while let Some(ev) = sim.next_event() {
+            if ev.t_us() > 61_000_000 {
+                break;
+            }
+            ap.on_event(&ev, &mut sim, &mut out);
+            out.clear();
+            let SimEvent::Imu(s) = ev else { continue };
+            let (Some(l), Some(p)) = (ap.last_imu, prev) else {
+                prev = Some(s);
+                continue;
+            };
+            prev = Some(s);
+            let subtracted = (p.gyro_radps + s.gyro_radps) * 0.5 - l.gyro_radps;
+            let bias = sim.sensor_errors().gyro_bias_radps;
+            let want = match (tau, s.t_us) {
+                (None, 5_000 | 60_000_000) => Vector3::zeros(),
+                (Some(t), 5_000) => bias * (1.0 - (-10.0f64 / t).exp()),
+                (Some(_), 60_000_000) => bias,
+                _ => continue,
+            };
+            println!(
+                "τ {tau:?}, t {} s: subtracted {:?}, want {:?}",
+                s.t_us as f64 * 1e-6,
+                subtracted.as_slice(),
+                want.as_slice()
+            );
+            assert!((subtracted - want).amax() < 0.03 * bias.amax() + 1e-5);
+            checked += 1;
+        }
+        assert!(checked >= 2, "{checked}");
+    }
+}

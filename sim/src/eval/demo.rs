@@ -167,8 +167,29 @@ pub fn run_demo(
     config: EstimatorConfig,
     duration_s: f64,
 ) -> Result<DemoTrace, String> {
+    run_demo_with(
+        scenario,
+        seed,
+        AutopilotConfig::new(flavour),
+        config,
+        duration_s,
+    )
+}
+
+/// [`run_demo`] with the autopilot configured by `ap_cfg`.
+///
+/// # Errors
+///
+/// The scenario cannot be simulated.
+pub fn run_demo_with(
+    scenario: &Scenario,
+    seed: u64,
+    ap_cfg: AutopilotConfig,
+    config: EstimatorConfig,
+    duration_s: f64,
+) -> Result<DemoTrace, String> {
+    let flavour = ap_cfg.flavour;
     let mut sim = Simulation::new(scenario, seed).map_err(|e| e.to_string())?;
-    let ap_cfg = AutopilotConfig::new(flavour);
     let boot_us = ap_cfg.boot_offset_us;
     let mut ap = Autopilot::new(ap_cfg, scenario);
     let mut est = Estimator::new(config);
@@ -375,6 +396,9 @@ impl DemoFigures {
     }
 }
 
+/// EKF2 bias-convergence time constants the demo reports PX4 under, s.
+const EKF2_BIAS_TAUS_S: [f64; 3] = [5.0, 20.0, 60.0];
+
 /// `demo`: the end-to-end demo (`sim/scenarios/demo.toml`, 130 s, GPS out
 /// 100–120 s) through both autopilot flavours' MAVLink, seeds `seed …
 /// seed + runs − 1`. Passes when, for each flavour, the attitude RMS with
@@ -425,8 +449,31 @@ pub fn demo(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Suite
             }
             Ok(Value::Object(out))
         };
-    let nonlinear = report(opts.config, true, &mut pass)?;
+    let mut nonlinear = report(opts.config, true, &mut pass)?;
     let baseline = report(opts.config.as_baseline(), false, &mut pass)?;
+    // Reported, not judged: PX4 with EKF2's bias estimates subtracted from
+    // HIGHRES_IMU, EKF2 converging from zero at boot with a time constant
+    // of τ (a model: how fast EKF2 learns depends on its tuning and the
+    // vehicle's motion).
+    let mut sweep = serde_json::Map::new();
+    for tau_s in EKF2_BIAS_TAUS_S {
+        let mut att = Vec::new();
+        for i in 0..opts.runs {
+            let mut ap = AutopilotConfig::new(Flavour::Px4);
+            ap.ekf2_bias_tau_s = Some(tau_s);
+            let tr = run_demo_with(&scenario, opts.seed + i as u64, ap, opts.config, DEMO_RUN_S)?;
+            att.push(DemoFigures::of(&tr, after_s).att_with_gps_deg);
+        }
+        sweep.insert(
+            format!("tau_{tau_s:.0}_s"),
+            json!({
+                "median_att_with_gps_deg": median(&att),
+                "att_with_gps_below_1_deg": att.iter().filter(|a| **a < 1.0).count(),
+                "per_seed_att_with_gps_deg": att,
+            }),
+        );
+    }
+    nonlinear["px4_ekf2_bias_subtracted"] = Value::Object(sweep);
     Ok(SuiteReport {
         suite: "demo".into(),
         pass,
