@@ -95,6 +95,8 @@ pub struct DemoTrace {
     pub running_from_s: Option<f64>,
     /// Time stamp of the first GPS solution used, s.
     pub first_gps_s: Option<f64>,
+    /// Gyro-bias step episodes the estimator flagged.
+    pub gyro_bias_steps: u64,
 }
 
 /// The demo scenario as the end-to-end test flies it.
@@ -325,6 +327,7 @@ pub fn run_demo_with(
             }
         }
     }
+    trace.gyro_bias_steps = est.health().counters.gyro_bias_steps;
     Ok(trace)
 }
 
@@ -427,6 +430,7 @@ pub fn demo(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Suite
                     let mut j = f.to_json();
                     j["seed"] = json!(seed);
                     j["aligned_s"] = json!(tr.running_from_s);
+                    j["gyro_bias_steps"] = json!(tr.gyro_bias_steps);
                     runs.push(j);
                 }
                 let below = att.iter().filter(|a| **a < 1.0).count();
@@ -458,17 +462,20 @@ pub fn demo(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Suite
     let mut sweep = serde_json::Map::new();
     for tau_s in EKF2_BIAS_TAUS_S {
         let mut att = Vec::new();
+        let mut flagged = 0;
         for i in 0..opts.runs {
             let mut ap = AutopilotConfig::new(Flavour::Px4);
             ap.ekf2_bias_tau_s = Some(tau_s);
             let tr = run_demo_with(&scenario, opts.seed + i as u64, ap, opts.config, DEMO_RUN_S)?;
             att.push(DemoFigures::of(&tr, after_s).att_with_gps_deg);
+            flagged += usize::from(tr.gyro_bias_steps > 0);
         }
         sweep.insert(
             format!("tau_{tau_s:.0}_s"),
             json!({
                 "median_att_with_gps_deg": median(&att),
                 "att_with_gps_below_1_deg": att.iter().filter(|a| **a < 1.0).count(),
+                "runs_flagging_a_gyro_bias_step": flagged,
                 "per_seed_att_with_gps_deg": att,
             }),
         );
