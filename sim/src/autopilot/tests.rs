@@ -550,15 +550,22 @@ fn output_is_a_function_of_seed_and_request_times() {
 /// GIVEN PX4 subtracting EKF2's bias estimates from HIGHRES_IMU, EKF2
 /// converging from zero at boot (10 s before the simulation's start) with
 /// τ = 5 s WHEN samples are streamed THEN what is subtracted (the interval
-/// mean of the simulated samples minus the streamed value) is the true
-/// effective bias times 1 − e^(−10 s / τ) at the first sample and the bias
-/// itself a minute later; without the model nothing is subtracted.
+/// mean of the simulated samples minus the streamed value), gyro and
+/// accelerometer, is the true effective bias times 1 − e^(−10 s / τ) at the
+/// second sample (the first with one before it) and the bias itself a
+/// minute later; without the model, or on ArduPilot, nothing is subtracted.
 #[test]
 fn px4_subtracts_ekf2s_bias_estimates_as_they_converge() {
     let sc = scenario(200);
-    for tau in [Some(5.0), None] {
-        let mut cfg = AutopilotConfig::new(Flavour::Px4);
+    for (flavour, tau) in [
+        (Flavour::Px4, Some(5.0)),
+        (Flavour::Px4, None),
+        (Flavour::ArduPilot, Some(5.0)),
+    ] {
+        let mut cfg = AutopilotConfig::new(flavour);
         cfg.ekf2_bias_tau_s = tau;
+        cfg.imu_lowpass = Some(ImuLowPass::NONE);
+        let px4 = flavour == Flavour::Px4;
         let mut ap = Autopilot::new(cfg, &sc);
         let mut sim = Simulation::new(&sc, 3).unwrap_or_else(|e| panic!("{e}"));
         let mut out = Vec::new();
@@ -576,21 +583,36 @@ fn px4_subtracts_ekf2s_bias_estimates_as_they_converge() {
                 continue;
             };
             prev = Some(s);
-            let subtracted = (p.gyro_radps + s.gyro_radps) * 0.5 - l.gyro_radps;
-            let bias = sim.sensor_errors().gyro_bias_radps;
-            let want = match (tau, s.t_us) {
-                (None, 5_000 | 60_000_000) => Vector3::zeros(),
-                (Some(t), 5_000) => bias * (1.0 - (-10.0f64 / t).exp()),
-                (Some(_), 60_000_000) => bias,
+            // PX4 streams the interval mean, ArduPilot (unfiltered here) the
+            // sample itself.
+            let (mean_g, mean_a) = if px4 {
+                (
+                    (p.gyro_radps + s.gyro_radps) * 0.5,
+                    (p.accel_mps2 + s.accel_mps2) * 0.5,
+                )
+            } else {
+                (s.gyro_radps, s.accel_mps2)
+            };
+            let sub_g = mean_g - l.gyro_radps;
+            let sub_a = mean_a - l.accel_mps2;
+            let e = sim.sensor_errors();
+            let k = match (px4.then_some(tau).flatten(), s.t_us) {
+                (None, 5_000 | 60_000_000) => 0.0,
+                (Some(t), 5_000) => 1.0 - (-10.0f64 / t).exp(),
+                (Some(_), 60_000_000) => 1.0,
                 _ => continue,
             };
+            let (want_g, want_a) = (e.gyro_bias_radps * k, e.accel_bias_mps2 * k);
             println!(
-                "τ {tau:?}, t {} s: subtracted {:?}, want {:?}",
+                "{flavour:?} τ {tau:?}, t {} s: gyro subtracted {:?}, want {:?}; accel {:?}, want {:?}",
                 s.t_us as f64 * 1e-6,
-                subtracted.as_slice(),
-                want.as_slice()
+                sub_g.as_slice(),
+                want_g.as_slice(),
+                sub_a.as_slice(),
+                want_a.as_slice()
             );
-            assert!((subtracted - want).amax() < 0.03 * bias.amax() + 1e-5);
+            assert!((sub_g - want_g).amax() < 0.03 * e.gyro_bias_radps.amax() + 1e-5);
+            assert!((sub_a - want_a).amax() < 0.03 * e.accel_bias_mps2.amax() + 1e-4);
             checked += 1;
         }
         assert!(checked >= 2, "{checked}");

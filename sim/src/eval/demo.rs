@@ -463,12 +463,15 @@ pub fn demo(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Suite
     for tau_s in EKF2_BIAS_TAUS_S {
         let mut att = Vec::new();
         let mut flagged = 0;
+        let mut steps = Vec::new();
         for i in 0..opts.runs {
+            progress(i);
             let mut ap = AutopilotConfig::new(Flavour::Px4);
             ap.ekf2_bias_tau_s = Some(tau_s);
             let tr = run_demo_with(&scenario, opts.seed + i as u64, ap, opts.config, DEMO_RUN_S)?;
             att.push(DemoFigures::of(&tr, after_s).att_with_gps_deg);
             flagged += usize::from(tr.gyro_bias_steps > 0);
+            steps.push(tr.gyro_bias_steps);
         }
         sweep.insert(
             format!("tau_{tau_s:.0}_s"),
@@ -477,6 +480,7 @@ pub fn demo(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Suite
                 "att_with_gps_below_1_deg": att.iter().filter(|a| **a < 1.0).count(),
                 "runs_flagging_a_gyro_bias_step": flagged,
                 "per_seed_att_with_gps_deg": att,
+                "per_seed_gyro_bias_steps": steps,
             }),
         );
     }
