@@ -56,38 +56,26 @@ pub enum UpstreamSource {
     Configured,
 }
 
-/// What the autopilot does to the IMU values it streams.
+/// What the autopilot does to the IMU values it streams, and where that
+/// was learnt.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ImuUpstream {
-    /// Gyro low-pass cutoff, Hz (0: none).
-    pub gyro_hz: f64,
-    /// Accelerometer low-pass cutoff, Hz (0: none).
-    pub accel_hz: f64,
-    /// Each sample the mean over this interval ending at its stamp, s (0:
-    /// instantaneous).
-    pub integration_interval_s: f64,
+    /// The values, as the estimator takes them.
+    pub upstream: UpstreamImu,
     /// Where they came from.
     pub source: UpstreamSource,
 }
 
 impl ImuUpstream {
-    /// As the estimator takes it.
-    pub fn to_estimator(&self) -> UpstreamImu {
-        UpstreamImu {
-            gyro_lowpass_hz: self.gyro_hz,
-            accel_lowpass_hz: self.accel_hz,
-            integration_interval_s: self.integration_interval_s,
-        }
-    }
-
     /// The value in force of the parameter `name`, in the parameter's own
     /// unit (Hz), or None for a name that is not one of these.
     pub fn param(&self, name: &str) -> Option<f64> {
+        let u = &self.upstream;
         match name {
-            GYRO_FILTER_PARAM => Some(self.gyro_hz),
-            ACCEL_FILTER_PARAM => Some(self.accel_hz),
-            PX4_INTEGRATION_RATE_PARAM if self.integration_interval_s > 0.0 => {
-                Some(1.0 / self.integration_interval_s)
+            GYRO_FILTER_PARAM => Some(u.gyro_lowpass_hz),
+            ACCEL_FILTER_PARAM => Some(u.accel_lowpass_hz),
+            PX4_INTEGRATION_RATE_PARAM if u.integration_interval_s > 0.0 => {
+                Some(1.0 / u.integration_interval_s)
             }
             _ => None,
         }
@@ -133,7 +121,8 @@ fn accepted(name: &str, v: f64) -> Option<f64> {
 }
 
 /// The STATUSTEXT when the autopilot did not answer (≤ 50 bytes).
-pub fn fallback_text(u: &ImuUpstream) -> String {
+pub fn fallback_text(c: &ImuUpstream) -> String {
+    let u = &c.upstream;
     if u.integration_interval_s > 0.0 {
         format!(
             "INS: IMU_INTEG_RATE unread, {:.0} Hz assumed",
@@ -142,7 +131,7 @@ pub fn fallback_text(u: &ImuUpstream) -> String {
     } else {
         format!(
             "INS: INS_*_FILTER unread, {:.0}/{:.0} Hz assumed",
-            u.gyro_hz, u.accel_hz
+            u.gyro_lowpass_hz, u.accel_lowpass_hz
         )
     }
 }
@@ -174,16 +163,12 @@ impl FilterQuery {
         };
         let resolved = match (source, autopilot.kind) {
             (ImuLowPassSource::Configured, _) => Some(ImuUpstream {
-                gyro_hz: configured.gyro_lowpass_hz,
-                accel_hz: configured.accel_lowpass_hz,
-                integration_interval_s: configured.integration_interval_s,
+                upstream: configured,
                 source: UpstreamSource::Configured,
             }),
             (ImuLowPassSource::Auto, AutopilotKind::ArduPilot | AutopilotKind::Px4) => None,
             (ImuLowPassSource::Auto, _) => Some(ImuUpstream {
-                gyro_hz: 0.0,
-                accel_hz: 0.0,
-                integration_interval_s: 0.0,
+                upstream: UpstreamImu::NONE,
                 source: UpstreamSource::NotFiltered,
             }),
         };
@@ -249,9 +234,11 @@ impl FilterQuery {
                 .map(|(_, default, known)| known.unwrap_or(*default))
         };
         ImuUpstream {
-            gyro_hz: get(GYRO_FILTER_PARAM).unwrap_or(0.0),
-            accel_hz: get(ACCEL_FILTER_PARAM).unwrap_or(0.0),
-            integration_interval_s: get(PX4_INTEGRATION_RATE_PARAM).map_or(0.0, |hz| 1.0 / hz),
+            upstream: UpstreamImu {
+                gyro_lowpass_hz: get(GYRO_FILTER_PARAM).unwrap_or(0.0),
+                accel_lowpass_hz: get(ACCEL_FILTER_PARAM).unwrap_or(0.0),
+                integration_interval_s: get(PX4_INTEGRATION_RATE_PARAM).map_or(0.0, |hz| 1.0 / hz),
+            },
             source,
         }
     }
@@ -338,9 +325,7 @@ mod tests {
         assert_eq!(
             q.resolved(),
             Some(ImuUpstream {
-                gyro_hz: 80.0,
-                accel_hz: 10.0,
-                integration_interval_s: 0.0,
+                upstream: UpstreamImu::lowpass(80.0, 10.0),
                 source: UpstreamSource::Autopilot
             })
         );
@@ -362,13 +347,16 @@ mod tests {
         q.on_param_value(&value(ACCEL_FILTER_PARAM, 15.0));
         assert_eq!(q.time_out(3_999_999), None);
         let c = q.time_out(4_000_000).expect("timed out");
-        assert_eq!((c.gyro_hz, c.accel_hz), (4.0, 15.0), "the answer kept");
+        assert_eq!(
+            c.upstream,
+            UpstreamImu::lowpass(4.0, 15.0),
+            "the answer kept"
+        );
         assert_eq!(c.source, UpstreamSource::AutopilotDefaults);
         assert_eq!(q.time_out(5_000_000), None, "once");
         // The warning fits one STATUSTEXT (50 bytes) at the widest values.
         let wide = ImuUpstream {
-            gyro_hz: 1000.0,
-            accel_hz: 1000.0,
+            upstream: UpstreamImu::lowpass(1000.0, 1000.0),
             ..c
         };
         let text = fallback_text(&wide);
@@ -390,11 +378,8 @@ mod tests {
         assert!(!q.on_param_value(&px4_value(PX4_INTEGRATION_RATE_PARAM, -200)));
         assert!(q.on_param_value(&px4_value(PX4_INTEGRATION_RATE_PARAM, 250)));
         let u = q.resolved().expect("known");
-        assert_eq!(
-            (u.gyro_hz, u.accel_hz, u.source),
-            (0.0, 0.0, UpstreamSource::Autopilot)
-        );
-        assert!((u.integration_interval_s - 0.004).abs() < 1e-15);
+        assert_eq!(u.source, UpstreamSource::Autopilot);
+        assert_eq!(u.upstream, UpstreamImu::interval_mean(1.0 / 250.0));
         assert_eq!(u.param(PX4_INTEGRATION_RATE_PARAM), Some(250.0));
         // ArduPilot's encoding reads PX4's bytes as a denormal: refused.
         let mut ap = FilterQuery::new(
@@ -411,7 +396,7 @@ mod tests {
         let mut q = FilterQuery::new(&px4(), ImuLowPassSource::Auto, UpstreamImu::NONE, 3.0, 0);
         let u = q.time_out(3_000_000).expect("timed out");
         assert_eq!(u.source, UpstreamSource::AutopilotDefaults);
-        assert!((u.integration_interval_s - 0.005).abs() < 1e-15);
+        assert_eq!(u.upstream, UpstreamImu::interval_mean(1.0 / 200.0));
         let text = fallback_text(&u);
         println!("{text} ({} bytes)", text.len());
         assert!(text.len() <= 50 && text.contains("200 Hz"), "{text}");
@@ -435,25 +420,18 @@ mod tests {
             Some(UpstreamSource::NotFiltered)
         );
         assert!(q.requests(0).is_empty());
+        let configured = UpstreamImu {
+            gyro_lowpass_hz: 40.0,
+            accel_lowpass_hz: 20.0,
+            integration_interval_s: 0.0025,
+        };
         for ap in [ardupilot(2), px4()] {
-            let mut q = FilterQuery::new(
-                &ap,
-                ImuLowPassSource::Configured,
-                UpstreamImu {
-                    gyro_lowpass_hz: 40.0,
-                    accel_lowpass_hz: 20.0,
-                    integration_interval_s: 0.0025,
-                },
-                3.0,
-                0,
-            );
+            let mut q = FilterQuery::new(&ap, ImuLowPassSource::Configured, configured, 3.0, 0);
             assert!(q.requests(0).is_empty());
             assert_eq!(
                 q.resolved(),
                 Some(ImuUpstream {
-                    gyro_hz: 40.0,
-                    accel_hz: 20.0,
-                    integration_interval_s: 0.0025,
+                    upstream: configured,
                     source: UpstreamSource::Configured
                 })
             );

@@ -759,11 +759,9 @@ impl Node {
     /// a warning when it is only the autopilot's defaults.
     fn on_imu_filter(&mut self, c: ImuUpstream) {
         let delay_ms = self.pipeline.estimator().health().imu_filter_delay_s * 1e3;
-        let imu = &self.cfg.estimator.imu;
+        let configured = mavins_core::estimator::UpstreamImu::of_config(&self.cfg.estimator.imu);
         if self.cfg.streams.imu_lowpass == ImuLowPassSource::Auto
-            && (imu.gyro_lowpass_hz != 0.0
-                || imu.accel_lowpass_hz != 0.0
-                || imu.integration_interval_s != 0.0)
+            && configured != mavins_core::estimator::UpstreamImu::NONE
         {
             warn!("[estimator.imu] gyro_lowpass_hz / accel_lowpass_hz / integration_interval_s are not used with [streams] imu_lowpass = \"auto\"; set \"configured\" to use them");
         }
@@ -771,9 +769,9 @@ impl Node {
             info!(source = ?c.source, "autopilot IMU stream taken as unfiltered, instantaneous samples");
         } else {
             info!(
-                gyro_hz = c.gyro_hz,
-                accel_hz = c.accel_hz,
-                integration_interval_ms = c.integration_interval_s * 1e3,
+                gyro_hz = c.upstream.gyro_lowpass_hz,
+                accel_hz = c.upstream.accel_lowpass_hz,
+                integration_interval_ms = c.upstream.integration_interval_s * 1e3,
                 source = ?c.source,
                 delay_ms,
                 "autopilot IMU processing: samples re-stamped by its delay"

@@ -287,7 +287,7 @@ impl Pipeline {
         if let Some(c) = q.resolved() {
             // Validated on the way in, and set before the first IMU
             // sample (they wait for it): refused only by a bug.
-            let set = self.estimator.set_imu_upstream(c.to_estimator());
+            let set = self.estimator.set_imu_upstream(c.upstream);
             debug_assert!(set, "upstream IMU processing {c:?} refused");
             self.imu_filter_applied = true;
             step.imu_filter = Some(c);
@@ -575,7 +575,11 @@ mod tests {
         let step = p.handle(Role::Autopilot, 21_000, &HEADER, &accel);
         let c = step.imu_filter.expect("known");
         assert_eq!(
-            (c.gyro_hz, c.accel_hz, c.source),
+            (
+                c.upstream.gyro_lowpass_hz,
+                c.upstream.accel_lowpass_hz,
+                c.source
+            ),
             (60.0, 10.0, UpstreamSource::Autopilot)
         );
         let got = p.estimator().health().imu_filter_delay_s * 1e3;
@@ -587,7 +591,10 @@ mod tests {
         let changed = param_value("INS_GYRO_FILTER", 40.0, 0, 2).expect("valid");
         let step = p.handle(Role::Autopilot, 30_000, &HEADER, &changed);
         assert_eq!(step.imu_filter_changed.map(|p| p.value), Some(40.0));
-        assert_eq!(p.imu_filter().map(|c| c.gyro_hz), Some(60.0));
+        assert_eq!(
+            p.imu_filter().map(|c| c.upstream.gyro_lowpass_hz),
+            Some(60.0)
+        );
         let same = p.handle(Role::Autopilot, 31_000, &HEADER, &accel);
         assert_eq!(same.imu_filter_changed, None);
 
@@ -605,7 +612,11 @@ mod tests {
             .imu_filter
             .expect("timed out");
         assert_eq!(
-            (c.gyro_hz, c.accel_hz, c.source),
+            (
+                c.upstream.gyro_lowpass_hz,
+                c.upstream.accel_lowpass_hz,
+                c.source
+            ),
             (4.0, 10.0, UpstreamSource::AutopilotDefaults)
         );
         let got = p.estimator().health().imu_filter_delay_s * 1e3;

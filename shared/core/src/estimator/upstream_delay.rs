@@ -30,7 +30,7 @@ const MAX_KEPT: usize = 4096;
 
 /// What the autopilot did to the IMU values it streams; see the
 /// [module documentation](self).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct UpstreamImu {
     /// Cutoff of its two-pole low-pass filter on the gyro (ArduPilot
     /// `INS_GYRO_FILTER`), Hz; 0: none.
