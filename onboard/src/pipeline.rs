@@ -574,14 +574,8 @@ mod tests {
         );
         let step = p.handle(Role::Autopilot, 21_000, &HEADER, &accel);
         let c = step.imu_filter.expect("known");
-        assert_eq!(
-            (
-                c.upstream.gyro_lowpass_hz,
-                c.upstream.accel_lowpass_hz,
-                c.source
-            ),
-            (60.0, 10.0, UpstreamSource::Autopilot)
-        );
+        assert_eq!(c.upstream, UpstreamImu::lowpass(60.0, 10.0));
+        assert_eq!(c.source, UpstreamSource::Autopilot);
         let got = p.estimator().health().imu_filter_delay_s * 1e3;
         assert!((got - delay_ms(10.0)).abs() < 0.001, "{got} ms");
         p.handle(Role::Autopilot, 25_000, &HEADER, &raw_imu(10_020_000));
@@ -611,14 +605,8 @@ mod tests {
             .handle(Role::Autopilot, 3_001_000, &HEADER, &hb)
             .imu_filter
             .expect("timed out");
-        assert_eq!(
-            (
-                c.upstream.gyro_lowpass_hz,
-                c.upstream.accel_lowpass_hz,
-                c.source
-            ),
-            (4.0, 10.0, UpstreamSource::AutopilotDefaults)
-        );
+        assert_eq!(c.upstream, UpstreamImu::lowpass(4.0, 10.0));
+        assert_eq!(c.source, UpstreamSource::AutopilotDefaults);
         let got = p.estimator().health().imu_filter_delay_s * 1e3;
         assert!((got - delay_ms(4.0)).abs() < 0.001, "{got} ms");
 
