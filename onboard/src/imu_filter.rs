@@ -8,6 +8,12 @@
 //!   PARAM_REQUEST_READ (C-cast encoding), asked again every second;
 //!   without both answers within `imu_lowpass_wait_s` ArduPilot's defaults
 //!   for the vehicle type are taken (and a warning raised).
+//!   Its harmonic notches on the gyro are read the same way:
+//!   `INS_HNTCH_ENABLE` and `INS_HNTC2_ENABLE` (ArduPilot's default 0,
+//!   off), and for one that is on its `FREQ`, `BW`, `ATT`, `HMNCS`, `OPTS`
+//!   and `MODE` (hidden by ArduPilot while it is off); their delay is
+//!   `mavins_core::notch`'s at ArduPilot's 1 kHz gyro backend, with the
+//!   motors of per-motor notches from the HEARTBEAT's vehicle type.
 //! - `auto` on PX4: HIGHRES_IMU is the mean over its integration interval
 //!   (not filtered); `IMU_INTEG_RATE` is read the same way (INT32, bytewise
 //!   encoding), PX4's default 200 Hz (a 5 ms interval, 2.5 ms late) when it
@@ -24,6 +30,7 @@
 
 use mavins_core::estimator::UpstreamImu;
 use mavins_core::lowpass::{ardupilot_default_cutoffs_hz, is_valid_cutoff_hz};
+use mavins_core::notch::{HarmonicNotch, ARDUPILOT_GYRO_BACKEND_HZ};
 use mavins_link::params::{param_request_read, ParamEncoding, ParamValue};
 use mavins_link::MavMessage;
 use serde::Serialize;
@@ -39,6 +46,31 @@ pub const ACCEL_FILTER_PARAM: &str = "INS_ACCEL_FILTER";
 pub const PX4_INTEGRATION_RATE_PARAM: &str = "IMU_INTEG_RATE";
 /// PX4's default `IMU_INTEG_RATE`, Hz.
 pub const PX4_DEFAULT_INTEGRATION_RATE_HZ: f64 = 200.0;
+/// ArduPilot's two harmonic notches' parameters: `ENABLE`, `FREQ`, `BW`,
+/// `ATT`, `HMNCS`, `OPTS`, `MODE` (the order of [`NOTCH_DEFAULTS`]).
+pub const NOTCH_PARAMS: [[&str; 7]; 2] = [
+    [
+        "INS_HNTCH_ENABLE",
+        "INS_HNTCH_FREQ",
+        "INS_HNTCH_BW",
+        "INS_HNTCH_ATT",
+        "INS_HNTCH_HMNCS",
+        "INS_HNTCH_OPTS",
+        "INS_HNTCH_MODE",
+    ],
+    [
+        "INS_HNTC2_ENABLE",
+        "INS_HNTC2_FREQ",
+        "INS_HNTC2_BW",
+        "INS_HNTC2_ATT",
+        "INS_HNTC2_HMNCS",
+        "INS_HNTC2_OPTS",
+        "INS_HNTC2_MODE",
+    ],
+];
+/// ArduPilot's defaults of [`NOTCH_PARAMS`]: off; once on, 80 Hz, 40 Hz
+/// wide, 40 dB, harmonics 1 and 2, no options, throttle tracking.
+pub const NOTCH_DEFAULTS: [f64; 7] = [0.0, 80.0, 40.0, 40.0, 3.0, 0.0, 1.0];
 /// Interval between repeated requests, µs.
 const ASK_EVERY_US: u64 = 1_000_000;
 
@@ -64,21 +96,35 @@ pub struct ImuUpstream {
     pub upstream: UpstreamImu,
     /// Where they came from.
     pub source: UpstreamSource,
+    /// The first parameter that did not answer (its default taken), if any.
+    pub unanswered: Option<&'static str>,
+    /// ArduPilot's harmonic notches in force (`INS_HNTCH_*`, `INS_HNTC2_*`).
+    pub notches: [Option<HarmonicNotch>; 2],
 }
 
 impl ImuUpstream {
-    /// The value in force of the parameter `name`, in the parameter's own
-    /// unit (Hz), or None for a name that is not one of these.
-    pub fn param(&self, name: &str) -> Option<f64> {
-        let u = &self.upstream;
-        match name {
-            GYRO_FILTER_PARAM => Some(u.gyro_lowpass_hz),
-            ACCEL_FILTER_PARAM => Some(u.accel_lowpass_hz),
-            PX4_INTEGRATION_RATE_PARAM if u.integration_interval_s > 0.0 => {
-                Some(1.0 / u.integration_interval_s)
-            }
-            _ => None,
+    /// Values known without asking the autopilot.
+    fn known(upstream: UpstreamImu, source: UpstreamSource) -> Self {
+        Self {
+            upstream,
+            source,
+            unanswered: None,
+            notches: [None; 2],
         }
+    }
+}
+
+/// The motors of an ArduPilot vehicle by its HEARTBEAT type (ArduCopter
+/// reports its frame class so): what its per-motor notches track; 4 for a
+/// type with no fixed count.
+pub fn motors_of_mav_type(mav_type: u8) -> u8 {
+    match mav_type {
+        13 => 6,  // MAV_TYPE_HEXAROTOR (and Y6)
+        14 => 8,  // MAV_TYPE_OCTOROTOR (and octa-quad)
+        15 => 3,  // MAV_TYPE_TRICOPTER
+        29 => 12, // MAV_TYPE_DODECAROTOR
+        4 => 1,   // MAV_TYPE_HELICOPTER
+        _ => 4,
     }
 }
 
@@ -97,8 +143,11 @@ pub fn param_encoding(kind: AutopilotKind) -> ParamEncoding {
 pub struct FilterQuery {
     target: (u8, u8),
     kind: AutopilotKind,
-    /// The parameters asked for, each with its default and its answer.
+    /// The parameters asked for, each with its default and its answer;
+    /// a notch's details join once its `ENABLE` answers 1.
     params: Vec<(&'static str, f64, Option<f64>)>,
+    /// Motors of per-motor notches.
+    motors: u8,
     wait_us: u64,
     started_us: u64,
     last_ask_us: Option<u64>,
@@ -108,13 +157,20 @@ pub struct FilterQuery {
 /// A parameter's number as one of ours, or None: a cutoff must be 0
 /// (ArduPilot's "no filter") or 1–1000 Hz; an integration rate such that
 /// its interval is taken by the estimator (20 Hz – 10 kHz; PX4 constrains
-/// it to 100–1000 Hz).
+/// it to 100–1000 Hz); a notch's enable 0 or 1, its frequency and
+/// bandwidth 0–1000 Hz, its attenuation 0–100 dB, its bitmasks and mode
+/// whole numbers 0–65535.
 fn accepted(name: &str, v: f64) -> Option<f64> {
+    let whole = v.is_finite() && v.fract() == 0.0 && (0.0..=65535.0).contains(&v);
     let ok = match name {
         PX4_INTEGRATION_RATE_PARAM => {
             v > 0.0
                 && mavins_core::estimator::upstream_delay::is_valid_integration_interval_s(1.0 / v)
         }
+        n if n.ends_with("_ENABLE") => v == 0.0 || v == 1.0,
+        n if n.ends_with("_FREQ") || n.ends_with("_BW") => v > 0.0 && v <= 1000.0,
+        n if n.ends_with("_ATT") => (0.0..=100.0).contains(&v),
+        n if n.ends_with("_HMNCS") || n.ends_with("_OPTS") || n.ends_with("_MODE") => whole,
         _ => is_valid_cutoff_hz(v),
     };
     ok.then_some(v)
@@ -123,7 +179,9 @@ fn accepted(name: &str, v: f64) -> Option<f64> {
 /// The STATUSTEXT when the autopilot did not answer (≤ 50 bytes).
 pub fn fallback_text(c: &ImuUpstream) -> String {
     let u = &c.upstream;
-    if u.integration_interval_s > 0.0 {
+    if let Some(name) = c.unanswered.filter(|n| n.starts_with("INS_HNTC")) {
+        format!("INS: {name} unread, default assumed")
+    } else if u.integration_interval_s > 0.0 {
         format!(
             "INS: IMU_INTEG_RATE unread, {:.0} Hz assumed",
             1.0 / u.integration_interval_s
@@ -162,20 +220,24 @@ impl FilterQuery {
             _ => Vec::new(),
         };
         let resolved = match (source, autopilot.kind) {
-            (ImuLowPassSource::Configured, _) => Some(ImuUpstream {
-                upstream: configured,
-                source: UpstreamSource::Configured,
-            }),
+            (ImuLowPassSource::Configured, _) => {
+                Some(ImuUpstream::known(configured, UpstreamSource::Configured))
+            }
             (ImuLowPassSource::Auto, AutopilotKind::ArduPilot | AutopilotKind::Px4) => None,
-            (ImuLowPassSource::Auto, _) => Some(ImuUpstream {
-                upstream: UpstreamImu::NONE,
-                source: UpstreamSource::NotFiltered,
-            }),
+            (ImuLowPassSource::Auto, _) => Some(ImuUpstream::known(
+                UpstreamImu::NONE,
+                UpstreamSource::NotFiltered,
+            )),
         };
+        let mut params = params;
+        if params.iter().any(|(n, _, _)| *n == GYRO_FILTER_PARAM) {
+            params.extend(NOTCH_PARAMS.iter().map(|p| (p[0], NOTCH_DEFAULTS[0], None)));
+        }
         Self {
             target: (autopilot.system_id, autopilot.component_id),
             kind: autopilot.kind,
             params,
+            motors: motors_of_mav_type(autopilot.mav_type),
             wait_us: (wait_s.max(0.0) * 1e6) as u64,
             started_us: now_us,
             last_ask_us: None,
@@ -219,27 +281,76 @@ impl FilterQuery {
             return false;
         };
         slot.2 = Some(v);
+        // A notch that is on: its details (ArduPilot hides them while off).
+        if let Some(notch) = NOTCH_PARAMS.iter().find(|n| n[0] == p.name) {
+            if v == 1.0 && !self.params.iter().any(|(n, _, _)| *n == notch[1]) {
+                self.params.extend(
+                    notch[1..]
+                        .iter()
+                        .zip(&NOTCH_DEFAULTS[1..])
+                        .map(|(n, d)| (*n, *d, None)),
+                );
+            }
+        }
         if self.params.iter().all(|(_, _, known)| known.is_some()) {
             self.resolved = Some(self.values(UpstreamSource::Autopilot));
         }
         true
     }
 
+    /// The value in force of the parameter `name` (its answer, or the
+    /// default taken for it), in the parameter's own unit; None for one
+    /// not asked.
+    pub fn value_in_force(&self, name: &str) -> Option<f64> {
+        self.params
+            .iter()
+            .find(|(n, _, _)| *n == name)
+            .map(|(_, default, known)| known.unwrap_or(*default))
+    }
+
+    /// ArduPilot's harmonic notch `k` (0: `INS_HNTCH_`, 1: `INS_HNTC2_`)
+    /// when it is on.
+    fn notch(&self, k: usize) -> Option<HarmonicNotch> {
+        let p = &NOTCH_PARAMS[k];
+        if self.value_in_force(p[0]) != Some(1.0) {
+            return None;
+        }
+        let v = |i: usize| self.value_in_force(p[i]).unwrap_or(NOTCH_DEFAULTS[i]);
+        Some(HarmonicNotch::from_ardupilot_params(
+            v(1),
+            v(2),
+            v(3),
+            v(4) as u32,
+            v(5) as u32,
+            v(6) as u32,
+            self.motors,
+        ))
+    }
+
     /// The values from the answers, the defaults for what did not answer.
     fn values(&self, source: UpstreamSource) -> ImuUpstream {
-        let get = |name: &str| {
-            self.params
-                .iter()
-                .find(|(n, _, _)| *n == name)
-                .map(|(_, default, known)| known.unwrap_or(*default))
-        };
+        let get = |name: &str| self.value_in_force(name);
+        let notches = [self.notch(0), self.notch(1)];
+        let notch_delay_s = notches
+            .iter()
+            .flatten()
+            .map(|n| n.delay_s(ARDUPILOT_GYRO_BACKEND_HZ))
+            .sum::<f64>()
+            .min(mavins_core::estimator::upstream_delay::MAX_NOTCH_DELAY_S);
         ImuUpstream {
             upstream: UpstreamImu {
                 gyro_lowpass_hz: get(GYRO_FILTER_PARAM).unwrap_or(0.0),
                 accel_lowpass_hz: get(ACCEL_FILTER_PARAM).unwrap_or(0.0),
                 integration_interval_s: get(PX4_INTEGRATION_RATE_PARAM).map_or(0.0, |hz| 1.0 / hz),
+                gyro_notch_delay_s: notch_delay_s,
             },
             source,
+            unanswered: self
+                .params
+                .iter()
+                .find(|(_, _, known)| known.is_none())
+                .map(|(n, _, _)| *n),
+            notches,
         }
     }
 
@@ -310,7 +421,12 @@ mod tests {
         );
         assert_eq!(
             names(&q.requests(1_000_000)),
-            [GYRO_FILTER_PARAM, ACCEL_FILTER_PARAM]
+            [
+                GYRO_FILTER_PARAM,
+                ACCEL_FILTER_PARAM,
+                "INS_HNTCH_ENABLE",
+                "INS_HNTC2_ENABLE"
+            ]
         );
         // Not again within the second.
         assert!(q.requests(1_500_000).is_empty());
@@ -319,18 +435,101 @@ mod tests {
         // A negative or sub-hertz cutoff is no answer.
         assert!(!q.on_param_value(&value(ACCEL_FILTER_PARAM, -5.0)));
         assert!(!q.on_param_value(&value(ACCEL_FILTER_PARAM, 1e-30)));
+        assert!(q.on_param_value(&value("INS_HNTCH_ENABLE", 0.0)));
+        // An enable that is neither 0 nor 1 is no answer.
+        assert!(!q.on_param_value(&value("INS_HNTC2_ENABLE", 2.0)));
         assert_eq!(q.resolved(), None);
-        assert_eq!(names(&q.requests(2_000_000)), [ACCEL_FILTER_PARAM]);
-        assert!(q.on_param_value(&value(ACCEL_FILTER_PARAM, 10.0)));
         assert_eq!(
-            q.resolved(),
-            Some(ImuUpstream {
-                upstream: UpstreamImu::lowpass(80.0, 10.0),
-                source: UpstreamSource::Autopilot
-            })
+            names(&q.requests(2_000_000)),
+            [ACCEL_FILTER_PARAM, "INS_HNTC2_ENABLE"]
         );
+        assert!(q.on_param_value(&value(ACCEL_FILTER_PARAM, 10.0)));
+        assert_eq!(q.resolved(), None, "the second notch's enable is due");
+        assert!(q.on_param_value(&value("INS_HNTC2_ENABLE", 0.0)));
+        let c = q.resolved().expect("known");
+        assert_eq!(c.upstream, UpstreamImu::lowpass(80.0, 10.0));
+        assert_eq!(c.source, UpstreamSource::Autopilot);
+        assert_eq!((c.unanswered, c.notches), (None, [None, None]));
         assert!(q.requests(3_000_000).is_empty());
         assert_eq!(q.time_out(10_000_000), None);
+    }
+
+    /// GIVEN an ArduCopter hexacopter with per-motor notches (ESC
+    /// telemetry) on its first harmonic notch WHEN it answers THEN the
+    /// notch's details are asked only once its ENABLE reads 1, and the gyro
+    /// is re-stamped by their delay at ArduPilot's 1 kHz backend: 6 motors
+    /// × 2 harmonics of 50 Hz, about 16 ms. GIVEN a detail that does not
+    /// answer THEN its default, named in the warning.
+    #[test]
+    fn ardupilots_harmonic_notches_are_read_once_enabled_and_delay_the_gyro() {
+        let mut q = FilterQuery::new(
+            &ardupilot(13),
+            ImuLowPassSource::Auto,
+            UpstreamImu::NONE,
+            3.0,
+            0,
+        );
+        for (n, v) in [
+            (GYRO_FILTER_PARAM, 20.0),
+            (ACCEL_FILTER_PARAM, 20.0),
+            ("INS_HNTCH_ENABLE", 1.0),
+            ("INS_HNTC2_ENABLE", 0.0),
+        ] {
+            assert!(q.on_param_value(&value(n, v)), "{n}");
+        }
+        assert_eq!(q.resolved(), None);
+        assert_eq!(names(&q.requests(0)), &NOTCH_PARAMS[0][1..]);
+        // Out of range: no answer.
+        assert!(!q.on_param_value(&value("INS_HNTCH_ATT", 200.0)));
+        assert!(!q.on_param_value(&value("INS_HNTCH_HMNCS", 2.5)));
+        for (n, v) in [
+            ("INS_HNTCH_FREQ", 50.0),
+            ("INS_HNTCH_BW", 25.0),
+            ("INS_HNTCH_ATT", 40.0),
+            ("INS_HNTCH_HMNCS", 3.0),
+            ("INS_HNTCH_OPTS", 2.0),
+            ("INS_HNTCH_MODE", 3.0),
+        ] {
+            assert!(q.on_param_value(&value(n, v)), "{n}");
+        }
+        let c = q.resolved().expect("known");
+        let want = HarmonicNotch::from_ardupilot_params(50.0, 25.0, 40.0, 3, 2, 3, 6);
+        assert_eq!(want.sources, 6);
+        assert_eq!(c.notches, [Some(want), None]);
+        let d = c.upstream.gyro_notch_delay_s;
+        println!("hexacopter per-motor notches: {:.2} ms", d * 1e3);
+        assert_eq!(d, want.delay_s(ARDUPILOT_GYRO_BACKEND_HZ));
+        assert!((0.014..0.018).contains(&d), "{d}");
+        assert_eq!(q.value_in_force("INS_HNTCH_FREQ"), Some(50.0));
+        assert_eq!(q.value_in_force("INS_HNTC2_FREQ"), None);
+
+        // FREQ silent: ArduPilot's 80 Hz, and the warning names it.
+        let mut q = FilterQuery::new(
+            &ardupilot(2),
+            ImuLowPassSource::Auto,
+            UpstreamImu::NONE,
+            3.0,
+            0,
+        );
+        for (n, v) in [
+            (GYRO_FILTER_PARAM, 20.0),
+            (ACCEL_FILTER_PARAM, 20.0),
+            ("INS_HNTCH_ENABLE", 0.0),
+            ("INS_HNTC2_ENABLE", 1.0),
+            ("INS_HNTC2_BW", 40.0),
+            ("INS_HNTC2_ATT", 40.0),
+            ("INS_HNTC2_HMNCS", 3.0),
+            ("INS_HNTC2_OPTS", 0.0),
+            ("INS_HNTC2_MODE", 1.0),
+        ] {
+            assert!(q.on_param_value(&value(n, v)), "{n}");
+        }
+        let c = q.time_out(3_000_000).expect("timed out");
+        assert_eq!(c.notches, [None, Some(HarmonicNotch::ARDUPILOT_DEFAULT)]);
+        assert_eq!(c.unanswered, Some("INS_HNTC2_FREQ"));
+        let text = fallback_text(&c);
+        println!("{text} ({} bytes)", text.len());
+        assert!(text.len() <= 50 && text.contains("INS_HNTC2_FREQ"), "{text}");
     }
 
     #[test]
@@ -353,6 +552,8 @@ mod tests {
             "the answer kept"
         );
         assert_eq!(c.source, UpstreamSource::AutopilotDefaults);
+        assert_eq!(c.unanswered, Some(GYRO_FILTER_PARAM));
+        assert_eq!(c.notches, [None, None], "ArduPilot's default: off");
         assert_eq!(q.time_out(5_000_000), None, "once");
         // The warning fits one STATUSTEXT (50 bytes) at the widest values.
         let wide = ImuUpstream {
@@ -380,7 +581,7 @@ mod tests {
         let u = q.resolved().expect("known");
         assert_eq!(u.source, UpstreamSource::Autopilot);
         assert_eq!(u.upstream, UpstreamImu::interval_mean(1.0 / 250.0));
-        assert_eq!(u.param(PX4_INTEGRATION_RATE_PARAM), Some(250.0));
+        assert_eq!(q.value_in_force(PX4_INTEGRATION_RATE_PARAM), Some(250.0));
         // ArduPilot's encoding reads PX4's bytes as a denormal: refused.
         let mut ap = FilterQuery::new(
             &ardupilot(2),
@@ -419,21 +620,20 @@ mod tests {
             q.resolved().map(|c| c.source),
             Some(UpstreamSource::NotFiltered)
         );
+        assert_eq!(q.value_in_force(GYRO_FILTER_PARAM), None);
         assert!(q.requests(0).is_empty());
         let configured = UpstreamImu {
             gyro_lowpass_hz: 40.0,
             accel_lowpass_hz: 20.0,
             integration_interval_s: 0.0025,
+            gyro_notch_delay_s: 0.002,
         };
         for ap in [ardupilot(2), px4()] {
             let mut q = FilterQuery::new(&ap, ImuLowPassSource::Configured, configured, 3.0, 0);
             assert!(q.requests(0).is_empty());
             assert_eq!(
                 q.resolved(),
-                Some(ImuUpstream {
-                    upstream: configured,
-                    source: UpstreamSource::Configured
-                })
+                Some(ImuUpstream::known(configured, UpstreamSource::Configured))
             );
         }
     }

@@ -260,11 +260,14 @@ impl Pipeline {
         if self.imu_filter_applied {
             // A value changed on the autopilot (ArduPilot announces every
             // set): the time line cannot follow, so it is only reported.
-            let (Some(p), Some(c)) = (decode_param_value(msg), self.imu_filter()) else {
+            let (Some(p), Some(q)) = (decode_param_value(msg), self.imu_filter.as_ref()) else {
                 return;
             };
-            let (Some(applied), Some(kind)) = (c.param(&p.name), self.autopilot.map(|a| a.kind))
-            else {
+            let (Some(c), Some(applied), Some(kind)) = (
+                q.resolved(),
+                q.value_in_force(&p.name),
+                self.autopilot.map(|a| a.kind),
+            ) else {
                 return;
             };
             let from_autopilot = matches!(
@@ -555,7 +558,15 @@ mod tests {
             .iter()
             .filter_map(|m| mavins_link::params::requested_name(m).map(|r| r.2))
             .collect();
-        assert_eq!(asked, ["INS_GYRO_FILTER", "INS_ACCEL_FILTER"]);
+        assert_eq!(
+            asked,
+            [
+                "INS_GYRO_FILTER",
+                "INS_ACCEL_FILTER",
+                "INS_HNTCH_ENABLE",
+                "INS_HNTC2_ENABLE"
+            ]
+        );
         for k in 0..3u64 {
             p.handle(
                 Role::Autopilot,
@@ -572,7 +583,15 @@ mod tests {
             p.handle(Role::Autopilot, 20_000, &HEADER, &gyro).imu_filter,
             None
         );
-        let step = p.handle(Role::Autopilot, 21_000, &HEADER, &accel);
+        assert_eq!(
+            p.handle(Role::Autopilot, 21_000, &HEADER, &accel)
+                .imu_filter,
+            None
+        );
+        // Both harmonic notches off (ArduPilot's default).
+        let off = |n| param_value(n, 0.0, 2, 4).expect("valid");
+        p.handle(Role::Autopilot, 21_500, &HEADER, &off("INS_HNTCH_ENABLE"));
+        let step = p.handle(Role::Autopilot, 21_600, &HEADER, &off("INS_HNTC2_ENABLE"));
         let c = step.imu_filter.expect("known");
         assert_eq!(c.upstream, UpstreamImu::lowpass(60.0, 10.0));
         assert_eq!(c.source, UpstreamSource::Autopilot);

@@ -96,6 +96,13 @@ pub struct RateIntegratorConfig {
     /// estimator re-stamps by half of it. 0 (default): instantaneous
     /// samples; else 0.1–50 ms. `mavins-onboard` sets the attached PX4's.
     pub integration_interval_s: f64,
+    /// The gyro's delay through the autopilot's notch filters, s
+    /// (ArduPilot's harmonic notches, `INS_HNTCH_*` / `INS_HNTC2_*`: their
+    /// summed DC group delay, [`crate::notch::HarmonicNotch::delay_s`];
+    /// 1.65 ms for one notch at ArduPilot's defaults). The estimator
+    /// re-stamps the gyro by it. 0 (default): none; at most 0.05 s.
+    /// `mavins-onboard` sets the attached ArduPilot's.
+    pub gyro_notch_delay_s: f64,
     /// What a gap the estimator bridges (over `max_gap_s`, up to 1 s)
     /// cannot know of the body rate:
     /// the density of a random walk pinned at the interval's two samples,
@@ -132,6 +139,7 @@ impl Default for RateIntegratorConfig {
             gyro_lowpass_hz: 0.0,
             accel_lowpass_hz: 0.0,
             integration_interval_s: 0.0,
+            gyro_notch_delay_s: 0.0,
             gap_rate_random_walk: 0.3,
             gap_accel_random_walk: 1.5,
         }

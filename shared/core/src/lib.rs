@@ -17,5 +17,6 @@ pub mod increment;
 pub mod kinematics;
 pub mod lowpass;
 pub mod maneuver;
+pub mod notch;
 pub mod sample;
 pub mod strapdown;

@@ -35,6 +35,7 @@
 pub mod ardupilot;
 pub mod guidance;
 pub mod modes;
+pub mod notch;
 pub mod px4;
 pub mod setpoint;
 pub mod streams;
@@ -66,6 +67,7 @@ use crate::score::{Score, Scored, Scorer};
 use crate::segment::VehicleKind;
 use crate::simulation::{SimEvent, Simulation};
 use guidance::{Guidance, GuidanceCounters};
+use notch::ardupilot_notch_opts;
 use modes::FlightMode;
 use streams::{Interval, Msg, Rule, Streams};
 
@@ -169,6 +171,11 @@ pub struct AutopilotConfig {
     /// time constant, s, started from zero at boot (EKF2 starts knowing no
     /// bias). None (default): not subtracted.
     pub ekf2_bias_tau_s: Option<f64>,
+    /// ArduPilot only: its first harmonic notch on the gyro
+    /// (`INS_HNTCH_*`), run before the low-pass filter as its 1 kHz gyro
+    /// backend does ([`notch::GyroNotchBackend`]). None (default): off, as
+    /// ArduPilot ships (`INS_HNTCH_ENABLE` = 0).
+    pub gyro_notch: Option<mavins_core::notch::HarmonicNotch>,
 }
 
 /// Cutoffs of an autopilot's two-pole low-pass filter on the IMU values it
@@ -221,6 +228,7 @@ impl AutopilotConfig {
             attitude_error_rpy_rad: [0.3f64.to_radians(), -0.4f64.to_radians(), 4f64.to_radians()],
             imu_lowpass: None,
             ekf2_bias_tau_s: None,
+            gyro_notch: None,
         }
     }
 }
@@ -272,6 +280,8 @@ pub struct Autopilot {
     imu_filters: (Option<Butterworth2>, Option<Butterworth2>),
     /// Their cutoffs (`INS_GYRO_FILTER`, `INS_ACCEL_FILTER`).
     imu_lowpass: ImuLowPass,
+    /// ArduPilot's harmonic notch on the gyro, when on.
+    gyro_notch: Option<notch::GyroNotchBackend>,
     last_gps: Option<GpsSample>,
     pending_baro: Option<BaroSample>,
     now_us: u64,
@@ -348,6 +358,10 @@ impl Autopilot {
             ekf2_bias: None,
             imu_filters,
             imu_lowpass: answered,
+            gyro_notch: cfg
+                .gyro_notch
+                .filter(|_| cfg.flavour == Flavour::ArduPilot)
+                .map(notch::GyroNotchBackend::new),
             last_gps: None,
             pending_baro: None,
             now_us: 0,
@@ -456,8 +470,12 @@ impl Autopilot {
                     streamed.gyro_radps -= *g;
                     streamed.accel_mps2 -= *a;
                 }
-                // The low-pass filter (ArduPilot's; PX4 only when configured
-                // for a test) runs on what the stack has made of the sample.
+                // The notch, then the low-pass filter (ArduPilot's; PX4 only
+                // when configured for a test) run on what the stack has made
+                // of the sample.
+                if let Some(n) = &mut self.gyro_notch {
+                    streamed.gyro_radps = n.apply(s.t_us, &streamed.gyro_radps);
+                }
                 if let Some(f) = &mut self.imu_filters.0 {
                     streamed.gyro_radps = f.apply(&streamed.gyro_radps);
                 }
@@ -606,7 +624,9 @@ impl Autopilot {
     }
 
     /// PARAM_VALUE for a read of `name`: ArduPilot's two IMU filter
-    /// cutoffs (the only parameters emulated: index 0 and 1 of 2), PX4's
+    /// cutoffs and its two harmonic notches' `ENABLE` (the second always
+    /// 0), with the first's details while it is on (hidden while off, as
+    /// ArduPilot hides them) — the only parameters emulated —, PX4's
     /// `IMU_INTEG_RATE` (the IMU's rate: one sample per integration; INT32,
     /// bytewise as PX4 encodes it); nothing for any other name.
     fn param_value(&self, name: &str) -> Option<MavMessage> {
@@ -617,12 +637,23 @@ impl Autopilot {
                 })
                 .flatten();
         }
-        let (index, value) = match name {
-            "INS_GYRO_FILTER" => (0, self.imu_lowpass.gyro_hz),
-            "INS_ACCEL_FILTER" => (1, self.imu_lowpass.accel_hz),
+        let notch = self.gyro_notch.as_ref().map(|n| n.notch());
+        let on = |v: f64| notch.map(|_| v);
+        let (index, value) = match (name, notch) {
+            ("INS_GYRO_FILTER", _) => (0, self.imu_lowpass.gyro_hz),
+            ("INS_ACCEL_FILTER", _) => (1, self.imu_lowpass.accel_hz),
+            ("INS_HNTCH_ENABLE", _) => (2, on(1.0).unwrap_or(0.0)),
+            ("INS_HNTC2_ENABLE", _) => (3, 0.0),
+            ("INS_HNTCH_FREQ", Some(n)) => (4, n.base_hz),
+            ("INS_HNTCH_BW", Some(n)) => (5, n.bandwidth_hz),
+            ("INS_HNTCH_ATT", Some(n)) => (6, n.attenuation_db),
+            ("INS_HNTCH_HMNCS", Some(n)) => (7, f64::from(n.harmonics)),
+            ("INS_HNTCH_OPTS", Some(n)) => (8, f64::from(ardupilot_notch_opts(&n))),
+            ("INS_HNTCH_MODE", Some(n)) => (9, if n.sources > 1 { 3.0 } else { 1.0 }),
             _ => return None,
         };
-        params::param_value(name, value as f32, index, 2).ok()
+        let count = if notch.is_some() { 10 } else { 4 };
+        params::param_value(name, value as f32, index, count).ok()
     }
 
     /// Handles one message from the companion at simulation time `now_us`

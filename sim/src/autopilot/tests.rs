@@ -274,22 +274,26 @@ fn the_autopilots_stream_their_imu_late_by_what_they_do_to_it() {
     // noiseless 400 Hz IMU (ArduCopter's loop; noise would pull the fit
     // towards half-sample shifts, where interpolation averages it down),
     // seen by ArduPilot with its default filter, by ArduPilot with none,
-    // and by PX4
+    // by PX4, and by ArduPilot with per-motor harmonic notches on the gyro
     let mut sc = scenario(400);
     sc.imu.grade = crate::scenario::Grade::Perfect;
-    let mut sims: Vec<Simulation> = (0..3)
+    let mut sims: Vec<Simulation> = (0..4)
         .map(|_| Simulation::new(&sc, 3).unwrap_or_else(|e| panic!("{e}")))
         .collect();
     let mut unfiltered = AutopilotConfig::new(Flavour::ArduPilot);
     unfiltered.imu_lowpass = Some(ImuLowPass::NONE);
+    let notch = mavins_core::notch::HarmonicNotch::from_ardupilot_params(50.0, 25.0, 40.0, 3, 2, 3, 4);
+    let mut notched = AutopilotConfig::new(Flavour::ArduPilot);
+    notched.gyro_notch = Some(notch);
     let mut aps = [
         Autopilot::new(AutopilotConfig::new(Flavour::ArduPilot), &sc),
         Autopilot::new(unfiltered, &sc),
         Autopilot::new(AutopilotConfig::new(Flavour::Px4), &sc),
+        Autopilot::new(notched, &sc),
     ];
     // WHEN 60 s pass, the samples they stream kept beside the simulated ones
     let mut raw: Vec<(u64, ImuSample)> = Vec::new();
-    let mut streamed: [Vec<(u64, ImuSample)>; 3] = Default::default();
+    let mut streamed: [Vec<(u64, ImuSample)>; 4] = Default::default();
     let mut out = Vec::new();
     for ((ap, sim), sink) in aps.iter_mut().zip(&mut sims).zip(&mut streamed) {
         let first = raw.is_empty();
@@ -310,16 +314,24 @@ fn the_autopilots_stream_their_imu_late_by_what_they_do_to_it() {
     // THEN ArduPilot's gyro z (the yaw turns) and accelerometer x (the
     // acceleration) lag the sample by the two-pole Butterworth's delay at
     // DC, √2 / (2π · 20 Hz) = 11.25 ms; unfiltered it does not lag; PX4's
-    // mean over one 2.5 ms sample interval lags half of it, 1.25 ms.
+    // mean over one 2.5 ms sample interval lags half of it, 1.25 ms; the
+    // notches delay the gyro alone by their DC group delay (≈ 11 ms at
+    // the backend's 1.2 kHz).
+    let notch_s = notch.delay_s(1200.0);
     let want_s = 2f64.sqrt() / (2.0 * std::f64::consts::PI * 20.0);
     let series = |v: &[(u64, ImuSample)], f: fn(&ImuSample) -> f64| -> Vec<(u64, f64)> {
         v.iter().map(|(t, s)| (*t, f(s))).collect()
     };
     let gz = |s: &ImuSample| s.gyro_radps.z;
     let ax = |s: &ImuSample| s.accel_mps2.x;
-    for (i, name) in ["ArduPilot", "ArduPilot unfiltered", "PX4"]
-        .iter()
-        .enumerate()
+    for (i, name) in [
+        "ArduPilot",
+        "ArduPilot unfiltered",
+        "PX4",
+        "ArduPilot, per-motor notches",
+    ]
+    .iter()
+    .enumerate()
     {
         let lag_g = lag_s(&series(&raw, gz), &series(&streamed[i], gz));
         let lag_a = lag_s(&series(&raw, ax), &series(&streamed[i], ax));
@@ -330,8 +342,9 @@ fn the_autopilots_stream_their_imu_late_by_what_they_do_to_it() {
         );
         // The digital filter at 400 Hz delays 11.16 ms, not the analogue
         // 11.25; the others are on the fit's 0.25 ms grid.
-        let (want, tol) = [(want_s, 1e-3), (0.0, 0.2e-3), (1.25e-3, 0.2e-3)][i];
-        assert!((lag_g - want).abs() < tol && (lag_a - want).abs() < tol);
+        let (want, tol) = [(want_s, 1e-3), (0.0, 0.2e-3), (1.25e-3, 0.2e-3), (want_s, 1e-3)][i];
+        let want_g = want + if i == 3 { notch_s } else { 0.0 };
+        assert!((lag_g - want_g).abs() < tol && (lag_a - want).abs() < tol);
     }
 }
 
@@ -383,6 +396,67 @@ fn ardupilot_answers_reads_of_its_imu_filter_cutoffs_and_px4_of_its_integration_
             Flavour::ArduPilot => assert_eq!(rate, None),
         }
     }
+}
+
+/// GIVEN ArduPilot as shipped and with per-motor harmonic notches WHEN the
+/// companion reads the notches' parameters THEN both answer ENABLE, and
+/// the details only while the notch is on (ArduPilot hides them while off),
+/// as `mavins-onboard` rebuilds the same notch from them.
+#[test]
+fn ardupilot_answers_its_harmonic_notch_only_while_it_is_on() {
+    use mavins_link::params::{decode_param_value, param_request_read};
+    let sc = scenario(400);
+    let notch = mavins_core::notch::HarmonicNotch::from_ardupilot_params(50.0, 25.0, 40.0, 3, 2, 3, 4);
+    let mut notched = AutopilotConfig::new(Flavour::ArduPilot);
+    notched.gyro_notch = Some(notch);
+    let names = [
+        "INS_HNTCH_ENABLE",
+        "INS_HNTC2_ENABLE",
+        "INS_HNTCH_FREQ",
+        "INS_HNTCH_BW",
+        "INS_HNTCH_ATT",
+        "INS_HNTCH_HMNCS",
+        "INS_HNTCH_OPTS",
+        "INS_HNTCH_MODE",
+    ];
+    for (cfg, want) in [
+        (
+            AutopilotConfig::new(Flavour::ArduPilot),
+            vec![Some(0.0), Some(0.0), None, None, None, None, None, None],
+        ),
+        (
+            notched,
+            [1.0, 0.0, 50.0, 25.0, 40.0, 3.0, 2.0, 3.0]
+                .map(Some)
+                .to_vec(),
+        ),
+    ] {
+        let mut sim = Simulation::new(&sc, 3).unwrap_or_else(|e| panic!("{e}"));
+        let mut ap = Autopilot::new(cfg, &sc);
+        let answers: Vec<Option<f32>> = names
+            .iter()
+            .map(|name| {
+                let req = param_request_read(1, 1, name).expect("valid");
+                let mut out = Vec::new();
+                ap.on_message(&peer(), &req, 1_000_000, &mut sim, &mut out);
+                out.iter().find_map(decode_param_value).map(|p| p.value)
+            })
+            .collect();
+        println!("{answers:?}");
+        let want: Vec<Option<f32>> = want.iter().map(|v| v.map(|x| x as f32)).collect();
+        assert_eq!(answers, want);
+    }
+    // The parameters rebuild the notch (a quad: four motors).
+    let rebuilt = mavins_core::notch::HarmonicNotch::from_ardupilot_params(
+        50.0,
+        25.0,
+        40.0,
+        3,
+        notch::ardupilot_notch_opts(&notch),
+        3,
+        4,
+    );
+    assert_eq!(rebuilt, notch);
 }
 
 #[test]

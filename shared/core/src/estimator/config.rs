@@ -546,6 +546,12 @@ impl EstimatorConfig {
             upstream_delay::is_valid_integration_interval_s(self.imu.integration_interval_s),
             "must be 0 (instantaneous samples) or 0.0001–0.05 s (PX4: 1 / IMU_INTEG_RATE)",
         )?;
+        check(
+            "imu.gyro_notch_delay_s",
+            self.imu.gyro_notch_delay_s,
+            upstream_delay::is_valid_notch_delay_s(self.imu.gyro_notch_delay_s),
+            "must be 0 (no notch) to 0.05 s (the summed delay of the autopilot's gyro notches)",
+        )?;
         let b = &self.bias_step;
         check(
             "bias_step.window_s",

@@ -153,7 +153,8 @@ pub struct Health {
     /// How much earlier than their stamps the IMU samples are taken to
     /// describe the motion, s: the delay of the autopilot's low-pass filter
     /// on them (`imu.gyro_lowpass_hz` / `imu.accel_lowpass_hz`) plus half
-    /// its integration interval (`imu.integration_interval_s`), undone by
+    /// its integration interval (`imu.integration_interval_s`) and the
+    /// gyro's notch delay (`imu.gyro_notch_delay_s`), the larger triad's, undone by
     /// re-stamping. Every output is stamped on that time line. 0: none.
     pub imu_filter_delay_s: f64,
     /// White horizontal velocity noise innovation matching adds to the

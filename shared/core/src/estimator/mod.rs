@@ -549,7 +549,7 @@ impl Estimator {
 
     /// Sets what the autopilot did to the IMU values it streams
     /// (`imu.gyro_lowpass_hz`, `imu.accel_lowpass_hz`,
-    /// `imu.integration_interval_s`), once the autopilot is known. Only
+    /// `imu.integration_interval_s`, `imu.gyro_notch_delay_s`), once the autopilot is known. Only
     /// before the first IMU sample: later the re-stamping would move the
     /// time line under the filter (and under a state given to
     /// [`Self::initialise`]). False (and nothing changed) then, or for
@@ -561,6 +561,7 @@ impl Estimator {
         self.config.imu.gyro_lowpass_hz = upstream.gyro_lowpass_hz;
         self.config.imu.accel_lowpass_hz = upstream.accel_lowpass_hz;
         self.config.imu.integration_interval_s = upstream.integration_interval_s;
+        self.config.imu.gyro_notch_delay_s = upstream.gyro_notch_delay_s;
         self.upstream = UpstreamDelay::new(&upstream);
         self.health.imu_filter_delay_s = self.upstream.shift_us() as f64 * 1e-6;
         true

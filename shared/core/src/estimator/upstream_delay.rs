@@ -12,7 +12,10 @@
 //!   over [t − T, t] divided by T is, for any motion linear over T, the
 //!   value at t − T / 2 ([`interval_mean_delay_s`]), 2.5 ms by default.
 //!
-//! The two add per triad. With τ = max(τ_g, τ_a) the sample read at t
+//! - ArduPilot's harmonic notches ([`crate::notch`]) delay the gyro alone,
+//!   before its low-pass filter: their summed DC group delay.
+//!
+//! These add per triad. With τ = max(τ_g, τ_a) the sample read at t
 //! becomes a sample at t − τ: the more delayed triad as read, the other one
 //! read Δ = |τ_g − τ_a| earlier, interpolated linearly between the samples
 //! around that time.
@@ -40,6 +43,10 @@ pub struct UpstreamImu {
     /// Each sample is the mean over this interval ending at its stamp, s
     /// (PX4's HIGHRES_IMU: 1 / `IMU_INTEG_RATE`); 0: instantaneous samples.
     pub integration_interval_s: f64,
+    /// The gyro's delay through notch filters before the low-pass
+    /// (ArduPilot's harmonic notches, [`crate::notch`]), s; 0: none.
+    #[serde(default)]
+    pub gyro_notch_delay_s: f64,
 }
 
 impl UpstreamImu {
@@ -48,6 +55,7 @@ impl UpstreamImu {
         gyro_lowpass_hz: 0.0,
         accel_lowpass_hz: 0.0,
         integration_interval_s: 0.0,
+        gyro_notch_delay_s: 0.0,
     };
 
     /// What `imu` says.
@@ -56,6 +64,7 @@ impl UpstreamImu {
             gyro_lowpass_hz: imu.gyro_lowpass_hz,
             accel_lowpass_hz: imu.accel_lowpass_hz,
             integration_interval_s: imu.integration_interval_s,
+            gyro_notch_delay_s: imu.gyro_notch_delay_s,
         }
     }
 
@@ -64,7 +73,7 @@ impl UpstreamImu {
         Self {
             gyro_lowpass_hz: gyro_hz,
             accel_lowpass_hz: accel_hz,
-            integration_interval_s: 0.0,
+            ..Self::NONE
         }
     }
 
@@ -76,20 +85,28 @@ impl UpstreamImu {
         }
     }
 
-    /// Cutoffs 0 or 1–1000 Hz ([`crate::lowpass::is_valid_cutoff_hz`]) and an
-    /// interval 0 or within [`INTEGRATION_INTERVAL_RANGE_S`].
+    /// Cutoffs 0 or 1–1000 Hz ([`crate::lowpass::is_valid_cutoff_hz`]), an
+    /// interval 0 or within [`INTEGRATION_INTERVAL_RANGE_S`], a notch delay
+    /// within [`is_valid_notch_delay_s`].
     pub fn is_valid(&self) -> bool {
         crate::lowpass::is_valid_cutoff_hz(self.gyro_lowpass_hz)
             && crate::lowpass::is_valid_cutoff_hz(self.accel_lowpass_hz)
             && is_valid_integration_interval_s(self.integration_interval_s)
+            && is_valid_notch_delay_s(self.gyro_notch_delay_s)
     }
 
     /// The gyro's and the accelerometer's delays, s: each low-pass filter's
-    /// DC group delay plus half the integration interval.
+    /// DC group delay plus half the integration interval, and the gyro's
+    /// notch delay.
     pub fn delays_s(&self) -> (f64, f64) {
         let mean = interval_mean_delay_s(self.integration_interval_s);
+        let notch = if is_valid_notch_delay_s(self.gyro_notch_delay_s) {
+            self.gyro_notch_delay_s
+        } else {
+            0.0
+        };
         (
-            butterworth2_delay_s(self.gyro_lowpass_hz) + mean,
+            butterworth2_delay_s(self.gyro_lowpass_hz) + mean + notch,
             butterworth2_delay_s(self.accel_lowpass_hz) + mean,
         )
     }
@@ -98,6 +115,15 @@ impl UpstreamImu {
 /// Integration intervals taken, s: PX4 constrains `IMU_INTEG_RATE` to
 /// 100–1000 Hz (10–1 ms); 0.1–50 ms leaves room for other stacks.
 pub const INTEGRATION_INTERVAL_RANGE_S: (f64, f64) = (1e-4, 0.05);
+
+/// Longest notch delay taken, s: 24 biquads at 10 Hz (ArduPilot's lowest
+/// `FREQ`) delay about 50 ms.
+pub const MAX_NOTCH_DELAY_S: f64 = 0.05;
+
+/// A notch delay the estimator takes: 0 (none) to [`MAX_NOTCH_DELAY_S`], s.
+pub fn is_valid_notch_delay_s(delay_s: f64) -> bool {
+    (0.0..=MAX_NOTCH_DELAY_S).contains(&delay_s)
+}
 
 /// 0 (instantaneous samples) or an interval within
 /// [`INTEGRATION_INTERVAL_RANGE_S`], s.
@@ -354,11 +380,19 @@ mod tests {
             gyro_lowpass_hz: 20.0,
             accel_lowpass_hz: 0.0,
             integration_interval_s: 0.004,
+            gyro_notch_delay_s: 0.0015,
         };
         let (g, a) = both.delays_s();
-        assert!((g - (butterworth2_delay_s(20.0) + 0.002)).abs() < 1e-15);
+        assert!((g - (butterworth2_delay_s(20.0) + 0.002 + 0.0015)).abs() < 1e-15);
         assert_eq!(a, 0.002);
         assert!(both.is_valid() && UpstreamImu::NONE.is_valid());
+        for bad in [-1e-3, 0.06, f64::NAN] {
+            let u = UpstreamImu {
+                gyro_notch_delay_s: bad,
+                ..both
+            };
+            assert!(!u.is_valid(), "{bad}");
+        }
         for bad in [-0.001, 5e-5, 0.06, f64::NAN, f64::INFINITY] {
             assert!(!UpstreamImu::interval_mean(bad).is_valid(), "{bad}");
         }
