@@ -763,7 +763,7 @@ impl Node {
         if self.cfg.streams.imu_lowpass == ImuLowPassSource::Auto
             && configured != mavins_core::estimator::UpstreamImu::NONE
         {
-            warn!("[estimator.imu] gyro_lowpass_hz / accel_lowpass_hz / integration_interval_s are not used with [streams] imu_lowpass = \"auto\"; set \"configured\" to use them");
+            warn!("[estimator.imu] gyro_lowpass_hz / accel_lowpass_hz / integration_interval_s / gyro_notch_delay_s are not used with [streams] imu_lowpass = \"auto\"; set \"configured\" to use them");
         }
         if delay_ms == 0.0 {
             info!(source = ?c.source, "autopilot IMU stream taken as unfiltered, instantaneous samples");
@@ -772,6 +772,8 @@ impl Node {
                 gyro_hz = c.upstream.gyro_lowpass_hz,
                 accel_hz = c.upstream.accel_lowpass_hz,
                 integration_interval_ms = c.upstream.integration_interval_s * 1e3,
+                gyro_notches = c.notches.iter().flatten().count(),
+                gyro_notch_ms = c.upstream.gyro_notch_delay_s * 1e3,
                 source = ?c.source,
                 delay_ms,
                 "autopilot IMU processing: samples re-stamped by its delay"

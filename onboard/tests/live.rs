@@ -41,6 +41,21 @@ struct Observed {
     param_reads: Vec<String>,
 }
 
+/// The log without its colour codes (ESC … m).
+fn strip_ansi(stderr: &str) -> String {
+    let mut plain = String::new();
+    let mut in_escape = false;
+    for c in stderr.chars() {
+        match (in_escape, c) {
+            (false, '\u{1b}') => in_escape = true,
+            (true, 'm') => in_escape = false,
+            (false, c) => plain.push(c),
+            (true, _) => {}
+        }
+    }
+    plain
+}
+
 fn horizontal_errors(o: &Observed, settle: usize) -> (f64, f64) {
     let errs: Vec<f64> = o.odometry.iter().skip(settle).map(|e| e.1).collect();
     let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len().max(1) as f64).sqrt();
@@ -175,17 +190,7 @@ async fn px4_detected_streams_set_odometry_back_and_health_to_the_gcs() {
     // The integration rate was read once (answered at once, 250 Hz in
     // PX4's bytewise encoding) and its 4 ms mean re-stamps by 2 ms.
     assert_eq!(o.param_reads, ["IMU_INTEG_RATE"], "{:?}", o.param_reads);
-    // The log line without its colour codes (ESC … m).
-    let mut plain = String::new();
-    let mut in_escape = false;
-    for c in stderr.chars() {
-        match (in_escape, c) {
-            (false, '\u{1b}') => in_escape = true,
-            (true, 'm') => in_escape = false,
-            (false, c) => plain.push(c),
-            (true, _) => {}
-        }
-    }
+    let plain = strip_ansi(&stderr);
     let delay_ms = plain
         .lines()
         .find(|l| l.contains("samples re-stamped"))
@@ -280,17 +285,41 @@ async fn ardupilot_refusing_set_interval_gets_request_data_stream_and_a_virtual_
         "RAW_IMU at 200 Hz: {:?}",
         o.intervals
     );
-    // The IMU filter cutoffs were read, once each (answered at once), and
-    // the answer (0: unfiltered) is what the estimator used.
+    // The IMU filter cutoffs and the notches were read, once each
+    // (answered at once), the first notch's details once it read enabled,
+    // and the answers (no low-pass, ArduPilot's default notch: 80 and 160
+    // Hz at 1 kHz, 1.65 ms on the gyro) are what the estimator used.
     assert_eq!(
         o.param_reads,
-        ["INS_GYRO_FILTER", "INS_ACCEL_FILTER"],
+        [
+            "INS_GYRO_FILTER",
+            "INS_ACCEL_FILTER",
+            "INS_HNTCH_ENABLE",
+            "INS_HNTC2_ENABLE",
+            "INS_HNTCH_FREQ",
+            "INS_HNTCH_BW",
+            "INS_HNTCH_ATT",
+            "INS_HNTCH_HMNCS",
+            "INS_HNTCH_OPTS",
+            "INS_HNTCH_MODE"
+        ],
         "{:?}",
         o.param_reads
     );
+    let want_ms = mavins_core::notch::HarmonicNotch::ARDUPILOT_DEFAULT
+        .delay_s(mavins_core::notch::ARDUPILOT_GYRO_BACKEND_HZ)
+        * 1e3;
+    let plain = strip_ansi(&stderr);
+    let delay_ms = plain
+        .lines()
+        .find(|l| l.contains("autopilot IMU processing"))
+        .and_then(|l| l.split("gyro_notch_ms=").nth(1))
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|s| s.parse::<f64>().ok());
+    println!("ArduPilot: gyro notch delay {delay_ms:?} ms, expected {want_ms:.4}");
     assert!(
-        stderr.contains("autopilot IMU stream taken as unfiltered"),
-        "the answer used"
+        delay_ms.is_some_and(|d| (d - want_ms).abs() < 1e-9 && (1.6..1.7).contains(&d)),
+        "the answer used: {delay_ms:?}"
     );
     assert_eq!(
         o.intervals.get(&24),

@@ -168,9 +168,19 @@ async fn run_fake(flavour: Flavour, link: MavLink, tx: mpsc::UnboundedSender<See
                     }
                     MavMessage::PARAM_REQUEST_READ(_) => {
                         if let Some((_, _, name)) = mavins_link::params::requested_name(&msg) {
+                            // Unfiltered, with ArduPilot's default harmonic
+                            // notch on (its details answer only then).
                             if flavour == Flavour::ArduPilot && name.starts_with("INS_") {
                                 let index = u16::from(name == "INS_ACCEL_FILTER");
-                                if let Ok(v) = mavins_link::params::param_value(&name, 0.0, index, 2) {
+                                let value = match name.as_str() {
+                                    "INS_HNTCH_ENABLE" => 1.0,
+                                    "INS_HNTCH_FREQ" => 80.0,
+                                    "INS_HNTCH_BW" | "INS_HNTCH_ATT" => 40.0,
+                                    "INS_HNTCH_HMNCS" => 3.0,
+                                    "INS_HNTCH_MODE" => 1.0,
+                                    _ => 0.0,
+                                };
+                                if let Ok(v) = mavins_link::params::param_value(&name, value, index, 2) {
                                     let _ = link.send(&ap_header(), &v).await;
                                 }
                             }
