@@ -529,7 +529,10 @@ mod tests {
         assert_eq!(c.unanswered, Some("INS_HNTC2_FREQ"));
         let text = fallback_text(&c);
         println!("{text} ({} bytes)", text.len());
-        assert!(text.len() <= 50 && text.contains("INS_HNTC2_FREQ"), "{text}");
+        assert!(
+            text.len() <= 50 && text.contains("INS_HNTC2_FREQ"),
+            "{text}"
+        );
     }
 
     #[test]

@@ -338,7 +338,10 @@ mod tests {
                 predicted * 1e3,
                 lag * 1e3
             );
-            assert!((lag - predicted).abs() < 1e-7, "{name}: {lag} vs {predicted}");
+            assert!(
+                (lag - predicted).abs() < 1e-7,
+                "{name}: {lag} vs {predicted}"
+            );
             assert!(predicted > 0.0);
         }
         // The defaults at 1 kHz: 80 and 160 Hz; the continuous limit of
@@ -373,7 +376,9 @@ mod tests {
             let mut peak = 0.0f64;
             for k in 0..4000 {
                 let t = k as f64 / fs;
-                let y = filt.apply(&Vector3::repeat((2.0 * std::f64::consts::PI * f_hz * t).sin()));
+                let y = filt.apply(&Vector3::repeat(
+                    (2.0 * std::f64::consts::PI * f_hz * t).sin(),
+                ));
                 if k > 2000 {
                     peak = peak.max(y.x.abs());
                 }

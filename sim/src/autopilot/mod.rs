@@ -67,8 +67,8 @@ use crate::score::{Score, Scored, Scorer};
 use crate::segment::VehicleKind;
 use crate::simulation::{SimEvent, Simulation};
 use guidance::{Guidance, GuidanceCounters};
-use notch::ardupilot_notch_opts;
 use modes::FlightMode;
+use notch::ardupilot_notch_opts;
 use streams::{Interval, Msg, Rule, Streams};
 
 /// Which autopilot to emulate.

@@ -282,7 +282,8 @@ fn the_autopilots_stream_their_imu_late_by_what_they_do_to_it() {
         .collect();
     let mut unfiltered = AutopilotConfig::new(Flavour::ArduPilot);
     unfiltered.imu_lowpass = Some(ImuLowPass::NONE);
-    let notch = mavins_core::notch::HarmonicNotch::from_ardupilot_params(50.0, 25.0, 40.0, 3, 2, 3, 4);
+    let notch =
+        mavins_core::notch::HarmonicNotch::from_ardupilot_params(50.0, 25.0, 40.0, 3, 2, 3, 4);
     let mut notched = AutopilotConfig::new(Flavour::ArduPilot);
     notched.gyro_notch = Some(notch);
     let mut aps = [
@@ -342,7 +343,12 @@ fn the_autopilots_stream_their_imu_late_by_what_they_do_to_it() {
         );
         // The digital filter at 400 Hz delays 11.16 ms, not the analogue
         // 11.25; the others are on the fit's 0.25 ms grid.
-        let (want, tol) = [(want_s, 1e-3), (0.0, 0.2e-3), (1.25e-3, 0.2e-3), (want_s, 1e-3)][i];
+        let (want, tol) = [
+            (want_s, 1e-3),
+            (0.0, 0.2e-3),
+            (1.25e-3, 0.2e-3),
+            (want_s, 1e-3),
+        ][i];
         let want_g = want + if i == 3 { notch_s } else { 0.0 };
         assert!((lag_g - want_g).abs() < tol && (lag_a - want).abs() < tol);
     }
@@ -406,7 +412,8 @@ fn ardupilot_answers_reads_of_its_imu_filter_cutoffs_and_px4_of_its_integration_
 fn ardupilot_answers_its_harmonic_notch_only_while_it_is_on() {
     use mavins_link::params::{decode_param_value, param_request_read};
     let sc = scenario(400);
-    let notch = mavins_core::notch::HarmonicNotch::from_ardupilot_params(50.0, 25.0, 40.0, 3, 2, 3, 4);
+    let notch =
+        mavins_core::notch::HarmonicNotch::from_ardupilot_params(50.0, 25.0, 40.0, 3, 2, 3, 4);
     let mut notched = AutopilotConfig::new(Flavour::ArduPilot);
     notched.gyro_notch = Some(notch);
     let names = [

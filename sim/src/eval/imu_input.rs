@@ -28,6 +28,7 @@
 //! its solutions. A NEES that is not finite fails.
 
 use mavins_core::estimator::EstimatorConfig;
+use mavins_core::notch::{HarmonicNotch, ARDUPILOT_GYRO_BACKEND_HZ};
 use serde_json::{json, Value};
 
 use super::run::{run, ImuDelivery, RunSpec, RunTrace};
@@ -44,6 +45,13 @@ const OUTAGE_S: f64 = 30.0;
 /// Start of the attitude RMS window, s.
 const ATTITUDE_FROM_S: f64 = 60.0;
 
+/// The notch of the per-motor variants: ArduPilot's `INS_HNTCH_FREQ` 50,
+/// `BW` 25, `ATT` 40, `HMNCS` 3, `OPTS` 2 (multi-source), `MODE` 3 (ESC
+/// telemetry), four motors.
+fn per_motor_notch() -> HarmonicNotch {
+    HarmonicNotch::from_ardupilot_params(50.0, 25.0, 40.0, 3, 2, 3, 4)
+}
+
 /// One way of delivering the samples.
 struct Variant {
     name: &'static str,
@@ -55,6 +63,9 @@ struct Variant {
     supported: bool,
     /// Judged on honesty, not accuracy (information is lost).
     lossy: bool,
+    /// The estimator is told of the gyro notch too (`told` covers the
+    /// low-pass and the interval mean).
+    notch_told: bool,
 }
 
 fn variants(lowpass: ImuLowPass) -> Vec<Variant> {
@@ -65,6 +76,7 @@ fn variants(lowpass: ImuLowPass) -> Vec<Variant> {
         told,
         supported,
         lossy: false,
+        notch_told: false,
     };
     // 0.5 s every 15 s, the first `phase_s` in; judged on honesty.
     let gaps = |name, phase_s| Variant {
@@ -130,6 +142,33 @@ fn variants(lowpass: ImuLowPass) -> Vec<Variant> {
                 ..d
             },
             false,
+            false,
+        ),
+        // A QuadPlane's four lift motors, each notched at its ESC
+        // telemetry's frequency (base 50 Hz, 25 Hz wide, 40 dB, harmonics
+        // 1 and 2: 8 biquads, 10.8 ms on the gyro alone), after the
+        // default low-pass; not told: told of the low-pass only.
+        Variant {
+            notch_told: true,
+            ..v(
+                "ardupilot_per_motor_notches_told",
+                ImuDelivery {
+                    lowpass: Some(lowpass),
+                    gyro_notch: Some(per_motor_notch()),
+                    ..d
+                },
+                true,
+                true,
+            )
+        },
+        v(
+            "ardupilot_per_motor_notches_not_told",
+            ImuDelivery {
+                lowpass: Some(lowpass),
+                gyro_notch: Some(per_motor_notch()),
+                ..d
+            },
+            true,
             false,
         ),
         v(
@@ -311,6 +350,9 @@ pub fn imu_input(
                     config.imu.gyro_lowpass_hz = lowpass.gyro_hz;
                     config.imu.accel_lowpass_hz = lowpass.accel_hz;
                 }
+                if let (Some(n), true) = (v.delivery.gyro_notch, v.notch_told) {
+                    config.imu.gyro_notch_delay_s = n.delay_s(ARDUPILOT_GYRO_BACKEND_HZ);
+                }
                 if v.told && v.delivery.interval_mean {
                     config.imu.integration_interval_s = 1.0 / f64::from(sc.imu.rate_hz);
                 }
@@ -384,6 +426,8 @@ pub fn imu_input(
         b[v.name] = summary(&bl[k], false);
     }
     n["imu_lowpass_hz"] = json!([lowpass.gyro_hz, lowpass.accel_hz]);
+    n["per_motor_notch_delay_ms"] =
+        json!(per_motor_notch().delay_s(ARDUPILOT_GYRO_BACKEND_HZ) * 1e3);
     n["judged_at_s"] = json!(judged_s);
     n["outage_s"] = json!(OUTAGE_S);
     Ok(SuiteReport {
@@ -447,6 +491,23 @@ mod tests {
         );
         assert!((px4_told - px4_untold - 2.5).abs() < 0.3);
         assert!((px4_told - reference).abs() < 0.5);
+        // A QuadPlane's per-motor notches delay the gyro alone by 10.8 ms:
+        // told only of the low-pass, the latencies come out several
+        // milliseconds short and the attitude worse; told of the notches
+        // too, both are the reference's.
+        let notch_untold = mean("ardupilot_per_motor_notches_not_told");
+        let notch_told = mean("ardupilot_per_motor_notches_told");
+        let att = |k: &str| f(k, "att_rms_deg_median");
+        println!(
+            "per-motor notches: untold {notch_untold:.2} ms, told {notch_told:.2} ms; attitude RMS {:.3}° / {:.3}° (reference {:.3}°)",
+            att("ardupilot_per_motor_notches_not_told"),
+            att("ardupilot_per_motor_notches_told"),
+            att("reference_200_hz")
+        );
+        assert!(notch_untold < reference - 5.0, "{notch_untold}");
+        assert!((notch_told - reference).abs() < 0.7, "{notch_told}");
+        assert!(att("ardupilot_per_motor_notches_not_told") > 1.1 * att("reference_200_hz"));
+        assert!(att("ardupilot_per_motor_notches_told") < 1.03 * att("reference_200_hz"));
         // The bias step is injected (the attitude suffers) and reported,
         // not judged.
         let step = "gyro_bias_step_0.3_deg_s_at_100_s";

@@ -79,7 +79,7 @@ pub struct RunSpec {
 }
 
 /// How the simulated IMU samples reach the estimator, as autopilots
-/// deliver them over MAVLink. Applied in this order: the filter (on every
+/// deliver them over MAVLink. Applied in this order: the notch and the filter (on every
 /// sample, as the autopilot runs it), the gaps, the decimation, the drops,
 /// the stamp jitter.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -88,6 +88,10 @@ pub struct ImuDelivery {
     /// IMU rate. The estimator is told of it only through its own
     /// `imu.*_lowpass_hz`.
     pub lowpass: Option<ImuLowPass>,
+    /// ArduPilot's harmonic notch on the gyro, before the low-pass, as its
+    /// 1 kHz gyro backend runs it. The estimator is told of it only through
+    /// its own `imu.gyro_notch_delay_s`.
+    pub gyro_notch: Option<mavins_core::notch::HarmonicNotch>,
     /// PX4's HIGHRES_IMU: each sample the mean of it and the one before
     /// (trapezoidal integration over one sample interval), stamped at its
     /// own time. The estimator is told of it only through its own
@@ -120,6 +124,7 @@ impl ImuDelivery {
     /// Every sample, as simulated.
     pub const AS_SIMULATED: Self = Self {
         lowpass: None,
+        gyro_notch: None,
         interval_mean: false,
         bias_step_at_s: f64::INFINITY,
         gyro_bias_step_radps: [0.0; 3],
@@ -263,6 +268,9 @@ fn run_with(
             Butterworth2::new(rate_hz, f.accel_hz).ok(),
         )
     });
+    let mut gyro_notch = delivery
+        .gyro_notch
+        .map(crate::autopilot::notch::GyroNotchBackend::new);
     let mut last_raw: Option<ImuSample> = None;
     // The estimator's time line runs this far behind the samples' stamps.
     let restamp_us = (est.health().imu_filter_delay_s * 1e6).round() as u64;
@@ -336,6 +344,9 @@ fn run_with(
                         s.accel_mps2 = (p.accel_mps2 + raw.accel_mps2) * 0.5;
                     }
                     last_raw = Some(raw);
+                }
+                if let Some(n) = gyro_notch.as_mut() {
+                    s.gyro_radps = n.apply(s.t_us, &s.gyro_radps);
                 }
                 if let Some((g, a)) = lowpass.as_mut() {
                     if let Some(g) = g {
