@@ -238,13 +238,15 @@ pub enum ImuLowPassSource {
     /// From the detected autopilot: ArduPilot's `INS_GYRO_FILTER` /
     /// `INS_ACCEL_FILTER`, read with PARAM_REQUEST_READ (its defaults for
     /// the vehicle, 20 / 20 Hz on Copter and Plane and 4 / 10 Hz on Rover,
-    /// when it does not answer within `imu_lowpass_wait_s`); PX4's
+    /// when it does not answer within `imu_lowpass_wait_s`), and its
+    /// harmonic notches (`INS_HNTCH_*`, `INS_HNTC2_*`; off when they do
+    /// not answer); PX4's
     /// `IMU_INTEG_RATE` (HIGHRES_IMU is the mean over its integration
     /// interval; 200 Hz when it does not answer); instantaneous, unfiltered
     /// samples from other autopilots.
     Auto,
     /// `[estimator.imu] gyro_lowpass_hz` / `accel_lowpass_hz` /
-    /// `integration_interval_s` as written (0: none).
+    /// `integration_interval_s` / `gyro_notch_delay_s` as written (0: none).
     Configured,
 }
 

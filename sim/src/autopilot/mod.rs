@@ -13,11 +13,11 @@
 //! |---|---|---|
 //! | HEARTBEAT | `MAV_AUTOPILOT_PX4`, armed, AUTO.MISSION at start, 1 Hz | `MAV_AUTOPILOT_ARDUPILOTMEGA`, armed, AUTO at start, 1 Hz |
 //! | streams at start | HIGHRES_IMU 50 Hz, ATTITUDE 100 Hz, GPS_RAW_INT every fix, SYSTEM_TIME 1 Hz, TIMESYNC 10 Hz | none |
-//! | IMU | HIGHRES_IMU: `time_usec` = sample time; temperature = the barometer's; the mean of the sample and the one before (PX4's trapezoidal integration over `IMU_INTEG_RATE` = the IMU's rate, stamped at the interval's end: half a sample interval late) | RAW_IMU (`time_usec`), SCALED_IMU / SCALED_IMU2 (`time_boot_ms`) = send time; counts truncated toward zero; the sample through `LowPassFilter2p` at `INS_GYRO_FILTER` / `INS_ACCEL_FILTER` ([`ImuLowPass`]) |
+//! | IMU | HIGHRES_IMU: `time_usec` = sample time; temperature = the barometer's; the mean of the sample and the one before (PX4's trapezoidal integration over `IMU_INTEG_RATE` = the IMU's rate, stamped at the interval's end: half a sample interval late) | RAW_IMU (`time_usec`), SCALED_IMU / SCALED_IMU2 (`time_boot_ms`) = send time; counts truncated toward zero; the sample through the gyro's harmonic notch when on ([`notch`]) and `LowPassFilter2p` at `INS_GYRO_FILTER` / `INS_ACCEL_FILTER` ([`ImuLowPass`]) |
 //! | GPS_RAW_INT | each new fix once, `time_usec` = arrival (µs) | at the stream rate, repeating the last fix (same `time_usec` = arrival ms × 1000) |
 //! | also | ATTITUDE (truth + the autopilot's own attitude error, `attitude_error_rpy_rad`) | ATTITUDE (the same), SIMSTATE (truth), SYSTEM_TIME, EKF_STATUS_REPORT |
 //! | rate rule | [`streams::Rule::Px4`] | [`streams::Rule::ArduPilot`], ≤ 200 Hz |
-//! | requests | SET_MESSAGE_INTERVAL, REQUEST_MESSAGE | + REQUEST_DATA_STREAM, PARAM_REQUEST_READ of `INS_GYRO_FILTER` / `INS_ACCEL_FILTER` |
+//! | requests | SET_MESSAGE_INTERVAL, REQUEST_MESSAGE | + REQUEST_DATA_STREAM, PARAM_REQUEST_READ of `INS_GYRO_FILTER` / `INS_ACCEL_FILTER` and the harmonic notches' (`INS_HNTCH_*`, [`notch`]) |
 //! | flight | DO_SET_MODE / SET_MODE (AUTO.MISSION, AUTO.LOITER, OFFBOARD), ARM_DISARM, setpoints in OFFBOARD | the same (AUTO, LOITER / HOLD, GUIDED), setpoints in GUIDED |
 //!
 //! Both answer TIMESYNC requests (`tc1` = boot clock in ns, `ts1` echoed)
