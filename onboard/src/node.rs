@@ -15,7 +15,7 @@ use std::time::Duration;
 use mavins_core::estimator::planning::GpsGeometry;
 use mavins_core::estimator::{NavOutput, Phase};
 use mavins_core::geodesy::LocalNed;
-use mavins_link::decode::{DecodeStats, RawImuScaling};
+use mavins_link::decode::{DecodeOptions, DecodeStats};
 use mavins_link::dialect::{MavSeverity, MavState};
 use mavins_link::frame::message_id;
 use mavins_link::outbound;
@@ -495,7 +495,7 @@ impl Node {
                 );
             }
             if let Some(rec) = self.recorder.as_mut() {
-                rec.set_raw_imu_scaling(RawImuScaling::for_autopilot(ap.mav_autopilot()));
+                rec.set_decode_options(DecodeOptions::for_autopilot(ap.mav_autopilot()));
             }
             let actions = sup.tick(local_us);
             self.supervisor = Some(sup);

@@ -13,7 +13,7 @@ use mavins_core::estimator::outage_calibration::OutageCalibration;
 use mavins_core::estimator::{Estimator, Health, NavOutput, UpstreamImu};
 use mavins_core::geodesy::Geodetic;
 use mavins_core::sample::GpsSample;
-use mavins_link::decode::{self, DecodeOptions, DecodeStats, Decoded, RawImuScaling};
+use mavins_link::decode::{self, DecodeOptions, DecodeStats, Decoded};
 use mavins_link::dialect::ATTITUDE_DATA;
 use mavins_link::params::{decode_param_value, ParamValue};
 use mavins_link::{MavHeader, MavMessage};
@@ -313,9 +313,7 @@ impl Pipeline {
         }
         if self.autopilot.is_none() {
             if let Some(ap) = autopilot::detect(header, msg, self.cfg.link.target_sysid) {
-                self.decode_opts = DecodeOptions {
-                    raw_imu: RawImuScaling::for_autopilot(ap.mav_autopilot()),
-                };
+                self.decode_opts = DecodeOptions::for_autopilot(ap.mav_autopilot());
                 self.plan = Some(StreamPlan::for_autopilot(ap.kind, &self.cfg.streams));
                 let imu = &self.cfg.estimator.imu;
                 self.imu_filter = Some(FilterQuery::new(

@@ -26,7 +26,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use mavins_core::estimator::NavOutput;
-use mavins_link::decode::{self, DecodeOptions, Decoded, RawImuScaling};
+use mavins_link::decode::{self, DecodeOptions, Decoded};
 use mavins_link::dialect::MavSeverity;
 use mavins_link::frame::{encode_frame, message_id, message_name};
 use mavins_link::{MavHeader, MavMessage};
@@ -227,10 +227,10 @@ impl Recorder {
         Ok(())
     }
 
-    /// Decodes RAW_IMU with ArduPilot's scaling in the summaries once an
-    /// ArduPilot is known.
-    pub fn set_raw_imu_scaling(&mut self, scaling: RawImuScaling) {
-        self.decode_opts.raw_imu = scaling;
+    /// Decodes the summaries as the autopilot, once known, implies
+    /// (ArduPilot's RAW_IMU scaling, truncated counts).
+    pub fn set_decode_options(&mut self, opts: DecodeOptions) {
+        self.decode_opts = opts;
     }
 
     /// Sets the origin of the pose topic (the first fix).

@@ -726,8 +726,13 @@ mod tests {
     }
 
     fn decoded_imu(msg: &MavMessage) -> decode::DecodedImu {
+        decoded_imu_as(msg, decode::CountRounding::Nearest)
+    }
+
+    fn decoded_imu_as(msg: &MavMessage, counts: decode::CountRounding) -> decode::DecodedImu {
         let opts = DecodeOptions {
             raw_imu: RawImuScaling::ArduPilot,
+            counts,
         };
         match decode::decode(&wire(msg), &opts) {
             Some(Ok(Decoded::Imu(i))) => i,
@@ -814,6 +819,12 @@ mod tests {
                 assert_eq!(q.to_i16(cdeg * 100.0), n, "{q:?} temperature {n}");
             }
         }
+        // Read as truncated (the middle of the count's interval), a count
+        // truncates back to itself.
+        let tz = decode::CountRounding::TowardZero;
+        for n in i16::MIN..=i16::MAX {
+            assert_eq!(Quantise::TowardZero.to_i16(tz.value(n)), n, "{n}");
+        }
     }
 
     #[test]
@@ -848,19 +859,31 @@ mod tests {
                                      a in prop::array::uniform3(-300.0f64..300.0),
                                      t in -40.0f64..85.0, ms in any::<u32>(), us in any::<u64>()) {
             let s = imu(g, a, Some(t));
-            for q in [Quantise::Nearest, Quantise::TowardZero] {
-                let lsb = if q == Quantise::Nearest { 0.5 } else { 1.0 };
+            // Truncated counts read as truncated: within half a count, but
+            // inside (−1, 1) counts, where 0 stands for both sides.
+            let half_or_one = |v: f64| if v.abs() < 1.0 { 1.0 } else { 0.5 };
+            for (q, counts) in [
+                (Quantise::Nearest, decode::CountRounding::Nearest),
+                (Quantise::TowardZero, decode::CountRounding::TowardZero),
+            ] {
                 for (m, time) in [
                     (raw_imu(us, &s, q), SourceTime::Usec(us)),
                     (scaled_imu(ms, &s, q), SourceTime::BootMs(ms)),
                     (scaled_imu2(ms, &s, q), SourceTime::BootMs(ms)),
                 ] {
-                    let d = decoded_imu(&m);
+                    let d = decoded_imu_as(&m, counts);
                     prop_assert_eq!(d.time, time);
                     for i in 0..3 {
-                        prop_assert!((d.gyro_radps[i] - g[i]).abs() <= lsb * 1e-3 + 1e-12);
-                        prop_assert!((d.accel_mps2[i] - a[i]).abs() <= lsb * MILLI_G_MPS2 + 1e-12);
+                        let (lg, la) = if q == Quantise::Nearest {
+                            (0.5, 0.5)
+                        } else {
+                            (half_or_one(g[i] * 1e3), half_or_one(a[i] / MILLI_G_MPS2))
+                        };
+                        prop_assert!((d.gyro_radps[i] - g[i]).abs() <= lg * 1e-3 + 1e-12);
+                        prop_assert!((d.accel_mps2[i] - a[i]).abs() <= la * MILLI_G_MPS2 + 1e-12);
                     }
+                    // Temperatures are not dequantised (whole centidegrees).
+                    let lsb = if q == Quantise::Nearest { 0.5 } else { 1.0 };
                     let dt = d.temperature_c.unwrap_or(0.0) - t;
                     prop_assert!(dt.abs() <= lsb * 0.01 + 1e-12);
                 }

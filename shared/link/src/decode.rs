@@ -29,6 +29,16 @@
 //! says the sender is ArduPilot ([`RawImuScaling::ArduPilot`]). From
 //! ArduPilot, RAW_IMU and SCALED_IMU describe the same IMU 0: use one.
 //!
+//! **Counts truncated toward zero.** ArduPilot and PX4 fill those i16
+//! fields by C's float → integer conversion, which truncates: a count n > 0
+//! stands for a value in [n, n + 1), n < 0 for (n − 1, n]. Taken as n, every
+//! value is half a count too close to zero on average — 0.5 mrad/s (0.029
+//! °/s) on a gyro axis, whose sign follows the rate's: a bias that flips
+//! with each turn, 2.6× this estimator's gyro-bias σ, which no bias state
+//! follows. With [`CountRounding::TowardZero`] (what
+//! [`CountRounding::for_autopilot`] gives both stacks) a count n ≠ 0 decodes
+//! as n ± ½, the middle of its interval; 0 stays 0, the middle of (−1, 1).
+//!
 //! **HIGHRES_IMU's temperature** is whatever the sender chooses; ArduPilot
 //! puts the *barometer's* temperature there (flagged with the TEMPERATURE
 //! bit), not the IMU's.
@@ -123,11 +133,60 @@ impl RawImuScaling {
     }
 }
 
-/// Options of [`decode`]. `Default`: RAW_IMU rejected.
+/// How the sender turned the integer IMU fields (SCALED_IMU*, RAW_IMU) into
+/// counts; see the [module documentation](self).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CountRounding {
+    /// Rounded to the nearest count (or unknown): a count is its value.
+    /// The default.
+    #[default]
+    Nearest,
+    /// Truncated toward zero (C's conversion: ArduPilot, PX4): a count
+    /// n ≠ 0 is read as n ± ½.
+    TowardZero,
+}
+
+impl CountRounding {
+    /// The rounding of the stack a HEARTBEAT's `autopilot` field names:
+    /// ArduPilot and PX4 truncate; others are taken at their word.
+    pub fn for_autopilot(autopilot: MavAutopilot) -> Self {
+        match autopilot {
+            MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA | MavAutopilot::MAV_AUTOPILOT_PX4 => {
+                CountRounding::TowardZero
+            }
+            _ => CountRounding::Nearest,
+        }
+    }
+
+    /// The value, in counts, the count `n` stands for: the middle of the
+    /// interval it was rounded or truncated from.
+    pub fn value(self, n: i16) -> f64 {
+        let v = f64::from(n);
+        match self {
+            CountRounding::TowardZero if n != 0 => v + 0.5 * v.signum(),
+            _ => v,
+        }
+    }
+}
+
+/// Options of [`decode`]. `Default`: RAW_IMU rejected, counts taken as
+/// rounded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct DecodeOptions {
     /// How to read RAW_IMU.
     pub raw_imu: RawImuScaling,
+    /// How the integer IMU messages' counts were made.
+    pub counts: CountRounding,
+}
+
+impl DecodeOptions {
+    /// What a HEARTBEAT's `autopilot` field implies for both.
+    pub fn for_autopilot(autopilot: MavAutopilot) -> Self {
+        Self {
+            raw_imu: RawImuScaling::for_autopilot(autopilot),
+            counts: CountRounding::for_autopilot(autopilot),
+        }
+    }
 }
 
 /// One IMU sample in SI units, body FRD, with the source's time stamp.
@@ -458,10 +517,10 @@ impl DecodeStats {
 pub fn decode(msg: &MavMessage, opts: &DecodeOptions) -> Option<Result<Decoded, DecodeError>> {
     Some(match msg {
         MavMessage::HIGHRES_IMU(m) => decode_highres_imu(m).map(Decoded::Imu),
-        MavMessage::SCALED_IMU(m) => decode_scaled_imu(m).map(Decoded::Imu),
-        MavMessage::SCALED_IMU2(m) => decode_scaled_imu2(m).map(Decoded::Imu),
-        MavMessage::SCALED_IMU3(m) => decode_scaled_imu3(m).map(Decoded::Imu),
-        MavMessage::RAW_IMU(m) => decode_raw_imu(m, opts.raw_imu).map(Decoded::Imu),
+        MavMessage::SCALED_IMU(m) => decode_scaled_imu(m, opts.counts).map(Decoded::Imu),
+        MavMessage::SCALED_IMU2(m) => decode_scaled_imu2(m, opts.counts).map(Decoded::Imu),
+        MavMessage::SCALED_IMU3(m) => decode_scaled_imu3(m, opts.counts).map(Decoded::Imu),
+        MavMessage::RAW_IMU(m) => decode_raw_imu(m, opts.raw_imu, opts.counts).map(Decoded::Imu),
         MavMessage::GPS_RAW_INT(m) => decode_gps_raw_int(m).map(Decoded::Gps),
         MavMessage::GPS2_RAW(m) => decode_gps2_raw(m).map(Decoded::Gps),
         _ => return None,
@@ -520,11 +579,16 @@ pub fn decode_highres_imu(m: &apm::HIGHRES_IMU_DATA) -> Result<DecodedImu, Decod
 
 /// SCALED_IMU → [`DecodedImu`] (IMU 0): `time_boot_ms` ms, accel
 /// mG × 9.80665 × 10⁻³ → m/s², gyro mrad/s × 10⁻³ → rad/s, temperature
-/// cdegC × 0.01 → °C (0 = not reported). Integer fields cannot be
+/// cdegC × 0.01 → °C (0 = not reported); each count read as `counts`
+/// says. Integer fields cannot be
 /// non-finite, and every i16 value is within the plausible range, so this
 /// never fails; it returns `Result` for uniformity.
-pub fn decode_scaled_imu(m: &apm::SCALED_IMU_DATA) -> Result<DecodedImu, DecodeError> {
+pub fn decode_scaled_imu(
+    m: &apm::SCALED_IMU_DATA,
+    counts: CountRounding,
+) -> Result<DecodedImu, DecodeError> {
     Ok(scaled_imu(
+        counts,
         ImuSource::ScaledImu,
         0,
         m.time_boot_ms,
@@ -535,8 +599,12 @@ pub fn decode_scaled_imu(m: &apm::SCALED_IMU_DATA) -> Result<DecodedImu, DecodeE
 }
 
 /// SCALED_IMU2 → [`DecodedImu`] (IMU 1); scalings as [`decode_scaled_imu`].
-pub fn decode_scaled_imu2(m: &apm::SCALED_IMU2_DATA) -> Result<DecodedImu, DecodeError> {
+pub fn decode_scaled_imu2(
+    m: &apm::SCALED_IMU2_DATA,
+    counts: CountRounding,
+) -> Result<DecodedImu, DecodeError> {
     Ok(scaled_imu(
+        counts,
         ImuSource::ScaledImu2,
         1,
         m.time_boot_ms,
@@ -547,8 +615,12 @@ pub fn decode_scaled_imu2(m: &apm::SCALED_IMU2_DATA) -> Result<DecodedImu, Decod
 }
 
 /// SCALED_IMU3 → [`DecodedImu`] (IMU 2); scalings as [`decode_scaled_imu`].
-pub fn decode_scaled_imu3(m: &apm::SCALED_IMU3_DATA) -> Result<DecodedImu, DecodeError> {
+pub fn decode_scaled_imu3(
+    m: &apm::SCALED_IMU3_DATA,
+    counts: CountRounding,
+) -> Result<DecodedImu, DecodeError> {
     Ok(scaled_imu(
+        counts,
         ImuSource::ScaledImu3,
         2,
         m.time_boot_ms,
@@ -559,6 +631,7 @@ pub fn decode_scaled_imu3(m: &apm::SCALED_IMU3_DATA) -> Result<DecodedImu, Decod
 }
 
 fn scaled_imu(
+    counts: CountRounding,
     source: ImuSource,
     imu_index: u8,
     time_boot_ms: u32,
@@ -570,8 +643,8 @@ fn scaled_imu(
         source,
         imu_index,
         time: SourceTime::BootMs(time_boot_ms),
-        gyro_radps: scaled_gyro(gyro_mradps),
-        accel_mps2: scaled_accel(acc_mg),
+        gyro_radps: scaled_gyro(gyro_mradps, counts),
+        accel_mps2: scaled_accel(acc_mg, counts),
         temperature_c: cdeg_temperature(temperature_cdeg),
     }
 }
@@ -583,6 +656,7 @@ fn scaled_imu(
 pub fn decode_raw_imu(
     m: &apm::RAW_IMU_DATA,
     scaling: RawImuScaling,
+    counts: CountRounding,
 ) -> Result<DecodedImu, DecodeError> {
     match scaling {
         RawImuScaling::Unknown => Err(DecodeError::RawImuScalingUnknown),
@@ -590,8 +664,8 @@ pub fn decode_raw_imu(
             source: ImuSource::RawImu,
             imu_index: m.id,
             time: SourceTime::Usec(m.time_usec),
-            gyro_radps: scaled_gyro([m.xgyro, m.ygyro, m.zgyro]),
-            accel_mps2: scaled_accel([m.xacc, m.yacc, m.zacc]),
+            gyro_radps: scaled_gyro([m.xgyro, m.ygyro, m.zgyro], counts),
+            accel_mps2: scaled_accel([m.xacc, m.yacc, m.zacc], counts),
             temperature_c: cdeg_temperature(m.temperature),
         }),
     }
@@ -770,20 +844,12 @@ fn unknown_if<T: PartialEq>(v: T, marker: T) -> Option<T> {
     }
 }
 
-fn scaled_accel(mg: [i16; 3]) -> Vector3<f64> {
-    Vector3::new(
-        f64::from(mg[0]) * MILLI_G_MPS2,
-        f64::from(mg[1]) * MILLI_G_MPS2,
-        f64::from(mg[2]) * MILLI_G_MPS2,
-    )
+fn scaled_accel(mg: [i16; 3], counts: CountRounding) -> Vector3<f64> {
+    Vector3::from(mg.map(|n| counts.value(n) * MILLI_G_MPS2))
 }
 
-fn scaled_gyro(mradps: [i16; 3]) -> Vector3<f64> {
-    Vector3::new(
-        f64::from(mradps[0]) * 1e-3,
-        f64::from(mradps[1]) * 1e-3,
-        f64::from(mradps[2]) * 1e-3,
-    )
+fn scaled_gyro(mradps: [i16; 3], counts: CountRounding) -> Vector3<f64> {
+    Vector3::from(mradps.map(|n| counts.value(n) * 1e-3))
 }
 
 fn cdeg_temperature(cdeg: i16) -> Option<f64> {
@@ -1006,19 +1072,96 @@ mod tests {
         assert!(imu.temperature_c.is_some_and(|t| close(t, 45.23, 1e-12)));
 
         // Temperature 0 = "not reported"; SCALED_IMU is IMU 0, SCALED_IMU3 IMU 2.
-        let m0 = decode_scaled_imu(&apm::SCALED_IMU_DATA {
-            temperature: 0,
-            ..apm::SCALED_IMU_DATA::DEFAULT
-        })
+        let m0 = decode_scaled_imu(
+            &apm::SCALED_IMU_DATA {
+                temperature: 0,
+                ..apm::SCALED_IMU_DATA::DEFAULT
+            },
+            CountRounding::Nearest,
+        )
         .expect("decodes");
         assert_eq!((m0.imu_index, m0.temperature_c), (0, None));
-        let m3 = decode_scaled_imu3(&apm::SCALED_IMU3_DATA {
-            temperature: 1, // 0.01 °C: how "0 °C" must be sent
-            ..apm::SCALED_IMU3_DATA::DEFAULT
-        })
+        let m3 = decode_scaled_imu3(
+            &apm::SCALED_IMU3_DATA {
+                temperature: 1, // 0.01 °C: how "0 °C" must be sent
+                ..apm::SCALED_IMU3_DATA::DEFAULT
+            },
+            CountRounding::Nearest,
+        )
         .expect("decodes");
         assert_eq!(m3.imu_index, 2);
         assert!(m3.temperature_c.is_some_and(|t| close(t, 0.01, 1e-15)));
+    }
+
+    /// GIVEN values spread over ±40 counts, encoded as ArduPilot does
+    /// (truncated toward zero) WHEN decoded as counts THEN they are half a
+    /// count too close to zero on average, with the sign of the value; read
+    /// as truncated THEN only the values inside (−1, 1) count, read as 0,
+    /// keep an error of their side (1/40 of them, ∓0.5: ∓0.0125 on
+    /// average), the mean over both sides is zero within its Monte Carlo
+    /// spread, and no value is more than a count off.
+    #[test]
+    fn truncated_counts_decode_to_the_middle_of_their_interval() {
+        use crate::autopilot::Quantise;
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut as_count, mut as_truncated, mut worst) = ([0.0f64; 2], [0.0f64; 2], 0.0f64);
+        let n = 200_000;
+        for _ in 0..n {
+            let v = 80.0 * uniform() - 40.0;
+            let c = Quantise::TowardZero.to_i16(v);
+            let side = usize::from(v < 0.0);
+            as_count[side] += CountRounding::Nearest.value(c) - v;
+            let e = CountRounding::TowardZero.value(c) - v;
+            as_truncated[side] += e;
+            worst = worst.max(e.abs());
+        }
+        let m = |s: [f64; 2]| s.map(|x| x / (0.5 * n as f64));
+        println!(
+            "mean error, positive / negative values: as counts {:?}, as truncated {:?}",
+            m(as_count),
+            m(as_truncated)
+        );
+        // As counts: −0.5 for positive values, +0.5 for negative ones.
+        assert!((m(as_count)[0] + 0.5).abs() < 0.01 && (m(as_count)[1] - 0.5).abs() < 0.01);
+        // A uniform error's mean over 100 000 draws: σ 0.29 / √1e5 ≈ 1e-3.
+        let t = m(as_truncated);
+        assert!(
+            (t[0] + 0.0125).abs() < 0.005 && (t[1] - 0.0125).abs() < 0.005,
+            "{t:?}"
+        );
+        assert!((t[0] + t[1]).abs() < 0.005, "{t:?}");
+        assert!(worst <= 1.0);
+        // Both stacks truncate; a stack not known is taken at its word.
+        for (ap, want) in [
+            (
+                MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+                CountRounding::TowardZero,
+            ),
+            (MavAutopilot::MAV_AUTOPILOT_PX4, CountRounding::TowardZero),
+            (MavAutopilot::MAV_AUTOPILOT_GENERIC, CountRounding::Nearest),
+        ] {
+            assert_eq!(DecodeOptions::for_autopilot(ap).counts, want);
+        }
+        // And through a frame: SCALED_IMU2 17 mrad/s from ArduPilot is
+        // 17.5 mrad/s, −981 mG is −981.5 mG, 0 stays 0.
+        let wire = over_the_wire(&MavMessage::SCALED_IMU2(apm::SCALED_IMU2_DATA {
+            xgyro: 17,
+            yacc: -981,
+            ..apm::SCALED_IMU2_DATA::DEFAULT
+        }));
+        let opts = DecodeOptions::for_autopilot(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA);
+        let Some(Ok(Decoded::Imu(imu))) = decode(&wire, &opts) else {
+            panic!("not decoded");
+        };
+        assert!(close(imu.gyro_radps.x, 0.0175, 1e-15));
+        assert!(close(imu.accel_mps2.y, -981.5 * MILLI_G_MPS2, 1e-12));
+        assert_eq!((imu.gyro_radps.y, imu.accel_mps2.x), (0.0, 0.0));
     }
 
     #[test]
@@ -1042,6 +1185,7 @@ mod tests {
         );
         let ap = DecodeOptions {
             raw_imu: RawImuScaling::for_autopilot(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA),
+            counts: CountRounding::Nearest,
         };
         assert_eq!(ap.raw_imu, RawImuScaling::ArduPilot);
         assert_eq!(
@@ -1342,7 +1486,7 @@ mod tests {
                 temperature: t,
                 ..apm::SCALED_IMU_DATA::DEFAULT
             };
-            let imu = decode_scaled_imu(&m).map_err(|e| TestCaseError::fail(e.to_string()))?;
+            let imu = decode_scaled_imu(&m, CountRounding::Nearest).map_err(|e| TestCaseError::fail(e.to_string()))?;
             for i in 0..3 {
                 prop_assert_eq!(imu.accel_mps2[i], f64::from(acc[i]) * 9.80665e-3);
                 prop_assert_eq!(imu.gyro_radps[i], f64::from(gyro[i]) * 1e-3);

@@ -208,6 +208,7 @@ fn ardupilot_is_silent_until_asked() {
     // RAW_IMU decodes (ArduPilot scaling) to the simulated sample within a count.
     let opts = DecodeOptions {
         raw_imu: RawImuScaling::ArduPilot,
+        ..DecodeOptions::default()
     };
     let raw = msgs.iter().find_map(|(t, m)| match m {
         MavMessage::RAW_IMU(_) => Some((*t, m.clone())),

@@ -16,7 +16,7 @@ use mavins_core::attitude::{attitude_error_angle, rotation_vector_from_quat};
 use mavins_core::estimator::history::ned_offset;
 use mavins_core::estimator::{Estimator, EstimatorConfig, Phase, UpstreamImu};
 use mavins_core::lowpass::ardupilot_default_cutoffs_hz;
-use mavins_link::decode::{self, DecodeOptions, Decoded, GpsSampleOptions, RawImuScaling};
+use mavins_link::decode::{self, DecodeOptions, Decoded, GpsSampleOptions};
 use mavins_link::dialect::MavAutopilot;
 use mavins_link::outbound::{self, DataStream, MessageInterval};
 use mavins_link::MavMessage;
@@ -204,12 +204,10 @@ pub fn run_demo_with(
         }
         Flavour::Px4 => UpstreamImu::interval_mean(1.0 / f64::from(scenario.imu.rate_hz)),
     });
-    let opts = DecodeOptions {
-        raw_imu: RawImuScaling::for_autopilot(match flavour {
-            Flavour::Px4 => MavAutopilot::MAV_AUTOPILOT_PX4,
-            Flavour::ArduPilot => MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-        }),
-    };
+    let opts = DecodeOptions::for_autopilot(match flavour {
+        Flavour::Px4 => MavAutopilot::MAV_AUTOPILOT_PX4,
+        Flavour::ArduPilot => MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+    });
     let imu_msg = match flavour {
         Flavour::Px4 => 105,
         Flavour::ArduPilot => 27,

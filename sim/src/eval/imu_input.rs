@@ -29,6 +29,7 @@
 
 use mavins_core::estimator::EstimatorConfig;
 use mavins_core::notch::{HarmonicNotch, ARDUPILOT_GYRO_BACKEND_HZ};
+use mavins_link::decode::CountRounding;
 use serde_json::{json, Value};
 
 use super::run::{run, ImuDelivery, RunSpec, RunTrace};
@@ -166,6 +167,29 @@ fn variants(lowpass: ImuLowPass) -> Vec<Variant> {
             ImuDelivery {
                 lowpass: Some(lowpass),
                 gyro_notch: Some(per_motor_notch()),
+                ..d
+            },
+            true,
+            false,
+        ),
+        // What ArduPilot sends: its filtered values as integer counts,
+        // truncated toward zero (0.5 mrad/s toward zero on average), read
+        // as the middle of their interval, and as the counts themselves.
+        v(
+            "ardupilot_filter_and_counts_read_as_truncated",
+            ImuDelivery {
+                lowpass: Some(lowpass),
+                counts: Some(CountRounding::TowardZero),
+                ..d
+            },
+            true,
+            true,
+        ),
+        v(
+            "ardupilot_filter_and_counts_read_as_counts",
+            ImuDelivery {
+                lowpass: Some(lowpass),
+                counts: Some(CountRounding::Nearest),
                 ..d
             },
             true,
@@ -508,6 +532,27 @@ mod tests {
         assert!((notch_told - reference).abs() < 0.7, "{notch_told}");
         assert!(att("ardupilot_per_motor_notches_not_told") > 1.1 * att("reference_200_hz"));
         assert!(att("ardupilot_per_motor_notches_told") < 1.03 * att("reference_200_hz"));
+        // ArduPilot's integer counts, truncated toward zero: read as the
+        // counts, the attitude and the outage are worse than with the
+        // filtered floats; read as truncated, they are the floats'.
+        let out = |k: &str| f(k, "outage_horiz_m_median");
+        let (floats, truncated, counts) = (
+            "ardupilot_filter_told",
+            "ardupilot_filter_and_counts_read_as_truncated",
+            "ardupilot_filter_and_counts_read_as_counts",
+        );
+        println!(
+            "counts: attitude RMS {:.3}° as counts, {:.3}° as truncated, {:.3}° floats; outage {:.2} / {:.2} / {:.2} m",
+            att(counts),
+            att(truncated),
+            att(floats),
+            out(counts),
+            out(truncated),
+            out(floats)
+        );
+        assert!(att(counts) > 1.1 * att(floats), "{}", att(counts));
+        assert!((att(truncated) / att(floats) - 1.0).abs() < 0.05);
+        assert!(out(truncated) < 0.8 * out(counts));
         // The bias step is injected (the attitude suffers) and reported,
         // not judged.
         let step = "gyro_bias_step_0.3_deg_s_at_100_s";

@@ -92,6 +92,9 @@ pub struct ImuDelivery {
     /// 1 kHz gyro backend runs it. The estimator is told of it only through
     /// its own `imu.gyro_notch_delay_s`.
     pub gyro_notch: Option<mavins_core::notch::HarmonicNotch>,
+    /// ArduPilot's integer counts (RAW_IMU, SCALED_IMU*: mrad/s and mG,
+    /// truncated toward zero after the filter), decoded as this says.
+    pub counts: Option<mavins_link::decode::CountRounding>,
     /// PX4's HIGHRES_IMU: each sample the mean of it and the one before
     /// (trapezoidal integration over one sample interval), stamped at its
     /// own time. The estimator is told of it only through its own
@@ -125,6 +128,7 @@ impl ImuDelivery {
     pub const AS_SIMULATED: Self = Self {
         lowpass: None,
         gyro_notch: None,
+        counts: None,
         interval_mean: false,
         bias_step_at_s: f64::INFINITY,
         gyro_bias_step_radps: [0.0; 3],
@@ -355,6 +359,15 @@ fn run_with(
                     if let Some(a) = a {
                         s.accel_mps2 = a.apply(&s.accel_mps2);
                     }
+                }
+                if let Some(read) = delivery.counts {
+                    // As ArduPilot's C conversion makes them, and as read.
+                    let q = mavins_link::autopilot::Quantise::TowardZero;
+                    let count = |v: f64, lsb: f64| read.value(q.to_i16(v / lsb)) * lsb;
+                    s.gyro_radps = s.gyro_radps.map(|v| count(v, 1e-3));
+                    s.accel_mps2 = s
+                        .accel_mps2
+                        .map(|v| count(v, mavins_link::decode::MILLI_G_MPS2));
                 }
                 let u: f64 = rand::Rng::random(&mut drop_rng);
                 imu_k += 1;
