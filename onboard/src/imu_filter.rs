@@ -98,6 +98,10 @@ pub struct ImuUpstream {
     pub source: UpstreamSource,
     /// The first parameter that did not answer (its default taken), if any.
     pub unanswered: Option<&'static str>,
+    /// A notch's `ENABLE` that never answered while the rest did: taken as
+    /// a notch this firmware does not have (ArduPilot before 4.2 has no
+    /// `INS_HNTC2_*`, before 4.0 no `INS_HNTCH_*`), off.
+    pub absent: Option<&'static str>,
     /// ArduPilot's harmonic notches in force (`INS_HNTCH_*`, `INS_HNTC2_*`).
     pub notches: [Option<HarmonicNotch>; 2],
 }
@@ -109,6 +113,7 @@ impl ImuUpstream {
             upstream,
             source,
             unanswered: None,
+            absent: None,
             notches: [None; 2],
         }
     }
@@ -350,6 +355,7 @@ impl FilterQuery {
                 .iter()
                 .find(|(_, _, known)| known.is_none())
                 .map(|(n, _, _)| *n),
+            absent: None,
             notches,
         }
     }
@@ -357,11 +363,26 @@ impl FilterQuery {
     /// Resolves to the autopilot's defaults (for what did not answer) once
     /// `now_us` is `wait_s` past the detection without every answer; the
     /// values then, or None while waiting (or already resolved before).
+    /// When only notches' `ENABLE` went unanswered and everything else
+    /// answered, the link works and this firmware has no such notch: off,
+    /// and the values count as the autopilot's ([`ImuUpstream::absent`]).
     pub fn time_out(&mut self, now_us: u64) -> Option<ImuUpstream> {
         if self.resolved.is_some() || now_us.saturating_sub(self.started_us) < self.wait_us {
             return None;
         }
-        let u = self.values(UpstreamSource::AutopilotDefaults);
+        let is_enable = |n: &str| NOTCH_PARAMS.iter().any(|p| p[0] == n);
+        let answered_any = self.params.iter().any(|(_, _, k)| k.is_some());
+        let mut silent = self.params.iter().filter(|(_, _, k)| k.is_none());
+        let absent_only = answered_any && silent.clone().all(|(n, _, _)| is_enable(n));
+        let u = if absent_only {
+            ImuUpstream {
+                unanswered: None,
+                absent: silent.next().map(|(n, _, _)| *n),
+                ..self.values(UpstreamSource::Autopilot)
+            }
+        } else {
+            self.values(UpstreamSource::AutopilotDefaults)
+        };
         self.resolved = Some(u);
         Some(u)
     }
@@ -525,6 +546,7 @@ mod tests {
             assert!(q.on_param_value(&value(n, v)), "{n}");
         }
         let c = q.time_out(3_000_000).expect("timed out");
+        assert_eq!(c.source, UpstreamSource::AutopilotDefaults);
         assert_eq!(c.notches, [None, Some(HarmonicNotch::ARDUPILOT_DEFAULT)]);
         assert_eq!(c.unanswered, Some("INS_HNTC2_FREQ"));
         let text = fallback_text(&c);
@@ -533,6 +555,45 @@ mod tests {
             text.len() <= 50 && text.contains("INS_HNTC2_FREQ"),
             "{text}"
         );
+    }
+
+    /// GIVEN ArduPilot 4.1 (no `INS_HNTC2_*`) WHEN everything but
+    /// `INS_HNTC2_ENABLE` answers THEN after the wait that notch is taken
+    /// as absent: off, the values the autopilot's, no warning; GIVEN a
+    /// link that answers nothing THEN the defaults, with the warning.
+    #[test]
+    fn a_notch_the_firmware_does_not_have_is_off_without_a_warning() {
+        let mut q = FilterQuery::new(
+            &ardupilot(2),
+            ImuLowPassSource::Auto,
+            UpstreamImu::NONE,
+            3.0,
+            0,
+        );
+        for (n, v) in [
+            (GYRO_FILTER_PARAM, 20.0),
+            (ACCEL_FILTER_PARAM, 20.0),
+            ("INS_HNTCH_ENABLE", 0.0),
+        ] {
+            assert!(q.on_param_value(&value(n, v)), "{n}");
+        }
+        assert_eq!(q.time_out(2_999_999), None);
+        let c = q.time_out(3_000_000).expect("timed out");
+        assert_eq!(c.source, UpstreamSource::Autopilot);
+        assert_eq!((c.unanswered, c.absent), (None, Some("INS_HNTC2_ENABLE")));
+        assert_eq!(c.notches, [None, None]);
+        assert_eq!(c.upstream, UpstreamImu::lowpass(20.0, 20.0));
+        // Nothing answered: the defaults, and the warning's source.
+        let mut q = FilterQuery::new(
+            &ardupilot(2),
+            ImuLowPassSource::Auto,
+            UpstreamImu::NONE,
+            3.0,
+            0,
+        );
+        let c = q.time_out(3_000_000).expect("timed out");
+        assert_eq!(c.source, UpstreamSource::AutopilotDefaults);
+        assert_eq!(c.absent, None);
     }
 
     #[test]

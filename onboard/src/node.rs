@@ -779,6 +779,9 @@ impl Node {
                 "autopilot IMU processing: samples re-stamped by its delay"
             );
         }
+        if let Some(name) = c.absent {
+            info!(param = name, "autopilot did not answer for this notch while answering the rest: taken as a notch its firmware does not have (off)");
+        }
         if c.source == UpstreamSource::AutopilotDefaults {
             let ev = Event {
                 kind: EventKind::SensorFault,
