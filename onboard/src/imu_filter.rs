@@ -21,7 +21,8 @@
 //! - `auto` on other autopilots: taken as instantaneous, unfiltered
 //!   samples, known at once.
 //! - `configured`: `[estimator.imu]`'s `gyro_lowpass_hz`,
-//!   `accel_lowpass_hz` and `integration_interval_s`, known at once.
+//!   `accel_lowpass_hz`, `integration_interval_s` and
+//!   `gyro_notch_delay_s`, known at once.
 //!
 //! IMU messages until it is known are dropped, counted in the pipeline's
 //! `imu_waiting_for_filter`: the estimator's time line is fixed at its
@@ -30,7 +31,7 @@
 
 use mavins_core::estimator::UpstreamImu;
 use mavins_core::lowpass::{ardupilot_default_cutoffs_hz, is_valid_cutoff_hz};
-use mavins_core::notch::{HarmonicNotch, ARDUPILOT_GYRO_BACKEND_HZ};
+use mavins_core::notch::{HarmonicNotch, ARDUPILOT_GYRO_BACKEND_HZ, OPT_ALL_IMUS};
 use mavins_link::params::{param_request_read, ParamEncoding, ParamValue};
 use mavins_link::MavMessage;
 use serde::Serialize;
@@ -98,9 +99,10 @@ pub struct ImuUpstream {
     pub source: UpstreamSource,
     /// The first parameter that did not answer (its default taken), if any.
     pub unanswered: Option<&'static str>,
-    /// A notch's `ENABLE` that never answered while the rest did: taken as
-    /// a notch this firmware does not have (ArduPilot before 4.2 has no
-    /// `INS_HNTC2_*`, before 4.0 no `INS_HNTCH_*`), off.
+    /// A notch's `ENABLE` (or `OPTS`) that never answered while the rest
+    /// did: taken as a parameter this firmware does not have (ArduPilot
+    /// before 4.2 has no `INS_HNTC2_*`, before 4.0 no `INS_HNTCH_*`), its
+    /// default.
     pub absent: Option<&'static str>,
     /// ArduPilot's harmonic notches in force (`INS_HNTCH_*`, `INS_HNTC2_*`).
     pub notches: [Option<HarmonicNotch>; 2],
@@ -124,6 +126,8 @@ impl ImuUpstream {
 /// type with no fixed count.
 pub fn motors_of_mav_type(mav_type: u8) -> u8 {
     match mav_type {
+        21 => 2,  // MAV_TYPE_COAXIAL
+        35 => 10, // MAV_TYPE_DECAROTOR
         13 => 6,  // MAV_TYPE_HEXAROTOR (and Y6)
         14 => 8,  // MAV_TYPE_OCTOROTOR (and octa-quad)
         15 => 3,  // MAV_TYPE_TRICOPTER
@@ -153,9 +157,16 @@ pub struct FilterQuery {
     params: Vec<(&'static str, f64, Option<f64>)>,
     /// Motors of per-motor notches.
     motors: u8,
+    /// The IMU streamed (`[streams] imu_index`): ArduPilot notches only its
+    /// primary one, IMU 0 unless the EKF switched lanes, unless a notch's
+    /// `OPTS` says all.
+    imu_index: u8,
     wait_us: u64,
     started_us: u64,
     last_ask_us: Option<u64>,
+    /// Parameters added since the last ask (a notch's details): asked at
+    /// the next call, whatever the second's throttle.
+    fresh: Vec<&'static str>,
     resolved: Option<ImuUpstream>,
 }
 
@@ -243,11 +254,20 @@ impl FilterQuery {
             kind: autopilot.kind,
             params,
             motors: motors_of_mav_type(autopilot.mav_type),
+            imu_index: 0,
             wait_us: (wait_s.max(0.0) * 1e6) as u64,
             started_us: now_us,
             last_ask_us: None,
+            fresh: Vec::new(),
             resolved,
         }
+    }
+
+    /// The query for IMU `index` (0 by default): notches count for it only
+    /// when it is IMU 0 or their `OPTS` put them on every IMU.
+    pub fn for_imu(mut self, index: u8) -> Self {
+        self.imu_index = index;
+        self
     }
 
     /// The values, once known.
@@ -258,17 +278,19 @@ impl FilterQuery {
     /// The requests to send at `now_us` (local µs): every parameter at the
     /// start, the unanswered ones again every second while waiting.
     pub fn requests(&mut self, now_us: u64) -> Vec<MavMessage> {
-        if self.resolved.is_some()
-            || self
-                .last_ask_us
-                .is_some_and(|t| now_us.saturating_sub(t) < ASK_EVERY_US)
-        {
+        let fresh = std::mem::take(&mut self.fresh);
+        if self.resolved.is_some() {
             return Vec::new();
         }
-        self.last_ask_us = Some(now_us);
+        let due = self
+            .last_ask_us
+            .is_none_or(|t| now_us.saturating_sub(t) >= ASK_EVERY_US);
+        if due {
+            self.last_ask_us = Some(now_us);
+        }
         self.params
             .iter()
-            .filter(|(_, _, known)| known.is_none())
+            .filter(|(name, _, known)| known.is_none() && (due || fresh.contains(name)))
             .filter_map(|(name, _, _)| param_request_read(self.target.0, self.target.1, name).ok())
             .collect()
     }
@@ -286,15 +308,20 @@ impl FilterQuery {
             return false;
         };
         slot.2 = Some(v);
-        // A notch that is on: its details (ArduPilot hides them while off).
+        // A notch that is on: its details (ArduPilot hides them while off),
+        // asked at once; off again: not waited for.
         if let Some(notch) = NOTCH_PARAMS.iter().find(|n| n[0] == p.name) {
-            if v == 1.0 && !self.params.iter().any(|(n, _, _)| *n == notch[1]) {
+            let listed = self.params.iter().any(|(n, _, _)| *n == notch[1]);
+            if v == 1.0 && !listed {
                 self.params.extend(
                     notch[1..]
                         .iter()
                         .zip(&NOTCH_DEFAULTS[1..])
                         .map(|(n, d)| (*n, *d, None)),
                 );
+                self.fresh.extend(&notch[1..]);
+            } else if v == 0.0 && listed {
+                self.params.retain(|(n, _, _)| !notch[1..].contains(n));
             }
         }
         if self.params.iter().all(|(_, _, known)| known.is_some()) {
@@ -336,9 +363,17 @@ impl FilterQuery {
     fn values(&self, source: UpstreamSource) -> ImuUpstream {
         let get = |name: &str| self.value_in_force(name);
         let notches = [self.notch(0), self.notch(1)];
+        let on_this_imu = |k: usize| {
+            self.imu_index == 0
+                || self
+                    .value_in_force(NOTCH_PARAMS[k][5])
+                    .is_some_and(|o| o as u32 & OPT_ALL_IMUS != 0)
+        };
         let notch_delay_s = notches
             .iter()
-            .flatten()
+            .enumerate()
+            .filter(|(k, _)| on_this_imu(*k))
+            .filter_map(|(_, n)| n.as_ref())
             .map(|n| n.delay_s(ARDUPILOT_GYRO_BACKEND_HZ))
             .sum::<f64>()
             .min(mavins_core::estimator::upstream_delay::MAX_NOTCH_DELAY_S);
@@ -363,17 +398,20 @@ impl FilterQuery {
     /// Resolves to the autopilot's defaults (for what did not answer) once
     /// `now_us` is `wait_s` past the detection without every answer; the
     /// values then, or None while waiting (or already resolved before).
-    /// When only notches' `ENABLE` went unanswered and everything else
-    /// answered, the link works and this firmware has no such notch: off,
-    /// and the values count as the autopilot's ([`ImuUpstream::absent`]).
+    /// When only notches' `ENABLE` (or `OPTS`) went unanswered and
+    /// everything else answered, the link works and this firmware has no
+    /// such parameter: its default (off; no options), and the values count
+    /// as the autopilot's ([`ImuUpstream::absent`]).
     pub fn time_out(&mut self, now_us: u64) -> Option<ImuUpstream> {
         if self.resolved.is_some() || now_us.saturating_sub(self.started_us) < self.wait_us {
             return None;
         }
-        let is_enable = |n: &str| NOTCH_PARAMS.iter().any(|p| p[0] == n);
+        // ENABLE (a notch the firmware lacks) and OPTS (ArduPilot 4.0 had
+        // none): their defaults, 0, are what such a firmware does.
+        let may_lack = |n: &str| NOTCH_PARAMS.iter().any(|p| p[0] == n || p[5] == n);
         let answered_any = self.params.iter().any(|(_, _, k)| k.is_some());
         let mut silent = self.params.iter().filter(|(_, _, k)| k.is_none());
-        let absent_only = answered_any && silent.clone().all(|(n, _, _)| is_enable(n));
+        let absent_only = answered_any && silent.clone().all(|(n, _, _)| may_lack(n));
         let u = if absent_only {
             ImuUpstream {
                 unanswered: None,
@@ -490,6 +528,7 @@ mod tests {
             3.0,
             0,
         );
+        assert_eq!(q.requests(0).len(), 4, "at detection");
         for (n, v) in [
             (GYRO_FILTER_PARAM, 20.0),
             (ACCEL_FILTER_PARAM, 20.0),
@@ -499,7 +538,9 @@ mod tests {
             assert!(q.on_param_value(&value(n, v)), "{n}");
         }
         assert_eq!(q.resolved(), None);
-        assert_eq!(names(&q.requests(0)), &NOTCH_PARAMS[0][1..]);
+        // The details go out at once, not a second after the first ask.
+        assert_eq!(names(&q.requests(10_000)), &NOTCH_PARAMS[0][1..]);
+        assert!(q.requests(20_000).is_empty());
         // Out of range: no answer.
         assert!(!q.on_param_value(&value("INS_HNTCH_ATT", 200.0)));
         assert!(!q.on_param_value(&value("INS_HNTCH_HMNCS", 2.5)));
@@ -594,6 +635,68 @@ mod tests {
         let c = q.time_out(3_000_000).expect("timed out");
         assert_eq!(c.source, UpstreamSource::AutopilotDefaults);
         assert_eq!(c.absent, None);
+    }
+
+    /// GIVEN a notch's ENABLE read 1, then 0 (set off before the details
+    /// answered) THEN its details are no longer waited for. GIVEN
+    /// ArduPilot 4.0 (no `OPTS`) THEN a silent OPTS is its default.
+    /// GIVEN IMU 1 streamed THEN a notch counts only with `OPTS` bit 3 (on
+    /// every IMU; ArduPilot notches only the primary otherwise).
+    #[test]
+    fn notches_switched_off_missing_options_and_other_imus() {
+        let q0 = || {
+            let mut q = FilterQuery::new(
+                &ardupilot(2),
+                ImuLowPassSource::Auto,
+                UpstreamImu::NONE,
+                3.0,
+                0,
+            );
+            for (n, v) in [
+                (GYRO_FILTER_PARAM, 20.0),
+                (ACCEL_FILTER_PARAM, 20.0),
+                ("INS_HNTC2_ENABLE", 0.0),
+                ("INS_HNTCH_ENABLE", 1.0),
+            ] {
+                assert!(q.on_param_value(&value(n, v)), "{n}");
+            }
+            q
+        };
+        let mut q = q0();
+        assert!(q.on_param_value(&value("INS_HNTCH_ENABLE", 0.0)));
+        let c = q.resolved().expect("nothing left to wait for");
+        assert_eq!(c.notches, [None, None]);
+
+        let details = |q: &mut FilterQuery, opts: Option<f32>| {
+            for (n, v) in [
+                ("INS_HNTCH_FREQ", 80.0),
+                ("INS_HNTCH_BW", 40.0),
+                ("INS_HNTCH_ATT", 40.0),
+                ("INS_HNTCH_HMNCS", 3.0),
+                ("INS_HNTCH_MODE", 1.0),
+            ] {
+                assert!(q.on_param_value(&value(n, v)), "{n}");
+            }
+            if let Some(o) = opts {
+                assert!(q.on_param_value(&value("INS_HNTCH_OPTS", o)));
+            }
+        };
+        let mut q = q0();
+        details(&mut q, None);
+        let c = q.time_out(3_000_000).expect("timed out");
+        assert_eq!(c.source, UpstreamSource::Autopilot);
+        assert_eq!(c.absent, Some("INS_HNTCH_OPTS"));
+        assert_eq!(c.notches, [Some(HarmonicNotch::ARDUPILOT_DEFAULT), None]);
+        let default_ms = HarmonicNotch::ARDUPILOT_DEFAULT.delay_s(ARDUPILOT_GYRO_BACKEND_HZ);
+        assert_eq!(c.upstream.gyro_notch_delay_s, default_ms);
+
+        for (opts, counts) in [(0.0, false), (8.0, true)] {
+            let mut q = q0().for_imu(1);
+            details(&mut q, Some(opts));
+            let c = q.resolved().expect("known");
+            let want = if counts { default_ms } else { 0.0 };
+            assert_eq!(c.upstream.gyro_notch_delay_s, want, "OPTS {opts}");
+        }
     }
 
     #[test]

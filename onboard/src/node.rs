@@ -480,6 +480,13 @@ impl Node {
         }
         let had_origin = self.pipeline.origin().is_some();
         let step = self.pipeline.handle(role, local_us, header, msg);
+        if step.detected.is_none() && matches!(msg, MavMessage::PARAM_VALUE(_)) {
+            // An answer may call for more (a notch's details once its
+            // ENABLE reads 1): asked at once, not at the next second.
+            for m in self.pipeline.imu_filter_requests(local_us) {
+                self.send_autopilot(m);
+            }
+        }
         if let Some(ap) = step.detected {
             info!(kind = ?ap.kind, sysid = ap.system_id, compid = ap.component_id, "autopilot detected");
             for m in self.pipeline.imu_filter_requests(local_us) {
@@ -777,6 +784,14 @@ impl Node {
                 source = ?c.source,
                 delay_ms,
                 "autopilot IMU processing: samples re-stamped by its delay"
+            );
+        }
+        if c.upstream.gyro_notch_delay_s
+            >= mavins_core::estimator::upstream_delay::MAX_NOTCH_DELAY_S
+        {
+            warn!(
+                gyro_notches = c.notches.iter().flatten().count(),
+                "the autopilot's gyro notches delay it by 50 ms or more (a low INS_HNTCH_FREQ with a wide INS_HNTCH_BW?): the estimator takes 50 ms"
             );
         }
         if let Some(name) = c.absent {

@@ -316,13 +316,16 @@ impl Pipeline {
                 self.decode_opts = DecodeOptions::for_autopilot(ap.mav_autopilot());
                 self.plan = Some(StreamPlan::for_autopilot(ap.kind, &self.cfg.streams));
                 let imu = &self.cfg.estimator.imu;
-                self.imu_filter = Some(FilterQuery::new(
-                    &ap,
-                    self.cfg.streams.imu_lowpass,
-                    UpstreamImu::of_config(imu),
-                    self.cfg.streams.imu_lowpass_wait_s,
-                    local_us,
-                ));
+                self.imu_filter = Some(
+                    FilterQuery::new(
+                        &ap,
+                        self.cfg.streams.imu_lowpass,
+                        UpstreamImu::of_config(imu),
+                        self.cfg.streams.imu_lowpass_wait_s,
+                        local_us,
+                    )
+                    .for_imu(self.cfg.streams.imu_index),
+                );
                 self.autopilot = Some(ap);
                 step.detected = Some(ap);
             }

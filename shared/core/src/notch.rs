@@ -13,8 +13,9 @@
 //!
 //! ([`notch_dc_group_delay_s`]; (1 − A²) / (2π Q f) s for f ≪ f_s): 1.12 ms
 //! for the defaults' 80 Hz notch at 1 kHz, 0.53 ms for its second harmonic.
-//! A harmonic notch is one such notch per harmonic in `HMNCS`, times two or
-//! three (the double and triple notch of `OPTS`), times the number of noise
+//! A harmonic notch is one such notch per harmonic in `HMNCS`, times two,
+//! three or five (the double, triple and quintuple notch of `OPTS`), times
+//! the number of noise
 //! sources tracked (multi-source: one per motor with ESC telemetry, three
 //! peaks with the FFT), so the delays add up to several milliseconds —
 //! about 11 ms for per-motor notches at 50 Hz on a quad.
@@ -36,13 +37,18 @@ const NYQUIST_FRACTION: f64 = 0.48;
 /// Most harmonics ArduPilot takes (`HMNCS` is 16 bits).
 const MAX_HARMONICS: u32 = 16;
 /// Most biquads taken in one harmonic notch (ArduPilot's
-/// `HAL_HNF_MAX_FILTERS` is 24–54 depending on the board).
-const MAX_BIQUADS: usize = 64;
+/// `HAL_HNF_MAX_FILTERS`, 24–54 depending on the board; it refuses to boot
+/// with more).
+const MAX_BIQUADS: usize = 54;
 
-/// `INS_HNTCH_OPTS` bits: double notch, multi-source, triple notch.
+/// `INS_HNTCH_OPTS` bits: double notch, multi-source, on all IMUs, triple
+/// notch, quintuple notch.
 const OPT_DOUBLE: u32 = 1 << 0;
 const OPT_MULTI_SOURCE: u32 = 1 << 1;
+/// The notch runs on every IMU, not only the primary one.
+pub const OPT_ALL_IMUS: u32 = 1 << 3;
 const OPT_TRIPLE: u32 = 1 << 4;
+const OPT_QUINTUPLE: u32 = 1 << 6;
 /// `INS_HNTCH_MODE` values that track several sources in multi-source.
 const MODE_ESC_TELEMETRY: u32 = 3;
 const MODE_GYRO_FFT: u32 = 4;
@@ -60,7 +66,8 @@ pub struct HarmonicNotch {
     pub attenuation_db: f64,
     /// `HMNCS`: bit n set = a notch at (n + 1) × the base frequency.
     pub harmonics: u32,
-    /// Notches per harmonic and source: 1, 2 (double) or 3 (triple).
+    /// Notches per harmonic and source: 1, 2 (double), 3 (triple) or 5
+    /// (quintuple).
     pub composite: u8,
     /// Noise sources each notched (multi-source), 1 otherwise.
     pub sources: u8,
@@ -81,8 +88,9 @@ impl HarmonicNotch {
     /// The notch ArduPilot builds from its parameters `FREQ`, `BW`, `ATT`,
     /// `HMNCS`, `OPTS` and `MODE`, on a vehicle with `motors` motors (the
     /// sources of multi-source notches with ESC telemetry). Double wins
-    /// over triple, as in ArduPilot; multi-source counts only with ESC
-    /// telemetry (one per motor) or the FFT (three peaks).
+    /// over triple, triple over quintuple, as in ArduPilot; multi-source
+    /// counts only with ESC telemetry (one per motor) or the FFT (three
+    /// peaks).
     pub fn from_ardupilot_params(
         freq_hz: f64,
         bw_hz: f64,
@@ -96,6 +104,8 @@ impl HarmonicNotch {
             2
         } else if opts & OPT_TRIPLE != 0 {
             3
+        } else if opts & OPT_QUINTUPLE != 0 {
+            5
         } else {
             1
         };
@@ -114,62 +124,77 @@ impl HarmonicNotch {
         }
     }
 
-    /// Whether ArduPilot would build it: finite, a positive bandwidth
-    /// below twice the frequency, an attenuation 0–100 dB, 1–3 notches per
+    /// Whether ArduPilot would build it: finite, a positive frequency and
+    /// bandwidth, an attenuation 0–100 dB, 1, 2, 3 or 5 notches per
     /// harmonic, 1–16 sources.
     pub fn is_valid(&self) -> bool {
         self.base_hz.is_finite()
+            && self.base_hz > 0.0
             && self.bandwidth_hz.is_finite()
             && self.bandwidth_hz > 0.0
-            && self.base_hz > 0.5 * self.bandwidth_hz
             && (0.0..=100.0).contains(&self.attenuation_db)
-            && (1..=3).contains(&self.composite)
+            && matches!(self.composite, 1 | 2 | 3 | 5)
             && (1..=16).contains(&self.sources)
     }
 
-    /// A (attenuation as a gain) and Q of each biquad, as ArduPilot's
-    /// `calculate_A_and_Q` on the bandwidth shared by the composite notches;
-    /// None when it builds no filter.
-    pub fn a_and_q(&self) -> Option<(f64, f64)> {
-        if !self.is_valid() {
+    /// The base frequency ArduPilot's `HarmonicNotchFilter::init` uses at
+    /// `sample_hz`: `FREQ` kept within [0.52 BW, 0.48 f_s], Hz.
+    fn base_at_hz(&self, sample_hz: f64) -> f64 {
+        // As ArduPilot's constrain_float (no panic when the bounds cross).
+        self.base_hz
+            .max(0.52 * self.bandwidth_hz)
+            .min(NYQUIST_FRACTION * sample_hz)
+    }
+
+    /// A (attenuation as a gain) and Q of each biquad at `sample_hz`, as
+    /// ArduPilot's `calculate_A_and_Q` on the base frequency it uses and
+    /// the bandwidth shared by the composite notches; None when it builds
+    /// no filter.
+    pub fn a_and_q(&self, sample_hz: f64) -> Option<(f64, f64)> {
+        if !(self.is_valid() && sample_hz.is_finite() && sample_hz > 0.0) {
             return None;
         }
+        let base = self.base_at_hz(sample_hz);
         let a = 10f64.powf(-self.attenuation_db / 40.0);
         let bw = self.bandwidth_hz / f64::from(self.composite);
-        let octaves = (self.base_hz / (self.base_hz - 0.5 * bw)).log2() * 2.0;
+        if base <= 0.5 * bw {
+            return None;
+        }
+        let octaves = (base / (base - 0.5 * bw)).log2() * 2.0;
         let p = 2f64.powf(octaves);
         let q = p.sqrt() / (p - 1.0);
         (q.is_finite() && q > 0.0).then_some((a, q))
     }
 
     /// The biquads' centre frequencies at `sample_hz`, Hz, as ArduPilot
-    /// enables them: per harmonic and source, the centre and (double,
-    /// triple) the two spread by ±BW / (32 f) around it, each only below
-    /// 0.48 `sample_hz`.
+    /// enables them: per harmonic below 0.48 `sample_hz` and per source,
+    /// the centre and (double, triple) the two spread by ±s = ±BW / (32 f)
+    /// around it, (quintuple) also the two at ±2s; at most 54.
     pub fn centres_hz(&self, sample_hz: f64) -> Vec<f64> {
         let mut out = Vec::new();
-        if self.a_and_q().is_none() || !(sample_hz.is_finite() && sample_hz > 0.0) {
+        if self.a_and_q(sample_hz).is_none() {
             return out;
         }
         let limit = NYQUIST_FRACTION * sample_hz;
-        // As ArduPilot's constrain_float (no panic when the bounds cross).
-        let base = self.base_hz.max(0.52 * self.bandwidth_hz).min(limit);
+        let base = self.base_at_hz(sample_hz);
         let spread = self.bandwidth_hz / (32.0 * base);
         for n in 0..MAX_HARMONICS {
-            if self.harmonics & (1 << n) == 0 {
+            let f = base * f64::from(n + 1);
+            if self.harmonics & (1 << n) == 0 || f >= limit {
                 continue;
             }
-            let f = base * f64::from(n + 1);
             let mut one = Vec::new();
             if self.composite != 2 {
                 one.push(f);
             }
             if self.composite > 1 {
-                one.push(f * (1.0 - spread));
-                one.push(f * (1.0 + spread));
+                one.extend([f * (1.0 - spread), f * (1.0 + spread)]);
+            }
+            if self.composite > 3 {
+                one.extend([f * (1.0 - 2.0 * spread), f * (1.0 + 2.0 * spread)]);
             }
             for _ in 0..self.sources {
-                out.extend(one.iter().copied().filter(|&c| c < limit));
+                out.extend(one.iter().copied());
             }
         }
         out.truncate(MAX_BIQUADS);
@@ -179,7 +204,7 @@ impl HarmonicNotch {
     /// The gyro's delay through all of it run at `sample_hz`, s: the sum
     /// of the biquads' DC group delays. 0 when it builds no filter.
     pub fn delay_s(&self, sample_hz: f64) -> f64 {
-        let Some((a, q)) = self.a_and_q() else {
+        let Some((a, q)) = self.a_and_q(sample_hz) else {
             return 0.0;
         };
         self.centres_hz(sample_hz)
@@ -190,7 +215,7 @@ impl HarmonicNotch {
 
     /// The filter ArduPilot runs at `sample_hz`.
     pub fn filter(&self, sample_hz: f64) -> HarmonicNotchFilter {
-        let stages = match self.a_and_q() {
+        let stages = match self.a_and_q(sample_hz) {
             Some((a, q)) => self
                 .centres_hz(sample_hz)
                 .into_iter()
@@ -322,6 +347,9 @@ mod tests {
         let quad_esc = HarmonicNotch::from_ardupilot_params(50.0, 25.0, 40.0, 3, 2, 3, 4);
         let double = HarmonicNotch::from_ardupilot_params(80.0, 40.0, 40.0, 1, 1, 1, 4);
         let triple = HarmonicNotch::from_ardupilot_params(120.0, 60.0, 30.0, 7, 16, 1, 4);
+        let quintuple = HarmonicNotch::from_ardupilot_params(60.0, 30.0, 40.0, 1, 64, 1, 4);
+        // FREQ at BW / 2: ArduPilot takes 0.52 BW = 104 Hz.
+        let wide = HarmonicNotch::from_ardupilot_params(80.0, 200.0, 40.0, 1, 0, 0, 4);
         for (name, n, fs) in [
             ("default", HarmonicNotch::ARDUPILOT_DEFAULT, 1000.0),
             ("default at 8 kHz", HarmonicNotch::ARDUPILOT_DEFAULT, 8000.0),
@@ -329,6 +357,8 @@ mod tests {
             ("per-motor, quad", quad_esc, 1000.0),
             ("double", double, 1000.0),
             ("triple, 3 harmonics", triple, 1000.0),
+            ("quintuple", quintuple, 1000.0),
+            ("FREQ below BW / 2", wide, 1000.0),
         ] {
             let predicted = n.delay_s(fs);
             let lag = ramp_lag_s(n.filter(fs), fs);
@@ -346,7 +376,9 @@ mod tests {
         }
         // The defaults at 1 kHz: 80 and 160 Hz; the continuous limit of
         // the first is within 3 %.
-        let (a, q) = HarmonicNotch::ARDUPILOT_DEFAULT.a_and_q().expect("builds");
+        let (a, q) = HarmonicNotch::ARDUPILOT_DEFAULT
+            .a_and_q(1000.0)
+            .expect("builds");
         assert_eq!(
             HarmonicNotch::ARDUPILOT_DEFAULT.centres_hz(1000.0),
             [80.0, 160.0]
@@ -365,6 +397,8 @@ mod tests {
         assert_eq!(c.len(), 2);
         assert!((c[0] - 80.0 * (1.0 - 40.0 / 2560.0)).abs() < 1e-9, "{c:?}");
         assert_eq!(triple.centres_hz(1000.0).len(), 9);
+        assert_eq!(quintuple.centres_hz(1000.0).len(), 5);
+        assert_eq!(wide.centres_hz(1000.0), [104.0]);
     }
 
     #[test]
@@ -398,13 +432,14 @@ mod tests {
         let d = HarmonicNotch::ARDUPILOT_DEFAULT;
         for bad in [
             HarmonicNotch {
-                bandwidth_hz: 200.0,
-                ..d
-            },
-            HarmonicNotch {
                 base_hz: f64::NAN,
                 ..d
             },
+            HarmonicNotch {
+                base_hz: -80.0,
+                ..d
+            },
+            HarmonicNotch { composite: 4, ..d },
             HarmonicNotch {
                 bandwidth_hz: 0.0,
                 ..d

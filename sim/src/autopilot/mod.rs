@@ -174,7 +174,10 @@ pub struct AutopilotConfig {
     /// ArduPilot only: its first harmonic notch on the gyro
     /// (`INS_HNTCH_*`), run before the low-pass filter as its 1 kHz gyro
     /// backend does ([`notch::GyroNotchBackend`]). None (default): off, as
-    /// ArduPilot ships (`INS_HNTCH_ENABLE` = 0).
+    /// ArduPilot ships (`INS_HNTCH_ENABLE` = 0). A multi-source notch
+    /// answers `MODE` 3 (ESC telemetry), whose sources a companion counts
+    /// from the HEARTBEAT's vehicle type: give it 4 sources (the simulated
+    /// multirotor is a quad; a fixed wing counts as 4 too).
     pub gyro_notch: Option<mavins_core::notch::HarmonicNotch>,
 }
 
