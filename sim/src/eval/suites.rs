@@ -131,6 +131,19 @@ pub fn heading(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
             imu_delivery: ImuDelivery::AS_SIMULATED,
         })
     })?;
+    // Per run, reported beside the judgement: the heading error at 30 s
+    // after the first horizontal acceleration (the "within 30 s"
+    // read as converged by then), deg.
+    let at_30_s = |traces: &[RunTrace]| -> Vec<f64> {
+        traces
+            .iter()
+            .map(|t| {
+                t.first_horiz_accel_s
+                    .and_then(|t0| t.samples.iter().find(|s| s.t_s >= t0 + 30.0))
+                    .map_or(f64::NAN, |s| s.heading_err_rad.abs().to_degrees())
+            })
+            .collect()
+    };
     // Per run: largest heading error 30–60 s after the first horizontal
     // acceleration, deg, and the filter's own heading 1σ then, deg.
     let judge = |traces: &[RunTrace]| -> (usize, Vec<(f64, f64)>) {
@@ -162,7 +175,7 @@ pub fn heading(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
     };
     let (nf, nw) = judge(&nl);
     let (bf, bw) = judge(&bl);
-    let fig = |fails: usize, w: &[(f64, f64)]| {
+    let fig = |fails: usize, w: &[(f64, f64)], at30: Vec<f64>| {
         let per_run: Vec<_> = w
             .iter()
             .enumerate()
@@ -181,6 +194,8 @@ pub fn heading(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
             .count();
         json!({"runs": opts.runs, "failures": fails, "passes": opts.runs - fails,
                "failures_within_2_sigma": within_2_sigma,
+               "not_judged_below_2_deg_at_30_s": at30.iter().filter(|e| **e < 2.0).count(),
+               "not_judged_median_heading_err_at_30_s_deg": median(&at30),
                "median_worst_heading_err_deg": median(&errs), "p95_worst_heading_err_deg": percentile(&errs, 95.0),
                "max_worst_heading_err_deg": errs.iter().copied().fold(f64::NAN, f64::max),
                "per_run": per_run})
@@ -188,8 +203,8 @@ pub fn heading(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Su
     Ok(SuiteReport {
         suite: "heading".into(),
         pass: nf == 0,
-        nonlinear: fig(nf, &nw),
-        baseline: fig(bf, &bw),
+        nonlinear: fig(nf, &nw, at_30_s(&nl)),
+        baseline: fig(bf, &bw, at_30_s(&bl)),
     })
 }
 
