@@ -1,8 +1,9 @@
 //! `imu-input`: the estimator on IMU data as autopilots deliver it over
 //! MAVLink — a lower stream rate, irregular intervals, stamps off by up to
 //! half a millisecond (SCALED_IMU's `time_boot_ms` of the send time),
-//! ArduPilot's low-pass filter and PX4's interval mean (each told and
-//! not), bridged gaps — against the same
+//! ArduPilot's low-pass filter, its harmonic notches on the gyro and its
+//! integer counts truncated toward zero, and PX4's interval mean (each told
+//! and not), bridged gaps — against the same
 //! flights at the simulated 200 Hz, and whether it says when the input is
 //! too poor (a 25 Hz stream, below `min_imu_rate_hz`). Reported beside
 //! them, not judged: a 0.3 °/s step of the gyro bias on every axis at 100
@@ -16,7 +17,8 @@
 //! `imu_rate_low`, the IMU gaps counted and the filter restarts.
 //!
 //! Passes when every input the estimator is built for (all but the 25 Hz
-//! stream, the upstream processing nobody told it of and the bias step)
+//! stream, the upstream processing nobody told it of, the counts read as
+//! counts and the bias step)
 //! keeps both latencies within 10 ms in every run and its median outage error and attitude RMS within 1.5×
 //! the 200 Hz reference; when the bridged 0.5 s gaps (two fall inside the
 //! outage, in roll reversals of the 38° eights: what the vehicle did then is
