@@ -454,6 +454,18 @@ mod tests {
             .collect()
     }
 
+    /// The query of an ArduPilot of HEARTBEAT type `mav_type`, detected at
+    /// 0, waiting at most 3 s.
+    fn ardupilot_query(mav_type: u8) -> FilterQuery {
+        FilterQuery::new(
+            &ardupilot(mav_type),
+            ImuLowPassSource::Auto,
+            UpstreamImu::NONE,
+            3.0,
+            0,
+        )
+    }
+
     /// ArduPilot's answer: the number itself in the float.
     fn value(name: &str, value: f32) -> ParamValue {
         ParamValue {
@@ -521,13 +533,7 @@ mod tests {
     /// answer THEN its default, named in the warning.
     #[test]
     fn ardupilots_harmonic_notches_are_read_once_enabled_and_delay_the_gyro() {
-        let mut q = FilterQuery::new(
-            &ardupilot(13),
-            ImuLowPassSource::Auto,
-            UpstreamImu::NONE,
-            3.0,
-            0,
-        );
+        let mut q = ardupilot_query(13);
         assert_eq!(q.requests(0).len(), 4, "at detection");
         for (n, v) in [
             (GYRO_FILTER_PARAM, 20.0),
@@ -566,13 +572,7 @@ mod tests {
         assert_eq!(q.value_in_force("INS_HNTC2_FREQ"), None);
 
         // FREQ silent: ArduPilot's 80 Hz, and the warning names it.
-        let mut q = FilterQuery::new(
-            &ardupilot(2),
-            ImuLowPassSource::Auto,
-            UpstreamImu::NONE,
-            3.0,
-            0,
-        );
+        let mut q = ardupilot_query(2);
         for (n, v) in [
             (GYRO_FILTER_PARAM, 20.0),
             (ACCEL_FILTER_PARAM, 20.0),
@@ -604,13 +604,7 @@ mod tests {
     /// link that answers nothing THEN the defaults, with the warning.
     #[test]
     fn a_notch_the_firmware_does_not_have_is_off_without_a_warning() {
-        let mut q = FilterQuery::new(
-            &ardupilot(2),
-            ImuLowPassSource::Auto,
-            UpstreamImu::NONE,
-            3.0,
-            0,
-        );
+        let mut q = ardupilot_query(2);
         for (n, v) in [
             (GYRO_FILTER_PARAM, 20.0),
             (ACCEL_FILTER_PARAM, 20.0),
@@ -625,13 +619,7 @@ mod tests {
         assert_eq!(c.notches, [None, None]);
         assert_eq!(c.upstream, UpstreamImu::lowpass(20.0, 20.0));
         // Nothing answered: the defaults, and the warning's source.
-        let mut q = FilterQuery::new(
-            &ardupilot(2),
-            ImuLowPassSource::Auto,
-            UpstreamImu::NONE,
-            3.0,
-            0,
-        );
+        let mut q = ardupilot_query(2);
         let c = q.time_out(3_000_000).expect("timed out");
         assert_eq!(c.source, UpstreamSource::AutopilotDefaults);
         assert_eq!(c.absent, None);
@@ -645,13 +633,7 @@ mod tests {
     #[test]
     fn notches_switched_off_missing_options_and_other_imus() {
         let q0 = || {
-            let mut q = FilterQuery::new(
-                &ardupilot(2),
-                ImuLowPassSource::Auto,
-                UpstreamImu::NONE,
-                3.0,
-                0,
-            );
+            let mut q = ardupilot_query(2);
             for (n, v) in [
                 (GYRO_FILTER_PARAM, 20.0),
                 (ACCEL_FILTER_PARAM, 20.0),
