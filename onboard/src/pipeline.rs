@@ -314,7 +314,11 @@ impl Pipeline {
         if self.autopilot.is_none() {
             if let Some(ap) = autopilot::detect(header, msg, self.cfg.link.target_sysid) {
                 self.decode_opts = DecodeOptions::for_autopilot(ap.mav_autopilot());
-                self.plan = Some(StreamPlan::for_autopilot(ap.kind, &self.cfg.streams));
+                let plan = StreamPlan::for_autopilot(ap.kind, &self.cfg.streams);
+                // The IMU streamed (ArduPilot's RAW_IMU is IMU 0 whatever
+                // `imu_index` says): its notches are the ones that count.
+                let streamed_imu = plan.imu.index;
+                self.plan = Some(plan);
                 let imu = &self.cfg.estimator.imu;
                 self.imu_filter = Some(
                     FilterQuery::new(
@@ -324,7 +328,7 @@ impl Pipeline {
                         self.cfg.streams.imu_lowpass_wait_s,
                         local_us,
                     )
-                    .for_imu(self.cfg.streams.imu_index),
+                    .for_imu(streamed_imu),
                 );
                 self.autopilot = Some(ap);
                 step.detected = Some(ap);
@@ -538,6 +542,45 @@ mod tests {
         );
         assert!(step.detected.is_some());
         p
+    }
+
+    /// GIVEN `[streams] imu_index = 1` on ArduPilot, whose RAW_IMU (what
+    /// `auto` takes) is IMU 0 WHEN its first notch is on (not on all IMUs)
+    /// THEN the notch counts: it is the streamed IMU's.
+    #[test]
+    fn ardupilots_notch_counts_for_the_imu_actually_streamed() {
+        let mut cfg = OnboardConfig::default();
+        cfg.streams.imu_index = 1;
+        let ardupilot = MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA;
+        let mut p = detected(&cfg, ardupilot, MavType::MAV_TYPE_QUADROTOR);
+        let mut step = Step::default();
+        for (k, (n, v)) in [
+            ("INS_GYRO_FILTER", 20.0),
+            ("INS_ACCEL_FILTER", 20.0),
+            ("INS_HNTC2_ENABLE", 0.0),
+            ("INS_HNTCH_ENABLE", 1.0),
+            ("INS_HNTCH_FREQ", 80.0),
+            ("INS_HNTCH_BW", 40.0),
+            ("INS_HNTCH_ATT", 40.0),
+            ("INS_HNTCH_HMNCS", 3.0),
+            ("INS_HNTCH_OPTS", 0.0),
+            ("INS_HNTCH_MODE", 1.0),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let m = param_value(n, v, k as u16, 10).expect("valid");
+            step = p.handle(Role::Autopilot, 10_000 + k as u64, &HEADER, &m);
+        }
+        let c = step.imu_filter.expect("known after the last answer");
+        let want = mavins_core::notch::HarmonicNotch::ARDUPILOT_DEFAULT
+            .delay_s(mavins_core::notch::ARDUPILOT_GYRO_BACKEND_HZ);
+        assert_eq!(c.upstream.gyro_notch_delay_s, want);
+        let got = p.estimator().health().imu_filter_delay_s * 1e3;
+        assert!(
+            (got - delay_ms(20.0) - want * 1e3).abs() < 0.002,
+            "{got} ms"
+        );
     }
 
     /// The continuous two-pole Butterworth's delay at DC: √2 / (2π f_c), ms.
