@@ -128,6 +128,10 @@ pub fn detect(header: &MavHeader, msg: &MavMessage, want_sysid: u8) -> Option<Au
     })
 }
 
+/// SCALED_IMU's interval when asked for EKF2's biases (`[streams]
+/// px4_ekf2_bias = "restore"`), µs: 50 Hz, on PX4's 4 ms grid.
+pub const PX4_SCALED_IMU_INTERVAL_US: u32 = 20_000;
+
 /// The IMU stream the estimator uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub struct ImuChoice {
@@ -216,6 +220,17 @@ impl StreamPlan {
             },
         ];
         let mut requests = requests;
+        if kind == AutopilotKind::Px4
+            && cfg.px4_ekf2_bias == crate::config::Px4Ekf2Bias::Restore
+            && msg_id == MSG_HIGHRES_IMU
+        {
+            requests.push(StreamRequest {
+                msg_id: MSG_SCALED_IMU,
+                name: "SCALED_IMU",
+                interval_us: PX4_SCALED_IMU_INTERVAL_US,
+                expected_hz: 1e6 / f64::from(PX4_SCALED_IMU_INTERVAL_US),
+            });
+        }
         if cfg.attitude_rate_hz > 0.0 {
             let interval = interval_us(cfg.attitude_rate_hz);
             requests.push(StreamRequest {

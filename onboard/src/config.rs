@@ -229,6 +229,17 @@ impl Default for LinkConfig {
     }
 }
 
+/// What to do about the EKF2 biases PX4 subtracts from HIGHRES_IMU
+/// (`[streams] px4_ekf2_bias`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Px4Ekf2Bias {
+    /// HIGHRES_IMU as PX4 sends it.
+    AsSent,
+    /// EKF2's biases added back, from paired SCALED_IMU.
+    Restore,
+}
+
 /// Where what the autopilot does to the IMU values it streams is learnt
 /// (its low-pass filter, its integration interval: the estimator re-stamps
 /// the samples by their delay, `mavins_core::estimator::upstream_delay`).
@@ -298,6 +309,13 @@ pub struct StreamConfig {
     /// parameter reads before its defaults are taken, s (0: at once); the
     /// IMU messages meanwhile are dropped, counted. Default 3.
     pub imu_lowpass_wait_s: f64,
+    /// PX4 only: HIGHRES_IMU has EKF2's current bias estimates subtracted,
+    /// which move while EKF2 learns them. `restore`: SCALED_IMU (the same
+    /// sample without them) is asked for at 50 Hz, paired with HIGHRES_IMU,
+    /// and their averaged difference added back
+    /// (`mavins_link::ekf2_bias`); IMU messages wait for 10 pairs, at most
+    /// `imu_lowpass_wait_s`. Default `as-sent`.
+    pub px4_ekf2_bias: Px4Ekf2Bias,
     /// PX4 only: round the IMU interval down to PX4's 4 ms sensor grid (200
     /// Hz asked gives 100 Hz from PX4; 250 Hz asked gives about 240 Hz), so
     /// the default 200 Hz becomes a 4 ms request. Default true.
@@ -341,6 +359,7 @@ impl Default for StreamConfig {
             imu_rate_hz: 200.0,
             imu_lowpass: ImuLowPassSource::Auto,
             imu_lowpass_wait_s: 3.0,
+            px4_ekf2_bias: Px4Ekf2Bias::AsSent,
             px4_imu_grid: true,
             gps_message: GpsMessage::GpsRawInt,
             gps_rate_hz: 5.0,

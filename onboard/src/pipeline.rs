@@ -13,8 +13,9 @@ use mavins_core::estimator::outage_calibration::OutageCalibration;
 use mavins_core::estimator::{Estimator, Health, NavOutput, UpstreamImu};
 use mavins_core::geodesy::Geodetic;
 use mavins_core::sample::GpsSample;
-use mavins_link::decode::{self, DecodeOptions, DecodeStats, Decoded};
+use mavins_link::decode::{self, DecodeOptions, DecodeStats, Decoded, ImuSource, SourceTime};
 use mavins_link::dialect::ATTITUDE_DATA;
+use mavins_link::ekf2_bias::Ekf2BiasRestorer;
 use mavins_link::params::{decode_param_value, ParamValue};
 use mavins_link::{MavHeader, MavMessage};
 use serde::{Deserialize, Serialize};
@@ -75,8 +76,14 @@ pub struct IngressCounters {
     /// Autopilot reboots handled (streams re-requested).
     pub reboots: u64,
     /// IMU messages dropped while the autopilot's IMU filter cutoffs were
-    /// not yet known (at most `streams.imu_lowpass_wait_s` after detection).
+    /// not yet known (at most `streams.imu_lowpass_wait_s` after detection),
+    /// or PX4's EKF2 biases (`streams.px4_ekf2_bias = "restore"`).
     pub imu_waiting_for_filter: u64,
+    /// SCALED_IMU paired with HIGHRES_IMU for EKF2's biases.
+    pub ekf2_bias_pairs: u64,
+    /// SCALED_IMU not paired (no HIGHRES_IMU of the same sample, or an
+    /// outlier).
+    pub ekf2_bias_unpaired: u64,
 }
 
 /// What one message did.
@@ -122,6 +129,11 @@ pub struct Pipeline {
     imu_filter: Option<FilterQuery>,
     /// The estimator has them: IMU samples flow.
     imu_filter_applied: bool,
+    /// PX4's EKF2 biases, from paired SCALED_IMU (`px4_ekf2_bias =
+    /// "restore"`), and when the wait for them began (local µs).
+    ekf2_bias: Option<(Ekf2BiasRestorer, u64)>,
+    /// The wait for them ran out: HIGHRES_IMU as sent.
+    ekf2_bias_given_up: bool,
     last_gps: Option<GpsSample>,
     last_gps_local_us: Option<u64>,
     last_imu_local_us: Option<u64>,
@@ -149,6 +161,8 @@ impl Pipeline {
             last_estimate: None,
             imu_filter: None,
             imu_filter_applied: false,
+            ekf2_bias: None,
+            ekf2_bias_given_up: false,
             last_gps: None,
             last_gps_local_us: None,
             last_imu_local_us: None,
@@ -248,6 +262,33 @@ impl Pipeline {
             .map_or_else(Vec::new, |q| q.requests(local_us))
     }
 
+    /// True while PX4's EKF2 biases are awaited (`px4_ekf2_bias =
+    /// "restore"`, fewer pairs than needed, within `imu_lowpass_wait_s` of
+    /// the detection); past the wait without them, HIGHRES_IMU goes as sent
+    /// (logged once).
+    fn ekf2_bias_waiting(&mut self, local_us: u64) -> bool {
+        let Some((r, since_us)) = self.ekf2_bias.as_ref() else {
+            return false;
+        };
+        if r.bias().is_some() || self.ekf2_bias_given_up {
+            return false;
+        }
+        let wait_us = (self.cfg.streams.imu_lowpass_wait_s.max(0.0) * 1e6) as u64;
+        if local_us.saturating_sub(*since_us) < wait_us {
+            return true;
+        }
+        self.ekf2_bias_given_up = true;
+        self.ekf2_bias = None;
+        tracing::warn!("PX4's SCALED_IMU did not pair with HIGHRES_IMU in time: EKF2's biases stay subtracted (px4_ekf2_bias = \"restore\" not in effect)");
+        false
+    }
+
+    /// PX4's EKF2 biases added back (gyro rad/s, accelerometer m/s²), once
+    /// known.
+    pub fn ekf2_bias(&self) -> Option<(nalgebra::Vector3<f64>, nalgebra::Vector3<f64>)> {
+        self.ekf2_bias.as_ref().and_then(|(r, _)| r.bias())
+    }
+
     /// The autopilot's IMU processing in force, once known.
     pub fn imu_filter(&self) -> Option<ImuUpstream> {
         self.imu_filter.as_ref().and_then(FilterQuery::resolved)
@@ -315,6 +356,14 @@ impl Pipeline {
             if let Some(ap) = autopilot::detect(header, msg, self.cfg.link.target_sysid) {
                 self.decode_opts = DecodeOptions::for_autopilot(ap.mav_autopilot());
                 let plan = StreamPlan::for_autopilot(ap.kind, &self.cfg.streams);
+                if plan
+                    .requests
+                    .iter()
+                    .any(|r| r.msg_id == crate::autopilot::MSG_SCALED_IMU)
+                    && plan.imu.msg_id == crate::autopilot::MSG_HIGHRES_IMU
+                {
+                    self.ekf2_bias = Some((Ekf2BiasRestorer::default(), local_us));
+                }
                 // The IMU streamed (ArduPilot's RAW_IMU is IMU 0 whatever
                 // `imu_index` says): its notches are the ones that count.
                 let streamed_imu = plan.imu.index;
@@ -375,13 +424,36 @@ impl Pipeline {
         match outcome {
             None => {}
             Some(Err(e)) => step.decode_error = Some(e.to_string()),
-            Some(Ok(Decoded::Imu(imu))) => {
+            Some(Ok(Decoded::Imu(mut imu))) => {
                 let msg_id = mavins_link::frame::message_id(msg);
-                if msg_id != plan.imu.msg_id || imu.imu_index != plan.imu.index {
+                let ours = msg_id == plan.imu.msg_id && imu.imu_index == plan.imu.index;
+                if let (Some((r, _)), SourceTime::BootMs(ms), true) = (
+                    self.ekf2_bias.as_mut(),
+                    imu.time,
+                    imu.source == ImuSource::ScaledImu,
+                ) {
+                    if r.on_scaled(ms, imu.gyro_radps, imu.accel_mps2) {
+                        self.counters.ekf2_bias_pairs += 1;
+                    } else {
+                        self.counters.ekf2_bias_unpaired += 1;
+                    }
+                    return step;
+                }
+                if let (true, Some((r, _)), SourceTime::Usec(us)) =
+                    (ours, self.ekf2_bias.as_mut(), imu.time)
+                {
+                    r.on_highres(us, imu.gyro_radps, imu.accel_mps2);
+                }
+                let ekf2_waiting = self.ekf2_bias_waiting(local_us);
+                if !ours {
                     self.counters.other_stream += 1;
-                } else if !self.imu_filter_applied {
+                } else if !self.imu_filter_applied || ekf2_waiting {
                     self.counters.imu_waiting_for_filter += 1;
                 } else {
+                    if let Some((r, _)) = self.ekf2_bias.as_ref() {
+                        (imu.gyro_radps, imu.accel_mps2) =
+                            r.restore(imu.gyro_radps, imu.accel_mps2);
+                    }
                     self.last_imu_local_us = Some(local_us);
                     let stream = StreamId::Imu {
                         msg_id,
@@ -581,6 +653,87 @@ mod tests {
             (got - delay_ms(20.0) - want * 1e3).abs() < 0.002,
             "{got} ms"
         );
+    }
+
+    /// GIVEN PX4 with `px4_ekf2_bias = "restore"` WHEN HIGHRES_IMU carries
+    /// EKF2's bias subtracted and SCALED_IMU the same samples without THEN
+    /// SCALED_IMU is asked for, paired (not given to the estimator), the IMU
+    /// waits for ten pairs, and the bias learnt is EKF2's within a count's
+    /// rounding averaged down; as sent (the default), nothing is asked.
+    #[test]
+    fn px4s_ekf2_bias_is_learnt_from_paired_scaled_imu() {
+        use mavins_core::sample::ImuSample;
+        use mavins_link::autopilot::{highres_imu, scaled_imu, Quantise};
+        use nalgebra::Vector3;
+        let px4 = MavAutopilot::MAV_AUTOPILOT_PX4;
+        let as_sent = detected(&OnboardConfig::default(), px4, MavType::MAV_TYPE_QUADROTOR);
+        assert!(!as_sent
+            .plan
+            .as_ref()
+            .expect("plan")
+            .requests
+            .iter()
+            .any(|r| r.msg_id == 26));
+        let mut cfg = OnboardConfig::default();
+        cfg.streams.px4_ekf2_bias = crate::config::Px4Ekf2Bias::Restore;
+        let mut p = detected(&cfg, px4, MavType::MAV_TYPE_QUADROTOR);
+        assert!(p
+            .plan
+            .as_ref()
+            .expect("plan")
+            .requests
+            .iter()
+            .any(|r| r.msg_id == 26));
+        let rate = param_value_int32_bytewise("IMU_INTEG_RATE", 200, 0, 1).expect("valid");
+        p.handle(Role::Autopilot, 2_000, &HEADER, &rate);
+        let b_g = Vector3::new(4e-3, -3e-3, 2e-3);
+        let b_a = Vector3::new(0.05, -0.02, 0.08);
+        for k in 0..400u64 {
+            let t_us = 10_000_000 + k * 5_000;
+            let wiggle = 2.5e-3 * ((k as f64) * 0.37).sin();
+            let truth = ImuSample {
+                t_us,
+                gyro_radps: Vector3::new(0.1 + wiggle, -0.05 - wiggle, 0.2 + 0.7 * wiggle),
+                accel_mps2: Vector3::new(0.3 + 5.0 * wiggle, -0.1, -9.8 + 3.0 * wiggle),
+                temperature_c: None,
+            };
+            let sent = ImuSample {
+                gyro_radps: truth.gyro_radps - b_g,
+                accel_mps2: truth.accel_mps2 - b_a,
+                ..truth
+            };
+            let local = 20_000 + k * 5_000;
+            p.handle(
+                Role::Autopilot,
+                local,
+                &HEADER,
+                &highres_imu(t_us, &sent, None),
+            );
+            if k % 4 == 0 {
+                let s = scaled_imu((t_us / 1000) as u32, &truth, Quantise::TowardZero);
+                p.handle(Role::Autopilot, local + 100, &HEADER, &s);
+            }
+        }
+        let c = p.counters();
+        println!(
+            "pairs {}, unpaired {}, waited {}",
+            c.ekf2_bias_pairs, c.ekf2_bias_unpaired, c.imu_waiting_for_filter
+        );
+        assert_eq!((c.ekf2_bias_pairs, c.ekf2_bias_unpaired), (100, 0));
+        assert!(
+            c.imu_waiting_for_filter >= 36 && c.imu_waiting_for_filter <= 40,
+            "{}",
+            c.imu_waiting_for_filter
+        );
+        assert!(c.imu_used > 350);
+        let (g, a) = p.ekf2_bias().expect("known");
+        println!(
+            "EKF2 bias learnt: gyro {:?} mrad/s, accel {:?} mG",
+            (g * 1e3).as_slice(),
+            (a / 9.80665e-3).as_slice()
+        );
+        assert!((g - b_g).amax() < 0.3e-3, "{g}");
+        assert!((a - b_a).amax() < 0.005, "{a}");
     }
 
     /// The continuous two-pole Butterworth's delay at DC: √2 / (2π f_c), ms.

@@ -64,6 +64,7 @@ pub mod autopilot;
 pub mod command;
 pub mod connection;
 pub mod decode;
+pub mod ekf2_bias;
 pub mod estimate;
 pub mod frame;
 pub mod gcs;

@@ -274,6 +274,9 @@ pub struct Autopilot {
     last_imu: Option<ImuSample>,
     /// The last simulated sample (PX4's interval mean starts from it).
     last_raw_imu: Option<ImuSample>,
+    /// PX4's `vehicle_imu` (the interval mean before EKF2's biases are
+    /// subtracted): what its SCALED_IMU carries.
+    last_vehicle_imu: Option<ImuSample>,
     /// The simulated IMU's rate, Hz.
     imu_rate_hz: u32,
     /// PX4's EKF2 bias estimates (gyro rad/s, accelerometer m/s²) and
@@ -357,6 +360,7 @@ impl Autopilot {
             ),
             last_imu: None,
             last_raw_imu: None,
+            last_vehicle_imu: None,
             imu_rate_hz: scenario.imu.rate_hz,
             ekf2_bias: None,
             imu_filters,
@@ -457,6 +461,7 @@ impl Autopilot {
                     }
                 }
                 self.last_raw_imu = Some(*s);
+                self.last_vehicle_imu = Some(streamed);
                 if let (Flavour::Px4, Some(tau_s)) = (self.cfg.flavour, self.cfg.ekf2_bias_tau_s) {
                     // EKF2 has run since boot (`boot_offset_us` before the
                     // simulation's start), from zero.
@@ -546,6 +551,11 @@ impl Autopilot {
                 ap::highres_imu(self.boot_us(imu.t_us), &imu, baro.as_ref())
             }
             Msg::RawImu => ap::raw_imu(boot, &self.last_imu?, q),
+            // PX4's SCALED_IMU: `vehicle_imu` without EKF2's biases, in
+            // counts its C casts truncate, stamped with the publication's ms.
+            Msg::ScaledImu if self.cfg.flavour == Flavour::Px4 => {
+                ap::scaled_imu(ms, &self.last_vehicle_imu?, Quantise::TowardZero)
+            }
             Msg::ScaledImu => ap::scaled_imu(ms, &self.last_imu?, q),
             Msg::ScaledImu2 => ap::scaled_imu2(ms, &self.last_imu?, q),
             Msg::Attitude => {

@@ -27,6 +27,7 @@ pub fn supports(msg: Msg) -> bool {
         msg,
         Msg::Heartbeat
             | Msg::HighresImu
+            | Msg::ScaledImu
             | Msg::Attitude
             | Msg::GpsRawInt
             | Msg::SystemTime

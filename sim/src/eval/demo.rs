@@ -190,7 +190,29 @@ pub fn run_demo_with(
     config: EstimatorConfig,
     duration_s: f64,
 ) -> Result<DemoTrace, String> {
+    run_demo_restoring(scenario, seed, ap_cfg, config, duration_s, false)
+}
+
+/// [`run_demo_with`], and with `restore_ekf2_bias` on PX4 as
+/// `mavins-onboard`'s `[streams] px4_ekf2_bias = "restore"`: SCALED_IMU
+/// asked for at 50 Hz, paired with HIGHRES_IMU
+/// (`mavins_link::ekf2_bias`), the IMU held until EKF2's biases are known
+/// and then added back to every sample.
+///
+/// # Errors
+///
+/// The scenario cannot be simulated.
+pub fn run_demo_restoring(
+    scenario: &Scenario,
+    seed: u64,
+    ap_cfg: AutopilotConfig,
+    config: EstimatorConfig,
+    duration_s: f64,
+    restore_ekf2_bias: bool,
+) -> Result<DemoTrace, String> {
     let flavour = ap_cfg.flavour;
+    let mut restorer = (restore_ekf2_bias && flavour == Flavour::Px4)
+        .then(mavins_link::ekf2_bias::Ekf2BiasRestorer::default);
     let mut sim = Simulation::new(scenario, seed).map_err(|e| e.to_string())?;
     let boot_us = ap_cfg.boot_offset_us;
     let mut ap = Autopilot::new(ap_cfg, scenario);
@@ -240,6 +262,13 @@ pub fn run_demo_with(
             for r in requests(flavour) {
                 ap.on_message(&companion, &r, t, &mut sim, &mut msgs);
             }
+            if restorer.is_some() {
+                if let Ok(m) =
+                    outbound::set_message_interval(1, 1, 26, MessageInterval::from_hz(50.0))
+                {
+                    ap.on_message(&companion, &m, t, &mut sim, &mut msgs);
+                }
+            }
             msgs.clear();
             requested = true;
         }
@@ -249,9 +278,22 @@ pub fn run_demo_with(
                 continue;
             };
             match d {
-                Decoded::Imu(imu) => {
+                Decoded::Imu(mut imu) => {
+                    if let (Some(r), decode::SourceTime::BootMs(ms)) = (restorer.as_mut(), imu.time)
+                    {
+                        r.on_scaled(ms, imu.gyro_radps, imu.accel_mps2);
+                        continue;
+                    }
                     if mavins_link::frame::message_id(m) != imu_msg || imu.imu_index != 0 {
                         continue;
+                    }
+                    if let (Some(r), decode::SourceTime::Usec(us)) = (restorer.as_mut(), imu.time) {
+                        r.on_highres(us, imu.gyro_radps, imu.accel_mps2);
+                        if r.bias().is_none() {
+                            continue;
+                        }
+                        (imu.gyro_radps, imu.accel_mps2) =
+                            r.restore(imu.gyro_radps, imu.accel_mps2);
                     }
                     let Some(t_us) = imu.time.as_us().checked_sub(boot_us) else {
                         continue;
@@ -483,6 +525,37 @@ pub fn demo(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Suite
         );
     }
     nonlinear["px4_ekf2_bias_subtracted"] = Value::Object(sweep);
+    // The same, with `mavins-onboard`'s `px4_ekf2_bias = "restore"`.
+    let mut restored = serde_json::Map::new();
+    for tau_s in EKF2_BIAS_TAUS_S {
+        let mut att = Vec::new();
+        let mut flagged = 0;
+        for i in 0..opts.runs {
+            progress(i);
+            let mut ap = AutopilotConfig::new(Flavour::Px4);
+            ap.ekf2_bias_tau_s = Some(tau_s);
+            let tr = run_demo_restoring(
+                &scenario,
+                opts.seed + i as u64,
+                ap,
+                opts.config,
+                DEMO_RUN_S,
+                true,
+            )?;
+            att.push(DemoFigures::of(&tr, after_s).att_with_gps_deg);
+            flagged += usize::from(tr.gyro_bias_steps > 0);
+        }
+        restored.insert(
+            format!("tau_{tau_s:.0}_s"),
+            json!({
+                "median_att_with_gps_deg": median(&att),
+                "att_with_gps_below_1_deg": att.iter().filter(|a| **a < 1.0).count(),
+                "runs_flagging_a_gyro_bias_step": flagged,
+                "per_seed_att_with_gps_deg": att,
+            }),
+        );
+    }
+    nonlinear["px4_ekf2_bias_restored"] = Value::Object(restored);
     Ok(SuiteReport {
         suite: "demo".into(),
         pass,
