@@ -529,6 +529,11 @@ impl Pipeline {
         if self.clock.stats().reboots > reboots_before {
             self.counters.reboots += 1;
             step.rebooted = true;
+            // EKF2 restarted with the autopilot: its biases are learnt
+            // afresh (the last ones in use meanwhile).
+            if let Some((r, _)) = self.ekf2_bias.as_mut() {
+                r.relearn();
+            }
         }
         step
     }

@@ -25,6 +25,20 @@ pub const PAIRS_TO_KNOW: u64 = 10;
 const GYRO_OUTLIER_RADPS: f64 = 0.02;
 /// The same for the accelerometer, m/s².
 const ACCEL_OUTLIER_MPS2: f64 = 0.3;
+/// This many outliers in a row (0.5 s at 50 Hz) mean the difference itself
+/// moved (an EKF2 bias reset, another primary IMU): learnt afresh.
+const OUTLIERS_TO_RELEARN: u32 = 25;
+/// Largest weight of one pair in the average (after a pause in the pairs).
+const MAX_WEIGHT: f64 = 0.1;
+
+/// The per-axis median of `v` (not empty).
+fn median(v: &[Vector3<f64>]) -> Vector3<f64> {
+    Vector3::from_fn(|i, _| {
+        let mut x: Vec<f64> = v.iter().map(|p| p[i]).collect();
+        x.sort_by(f64::total_cmp);
+        0.5 * (x[(x.len() - 1) / 2] + x[x.len() / 2])
+    })
+}
 
 /// EKF2's biases from paired HIGHRES_IMU / SCALED_IMU; see the [module
 /// documentation](self).
@@ -35,16 +49,36 @@ pub struct Ekf2BiasRestorer {
     gyro: Vector3<f64>,
     accel: Vector3<f64>,
     last_pair_us: Option<u64>,
+    /// The first pairs' differences (gyro, accel): their median starts the
+    /// average, so one wrong pair cannot.
+    first: Vec<(Vector3<f64>, Vector3<f64>)>,
+    /// Outliers in a row.
+    outliers_in_a_row: u32,
     /// Pairs used.
     pub pairs: u64,
     /// SCALED_IMU with no HIGHRES_IMU of the same sample, or an outlier.
     pub unpaired: u64,
+    /// Times the difference was learnt afresh after outliers in a row.
+    pub relearned: u64,
+    /// A difference has been known (kept in use while learnt afresh).
+    ever_known: bool,
 }
 
 impl Ekf2BiasRestorer {
     /// A HIGHRES_IMU as received (`time_usec` on PX4's boot clock), kept
     /// for pairing.
     pub fn on_highres(&mut self, time_usec: u64, gyro: Vector3<f64>, accel: Vector3<f64>) {
+        if !(gyro.iter().chain(accel.iter()).all(|v| v.is_finite())) {
+            return;
+        }
+        // Time far back (a reboot, a corrupt stamp): start the queue over.
+        if self
+            .recent
+            .back()
+            .is_some_and(|b| time_usec + KEPT_US < b.0)
+        {
+            self.recent.clear();
+        }
         if self.recent.back().is_some_and(|b| time_usec <= b.0) {
             return;
         }
@@ -68,12 +102,17 @@ impl Ekf2BiasRestorer {
         gyro: Vector3<f64>,
         accel: Vector3<f64>,
     ) -> bool {
+        if !(gyro.iter().chain(accel.iter()).all(|v| v.is_finite())) {
+            self.unpaired += 1;
+            return false;
+        }
         let pub_us = u64::from(time_boot_ms) * 1000;
         let known = self.pairs >= PAIRS_TO_KNOW;
+        let earliest_us = pub_us.saturating_sub(MAX_PUBLICATION_LAG_US);
         let best = self
             .recent
             .iter()
-            .filter(|(t, _, _)| *t < pub_us + 1000 && *t + MAX_PUBLICATION_LAG_US >= pub_us)
+            .filter(|(t, _, _)| *t < pub_us + 1000 && *t >= earliest_us)
             .map(|(t, g, a)| {
                 let dg = gyro - g;
                 let da = accel - a;
@@ -96,23 +135,50 @@ impl Ekf2BiasRestorer {
                 || (da - self.accel).amax() > ACCEL_OUTLIER_MPS2)
         {
             self.unpaired += 1;
+            self.outliers_in_a_row += 1;
+            if self.outliers_in_a_row >= OUTLIERS_TO_RELEARN {
+                self.relearn();
+            }
             return false;
         }
+        self.outliers_in_a_row = 0;
         let dt_s = self
             .last_pair_us
             .map_or(0.0, |l| t.saturating_sub(l) as f64 * 1e-6);
+        self.last_pair_us = Some(t);
         self.pairs += 1;
-        let k = (1.0 / self.pairs as f64).max((dt_s / AVERAGE_S).min(1.0));
+        if !known {
+            self.first.push((dg, da));
+            if self.first.len() as u64 == PAIRS_TO_KNOW {
+                let gyros: Vec<Vector3<f64>> = self.first.iter().map(|p| p.0).collect();
+                let accels: Vec<Vector3<f64>> = self.first.iter().map(|p| p.1).collect();
+                self.gyro = median(&gyros);
+                self.accel = median(&accels);
+                self.first.clear();
+                self.ever_known = true;
+            }
+            return true;
+        }
+        let k = (dt_s / AVERAGE_S).clamp(0.0, MAX_WEIGHT);
         self.gyro += (dg - self.gyro) * k;
         self.accel += (da - self.accel) * k;
-        self.last_pair_us = Some(t);
         true
     }
 
-    /// EKF2's gyro (rad/s) and accelerometer (m/s²) biases, once
-    /// [`PAIRS_TO_KNOW`] pairs were averaged.
+    /// Starts learning afresh (outliers in a row, or a reboot); the last
+    /// difference stays in use until the new one is known.
+    pub fn relearn(&mut self) {
+        self.pairs = 0;
+        self.first.clear();
+        self.outliers_in_a_row = 0;
+        self.relearned += 1;
+    }
+
+    /// EKF2's gyro (rad/s) and accelerometer (m/s²) biases, once the median
+    /// of [`PAIRS_TO_KNOW`] pairs started the average (while learnt afresh,
+    /// the last one).
     pub fn bias(&self) -> Option<(Vector3<f64>, Vector3<f64>)> {
-        (self.pairs >= PAIRS_TO_KNOW).then_some((self.gyro, self.accel))
+        self.ever_known.then_some((self.gyro, self.accel))
     }
 
     /// `gyro` and `accel` of a HIGHRES_IMU with EKF2's biases added back;
@@ -192,6 +258,47 @@ mod tests {
         assert_eq!(r.unpaired, 0);
         let (_, ba) = r.bias().expect("known");
         assert!((ba - accel_target).amax() < 0.01, "{ba}");
+    }
+
+    /// GIVEN the difference known WHEN it steps by 10 mrad/s (EKF2 reset
+    /// its bias) THEN the pairs are outliers, 25 in a row relearn it, and the
+    /// new difference replaces the old; one wrong first pair does not
+    /// start the average (the median of ten).
+    #[test]
+    fn a_moved_difference_is_learnt_afresh_and_one_bad_pair_does_not_start_it() {
+        let mut r = Ekf2BiasRestorer::default();
+        let g = |x: f64| Vector3::new(x, 0.0, 0.0);
+        let zero = Vector3::zeros();
+        let mut t_us = 1_000_000u64;
+        let pair = |r: &mut Ekf2BiasRestorer, d: f64, t_us: &mut u64| {
+            *t_us += 20_000;
+            r.on_highres(*t_us, g(0.1), zero);
+            r.on_scaled((*t_us / 1000) as u32, g(0.1 + d), zero)
+        };
+        // The first pair is wrong (a SCALED_IMU of zeros would be −0.1).
+        pair(&mut r, -0.1, &mut t_us);
+        for _ in 0..9 {
+            pair(&mut r, 2e-3, &mut t_us);
+        }
+        let (bg, _) = r.bias().expect("known");
+        assert!((bg.x - 2e-3).abs() < 1e-12, "{bg}");
+        for _ in 0..24 {
+            assert!(!pair(&mut r, 0.03, &mut t_us));
+        }
+        assert_eq!(r.relearned, 0);
+        assert!(!pair(&mut r, 0.03, &mut t_us));
+        assert_eq!(r.relearned, 1);
+        // The old difference in use until ten new pairs are in.
+        assert!((r.bias().expect("kept").0.x - 2e-3).abs() < 1e-12);
+        for _ in 0..10 {
+            assert!(pair(&mut r, 0.03, &mut t_us));
+        }
+        assert!((r.bias().expect("new").0.x - 0.03).abs() < 1e-12);
+        // NaN is refused; time going far back starts the queue over.
+        r.on_highres(t_us + 20_000, Vector3::repeat(f64::NAN), zero);
+        assert!(!r.on_scaled(((t_us + 20_000) / 1000) as u32, g(0.1), zero));
+        r.on_highres(5_000, g(0.1), zero);
+        assert!(r.on_scaled(5, g(0.13), zero));
     }
 
     #[test]
