@@ -671,24 +671,17 @@ mod tests {
         use mavins_link::autopilot::{highres_imu, scaled_imu, Quantise};
         use nalgebra::Vector3;
         let px4 = MavAutopilot::MAV_AUTOPILOT_PX4;
+        let asks_scaled_imu = |p: &Pipeline| {
+            p.plan
+                .as_ref()
+                .is_some_and(|plan| plan.requests.iter().any(|r| r.msg_id == 26))
+        };
         let as_sent = detected(&OnboardConfig::default(), px4, MavType::MAV_TYPE_QUADROTOR);
-        assert!(!as_sent
-            .plan
-            .as_ref()
-            .expect("plan")
-            .requests
-            .iter()
-            .any(|r| r.msg_id == 26));
+        assert!(!asks_scaled_imu(&as_sent));
         let mut cfg = OnboardConfig::default();
         cfg.streams.px4_ekf2_bias = crate::config::Px4Ekf2Bias::Restore;
         let mut p = detected(&cfg, px4, MavType::MAV_TYPE_QUADROTOR);
-        assert!(p
-            .plan
-            .as_ref()
-            .expect("plan")
-            .requests
-            .iter()
-            .any(|r| r.msg_id == 26));
+        assert!(asks_scaled_imu(&p));
         let rate = param_value_int32_bytewise("IMU_INTEG_RATE", 200, 0, 1).expect("valid");
         p.handle(Role::Autopilot, 2_000, &HEADER, &rate);
         let b_g = Vector3::new(4e-3, -3e-3, 2e-3);

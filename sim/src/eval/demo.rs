@@ -499,63 +499,38 @@ pub fn demo(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Suite
     // HIGHRES_IMU, EKF2 converging from zero at boot with a time constant
     // of τ (a model: how fast EKF2 learns depends on its tuning and the
     // vehicle's motion).
-    let mut sweep = serde_json::Map::new();
-    for tau_s in EKF2_BIAS_TAUS_S {
-        let mut att = Vec::new();
-        let mut flagged = 0;
-        let mut steps = Vec::new();
-        for i in 0..opts.runs {
-            progress(i);
-            let mut ap = AutopilotConfig::new(Flavour::Px4);
-            ap.ekf2_bias_tau_s = Some(tau_s);
-            let tr = run_demo_with(&scenario, opts.seed + i as u64, ap, opts.config, DEMO_RUN_S)?;
-            att.push(DemoFigures::of(&tr, after_s).att_with_gps_deg);
-            flagged += usize::from(tr.gyro_bias_steps > 0);
-            steps.push(tr.gyro_bias_steps);
+    // And the same with `mavins-onboard`'s `px4_ekf2_bias = "restore"`.
+    let mut sweep = |restore: bool| -> Result<Value, String> {
+        let mut out = serde_json::Map::new();
+        for tau_s in EKF2_BIAS_TAUS_S {
+            let mut att = Vec::new();
+            let mut flagged = 0;
+            let mut steps = Vec::new();
+            for i in 0..opts.runs {
+                progress(i);
+                let mut ap = AutopilotConfig::new(Flavour::Px4);
+                ap.ekf2_bias_tau_s = Some(tau_s);
+                let seed = opts.seed + i as u64;
+                let tr = run_demo_restoring(&scenario, seed, ap, opts.config, DEMO_RUN_S, restore)?;
+                att.push(DemoFigures::of(&tr, after_s).att_with_gps_deg);
+                flagged += usize::from(tr.gyro_bias_steps > 0);
+                steps.push(tr.gyro_bias_steps);
+            }
+            out.insert(
+                format!("tau_{tau_s:.0}_s"),
+                json!({
+                    "median_att_with_gps_deg": median(&att),
+                    "att_with_gps_below_1_deg": att.iter().filter(|a| **a < 1.0).count(),
+                    "runs_flagging_a_gyro_bias_step": flagged,
+                    "per_seed_att_with_gps_deg": att,
+                    "per_seed_gyro_bias_steps": steps,
+                }),
+            );
         }
-        sweep.insert(
-            format!("tau_{tau_s:.0}_s"),
-            json!({
-                "median_att_with_gps_deg": median(&att),
-                "att_with_gps_below_1_deg": att.iter().filter(|a| **a < 1.0).count(),
-                "runs_flagging_a_gyro_bias_step": flagged,
-                "per_seed_att_with_gps_deg": att,
-                "per_seed_gyro_bias_steps": steps,
-            }),
-        );
-    }
-    nonlinear["px4_ekf2_bias_subtracted"] = Value::Object(sweep);
-    // The same, with `mavins-onboard`'s `px4_ekf2_bias = "restore"`.
-    let mut restored = serde_json::Map::new();
-    for tau_s in EKF2_BIAS_TAUS_S {
-        let mut att = Vec::new();
-        let mut flagged = 0;
-        for i in 0..opts.runs {
-            progress(i);
-            let mut ap = AutopilotConfig::new(Flavour::Px4);
-            ap.ekf2_bias_tau_s = Some(tau_s);
-            let tr = run_demo_restoring(
-                &scenario,
-                opts.seed + i as u64,
-                ap,
-                opts.config,
-                DEMO_RUN_S,
-                true,
-            )?;
-            att.push(DemoFigures::of(&tr, after_s).att_with_gps_deg);
-            flagged += usize::from(tr.gyro_bias_steps > 0);
-        }
-        restored.insert(
-            format!("tau_{tau_s:.0}_s"),
-            json!({
-                "median_att_with_gps_deg": median(&att),
-                "att_with_gps_below_1_deg": att.iter().filter(|a| **a < 1.0).count(),
-                "runs_flagging_a_gyro_bias_step": flagged,
-                "per_seed_att_with_gps_deg": att,
-            }),
-        );
-    }
-    nonlinear["px4_ekf2_bias_restored"] = Value::Object(restored);
+        Ok(Value::Object(out))
+    };
+    nonlinear["px4_ekf2_bias_subtracted"] = sweep(false)?;
+    nonlinear["px4_ekf2_bias_restored"] = sweep(true)?;
     Ok(SuiteReport {
         suite: "demo".into(),
         pass,
