@@ -131,9 +131,8 @@ pub struct Pipeline {
     imu_filter_applied: bool,
     /// PX4's EKF2 biases, from paired SCALED_IMU (`px4_ekf2_bias =
     /// "restore"`), and when the wait for them began (local µs).
+    /// None again once the wait ran out: HIGHRES_IMU as sent.
     ekf2_bias: Option<(Ekf2BiasRestorer, u64)>,
-    /// The wait for them ran out: HIGHRES_IMU as sent.
-    ekf2_bias_given_up: bool,
     last_gps: Option<GpsSample>,
     last_gps_local_us: Option<u64>,
     last_imu_local_us: Option<u64>,
@@ -162,7 +161,6 @@ impl Pipeline {
             imu_filter: None,
             imu_filter_applied: false,
             ekf2_bias: None,
-            ekf2_bias_given_up: false,
             last_gps: None,
             last_gps_local_us: None,
             last_imu_local_us: None,
@@ -270,14 +268,13 @@ impl Pipeline {
         let Some((r, since_us)) = self.ekf2_bias.as_ref() else {
             return false;
         };
-        if r.bias().is_some() || self.ekf2_bias_given_up {
+        if r.bias().is_some() {
             return false;
         }
         let wait_us = (self.cfg.streams.imu_lowpass_wait_s.max(0.0) * 1e6) as u64;
         if local_us.saturating_sub(*since_us) < wait_us {
             return true;
         }
-        self.ekf2_bias_given_up = true;
         self.ekf2_bias = None;
         tracing::warn!("PX4's SCALED_IMU did not pair with HIGHRES_IMU in time: EKF2's biases stay subtracted (px4_ekf2_bias = \"restore\" not in effect)");
         false

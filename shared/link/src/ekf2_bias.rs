@@ -58,7 +58,8 @@ pub struct Ekf2BiasRestorer {
     pub pairs: u64,
     /// SCALED_IMU with no HIGHRES_IMU of the same sample, or an outlier.
     pub unpaired: u64,
-    /// Times the difference was learnt afresh after outliers in a row.
+    /// Times the difference was learnt afresh (outliers in a row, a
+    /// reboot).
     pub relearned: u64,
     /// A difference has been known (kept in use while learnt afresh).
     ever_known: bool,
@@ -75,7 +76,7 @@ impl Ekf2BiasRestorer {
         if self
             .recent
             .back()
-            .is_some_and(|b| time_usec + KEPT_US < b.0)
+            .is_some_and(|b| time_usec.saturating_add(KEPT_US) < b.0)
         {
             self.recent.clear();
         }
