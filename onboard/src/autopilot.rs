@@ -129,7 +129,7 @@ pub fn detect(header: &MavHeader, msg: &MavMessage, want_sysid: u8) -> Option<Au
 }
 
 /// SCALED_IMU's interval when asked for EKF2's biases (`[streams]
-/// px4_ekf2_bias = "restore"`), µs: 50 Hz, on PX4's 4 ms grid.
+/// px4_ekf2_bias` `auto` or `restore`), µs: 50 Hz, on PX4's 4 ms grid.
 pub const PX4_SCALED_IMU_INTERVAL_US: u32 = 20_000;
 
 /// The IMU stream the estimator uses.
@@ -221,7 +221,7 @@ impl StreamPlan {
         ];
         let mut requests = requests;
         if kind == AutopilotKind::Px4
-            && cfg.px4_ekf2_bias == crate::config::Px4Ekf2Bias::Restore
+            && cfg.px4_ekf2_bias.mode().is_some()
             && msg_id == MSG_HIGHRES_IMU
         {
             requests.push(StreamRequest {
@@ -388,6 +388,20 @@ impl StreamSupervisor {
         ) {
             self.refused = true;
         }
+    }
+
+    /// Stops supervising the stream of `msg_id` (no more rate warnings or
+    /// re-requests) and returns the request that turns it off, if it was
+    /// supervised and streams are requested at all.
+    pub fn stop_stream(&mut self, msg_id: u32) -> Option<MavMessage> {
+        let before = self.tracked.len();
+        self.tracked.retain(|t| t.req.msg_id != msg_id);
+        self.plan.requests.retain(|r| r.msg_id != msg_id);
+        if self.tracked.len() == before || !self.cfg.request_streams {
+            return None;
+        }
+        let target = (self.autopilot.system_id, self.autopilot.component_id);
+        outbound::set_message_interval(target.0, target.1, msg_id, MessageInterval::Disable).ok()
     }
 
     /// The autopilot rebooted: ask for everything again.
@@ -573,8 +587,11 @@ mod tests {
             "twice the receiver's rate"
         );
         assert_eq!(px4.requests[1].expected_hz, 5.0);
-        assert_eq!(px4.requests[2].msg_id, MSG_ATTITUDE);
-        assert_eq!(px4.requests[2].interval_us, 100_000);
+        // EKF2's biases (`px4_ekf2_bias = "auto"`): SCALED_IMU at 50 Hz.
+        assert_eq!(px4.requests[2].msg_id, MSG_SCALED_IMU);
+        assert_eq!(px4.requests[2].interval_us, 20_000);
+        assert_eq!(px4.requests[3].msg_id, MSG_ATTITUDE);
+        assert_eq!(px4.requests[3].interval_us, 100_000);
         assert!(px4.data_streams.is_empty());
         let ap = StreamPlan::for_autopilot(AutopilotKind::ArduPilot, &cfg);
         assert_eq!(ap.imu.msg_id, MSG_RAW_IMU);
@@ -679,6 +696,46 @@ mod tests {
             .iter()
             .any(|m| matches!(m, MavMessage::REQUEST_DATA_STREAM(_))));
         assert_eq!(s.acks().get(&2), Some(&1));
+    }
+
+    /// GIVEN PX4 asked for SCALED_IMU (EKF2's biases) WHEN it never comes
+    /// THEN the supervisor warns and asks again; once the stream is stopped
+    /// it is turned off (interval −1) once, and never warned about or asked
+    /// for again.
+    #[test]
+    fn a_stopped_stream_is_turned_off_and_no_longer_supervised() {
+        let (h, m) = hb(
+            1,
+            MavAutopilot::MAV_AUTOPILOT_PX4,
+            MavType::MAV_TYPE_QUADROTOR,
+        );
+        let ap = detect(&h, &m, 0).expect("ap");
+        let mut s = StreamSupervisor::new(ap, &StreamConfig::default());
+        let asks_scaled = |msgs: &[MavMessage]| {
+            msgs.iter().any(|m| {
+                matches!(m, MavMessage::COMMAND_LONG(c)
+                    if c.param1 == MSG_SCALED_IMU as f32 && c.param2 > 0.0)
+            })
+        };
+        assert!(asks_scaled(&sends(&s.tick(0))));
+        let late = s.tick(5_000_000);
+        assert!(asks_scaled(&sends(&late)));
+        assert!(late
+            .iter()
+            .any(|a| matches!(a, StreamAction::Warn(w) if w.contains("SCALED_IMU"))));
+        let Some(MavMessage::COMMAND_LONG(off)) = s.stop_stream(MSG_SCALED_IMU) else {
+            panic!("an interval request");
+        };
+        assert_eq!((off.param1, off.param2), (MSG_SCALED_IMU as f32, -1.0));
+        assert!(s.stop_stream(MSG_SCALED_IMU).is_none());
+        assert!(s.plan().requests.iter().all(|r| r.msg_id != MSG_SCALED_IMU));
+        for t_s in [10, 15, 20] {
+            let acts = s.tick(t_s * 1_000_000);
+            assert!(!asks_scaled(&sends(&acts)));
+            assert!(!acts
+                .iter()
+                .any(|a| matches!(a, StreamAction::Warn(w) if w.contains("SCALED_IMU"))));
+        }
     }
 
     #[test]

@@ -234,10 +234,26 @@ impl Default for LinkConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Px4Ekf2Bias {
-    /// HIGHRES_IMU as PX4 sends it.
+    /// EKF2's biases added back from paired SCALED_IMU once its samples are
+    /// found to be HIGHRES_IMU's (the same IMU); as sent otherwise.
+    Auto,
+    /// HIGHRES_IMU as PX4 sends it (SCALED_IMU not asked for).
     AsSent,
-    /// EKF2's biases added back, from paired SCALED_IMU.
+    /// EKF2's biases added back from paired SCALED_IMU, whatever the
+    /// same-IMU check says.
     Restore,
+}
+
+impl Px4Ekf2Bias {
+    /// The restoring session's mode; `None` for `as-sent`.
+    pub fn mode(self) -> Option<mavins_link::ekf2_bias::Ekf2BiasMode> {
+        use mavins_link::ekf2_bias::Ekf2BiasMode;
+        match self {
+            Self::Auto => Some(Ekf2BiasMode::Auto),
+            Self::AsSent => None,
+            Self::Restore => Some(Ekf2BiasMode::Restore),
+        }
+    }
 }
 
 /// Where what the autopilot does to the IMU values it streams is learnt
@@ -310,11 +326,15 @@ pub struct StreamConfig {
     /// IMU messages meanwhile are dropped, counted. Default 3.
     pub imu_lowpass_wait_s: f64,
     /// PX4 only: HIGHRES_IMU has EKF2's current bias estimates subtracted,
-    /// which move while EKF2 learns them. `restore`: SCALED_IMU (the same
-    /// sample without them) is asked for at 50 Hz, paired with HIGHRES_IMU,
-    /// and their averaged difference added back
-    /// (`mavins_link::ekf2_bias`); IMU messages wait for 10 pairs, at most
-    /// `imu_lowpass_wait_s`. Default `as-sent`.
+    /// which move while EKF2 learns them. SCALED_IMU (instance 0's sample
+    /// without them) is asked for at 50 Hz, paired with HIGHRES_IMU, and
+    /// their averaged difference added back (`mavins_link::ekf2_bias`).
+    /// `auto`: only once 20 consecutive pairs show the same IMU (their
+    /// differences within the counts' rounding; kept checked over the last
+    /// 50, and stopped if a fifth fail); IMU messages wait for it,
+    /// at most `imu_lowpass_wait_s` (1.5 s when no SCALED_IMU comes), then
+    /// go as sent, logged. `restore`: without the check, after 10 pairs.
+    /// `as-sent`: SCALED_IMU not asked for. Default `auto`.
     pub px4_ekf2_bias: Px4Ekf2Bias,
     /// PX4 only: round the IMU interval down to PX4's 4 ms sensor grid (200
     /// Hz asked gives 100 Hz from PX4; 250 Hz asked gives about 240 Hz), so
@@ -359,7 +379,7 @@ impl Default for StreamConfig {
             imu_rate_hz: 200.0,
             imu_lowpass: ImuLowPassSource::Auto,
             imu_lowpass_wait_s: 3.0,
-            px4_ekf2_bias: Px4Ekf2Bias::AsSent,
+            px4_ekf2_bias: Px4Ekf2Bias::Auto,
             px4_imu_grid: true,
             gps_message: GpsMessage::GpsRawInt,
             gps_rate_hz: 5.0,

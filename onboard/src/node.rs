@@ -814,7 +814,17 @@ impl Node {
             self.send_autopilot(m);
         }
         if let Some(sup) = self.supervisor.as_mut() {
+            // SCALED_IMU serves only the EKF2-bias restore: once that has
+            // stopped (none streamed, another IMU), it is turned off.
+            let off = self
+                .pipeline
+                .ekf2_bias_stopped()
+                .and_then(|_| sup.stop_stream(crate::autopilot::MSG_SCALED_IMU));
             let actions = sup.tick(now);
+            if let Some(m) = off {
+                info!("SCALED_IMU no longer asked for (EKF2's biases not restored)");
+                self.send_autopilot(m);
+            }
             self.apply_stream_actions(actions);
         }
         let (now, gps_age, imu_hz, gps_hz) = self.snapshot_parts();

@@ -15,7 +15,7 @@ use mavins_core::geodesy::Geodetic;
 use mavins_core::sample::GpsSample;
 use mavins_link::decode::{self, DecodeOptions, DecodeStats, Decoded, ImuSource, SourceTime};
 use mavins_link::dialect::ATTITUDE_DATA;
-use mavins_link::ekf2_bias::Ekf2BiasRestorer;
+use mavins_link::ekf2_bias::{Ekf2BiasGate, Ekf2BiasSession, Ekf2BiasStop};
 use mavins_link::params::{decode_param_value, ParamValue};
 use mavins_link::{MavHeader, MavMessage};
 use serde::{Deserialize, Serialize};
@@ -77,13 +77,16 @@ pub struct IngressCounters {
     pub reboots: u64,
     /// IMU messages dropped while the autopilot's IMU filter cutoffs were
     /// not yet known (at most `streams.imu_lowpass_wait_s` after detection),
-    /// or PX4's EKF2 biases (`streams.px4_ekf2_bias = "restore"`).
+    /// or PX4's EKF2 biases and whether SCALED_IMU is HIGHRES_IMU's IMU
+    /// (`streams.px4_ekf2_bias`).
     pub imu_waiting_for_filter: u64,
     /// SCALED_IMU paired with HIGHRES_IMU for EKF2's biases.
     pub ekf2_bias_pairs: u64,
     /// SCALED_IMU not paired (no HIGHRES_IMU of the same sample, or an
     /// outlier).
     pub ekf2_bias_unpaired: u64,
+    /// Local time (µs) EKF2's biases began to be added back, if they were.
+    pub ekf2_bias_restoring_since: Option<u64>,
 }
 
 /// What one message did.
@@ -129,10 +132,9 @@ pub struct Pipeline {
     imu_filter: Option<FilterQuery>,
     /// The estimator has them: IMU samples flow.
     imu_filter_applied: bool,
-    /// PX4's EKF2 biases, from paired SCALED_IMU (`px4_ekf2_bias =
-    /// "restore"`), and when the wait for them began (local µs).
-    /// None again once the wait ran out: HIGHRES_IMU as sent.
-    ekf2_bias: Option<(Ekf2BiasRestorer, u64)>,
+    /// PX4's EKF2 biases, from paired SCALED_IMU (`px4_ekf2_bias` `auto`
+    /// or `restore`), on the local clock.
+    ekf2_bias: Option<Ekf2BiasSession>,
     last_gps: Option<GpsSample>,
     last_gps_local_us: Option<u64>,
     last_imu_local_us: Option<u64>,
@@ -260,30 +262,55 @@ impl Pipeline {
             .map_or_else(Vec::new, |q| q.requests(local_us))
     }
 
-    /// True while PX4's EKF2 biases are awaited (`px4_ekf2_bias =
-    /// "restore"`, fewer pairs than needed, within `imu_lowpass_wait_s` of
-    /// the detection); past the wait without them, HIGHRES_IMU goes as sent
-    /// (logged once).
-    fn ekf2_bias_waiting(&mut self, local_us: u64) -> bool {
-        let Some((r, since_us)) = self.ekf2_bias.as_ref() else {
-            return false;
+    /// What to do with the next HIGHRES_IMU sample about PX4's EKF2
+    /// biases (`px4_ekf2_bias`): held while they, or whether SCALED_IMU is
+    /// the same IMU, are not known; why restoring stopped is logged once.
+    fn ekf2_bias_gate(&mut self, local_us: u64) -> Ekf2BiasGate {
+        let Some(s) = self.ekf2_bias.as_mut() else {
+            return Ekf2BiasGate::AsSent;
         };
-        if r.bias().is_some() {
-            return false;
+        let was_restoring = s.restoring();
+        let (gate, stop) = s.gate(local_us);
+        match stop {
+            // A PX4 without SCALED_IMU is nothing to warn about.
+            Some(Ekf2BiasStop::NoScaledImu) => {
+                tracing::info!("{}", Ekf2BiasStop::NoScaledImu.describe())
+            }
+            Some(why) => tracing::warn!(
+                checks_failed = s.restorer.checks_failed,
+                pairs = s.restorer.pairs,
+                was_restoring,
+                "{}",
+                why.describe()
+            ),
+            None => {}
         }
-        let wait_us = (self.cfg.streams.imu_lowpass_wait_s.max(0.0) * 1e6) as u64;
-        if local_us.saturating_sub(*since_us) < wait_us {
-            return true;
+        if gate == Ekf2BiasGate::Restore && self.counters.ekf2_bias_restoring_since.is_none() {
+            self.counters.ekf2_bias_restoring_since = Some(local_us);
+            if let Some((g, a)) = s.restorer.bias() {
+                tracing::info!(
+                    gyro_mradps = ?(g * 1e3).as_slice(),
+                    accel_mps2 = ?a.as_slice(),
+                    same_imu = ?s.restorer.same_imu(),
+                    "PX4's EKF2 biases restored to HIGHRES_IMU from SCALED_IMU"
+                );
+            }
         }
-        self.ekf2_bias = None;
-        tracing::warn!("PX4's SCALED_IMU did not pair with HIGHRES_IMU in time: EKF2's biases stay subtracted (px4_ekf2_bias = \"restore\" not in effect)");
-        false
+        gate
     }
 
-    /// PX4's EKF2 biases added back (gyro rad/s, accelerometer m/s²), once
-    /// known.
+    /// Why restoring PX4's EKF2 biases stopped (or never began), if it did.
+    pub fn ekf2_bias_stopped(&self) -> Option<Ekf2BiasStop> {
+        self.ekf2_bias.as_ref().and_then(Ekf2BiasSession::stopped)
+    }
+
+    /// PX4's EKF2 biases added back (gyro rad/s, accelerometer m/s²), while
+    /// they are.
     pub fn ekf2_bias(&self) -> Option<(nalgebra::Vector3<f64>, nalgebra::Vector3<f64>)> {
-        self.ekf2_bias.as_ref().and_then(|(r, _)| r.bias())
+        self.ekf2_bias
+            .as_ref()
+            .filter(|s| s.restoring())
+            .and_then(|s| s.restorer.bias())
     }
 
     /// The autopilot's IMU processing in force, once known.
@@ -359,7 +386,9 @@ impl Pipeline {
                     .any(|r| r.msg_id == crate::autopilot::MSG_SCALED_IMU)
                     && plan.imu.msg_id == crate::autopilot::MSG_HIGHRES_IMU
                 {
-                    self.ekf2_bias = Some((Ekf2BiasRestorer::default(), local_us));
+                    self.ekf2_bias = self.cfg.streams.px4_ekf2_bias.mode().map(|m| {
+                        Ekf2BiasSession::new(m, local_us, self.cfg.streams.imu_lowpass_wait_s)
+                    });
                 }
                 // The IMU streamed (ArduPilot's RAW_IMU is IMU 0 whatever
                 // `imu_index` says): its notches are the ones that count.
@@ -424,7 +453,7 @@ impl Pipeline {
             Some(Ok(Decoded::Imu(mut imu))) => {
                 let msg_id = mavins_link::frame::message_id(msg);
                 let ours = msg_id == plan.imu.msg_id && imu.imu_index == plan.imu.index;
-                if let (Some((r, _)), SourceTime::BootMs(ms), true) = (
+                if let (Some(r), SourceTime::BootMs(ms), true) = (
                     self.ekf2_bias.as_mut(),
                     imu.time,
                     imu.source == ImuSource::ScaledImu,
@@ -436,20 +465,24 @@ impl Pipeline {
                     }
                     return step;
                 }
-                if let (true, Some((r, _)), SourceTime::Usec(us)) =
+                if let (true, Some(r), SourceTime::Usec(us)) =
                     (ours, self.ekf2_bias.as_mut(), imu.time)
                 {
                     r.on_highres(us, imu.gyro_radps, imu.accel_mps2);
                 }
-                let ekf2_waiting = self.ekf2_bias_waiting(local_us);
+                let ekf2_gate = if ours {
+                    self.ekf2_bias_gate(local_us)
+                } else {
+                    Ekf2BiasGate::AsSent
+                };
                 if !ours {
                     self.counters.other_stream += 1;
-                } else if !self.imu_filter_applied || ekf2_waiting {
+                } else if !self.imu_filter_applied || ekf2_gate == Ekf2BiasGate::Hold {
                     self.counters.imu_waiting_for_filter += 1;
                 } else {
-                    if let Some((r, _)) = self.ekf2_bias.as_ref() {
+                    if let (Ekf2BiasGate::Restore, Some(s)) = (ekf2_gate, self.ekf2_bias.as_ref()) {
                         (imu.gyro_radps, imu.accel_mps2) =
-                            r.restore(imu.gyro_radps, imu.accel_mps2);
+                            s.restorer.restore(imu.gyro_radps, imu.accel_mps2);
                     }
                     self.last_imu_local_us = Some(local_us);
                     let stream = StreamId::Imu {
@@ -528,8 +561,8 @@ impl Pipeline {
             step.rebooted = true;
             // EKF2 restarted with the autopilot: its biases are learnt
             // afresh (the last ones in use meanwhile).
-            if let Some((r, _)) = self.ekf2_bias.as_mut() {
-                r.relearn();
+            if let Some(s) = self.ekf2_bias.as_mut() {
+                s.restorer.relearn();
             }
         }
         step
@@ -657,33 +690,30 @@ mod tests {
         );
     }
 
-    /// GIVEN PX4 with `px4_ekf2_bias = "restore"` WHEN HIGHRES_IMU carries
-    /// EKF2's bias subtracted and SCALED_IMU the same samples without THEN
-    /// SCALED_IMU is asked for, paired (not given to the estimator), the IMU
-    /// waits for ten pairs, and the bias learnt is EKF2's within a count's
-    /// rounding averaged down; as sent (the default), nothing is asked.
-    #[test]
-    fn px4s_ekf2_bias_is_learnt_from_paired_scaled_imu() {
+    /// PX4 detected with `mode`, IMU_INTEG_RATE answered, then `n`
+    /// HIGHRES_IMU at 200 Hz with EKF2's bias `b_g` / `b_a` subtracted and a
+    /// SCALED_IMU of every fourth sample without it — of the same sample,
+    /// or of a second IMU with its own bias and noise (`other`).
+    fn px4_with_ekf2_bias(
+        mode: crate::config::Px4Ekf2Bias,
+        n: u64,
+        other: bool,
+        b_g: nalgebra::Vector3<f64>,
+        b_a: nalgebra::Vector3<f64>,
+    ) -> Pipeline {
         use mavins_core::sample::ImuSample;
         use mavins_link::autopilot::{highres_imu, scaled_imu, Quantise};
         use nalgebra::Vector3;
-        let px4 = MavAutopilot::MAV_AUTOPILOT_PX4;
-        let asks_scaled_imu = |p: &Pipeline| {
-            p.plan
-                .as_ref()
-                .is_some_and(|plan| plan.requests.iter().any(|r| r.msg_id == 26))
-        };
-        let as_sent = detected(&OnboardConfig::default(), px4, MavType::MAV_TYPE_QUADROTOR);
-        assert!(!asks_scaled_imu(&as_sent));
         let mut cfg = OnboardConfig::default();
-        cfg.streams.px4_ekf2_bias = crate::config::Px4Ekf2Bias::Restore;
-        let mut p = detected(&cfg, px4, MavType::MAV_TYPE_QUADROTOR);
-        assert!(asks_scaled_imu(&p));
+        cfg.streams.px4_ekf2_bias = mode;
+        let mut p = detected(
+            &cfg,
+            MavAutopilot::MAV_AUTOPILOT_PX4,
+            MavType::MAV_TYPE_QUADROTOR,
+        );
         let rate = param_value_int32_bytewise("IMU_INTEG_RATE", 200, 0, 1).expect("valid");
         p.handle(Role::Autopilot, 2_000, &HEADER, &rate);
-        let b_g = Vector3::new(4e-3, -3e-3, 2e-3);
-        let b_a = Vector3::new(0.05, -0.02, 0.08);
-        for k in 0..400u64 {
+        for k in 0..n {
             let t_us = 10_000_000 + k * 5_000;
             let wiggle = 2.5e-3 * ((k as f64) * 0.37).sin();
             let truth = ImuSample {
@@ -705,30 +735,96 @@ mod tests {
                 &highres_imu(t_us, &sent, None),
             );
             if k % 4 == 0 {
-                let s = scaled_imu((t_us / 1000) as u32, &truth, Quantise::TowardZero);
+                // A second IMU: its own bias and noise of ±1.5 mrad/s,
+                // ±15 mG (a deterministic stand-in for noise).
+                let jitter = ((k as f64) * 2.39).sin();
+                let scaled = if other {
+                    ImuSample {
+                        gyro_radps: truth.gyro_radps
+                            + Vector3::new(1e-3, 2e-3, -1e-3)
+                            + Vector3::new(1.5e-3 * jitter, -1.5e-3 * jitter, 0.0),
+                        accel_mps2: truth.accel_mps2 + Vector3::repeat(0.15 * jitter),
+                        ..truth
+                    }
+                } else {
+                    truth
+                };
+                let s = scaled_imu((t_us / 1000) as u32, &scaled, Quantise::TowardZero);
                 p.handle(Role::Autopilot, local + 100, &HEADER, &s);
             }
         }
-        let c = p.counters();
-        println!(
-            "pairs {}, unpaired {}, waited {}",
-            c.ekf2_bias_pairs, c.ekf2_bias_unpaired, c.imu_waiting_for_filter
-        );
-        assert_eq!((c.ekf2_bias_pairs, c.ekf2_bias_unpaired), (100, 0));
-        assert!(
-            c.imu_waiting_for_filter >= 36 && c.imu_waiting_for_filter <= 40,
-            "{}",
-            c.imu_waiting_for_filter
-        );
-        assert!(c.imu_used > 350);
-        let (g, a) = p.ekf2_bias().expect("known");
-        println!(
-            "EKF2 bias learnt: gyro {:?} mrad/s, accel {:?} mG",
-            (g * 1e3).as_slice(),
-            (a / 9.80665e-3).as_slice()
-        );
-        assert!((g - b_g).amax() < 0.3e-3, "{g}");
-        assert!((a - b_a).amax() < 0.005, "{a}");
+        p
+    }
+
+    /// GIVEN PX4 WHEN HIGHRES_IMU carries EKF2's bias subtracted and
+    /// SCALED_IMU the same samples without THEN (`auto`, the default)
+    /// SCALED_IMU is asked for, paired (not given to the estimator), the IMU
+    /// waits for 20 checks of the pairs (≈ 0.4 s), and the bias restored is
+    /// EKF2's within a count's rounding averaged down; `restore` waits for
+    /// ten pairs only; WHEN SCALED_IMU is another IMU THEN `auto` passes
+    /// HIGHRES_IMU as sent after the check, `restore` restores anyway;
+    /// `as-sent` asks for nothing.
+    #[test]
+    fn px4s_ekf2_bias_is_learnt_from_paired_scaled_imu() {
+        use crate::config::Px4Ekf2Bias;
+        use nalgebra::Vector3;
+        let asks_scaled_imu = |p: &Pipeline| {
+            p.plan
+                .as_ref()
+                .is_some_and(|plan| plan.requests.iter().any(|r| r.msg_id == 26))
+        };
+        let px4 = MavAutopilot::MAV_AUTOPILOT_PX4;
+        let mut cfg = OnboardConfig::default();
+        assert_eq!(cfg.streams.px4_ekf2_bias, Px4Ekf2Bias::Auto);
+        assert!(asks_scaled_imu(&detected(
+            &cfg,
+            px4,
+            MavType::MAV_TYPE_QUADROTOR
+        )));
+        cfg.streams.px4_ekf2_bias = Px4Ekf2Bias::AsSent;
+        assert!(!asks_scaled_imu(&detected(
+            &cfg,
+            px4,
+            MavType::MAV_TYPE_QUADROTOR
+        )));
+
+        let b_g = Vector3::new(4e-3, -3e-3, 2e-3);
+        let b_a = Vector3::new(0.05, -0.02, 0.08);
+        for (mode, other, waits, restores) in [
+            (Px4Ekf2Bias::Auto, false, 80..=86, true),
+            (Px4Ekf2Bias::Restore, false, 36..=40, true),
+            (Px4Ekf2Bias::Auto, true, 80..=86, false),
+            (Px4Ekf2Bias::Restore, true, 36..=40, true),
+        ] {
+            let p = px4_with_ekf2_bias(mode, 400, other, b_g, b_a);
+            let c = p.counters();
+            println!(
+                "{mode:?}, other IMU {other}: pairs {}, unpaired {}, waited {}, restoring {}",
+                c.ekf2_bias_pairs,
+                c.ekf2_bias_unpaired,
+                c.imu_waiting_for_filter,
+                p.ekf2_bias().is_some()
+            );
+            assert_eq!((c.ekf2_bias_pairs, c.ekf2_bias_unpaired), (100, 0));
+            assert!(
+                waits.contains(&c.imu_waiting_for_filter),
+                "{}",
+                c.imu_waiting_for_filter
+            );
+            assert_eq!(c.imu_used + c.imu_waiting_for_filter, 400);
+            assert_eq!(p.ekf2_bias().is_some(), restores);
+            assert_eq!(c.ekf2_bias_restoring_since.is_some(), restores);
+            if restores && !other {
+                let (g, a) = p.ekf2_bias().expect("known");
+                println!(
+                    "EKF2 bias learnt: gyro {:?} mrad/s, accel {:?} mG",
+                    (g * 1e3).as_slice(),
+                    (a / 9.80665e-3).as_slice()
+                );
+                assert!((g - b_g).amax() < 0.3e-3, "{g}");
+                assert!((a - b_a).amax() < 0.005, "{a}");
+            }
+        }
     }
 
     /// The continuous two-pole Butterworth's delay at DC: √2 / (2π f_c), ms.

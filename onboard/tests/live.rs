@@ -186,11 +186,24 @@ async fn px4_detected_streams_set_odometry_back_and_health_to_the_gcs() {
         o.intervals
     );
     assert_eq!(o.intervals.get(&30), Some(&100_000.0), "{:?}", o.intervals);
+    // SCALED_IMU (EKF2's biases, `px4_ekf2_bias = "auto"`) asked for;
+    // this PX4 does not stream it, so it is turned off again (last
+    // interval −1), said in the log, and no STATUSTEXT warns about it.
+    assert_eq!(o.intervals.get(&26), Some(&-1.0), "{:?}", o.intervals);
+    assert!(
+        !o.statustext.iter().any(|t| t.contains("SCALED_IMU")),
+        "{:?}",
+        o.statustext
+    );
     assert!(o.data_streams.is_empty(), "no REQUEST_DATA_STREAM for PX4");
     // The integration rate was read once (answered at once, 250 Hz in
     // PX4's bytewise encoding) and its 4 ms mean re-stamps by 2 ms.
     assert_eq!(o.param_reads, ["IMU_INTEG_RATE"], "{:?}", o.param_reads);
     let plain = strip_ansi(&stderr);
+    assert!(
+        plain.contains("PX4 streams no SCALED_IMU"),
+        "the log says why"
+    );
     let delay_ms = plain
         .lines()
         .find(|l| l.contains("samples re-stamped"))

@@ -6,7 +6,20 @@
 //! Paired with the HIGHRES_IMU of the same sample, the difference is EKF2's
 //! bias plus the counts' rounding; averaged over a couple of seconds, it is
 //! EKF2's bias, which [`Ekf2BiasRestorer::restore`] adds back to every
-//! HIGHRES_IMU sample (`[streams] px4_ekf2_bias = "restore"`). Sans I/O.
+//! HIGHRES_IMU sample (`[streams] px4_ekf2_bias`). Sans I/O.
+//!
+//! Whether the two messages carry the same IMU is checked, not assumed
+//! (SCALED_IMU is `vehicle_imu` instance 0, HIGHRES_IMU EKF2's primary IMU,
+//! which can be another one). For the same sample, a count truncated toward
+//! zero and read as the middle of its interval is within half a count of
+//! the value (within a count in the zero interval), so the differences of
+//! two consecutive pairs cannot differ by more than the two half-widths:
+//! EKF2's bias moves by far less in 20 ms. Two IMUs' noise breaks that
+//! bound in most pairs. [`Ekf2BiasRestorer::same_imu`] gives the verdict
+//! (first after [`PAIRS_TO_JUDGE`] checks, then over the last
+//! [`PAIRS_TO_VERIFY`]), and [`Ekf2BiasSession`] decides
+//! from it, for `mavins-onboard` and the simulator's in-process demo alike,
+//! what the next HIGHRES_IMU sample is: held, restored or passed as sent.
 
 use std::collections::VecDeque;
 
@@ -30,6 +43,63 @@ const ACCEL_OUTLIER_MPS2: f64 = 0.3;
 const OUTLIERS_TO_RELEARN: u32 = 25;
 /// Largest weight of one pair in the average (after a pause in the pairs).
 const MAX_WEIGHT: f64 = 0.1;
+/// SCALED_IMU's gyro count, rad/s (1 mrad/s).
+const GYRO_COUNT_RADPS: f64 = 1e-3;
+/// SCALED_IMU's accelerometer count, m/s² (1 mG).
+const ACCEL_COUNT_MPS2: f64 = crate::decode::MILLI_G_MPS2;
+/// Checks of consecutive pairs the first same-IMU verdict is taken over
+/// (0.4 s at 50 Hz: every sample held meanwhile is lost to the estimator).
+pub const PAIRS_TO_JUDGE: usize = 20;
+/// Checks the verdict is kept up over from then on (1 s at 50 Hz).
+pub const PAIRS_TO_VERIFY: usize = 50;
+/// More failed checks than a fifth of those judged: not the same sample.
+/// Room for pairs with the right sample lost on the link (the nearest one
+/// paired instead); two IMUs' noise fails most (test
+/// `auto_restores_only_when_scaled_imu_carries_the_same_samples`: 90 %).
+const MAX_FAILED_FRACTION: f64 = 0.2;
+/// Slack of a check, counts: float32 rounding and EKF2's bias moving
+/// between two pairs.
+const CHECK_SLACK_COUNTS: f64 = 0.05;
+/// Pairs further apart than this, µs, are not checked against each other
+/// (EKF2's bias may have moved).
+const MAX_CHECK_GAP_US: u64 = 100_000;
+
+/// Whether SCALED_IMU and HIGHRES_IMU carry the same IMU's samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SameImu {
+    /// Fewer than [`PAIRS_TO_VERIFY`] checks yet.
+    #[default]
+    Unknown,
+    /// Every pair within its counts' rounding of the one before (but a
+    /// fifth at most).
+    Same,
+    /// Not: the differences jump by more than the counts allow (latched).
+    Different,
+}
+
+/// One pair's difference (SCALED − HIGHRES) and how far its counts'
+/// rounding lets it be from EKF2's bias, per axis (SI units).
+#[derive(Debug, Clone, Copy)]
+struct PairBound {
+    t_us: u64,
+    gyro: Vector3<f64>,
+    gyro_half_width: Vector3<f64>,
+    accel: Vector3<f64>,
+    accel_half_width: Vector3<f64>,
+}
+
+/// How far a count truncated toward zero and read as the middle of its
+/// interval (`decode::CountRounding::TowardZero`) can be from the value,
+/// per axis: half a count, a whole one in the zero interval (read as 0).
+fn half_width(v: &Vector3<f64>, count: f64) -> Vector3<f64> {
+    v.map(|x| {
+        if x.abs() < 0.25 * count {
+            count
+        } else {
+            0.5 * count
+        }
+    })
+}
 
 /// The per-axis median of `v` (not empty).
 fn median(v: &[Vector3<f64>]) -> Vector3<f64> {
@@ -63,6 +133,13 @@ pub struct Ekf2BiasRestorer {
     pub relearned: u64,
     /// A difference has been known (kept in use while learnt afresh).
     ever_known: bool,
+    /// The last pair's bound, for the next check.
+    last_bound: Option<PairBound>,
+    /// The last checks (true: failed), at most [`PAIRS_TO_VERIFY`].
+    checks: VecDeque<bool>,
+    /// Checks failed in all.
+    pub checks_failed: u64,
+    verdict: SameImu,
 }
 
 impl Ekf2BiasRestorer {
@@ -131,6 +208,13 @@ impl Ekf2BiasRestorer {
             self.unpaired += 1;
             return false;
         };
+        self.check_same_sample(PairBound {
+            t_us: t,
+            gyro: dg,
+            gyro_half_width: half_width(&gyro, GYRO_COUNT_RADPS),
+            accel: da,
+            accel_half_width: half_width(&accel, ACCEL_COUNT_MPS2),
+        });
         if known
             && ((dg - self.gyro).amax() > GYRO_OUTLIER_RADPS
                 || (da - self.accel).amax() > ACCEL_OUTLIER_MPS2)
@@ -166,6 +250,51 @@ impl Ekf2BiasRestorer {
         true
     }
 
+    /// Checks `b` against the pair before (if within
+    /// [`MAX_CHECK_GAP_US`]) and updates the verdict.
+    fn check_same_sample(&mut self, b: PairBound) {
+        let prev = self.last_bound.replace(b);
+        let Some(p) = prev.filter(|p| b.t_us > p.t_us && b.t_us - p.t_us <= MAX_CHECK_GAP_US)
+        else {
+            return;
+        };
+        let within = |d: Vector3<f64>, w: Vector3<f64>, count: f64| {
+            d.iter()
+                .zip(w.iter())
+                .all(|(d, w)| d.abs() <= w + CHECK_SLACK_COUNTS * count)
+        };
+        let failed = !(within(
+            b.gyro - p.gyro,
+            b.gyro_half_width + p.gyro_half_width,
+            GYRO_COUNT_RADPS,
+        ) && within(
+            b.accel - p.accel,
+            b.accel_half_width + p.accel_half_width,
+            ACCEL_COUNT_MPS2,
+        ));
+        self.checks_failed += u64::from(failed);
+        self.checks.push_back(failed);
+        if self.checks.len() > PAIRS_TO_VERIFY {
+            self.checks.pop_front();
+        }
+        if self.checks.len() < PAIRS_TO_JUDGE {
+            return;
+        }
+        let failed = self.checks.iter().filter(|f| **f).count();
+        let too_many = failed as f64 > MAX_FAILED_FRACTION * self.checks.len() as f64;
+        self.verdict = match (self.verdict, too_many) {
+            (SameImu::Different, _) | (_, true) => SameImu::Different,
+            (_, false) => SameImu::Same,
+        };
+    }
+
+    /// Whether SCALED_IMU carries HIGHRES_IMU's samples: judged after
+    /// [`PAIRS_TO_JUDGE`] checks, then over the last [`PAIRS_TO_VERIFY`]
+    /// (see the [module documentation](self)).
+    pub fn same_imu(&self) -> SameImu {
+        self.verdict
+    }
+
     /// Starts learning afresh (outliers in a row, or a reboot); the last
     /// difference stays in use until the new one is known.
     pub fn relearn(&mut self) {
@@ -189,6 +318,144 @@ impl Ekf2BiasRestorer {
             Some((bg, ba)) => (gyro + bg, accel + ba),
             None => (gyro, accel),
         }
+    }
+}
+
+/// What to do about the EKF2 biases in HIGHRES_IMU (`mavins-onboard`'s
+/// `[streams] px4_ekf2_bias`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ekf2BiasMode {
+    /// Restore them once SCALED_IMU is found to carry the same IMU; as
+    /// sent otherwise.
+    Auto,
+    /// Restore them whatever the same-IMU check says.
+    Restore,
+}
+
+/// What to do with the HIGHRES_IMU sample at hand.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ekf2BiasGate {
+    /// Hold it back: EKF2's biases, or whether SCALED_IMU is the same IMU,
+    /// not known yet.
+    Hold,
+    /// Add EKF2's biases back ([`Ekf2BiasRestorer::restore`]).
+    Restore,
+    /// Pass it as sent.
+    AsSent,
+}
+
+/// Why a session stopped restoring (or never started): for the caller's
+/// log, given once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ekf2BiasStop {
+    /// No SCALED_IMU arrived within [`NO_SCALED_IMU_WAIT_US`].
+    NoScaledImu,
+    /// SCALED_IMU arrived but too few pairs within the wait.
+    TooFewPairs,
+    /// SCALED_IMU carries another IMU ([`SameImu::Different`]; `auto`).
+    NotTheSameImu,
+}
+
+impl Ekf2BiasStop {
+    /// One line for the log.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Self::NoScaledImu => "PX4 streams no SCALED_IMU: EKF2's biases stay subtracted from HIGHRES_IMU",
+            Self::TooFewPairs => "PX4's SCALED_IMU did not pair with HIGHRES_IMU in time: EKF2's biases stay subtracted",
+            Self::NotTheSameImu => "PX4's SCALED_IMU is not HIGHRES_IMU's IMU (their differences jump by more than the counts allow): EKF2's biases stay subtracted",
+        }
+    }
+}
+
+/// Without a SCALED_IMU this long after the session began, µs, none is
+/// coming (PX4 without the stream, or the link cannot carry it).
+pub const NO_SCALED_IMU_WAIT_US: u64 = 1_500_000;
+
+/// The restorer and the decision around it, on the caller's clock (µs).
+#[derive(Debug, Clone)]
+pub struct Ekf2BiasSession {
+    mode: Ekf2BiasMode,
+    /// Pairing, averaging and the same-IMU check.
+    pub restorer: Ekf2BiasRestorer,
+    began_us: u64,
+    wait_us: u64,
+    scaled_seen: bool,
+    stopped: Option<Ekf2BiasStop>,
+    restoring: bool,
+}
+
+impl Ekf2BiasSession {
+    /// A session begun at `now_us` that holds the IMU for at most `wait_s`.
+    pub fn new(mode: Ekf2BiasMode, now_us: u64, wait_s: f64) -> Self {
+        Self {
+            mode,
+            restorer: Ekf2BiasRestorer::default(),
+            began_us: now_us,
+            wait_us: (wait_s.max(0.0) * 1e6) as u64,
+            scaled_seen: false,
+            stopped: None,
+            restoring: false,
+        }
+    }
+
+    /// A SCALED_IMU (see [`Ekf2BiasRestorer::on_scaled`]).
+    pub fn on_scaled(
+        &mut self,
+        time_boot_ms: u32,
+        gyro: Vector3<f64>,
+        accel: Vector3<f64>,
+    ) -> bool {
+        self.scaled_seen = true;
+        self.restorer.on_scaled(time_boot_ms, gyro, accel)
+    }
+
+    /// A HIGHRES_IMU (see [`Ekf2BiasRestorer::on_highres`]).
+    pub fn on_highres(&mut self, time_usec: u64, gyro: Vector3<f64>, accel: Vector3<f64>) {
+        self.restorer.on_highres(time_usec, gyro, accel);
+    }
+
+    /// True while EKF2's biases are being added back.
+    pub fn restoring(&self) -> bool {
+        self.restoring
+    }
+
+    /// Why the session stopped, if it did.
+    pub fn stopped(&self) -> Option<Ekf2BiasStop> {
+        self.stopped
+    }
+
+    /// What to do with the HIGHRES_IMU sample at `now_us`, and, the one
+    /// time the session stops, why.
+    pub fn gate(&mut self, now_us: u64) -> (Ekf2BiasGate, Option<Ekf2BiasStop>) {
+        if self.stopped.is_some() {
+            return (Ekf2BiasGate::AsSent, None);
+        }
+        let verdict = self.restorer.same_imu();
+        let stop = if self.mode == Ekf2BiasMode::Auto && verdict == SameImu::Different {
+            Some(Ekf2BiasStop::NotTheSameImu)
+        } else if self.restoring {
+            None
+        } else if self.restorer.bias().is_some()
+            && (self.mode == Ekf2BiasMode::Restore || verdict == SameImu::Same)
+        {
+            self.restoring = true;
+            None
+        } else {
+            let waited = now_us.saturating_sub(self.began_us);
+            if !self.scaled_seen && waited >= NO_SCALED_IMU_WAIT_US.min(self.wait_us) {
+                Some(Ekf2BiasStop::NoScaledImu)
+            } else if waited >= self.wait_us {
+                Some(Ekf2BiasStop::TooFewPairs)
+            } else {
+                return (Ekf2BiasGate::Hold, None);
+            }
+        };
+        if let Some(s) = stop {
+            self.stopped = Some(s);
+            self.restoring = false;
+            return (Ekf2BiasGate::AsSent, Some(s));
+        }
+        (Ekf2BiasGate::Restore, None)
     }
 }
 
@@ -257,6 +524,9 @@ mod tests {
         assert!(worst_raw > 3e-3, "{worst_raw}");
         assert!(worst_restored < 0.3e-3, "{worst_restored}");
         assert_eq!(r.unpaired, 0);
+        // The same samples: no check fails, the zero interval included
+        // (gyro x crosses zero).
+        assert_eq!((r.same_imu(), r.checks_failed), (SameImu::Same, 0));
         let (_, ba) = r.bias().expect("known");
         assert!((ba - accel_target).amax() < 0.01, "{ba}");
     }
@@ -300,6 +570,153 @@ mod tests {
         assert!(!r.on_scaled(((t_us + 20_000) / 1000) as u32, g(0.1), zero));
         r.on_highres(5_000, g(0.1), zero);
         assert!(r.on_scaled(5, g(0.13), zero));
+    }
+
+    /// A xorshift normal-ish draw (sum of four uniforms, σ 1).
+    fn draws(seed: u64) -> impl FnMut() -> f64 {
+        let mut s = seed;
+        move || {
+            let mut u = || {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            };
+            (u() + u() + u() + u()) * 3f64.sqrt()
+        }
+    }
+
+    /// PX4 at 200 Hz: HIGHRES_IMU (EKF2's bias subtracted, float) every
+    /// 5 ms, SCALED_IMU (truncated counts) of every fourth sample, 0.3 ms
+    /// after it. `other`: SCALED_IMU from a second IMU seeing the same
+    /// motion with its own noise (σ `other_gyro` rad/s, `other_accel`
+    /// m/s²) and bias. `drop_every`: every n-th HIGHRES_IMU lost (0: none).
+    /// A vehicle at rest, level, with a wobble. Returns each HIGHRES_IMU's
+    /// gate and the stop notes.
+    fn px4_at_rest(
+        s: &mut Ekf2BiasSession,
+        n: u64,
+        other: Option<(f64, f64)>,
+        scaled: bool,
+        drop_every: u64,
+    ) -> (Vec<Ekf2BiasGate>, Vec<Ekf2BiasStop>) {
+        use crate::autopilot::Quantise;
+        use crate::decode::{CountRounding, MILLI_G_MPS2};
+        let mut noise = draws(11);
+        let mut noise2 = draws(29);
+        let ekf2_g = Vector3::new(2e-3, -1e-3, 0.5e-3);
+        let ekf2_a = Vector3::new(0.03, 0.01, -0.02);
+        let (mut gates, mut notes) = (Vec::new(), Vec::new());
+        for k in 0..n {
+            let t_us = 5_000_000 + k * 5_000;
+            let t = k as f64 * 0.005;
+            let wobble = 0.01 * (3.0 * t).sin();
+            let motion_g = Vector3::new(wobble, -0.5 * wobble, 0.002);
+            let motion_a = Vector3::new(0.2 * wobble, 0.1, -9.80665);
+            let g = motion_g + Vector3::from_fn(|_, _| 0.5e-3 * noise());
+            let a = motion_a + Vector3::from_fn(|_, _| 7e-3 * noise());
+            if drop_every == 0 || k % drop_every != 0 {
+                s.on_highres(t_us, g - ekf2_g, a - ekf2_a);
+                let (gate, note) = s.gate(t_us);
+                gates.push(gate);
+                notes.extend(note);
+            }
+            if scaled && k % 4 == 0 {
+                let (sg, sa) = match other {
+                    None => (g, a),
+                    Some((ng, na)) => (
+                        motion_g
+                            + Vector3::new(1e-3, 2e-3, -1e-3)
+                            + Vector3::from_fn(|_, _| ng * noise2()),
+                        motion_a
+                            + Vector3::new(0.05, 0.0, 0.02)
+                            + Vector3::from_fn(|_, _| na * noise2()),
+                    ),
+                };
+                let (q, rd) = (Quantise::TowardZero, CountRounding::TowardZero);
+                let sg = sg.map(|v| rd.value(q.to_i16(v * 1e3)) * 1e-3);
+                let sa = sa.map(|v| rd.value(q.to_i16(v / MILLI_G_MPS2)) * MILLI_G_MPS2);
+                s.on_scaled(((t_us + 300) / 1000) as u32, sg, sa);
+            }
+        }
+        (gates, notes)
+    }
+
+    /// GIVEN PX4 at rest (rates near zero, where a count is read as 0 and
+    /// may be a whole count off) WHEN SCALED_IMU is the same IMU THEN
+    /// `auto` holds the IMU for ten pairs and 20 checks (≈ 0.4 s), none
+    /// fails, and restores from then on — also with every fifth
+    /// HIGHRES_IMU lost; WHEN SCALED_IMU is another IMU, as noisy as the
+    /// first (σ 0.5 mrad/s, 0.7 mG per 5 ms sample) or quieter (0.3 mrad/s,
+    /// 0.5 mG) THEN most checks fail and the samples go as sent, said
+    /// once.
+    #[test]
+    fn auto_restores_only_when_scaled_imu_carries_the_same_samples() {
+        for drop_every in [0, 5] {
+            let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Auto, 5_000_000, 3.0);
+            let (gates, notes) = px4_at_rest(&mut s, 2_000, None, true, drop_every);
+            let held = gates
+                .iter()
+                .take_while(|g| **g == Ekf2BiasGate::Hold)
+                .count();
+            println!(
+                "same IMU, every {drop_every}th lost: held {held} samples, {} checks failed, {} unpaired",
+                s.restorer.checks_failed, s.restorer.unpaired
+            );
+            assert!(notes.is_empty(), "{notes:?}");
+            assert_eq!(s.restorer.same_imu(), SameImu::Same);
+            assert_eq!(s.restorer.checks_failed, 0);
+            assert!((80..=90).contains(&held), "{held}");
+            assert!(gates[held..].iter().all(|g| *g == Ekf2BiasGate::Restore));
+            let (bg, _) = s.restorer.bias().expect("known");
+            assert!(
+                (bg - Vector3::new(2e-3, -1e-3, 0.5e-3)).amax() < 0.3e-3,
+                "{bg}"
+            );
+        }
+        for (ng, na) in [(0.5e-3, 7e-3), (0.3e-3, 5e-3)] {
+            let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Auto, 5_000_000, 3.0);
+            let (gates, notes) = px4_at_rest(&mut s, 2_000, Some((ng, na)), true, 0);
+            let checks = s.restorer.pairs.saturating_sub(1).max(1);
+            println!(
+                "another IMU (σ {:.1} mrad/s, {:.1} mG): {} of ≈{checks} checks failed, notes {notes:?}",
+                ng * 1e3,
+                na / 9.80665e-3,
+                s.restorer.checks_failed
+            );
+            assert_eq!(s.restorer.same_imu(), SameImu::Different);
+            assert_eq!(notes, vec![Ekf2BiasStop::NotTheSameImu]);
+            assert!(!gates.contains(&Ekf2BiasGate::Restore));
+            assert_eq!(*gates.last().expect("gated"), Ekf2BiasGate::AsSent);
+            assert!(!s.restoring());
+        }
+    }
+
+    /// GIVEN `restore` (forced) WHEN SCALED_IMU is another IMU THEN it
+    /// restores anyway once the bias is known (the check only reported);
+    /// WHEN no SCALED_IMU comes THEN `auto` gives up after 1.5 s, said once.
+    #[test]
+    fn restore_ignores_the_check_and_a_missing_scaled_imu_ends_the_wait() {
+        let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Restore, 5_000_000, 3.0);
+        let (gates, notes) = px4_at_rest(&mut s, 1_000, Some((0.5e-3, 7e-3)), true, 0);
+        assert!(notes.is_empty());
+        assert_eq!(s.restorer.same_imu(), SameImu::Different);
+        let held = gates
+            .iter()
+            .take_while(|g| **g == Ekf2BiasGate::Hold)
+            .count();
+        assert!((30..=45).contains(&held), "{held}");
+        assert!(gates[held..].iter().all(|g| *g == Ekf2BiasGate::Restore));
+
+        let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Auto, 5_000_000, 3.0);
+        let (gates, notes) = px4_at_rest(&mut s, 1_000, None, false, 0);
+        assert_eq!(notes, vec![Ekf2BiasStop::NoScaledImu]);
+        let held = gates
+            .iter()
+            .take_while(|g| **g == Ekf2BiasGate::Hold)
+            .count();
+        assert_eq!(held, 300, "1.5 s at 200 Hz");
+        assert!(gates[held..].iter().all(|g| *g == Ekf2BiasGate::AsSent));
     }
 
     #[test]

@@ -179,6 +179,42 @@ pub struct AutopilotConfig {
     /// from the HEARTBEAT's vehicle type: give it 4 sources (the simulated
     /// multirotor is a quad; a fixed wing counts as 4 too).
     pub gyro_notch: Option<mavins_core::notch::HarmonicNotch>,
+    /// PX4 only: SCALED_IMU from a second IMU, as when EKF2's primary (what
+    /// HIGHRES_IMU carries) is not instance 0: the same motion with this
+    /// IMU's own offset and white noise. None (default): SCALED_IMU is
+    /// HIGHRES_IMU's IMU.
+    pub px4_scaled_imu_second_imu: Option<SecondImu>,
+}
+
+/// A second IMU on the same board: what it adds to the first one's
+/// sample (SI units, body axes; noise per sample, seeded).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SecondImu {
+    /// Gyro offset from the first IMU, rad/s.
+    pub gyro_offset_radps: [f64; 3],
+    /// Accelerometer offset, m/s².
+    pub accel_offset_mps2: [f64; 3],
+    /// Gyro white noise per sample, rad/s (1σ).
+    pub gyro_noise_radps: f64,
+    /// Accelerometer white noise per sample, m/s² (1σ).
+    pub accel_noise_mps2: f64,
+    /// Seed of its noise.
+    pub seed: u64,
+}
+
+impl SecondImu {
+    /// An ICM-42688-P beside the first: 1–2 mrad/s and 20–50 mG apart, and
+    /// the datasheet's noise densities (2.8 mdeg/s/√Hz, 70 µg/√Hz) per
+    /// sample at 200 Hz (over the 100 Hz Nyquist band).
+    pub fn consumer(seed: u64) -> Self {
+        Self {
+            gyro_offset_radps: [1e-3, 2e-3, -1.5e-3],
+            accel_offset_mps2: [0.2, -0.3, 0.5],
+            gyro_noise_radps: 2.8e-3f64.to_radians() * 10.0,
+            accel_noise_mps2: 70e-6 * 9.80665 * 10.0,
+            seed,
+        }
+    }
 }
 
 /// Cutoffs of an autopilot's two-pole low-pass filter on the IMU values it
@@ -232,6 +268,7 @@ impl AutopilotConfig {
             imu_lowpass: None,
             ekf2_bias_tau_s: None,
             gyro_notch: None,
+            px4_scaled_imu_second_imu: None,
         }
     }
 }
@@ -277,6 +314,8 @@ pub struct Autopilot {
     /// PX4's `vehicle_imu` (the interval mean before EKF2's biases are
     /// subtracted): what its SCALED_IMU carries.
     last_vehicle_imu: Option<ImuSample>,
+    /// The second IMU's noise (`px4_scaled_imu_second_imu`).
+    second_imu_rng: Option<rand_chacha::ChaCha8Rng>,
     /// The simulated IMU's rate, Hz.
     imu_rate_hz: u32,
     /// PX4's EKF2 bias estimates (gyro rad/s, accelerometer m/s²) and
@@ -361,6 +400,7 @@ impl Autopilot {
             last_imu: None,
             last_raw_imu: None,
             last_vehicle_imu: None,
+            second_imu_rng: None,
             imu_rate_hz: scenario.imu.rate_hz,
             ekf2_bias: None,
             imu_filters,
@@ -554,7 +594,19 @@ impl Autopilot {
             // PX4's SCALED_IMU: `vehicle_imu` without EKF2's biases, in
             // counts its C casts truncate, stamped with the publication's ms.
             Msg::ScaledImu if self.cfg.flavour == Flavour::Px4 => {
-                ap::scaled_imu(ms, &self.last_vehicle_imu?, Quantise::TowardZero)
+                let mut imu = self.last_vehicle_imu?;
+                if let Some(s) = self.cfg.px4_scaled_imu_second_imu {
+                    use rand::{Rng, SeedableRng};
+                    let rng = self
+                        .second_imu_rng
+                        .get_or_insert_with(|| rand_chacha::ChaCha8Rng::seed_from_u64(s.seed));
+                    let mut n = || -> f64 { rng.sample(rand_distr::StandardNormal) };
+                    imu.gyro_radps += Vector3::from(s.gyro_offset_radps)
+                        + Vector3::new(n(), n(), n()) * s.gyro_noise_radps;
+                    imu.accel_mps2 += Vector3::from(s.accel_offset_mps2)
+                        + Vector3::new(n(), n(), n()) * s.accel_noise_mps2;
+                }
+                ap::scaled_imu(ms, &imu, Quantise::TowardZero)
             }
             Msg::ScaledImu => ap::scaled_imu(ms, &self.last_imu?, q),
             Msg::ScaledImu2 => ap::scaled_imu2(ms, &self.last_imu?, q),

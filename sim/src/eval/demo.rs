@@ -18,6 +18,7 @@ use mavins_core::estimator::{Estimator, EstimatorConfig, Phase, UpstreamImu};
 use mavins_core::lowpass::ardupilot_default_cutoffs_hz;
 use mavins_link::decode::{self, DecodeOptions, Decoded, GpsSampleOptions};
 use mavins_link::dialect::MavAutopilot;
+use mavins_link::ekf2_bias::{Ekf2BiasGate, Ekf2BiasMode, Ekf2BiasSession};
 use mavins_link::outbound::{self, DataStream, MessageInterval};
 use mavins_link::MavMessage;
 use nalgebra::Vector3;
@@ -25,7 +26,7 @@ use serde_json::{json, Value};
 
 use super::stats::{median, percentile};
 use super::suites::{SuiteOptions, SuiteReport};
-use crate::autopilot::{Autopilot, AutopilotConfig, Flavour};
+use crate::autopilot::{Autopilot, AutopilotConfig, Flavour, SecondImu};
 use crate::score::OUTAGE_RECOVERY_US;
 use crate::{Scenario, Simulation};
 
@@ -97,7 +98,13 @@ pub struct DemoTrace {
     pub first_gps_s: Option<f64>,
     /// Gyro-bias step episodes the estimator flagged.
     pub gyro_bias_steps: u64,
+    /// PX4: EKF2's biases were being added back at the end.
+    pub ekf2_bias_restored: bool,
 }
+
+/// How long the IMU may be held for PX4's EKF2 biases, s
+/// (`mavins-onboard`'s default `streams.imu_lowpass_wait_s`).
+const EKF2_BIAS_WAIT_S: f64 = 3.0;
 
 /// The demo scenario as the end-to-end test flies it.
 ///
@@ -178,7 +185,8 @@ pub fn run_demo(
     )
 }
 
-/// [`run_demo`] with the autopilot configured by `ap_cfg`.
+/// [`run_demo`] with the autopilot configured by `ap_cfg` (and PX4's EKF2
+/// biases handled as `mavins-onboard`'s default, `px4_ekf2_bias = "auto"`).
 ///
 /// # Errors
 ///
@@ -190,29 +198,30 @@ pub fn run_demo_with(
     config: EstimatorConfig,
     duration_s: f64,
 ) -> Result<DemoTrace, String> {
-    run_demo_restoring(scenario, seed, ap_cfg, config, duration_s, false)
+    let mode = Some(Ekf2BiasMode::Auto);
+    run_demo_ekf2_bias(scenario, seed, ap_cfg, config, duration_s, mode)
 }
 
-/// [`run_demo_with`], and with `restore_ekf2_bias` on PX4 as
-/// `mavins-onboard`'s `[streams] px4_ekf2_bias = "restore"`: SCALED_IMU
-/// asked for at 50 Hz, paired with HIGHRES_IMU
-/// (`mavins_link::ekf2_bias`), the IMU held until EKF2's biases are known
-/// and then added back to every sample.
+/// [`run_demo_with`], with PX4's EKF2 biases handled as `mavins-onboard`'s
+/// `[streams] px4_ekf2_bias` says (`None`: `as-sent`): SCALED_IMU asked
+/// for at 50 Hz, paired with HIGHRES_IMU and checked for the same IMU, the
+/// IMU held as `mavins_link::ekf2_bias::Ekf2BiasSession` says (the wait
+/// `imu_lowpass_wait_s`' default, 3 s), and EKF2's biases added back to
+/// every sample while it restores.
 ///
 /// # Errors
 ///
 /// The scenario cannot be simulated.
-pub fn run_demo_restoring(
+pub fn run_demo_ekf2_bias(
     scenario: &Scenario,
     seed: u64,
     ap_cfg: AutopilotConfig,
     config: EstimatorConfig,
     duration_s: f64,
-    restore_ekf2_bias: bool,
+    ekf2_bias: Option<Ekf2BiasMode>,
 ) -> Result<DemoTrace, String> {
     let flavour = ap_cfg.flavour;
-    let mut restorer = (restore_ekf2_bias && flavour == Flavour::Px4)
-        .then(mavins_link::ekf2_bias::Ekf2BiasRestorer::default);
+    let mut session: Option<Ekf2BiasSession> = None;
     let mut sim = Simulation::new(scenario, seed).map_err(|e| e.to_string())?;
     let boot_us = ap_cfg.boot_offset_us;
     let mut ap = Autopilot::new(ap_cfg, scenario);
@@ -262,7 +271,10 @@ pub fn run_demo_restoring(
             for r in requests(flavour) {
                 ap.on_message(&companion, &r, t, &mut sim, &mut msgs);
             }
-            if restorer.is_some() {
+            session = ekf2_bias
+                .filter(|_| flavour == Flavour::Px4)
+                .map(|m| Ekf2BiasSession::new(m, t, EKF2_BIAS_WAIT_S));
+            if session.is_some() {
                 if let Ok(m) =
                     outbound::set_message_interval(1, 1, 26, MessageInterval::from_hz(50.0))
                 {
@@ -279,7 +291,7 @@ pub fn run_demo_restoring(
             };
             match d {
                 Decoded::Imu(mut imu) => {
-                    if let (Some(r), decode::SourceTime::BootMs(ms)) = (restorer.as_mut(), imu.time)
+                    if let (Some(r), decode::SourceTime::BootMs(ms)) = (session.as_mut(), imu.time)
                     {
                         r.on_scaled(ms, imu.gyro_radps, imu.accel_mps2);
                         continue;
@@ -287,13 +299,16 @@ pub fn run_demo_restoring(
                     if mavins_link::frame::message_id(m) != imu_msg || imu.imu_index != 0 {
                         continue;
                     }
-                    if let (Some(r), decode::SourceTime::Usec(us)) = (restorer.as_mut(), imu.time) {
-                        r.on_highres(us, imu.gyro_radps, imu.accel_mps2);
-                        if r.bias().is_none() {
-                            continue;
+                    if let (Some(s), decode::SourceTime::Usec(us)) = (session.as_mut(), imu.time) {
+                        s.on_highres(us, imu.gyro_radps, imu.accel_mps2);
+                        match s.gate(t).0 {
+                            Ekf2BiasGate::Hold => continue,
+                            Ekf2BiasGate::Restore => {
+                                (imu.gyro_radps, imu.accel_mps2) =
+                                    s.restorer.restore(imu.gyro_radps, imu.accel_mps2);
+                            }
+                            Ekf2BiasGate::AsSent => {}
                         }
-                        (imu.gyro_radps, imu.accel_mps2) =
-                            r.restore(imu.gyro_radps, imu.accel_mps2);
                     }
                     let Some(t_us) = imu.time.as_us().checked_sub(boot_us) else {
                         continue;
@@ -368,6 +383,7 @@ pub fn run_demo_restoring(
         }
     }
     trace.gyro_bias_steps = est.health().counters.gyro_bias_steps;
+    trace.ekf2_bias_restored = session.as_ref().is_some_and(Ekf2BiasSession::restoring);
     Ok(trace)
 }
 
@@ -499,22 +515,26 @@ pub fn demo(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Suite
     // HIGHRES_IMU, EKF2 converging from zero at boot with a time constant
     // of τ (a model: how fast EKF2 learns depends on its tuning and the
     // vehicle's motion).
-    // And the same with `mavins-onboard`'s `px4_ekf2_bias = "restore"`.
-    let mut sweep = |restore: bool| -> Result<Value, String> {
+    // And the same with `mavins-onboard`'s `px4_ekf2_bias = "restore"` and
+    // `"auto"` (the default), and `auto` where SCALED_IMU is a second IMU.
+    let mut sweep = |mode: Option<Ekf2BiasMode>, second_imu: bool| -> Result<Value, String> {
         let mut out = serde_json::Map::new();
         for tau_s in EKF2_BIAS_TAUS_S {
             let mut att = Vec::new();
             let mut flagged = 0;
             let mut steps = Vec::new();
+            let mut restored = 0;
             for i in 0..opts.runs {
                 progress(i);
                 let mut ap = AutopilotConfig::new(Flavour::Px4);
                 ap.ekf2_bias_tau_s = Some(tau_s);
                 let seed = opts.seed + i as u64;
-                let tr = run_demo_restoring(&scenario, seed, ap, opts.config, DEMO_RUN_S, restore)?;
+                ap.px4_scaled_imu_second_imu = second_imu.then(|| SecondImu::consumer(seed));
+                let tr = run_demo_ekf2_bias(&scenario, seed, ap, opts.config, DEMO_RUN_S, mode)?;
                 att.push(DemoFigures::of(&tr, after_s).att_with_gps_deg);
                 flagged += usize::from(tr.gyro_bias_steps > 0);
                 steps.push(tr.gyro_bias_steps);
+                restored += usize::from(tr.ekf2_bias_restored);
             }
             out.insert(
                 format!("tau_{tau_s:.0}_s"),
@@ -522,6 +542,7 @@ pub fn demo(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Suite
                     "median_att_with_gps_deg": median(&att),
                     "att_with_gps_below_1_deg": att.iter().filter(|a| **a < 1.0).count(),
                     "runs_flagging_a_gyro_bias_step": flagged,
+                    "runs_restoring": restored,
                     "per_seed_att_with_gps_deg": att,
                     "per_seed_gyro_bias_steps": steps,
                 }),
@@ -529,8 +550,10 @@ pub fn demo(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Suite
         }
         Ok(Value::Object(out))
     };
-    nonlinear["px4_ekf2_bias_subtracted"] = sweep(false)?;
-    nonlinear["px4_ekf2_bias_restored"] = sweep(true)?;
+    nonlinear["px4_ekf2_bias_subtracted"] = sweep(None, false)?;
+    nonlinear["px4_ekf2_bias_restored"] = sweep(Some(Ekf2BiasMode::Restore), false)?;
+    nonlinear["px4_ekf2_bias_auto"] = sweep(Some(Ekf2BiasMode::Auto), false)?;
+    nonlinear["px4_ekf2_bias_auto_second_imu"] = sweep(Some(Ekf2BiasMode::Auto), true)?;
     Ok(SuiteReport {
         suite: "demo".into(),
         pass,
