@@ -589,14 +589,14 @@ mod tests {
     /// PX4 at 200 Hz: HIGHRES_IMU (EKF2's bias subtracted, float) every
     /// 5 ms, SCALED_IMU (truncated counts) of every fourth sample, 0.3 ms
     /// after it. `other`: SCALED_IMU from a second IMU seeing the same
-    /// motion with its own noise (σ `other_gyro` rad/s, `other_accel`
-    /// m/s²) and bias. `drop_every`: every n-th HIGHRES_IMU lost (0: none).
+    /// motion with its own noise (σ rad/s, m/s²) and bias, from the sample
+    /// given on. `drop_every`: every n-th HIGHRES_IMU lost (0: none).
     /// A vehicle at rest, level, with a wobble. Returns each HIGHRES_IMU's
     /// gate and the stop notes.
     fn px4_at_rest(
         s: &mut Ekf2BiasSession,
         n: u64,
-        other: Option<(f64, f64)>,
+        other: Option<(f64, f64, u64)>,
         scaled: bool,
         drop_every: u64,
     ) -> (Vec<Ekf2BiasGate>, Vec<Ekf2BiasStop>) {
@@ -623,8 +623,7 @@ mod tests {
             }
             if scaled && k % 4 == 0 {
                 let (sg, sa) = match other {
-                    None => (g, a),
-                    Some((ng, na)) => (
+                    Some((ng, na, from)) if k >= from => (
                         motion_g
                             + Vector3::new(1e-3, 2e-3, -1e-3)
                             + Vector3::from_fn(|_, _| ng * noise2()),
@@ -632,6 +631,7 @@ mod tests {
                             + Vector3::new(0.05, 0.0, 0.02)
                             + Vector3::from_fn(|_, _| na * noise2()),
                     ),
+                    _ => (g, a),
                 };
                 let (q, rd) = (Quantise::TowardZero, CountRounding::TowardZero);
                 let sg = sg.map(|v| rd.value(q.to_i16(v * 1e3)) * 1e-3);
@@ -676,7 +676,7 @@ mod tests {
         }
         for (ng, na) in [(0.5e-3, 7e-3), (0.3e-3, 5e-3)] {
             let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Auto, 5_000_000, 3.0);
-            let (gates, notes) = px4_at_rest(&mut s, 2_000, Some((ng, na)), true, 0);
+            let (gates, notes) = px4_at_rest(&mut s, 2_000, Some((ng, na, 0)), true, 0);
             let checks = s.restorer.pairs.saturating_sub(1).max(1);
             println!(
                 "another IMU (σ {:.1} mrad/s, {:.1} mG): {} of ≈{checks} checks failed, notes {notes:?}",
@@ -692,13 +692,37 @@ mod tests {
         }
     }
 
+    /// GIVEN `auto` restoring WHEN SCALED_IMU becomes another IMU at 5 s
+    /// (PX4 switched something over) THEN within the 50-check window
+    /// restoring stops, said once, and stays stopped.
+    #[test]
+    fn auto_stops_restoring_when_scaled_imu_turns_into_another_imu() {
+        let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Auto, 5_000_000, 3.0);
+        let (gates, notes) = px4_at_rest(&mut s, 2_000, Some((0.5e-3, 7e-3, 1_000)), true, 0);
+        assert_eq!(notes, vec![Ekf2BiasStop::NotTheSameImu]);
+        let restored = gates
+            .iter()
+            .filter(|g| **g == Ekf2BiasGate::Restore)
+            .count();
+        let first_as_sent = gates
+            .iter()
+            .rposition(|g| *g == Ekf2BiasGate::Restore)
+            .map_or(0, |i| i + 1);
+        println!("restored {restored} samples, as sent from sample {first_as_sent}");
+        // Ten failed checks of 50 at 50 Hz: 0.2–1 s after the switch.
+        assert!((1_040..=1_200).contains(&first_as_sent), "{first_as_sent}");
+        assert!(gates[first_as_sent..]
+            .iter()
+            .all(|g| *g == Ekf2BiasGate::AsSent));
+    }
+
     /// GIVEN `restore` (forced) WHEN SCALED_IMU is another IMU THEN it
     /// restores anyway once the bias is known (the check only reported);
     /// WHEN no SCALED_IMU comes THEN `auto` gives up after 1.5 s, said once.
     #[test]
     fn restore_ignores_the_check_and_a_missing_scaled_imu_ends_the_wait() {
         let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Restore, 5_000_000, 3.0);
-        let (gates, notes) = px4_at_rest(&mut s, 1_000, Some((0.5e-3, 7e-3)), true, 0);
+        let (gates, notes) = px4_at_rest(&mut s, 1_000, Some((0.5e-3, 7e-3, 0)), true, 0);
         assert!(notes.is_empty());
         assert_eq!(s.restorer.same_imu(), SameImu::Different);
         let held = gates

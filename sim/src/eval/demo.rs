@@ -566,6 +566,26 @@ pub fn demo(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Suite
 mod tests {
     use super::*;
 
+    /// GIVEN the simulated PX4 subtracting EKF2's biases (τ 20 s) WHEN its
+    /// SCALED_IMU is a second IMU (own offset, the datasheet's noise) THEN
+    /// `auto` passes HIGHRES_IMU as sent, and `restore` adds the second
+    /// IMU's difference back anyway; WHEN it is the same IMU THEN `auto`
+    /// restores.
+    #[test]
+    fn auto_restores_only_what_scaled_imu_shows_to_be_the_same_imu() {
+        let scenario = demo_scenario().expect("demo parses");
+        let run = |second: bool, mode: Ekf2BiasMode| {
+            let mut ap = AutopilotConfig::new(Flavour::Px4);
+            ap.ekf2_bias_tau_s = Some(20.0);
+            ap.px4_scaled_imu_second_imu = second.then(|| SecondImu::consumer(1));
+            let cfg = EstimatorConfig::for_autopilot_imu();
+            run_demo_ekf2_bias(&scenario, 1, ap, cfg, 10.0, Some(mode)).expect("runs")
+        };
+        assert!(run(false, Ekf2BiasMode::Auto).ekf2_bias_restored);
+        assert!(!run(true, Ekf2BiasMode::Auto).ekf2_bias_restored);
+        assert!(run(true, Ekf2BiasMode::Restore).ekf2_bias_restored);
+    }
+
     /// The in-process demo delivers what the end-to-end test's streams do:
     /// PX4 HIGHRES_IMU every 4 ms request on a 5 ms IMU (every sample),
     /// ArduPilot RAW_IMU at 200 Hz, one GPS solution per 5 Hz epoch (the
@@ -573,6 +593,7 @@ mod tests {
     /// the output rate once its heading is aligned.
     #[test]
     fn demo_streams_and_scores_both_flavours() {
+        // (PX4 with `px4_ekf2_bias = "auto"`, as `mavins-onboard`'s default.)
         let scenario = demo_scenario().expect("demo parses");
         for flavour in [Flavour::Px4, Flavour::ArduPilot] {
             let tr = run_demo(
@@ -583,12 +604,16 @@ mod tests {
                 40.0,
             )
             .expect("runs");
-            // 40 s at 200 Hz, allowing the first sample before the request.
+            // 40 s at 200 Hz, allowing the first sample before the request;
+            // PX4's held while SCALED_IMU is checked for the same IMU (21
+            // pairs at 50 Hz: 84 samples), then restored.
+            let held = if flavour == Flavour::Px4 { 84.0 } else { 0.0 };
             assert!(
-                (tr.imu_used as f64 - 8000.0).abs() < 50.0,
+                (tr.imu_used as f64 + held - 8000.0).abs() < 50.0,
                 "{flavour}: {} IMU samples",
                 tr.imu_used
             );
+            assert_eq!(tr.ekf2_bias_restored, flavour == Flavour::Px4);
             // ArduPilot: one solution per 5 Hz epoch from the first fix on.
             // PX4 sends GPS_RAW_INT at most every 200 ms once asked for 5 Hz,
             // and the emulation sends a fix only on arrival, so a fix that
