@@ -184,6 +184,15 @@ struct RunArgs {
     /// Also write the score JSON to this file.
     #[arg(long)]
     score_json: Option<PathBuf>,
+    /// PX4 only: subtract EKF2's bias estimates from HIGHRES_IMU as PX4
+    /// does, EKF2 learning the true biases from zero at boot with this time
+    /// constant, s (default: not subtracted).
+    #[arg(long, value_name = "S")]
+    px4_ekf2_bias_tau_s: Option<f64>,
+    /// PX4 only: SCALED_IMU from a second IMU (its own offset and noise),
+    /// as when EKF2's primary IMU is not instance 0.
+    #[arg(long)]
+    px4_scaled_imu_second_imu: bool,
 }
 
 fn runtime() -> Result<tokio::runtime::Runtime> {
@@ -242,6 +251,17 @@ fn run_command(a: RunArgs) -> Result<()> {
         );
     }
     let seed = a.seed.unwrap_or(scenario.seed);
+    if let Some(tau) = a.px4_ekf2_bias_tau_s {
+        anyhow::ensure!(
+            tau.is_finite() && tau > 0.0,
+            "--px4-ekf2-bias-tau-s {tau} is not a time constant: give seconds above 0"
+        );
+    }
+    let mut autopilot = AutopilotConfig::new(a.flavour);
+    autopilot.ekf2_bias_tau_s = a.px4_ekf2_bias_tau_s;
+    autopilot.px4_scaled_imu_second_imu = a
+        .px4_scaled_imu_second_imu
+        .then(|| mavins_sim::autopilot::SecondImu::consumer(seed));
     let time = if a.lockstep {
         TimeMode::Lockstep { speed: a.speed }
     } else {
@@ -252,7 +272,7 @@ fn run_command(a: RunArgs) -> Result<()> {
     let cfg = RunConfig {
         scenario,
         seed,
-        autopilot: AutopilotConfig::new(a.flavour),
+        autopilot,
         link: a.link.clone(),
         time,
         duration_s: a.duration_s,

@@ -58,6 +58,8 @@ pub struct SimOnboardRun {
     pub sim_target_port: u16,
     /// Extra arguments for `mavins-onboard run`.
     pub onboard_args: Vec<String>,
+    /// Extra arguments for `mavins-sim run`.
+    pub sim_args: Vec<String>,
 }
 
 /// What a [`SimOnboardRun`] produced.
@@ -81,6 +83,7 @@ impl SimOnboardRun {
             onboard_port: port,
             sim_target_port: port,
             onboard_args: vec!["--output".into(), "odometry".into()],
+            sim_args: Vec::new(),
         })
     }
 
@@ -130,6 +133,7 @@ impl SimOnboardRun {
                 "--score-json",
             ])
             .arg(&score)
+            .args(&self.sim_args)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .status();
