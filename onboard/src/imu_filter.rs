@@ -126,7 +126,8 @@ impl ImuUpstream {
 /// type with no fixed count.
 pub fn motors_of_mav_type(mav_type: u8) -> u8 {
     match mav_type {
-        21 => 2,  // MAV_TYPE_COAXIAL
+        3 => 2,   // MAV_TYPE_COAXIAL
+        19 => 2,  // MAV_TYPE_VTOL_TAILSITTER_DUOROTOR
         35 => 10, // MAV_TYPE_DECAROTOR
         13 => 6,  // MAV_TYPE_HEXAROTOR (and Y6)
         14 => 8,  // MAV_TYPE_OCTOROTOR (and octa-quad)
@@ -438,6 +439,29 @@ mod tests {
             component_id: 1,
             kind: AutopilotKind::ArduPilot,
             mav_type,
+        }
+    }
+
+    /// The motor counts follow MAVLink's MAV_TYPE numbers (the dialect's
+    /// enum, not hand-copied numbers): a coaxial copter is 3, not 21 (a
+    /// tilt-rotor VTOL, counted 4); a QuadPlane says fixed wing (4).
+    #[test]
+    fn motors_follow_the_dialects_vehicle_types() {
+        use mavins_link::dialect::MavType as T;
+        for (t, motors) in [
+            (T::MAV_TYPE_QUADROTOR, 4),
+            (T::MAV_TYPE_COAXIAL, 2),
+            (T::MAV_TYPE_HELICOPTER, 1),
+            (T::MAV_TYPE_TRICOPTER, 3),
+            (T::MAV_TYPE_HEXAROTOR, 6),
+            (T::MAV_TYPE_OCTOROTOR, 8),
+            (T::MAV_TYPE_DECAROTOR, 10),
+            (T::MAV_TYPE_DODECAROTOR, 12),
+            (T::MAV_TYPE_VTOL_TAILSITTER_DUOROTOR, 2),
+            (T::MAV_TYPE_VTOL_TILTROTOR, 4),
+            (T::MAV_TYPE_FIXED_WING, 4),
+        ] {
+            assert_eq!(motors_of_mav_type(t as u8), motors, "{t:?}");
         }
     }
 
