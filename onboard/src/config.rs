@@ -329,9 +329,10 @@ pub struct StreamConfig {
     /// which move while EKF2 learns them. SCALED_IMU (instance 0's sample
     /// without them) is asked for at 50 Hz, paired with HIGHRES_IMU, and
     /// their averaged difference added back (`mavins_link::ekf2_bias`).
-    /// `auto`: only once 20 consecutive pairs show the same IMU (their
-    /// differences within the counts' rounding; kept checked over the last
-    /// 50, and stopped if a fifth fail); IMU messages wait for it,
+    /// `auto`: only once 20 checks of consecutive pairs (at most 2 failed)
+    /// show the same IMU (their differences within the counts' rounding);
+    /// kept checked over the last 50, and the difference frozen if more
+    /// than 10 fail; IMU messages wait for it,
     /// at most `imu_lowpass_wait_s` (1.5 s when no SCALED_IMU comes), then
     /// go as sent, logged. `restore`: without the check, after 10 pairs.
     /// `as-sent`: SCALED_IMU not asked for. Default `auto`.

@@ -534,6 +534,28 @@ impl Node {
             warn!(param = %p.name, ?value, "autopilot IMU filter or integration rate changed; its delay is re-stamped only at start (PX4 applies IMU_INTEG_RATE after a reboot: restart onboard after it)");
             self.statustext(self.clock.now_us(), ev, true);
         }
+        if let Some((why, frozen)) = step.ekf2_bias_stop {
+            let text = match (why, frozen) {
+                (mavins_link::ekf2_bias::Ekf2BiasStop::NoScaledImu, _) => None,
+                (mavins_link::ekf2_bias::Ekf2BiasStop::NotTheSameImu, true) => {
+                    Some("INS: other IMU on SCALED_IMU: EKF2 bias frozen")
+                }
+                (mavins_link::ekf2_bias::Ekf2BiasStop::NotTheSameImu, false) => {
+                    Some("INS: SCALED_IMU is another IMU: HIGHRES as sent")
+                }
+                (mavins_link::ekf2_bias::Ekf2BiasStop::TooFewPairs, _) => {
+                    Some("INS: SCALED_IMU unpaired: HIGHRES as sent")
+                }
+            };
+            if let Some(text) = text {
+                let ev = Event {
+                    kind: EventKind::SensorFault,
+                    severity: MavSeverity::MAV_SEVERITY_WARNING,
+                    text: text.to_string(),
+                };
+                self.statustext(self.clock.now_us(), ev, true);
+            }
+        }
         if step.rebooted {
             warn!("autopilot reboot detected: requesting streams again");
             if let Some(sup) = self.supervisor.as_mut() {

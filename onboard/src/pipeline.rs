@@ -109,6 +109,9 @@ pub struct Step {
     /// rate) changed on the autopilot since (its new value is not used:
     /// restart `mavins-onboard`).
     pub imu_filter_changed: Option<ParamValue>,
+    /// Restoring PX4's EKF2 biases stopped (or never began), and whether
+    /// the last difference stays in use, frozen.
+    pub ekf2_bias_stop: Option<(Ekf2BiasStop, bool)>,
 }
 
 /// Ingress + estimator; see the [module documentation](self).
@@ -265,12 +268,13 @@ impl Pipeline {
     /// What to do with the next HIGHRES_IMU sample about PX4's EKF2
     /// biases (`px4_ekf2_bias`): held while they, or whether SCALED_IMU is
     /// the same IMU, are not known; why restoring stopped is logged once.
-    fn ekf2_bias_gate(&mut self, local_us: u64) -> Ekf2BiasGate {
+    fn ekf2_bias_gate(&mut self, local_us: u64, step: &mut Step) -> Ekf2BiasGate {
         let Some(s) = self.ekf2_bias.as_mut() else {
             return Ekf2BiasGate::AsSent;
         };
         let was_restoring = s.restoring();
         let (gate, stop) = s.gate(local_us);
+        step.ekf2_bias_stop = stop.map(|why| (why, s.restoring()));
         match stop {
             // A PX4 without SCALED_IMU is nothing to warn about.
             Some(Ekf2BiasStop::NoScaledImu) => {
@@ -280,6 +284,7 @@ impl Pipeline {
                 checks_failed = s.restorer.checks_failed,
                 pairs = s.restorer.pairs,
                 was_restoring,
+                frozen = s.restoring(),
                 "{}",
                 why.describe()
             ),
@@ -307,10 +312,7 @@ impl Pipeline {
     /// PX4's EKF2 biases added back (gyro rad/s, accelerometer m/s²), while
     /// they are.
     pub fn ekf2_bias(&self) -> Option<(nalgebra::Vector3<f64>, nalgebra::Vector3<f64>)> {
-        self.ekf2_bias
-            .as_ref()
-            .filter(|s| s.restoring())
-            .and_then(|s| s.restorer.bias())
+        self.ekf2_bias.as_ref().and_then(Ekf2BiasSession::bias)
     }
 
     /// The autopilot's IMU processing in force, once known.
@@ -471,7 +473,7 @@ impl Pipeline {
                     r.on_highres(us, imu.gyro_radps, imu.accel_mps2);
                 }
                 let ekf2_gate = if ours {
-                    self.ekf2_bias_gate(local_us)
+                    self.ekf2_bias_gate(local_us, &mut step)
                 } else {
                     Ekf2BiasGate::AsSent
                 };
@@ -482,7 +484,7 @@ impl Pipeline {
                 } else {
                     if let (Ekf2BiasGate::Restore, Some(s)) = (ekf2_gate, self.ekf2_bias.as_ref()) {
                         (imu.gyro_radps, imu.accel_mps2) =
-                            s.restorer.restore(imu.gyro_radps, imu.accel_mps2);
+                            s.restore(imu.gyro_radps, imu.accel_mps2);
                     }
                     self.last_imu_local_us = Some(local_us);
                     let stream = StreamId::Imu {

@@ -14,8 +14,14 @@
 //! zero and read as the middle of its interval is within half a count of
 //! the value (within a count in the zero interval), so the differences of
 //! two consecutive pairs cannot differ by more than the two half-widths:
-//! EKF2's bias moves by far less in 20 ms. Two IMUs' noise breaks that
-//! bound in most pairs. [`Ekf2BiasRestorer::same_imu`] gives the verdict
+//! EKF2's bias moves by far less in 20 ms (it is republished in steps of
+//! about a count at most, each of which can fail one check). Two IMUs'
+//! noise breaks that bound in most pairs. PX4 v1.12–v1.13's SCALED_IMU
+//! divides the gyro's integral by the accelerometer's interval (fixed in
+//! PX4 PR #20925): where the two intervals differ the gyro difference
+//! grows with the rate, which the check sees in manoeuvres, not at rest.
+//! A session that stops after restoring keeps the last difference, frozen:
+//! no step in the IMU mid-flight. [`Ekf2BiasRestorer::same_imu`] gives the verdict
 //! (first after [`PAIRS_TO_JUDGE`] checks, then over the last
 //! [`PAIRS_TO_VERIFY`]), and [`Ekf2BiasSession`] decides
 //! from it, for `mavins-onboard` and the simulator's in-process demo alike,
@@ -50,28 +56,33 @@ const ACCEL_COUNT_MPS2: f64 = crate::decode::MILLI_G_MPS2;
 /// Checks of consecutive pairs the first same-IMU verdict is taken over
 /// (0.4 s at 50 Hz: every sample held meanwhile is lost to the estimator).
 pub const PAIRS_TO_JUDGE: usize = 20;
+/// At most this many of the first [`PAIRS_TO_JUDGE`] checks may fail for
+/// the same IMU: room for EKF2 republishing its bias in steps while it
+/// learns fast (the same IMU fails no other check at 200–250 Hz: a lost
+/// HIGHRES_IMU leaves its SCALED_IMU unpaired, the pairing window cannot
+/// hold the neighbouring sample).
+const MAX_FAILED_TO_JUDGE: usize = 2;
 /// Checks the verdict is kept up over from then on (1 s at 50 Hz).
 pub const PAIRS_TO_VERIFY: usize = 50;
-/// More failed checks than a fifth of those judged: not the same sample.
-/// Room for pairs with the right sample lost on the link (the nearest one
-/// paired instead); two IMUs' noise fails most (test
-/// `auto_restores_only_when_scaled_imu_carries_the_same_samples`: 90 %).
-const MAX_FAILED_FRACTION: f64 = 0.2;
+/// More failed checks than this among the last [`PAIRS_TO_VERIFY`]: not the
+/// same sample any more.
+const MAX_FAILED_TO_KEEP: usize = 10;
 /// Slack of a check, counts: float32 rounding and EKF2's bias moving
 /// between two pairs.
 const CHECK_SLACK_COUNTS: f64 = 0.05;
 /// Pairs further apart than this, µs, are not checked against each other
-/// (EKF2's bias may have moved).
-const MAX_CHECK_GAP_US: u64 = 100_000;
+/// (EKF2's bias may have moved): 4 Hz, below which PX4 rarely slows a
+/// stream it was asked 50 Hz of.
+const MAX_CHECK_GAP_US: u64 = 250_000;
 
 /// Whether SCALED_IMU and HIGHRES_IMU carry the same IMU's samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum SameImu {
-    /// Fewer than [`PAIRS_TO_VERIFY`] checks yet.
+    /// Fewer than [`PAIRS_TO_JUDGE`] checks yet.
     #[default]
     Unknown,
-    /// Every pair within its counts' rounding of the one before (but a
-    /// fifth at most).
+    /// The pairs within their counts' rounding of the ones before (all but
+    /// 2 of the first 20 checks, all but 10 of the last 50).
     Same,
     /// Not: the differences jump by more than the counts allow (latched).
     Different,
@@ -281,7 +292,11 @@ impl Ekf2BiasRestorer {
             return;
         }
         let failed = self.checks.iter().filter(|f| **f).count();
-        let too_many = failed as f64 > MAX_FAILED_FRACTION * self.checks.len() as f64;
+        let too_many = if self.verdict == SameImu::Unknown {
+            failed > MAX_FAILED_TO_JUDGE
+        } else {
+            failed > MAX_FAILED_TO_KEEP
+        };
         self.verdict = match (self.verdict, too_many) {
             (SameImu::Different, _) | (_, true) => SameImu::Different,
             (_, false) => SameImu::Same,
@@ -350,7 +365,8 @@ pub enum Ekf2BiasGate {
 pub enum Ekf2BiasStop {
     /// No SCALED_IMU arrived within [`NO_SCALED_IMU_WAIT_US`].
     NoScaledImu,
-    /// SCALED_IMU arrived but too few pairs within the wait.
+    /// SCALED_IMU arrived but too few pairs, or too few checks of them
+    /// (pairs more than 0.25 s apart are not checked), within the wait.
     TooFewPairs,
     /// SCALED_IMU carries another IMU ([`SameImu::Different`]; `auto`).
     NotTheSameImu,
@@ -361,8 +377,8 @@ impl Ekf2BiasStop {
     pub fn describe(self) -> &'static str {
         match self {
             Self::NoScaledImu => "PX4 streams no SCALED_IMU: EKF2's biases stay subtracted from HIGHRES_IMU",
-            Self::TooFewPairs => "PX4's SCALED_IMU did not pair with HIGHRES_IMU in time: EKF2's biases stay subtracted",
-            Self::NotTheSameImu => "PX4's SCALED_IMU is not HIGHRES_IMU's IMU (their differences jump by more than the counts allow): EKF2's biases stay subtracted",
+            Self::TooFewPairs => "PX4's SCALED_IMU did not pair with HIGHRES_IMU often enough in time: EKF2's biases stay subtracted",
+            Self::NotTheSameImu => "PX4's SCALED_IMU is not HIGHRES_IMU's IMU (their differences jump by more than the counts allow): EKF2's biases stay subtracted, or frozen at the last difference if they were being restored",
         }
     }
 }
@@ -382,6 +398,9 @@ pub struct Ekf2BiasSession {
     scaled_seen: bool,
     stopped: Option<Ekf2BiasStop>,
     restoring: bool,
+    /// The difference in use when a session that was restoring stopped:
+    /// added from then on, unchanged (no step in the IMU).
+    frozen: Option<(Vector3<f64>, Vector3<f64>)>,
 }
 
 impl Ekf2BiasSession {
@@ -395,6 +414,7 @@ impl Ekf2BiasSession {
             scaled_seen: false,
             stopped: None,
             restoring: false,
+            frozen: None,
         }
     }
 
@@ -414,9 +434,27 @@ impl Ekf2BiasSession {
         self.restorer.on_highres(time_usec, gyro, accel);
     }
 
-    /// True while EKF2's biases are being added back.
+    /// True while EKF2's biases are being added back (learnt, or frozen).
     pub fn restoring(&self) -> bool {
         self.restoring
+    }
+
+    /// The biases added back (gyro rad/s, accelerometer m/s²) while
+    /// restoring: the learnt ones, or the frozen ones after a stop.
+    pub fn bias(&self) -> Option<(Vector3<f64>, Vector3<f64>)> {
+        if !self.restoring {
+            return None;
+        }
+        self.frozen.or_else(|| self.restorer.bias())
+    }
+
+    /// A HIGHRES_IMU's `gyro` and `accel` with [`Self::bias`] added back;
+    /// unchanged when not restoring.
+    pub fn restore(&self, gyro: Vector3<f64>, accel: Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+        match self.bias() {
+            Some((bg, ba)) => (gyro + bg, accel + ba),
+            None => (gyro, accel),
+        }
     }
 
     /// Why the session stopped, if it did.
@@ -425,10 +463,16 @@ impl Ekf2BiasSession {
     }
 
     /// What to do with the HIGHRES_IMU sample at `now_us`, and, the one
-    /// time the session stops, why.
+    /// time the session stops, why. A session stopped while restoring
+    /// restores its frozen difference from then on.
     pub fn gate(&mut self, now_us: u64) -> (Ekf2BiasGate, Option<Ekf2BiasStop>) {
         if self.stopped.is_some() {
-            return (Ekf2BiasGate::AsSent, None);
+            let g = if self.restoring {
+                Ekf2BiasGate::Restore
+            } else {
+                Ekf2BiasGate::AsSent
+            };
+            return (g, None);
         }
         let verdict = self.restorer.same_imu();
         let stop = if self.mode == Ekf2BiasMode::Auto && verdict == SameImu::Different {
@@ -452,8 +496,16 @@ impl Ekf2BiasSession {
         };
         if let Some(s) = stop {
             self.stopped = Some(s);
-            self.restoring = false;
-            return (Ekf2BiasGate::AsSent, Some(s));
+            if self.restoring {
+                self.frozen = self.restorer.bias();
+                self.restoring = self.frozen.is_some();
+            }
+            let g = if self.restoring {
+                Ekf2BiasGate::Restore
+            } else {
+                Ekf2BiasGate::AsSent
+            };
+            return (g, Some(s));
         }
         (Ekf2BiasGate::Restore, None)
     }
@@ -586,43 +638,79 @@ mod tests {
         }
     }
 
+    /// One simulated PX4 run for the session tests.
+    #[derive(Debug, Clone, Copy)]
+    struct Px4Run {
+        /// HIGHRES_IMU samples (200 Hz).
+        n: u64,
+        /// SCALED_IMU from a second IMU seeing the same motion with its
+        /// own bias and noise (σ rad/s, m/s² per sample), from this
+        /// sample on.
+        other: Option<(f64, f64, u64)>,
+        /// SCALED_IMU streamed at all.
+        scaled: bool,
+        /// Every n-th HIGHRES_IMU lost (0: none).
+        drop_every: u64,
+        /// At rest: no wobble, every gyro axis and the horizontal
+        /// accelerometer in the zero interval.
+        still: bool,
+        /// The first IMU's noise per sample (rad/s, m/s²).
+        noise: (f64, f64),
+    }
+
+    impl Px4Run {
+        fn new(n: u64) -> Self {
+            Self {
+                n,
+                other: None,
+                scaled: true,
+                drop_every: 0,
+                still: false,
+                noise: (0.5e-3, 7e-3),
+            }
+        }
+    }
+
     /// PX4 at 200 Hz: HIGHRES_IMU (EKF2's bias subtracted, float) every
     /// 5 ms, SCALED_IMU (truncated counts) of every fourth sample, 0.3 ms
-    /// after it. `other`: SCALED_IMU from a second IMU seeing the same
-    /// motion with its own noise (σ rad/s, m/s²) and bias, from the sample
-    /// given on. `drop_every`: every n-th HIGHRES_IMU lost (0: none).
-    /// A vehicle at rest, level, with a wobble. Returns each HIGHRES_IMU's
-    /// gate and the stop notes.
-    fn px4_at_rest(
-        s: &mut Ekf2BiasSession,
-        n: u64,
-        other: Option<(f64, f64, u64)>,
-        scaled: bool,
-        drop_every: u64,
-    ) -> (Vec<Ekf2BiasGate>, Vec<Ekf2BiasStop>) {
+    /// after it. EKF2 learns its bias with τ 2 s from a second before the
+    /// first sample and republishes it, as `estimator_sensor_bias`, when it
+    /// moved by more than 1e-3 or after a second: steps of about a count.
+    /// Returns each HIGHRES_IMU's gate and the stop notes.
+    fn px4_at_rest(s: &mut Ekf2BiasSession, run: Px4Run) -> (Vec<Ekf2BiasGate>, Vec<Ekf2BiasStop>) {
         use crate::autopilot::Quantise;
         use crate::decode::{CountRounding, MILLI_G_MPS2};
         let mut noise = draws(11);
         let mut noise2 = draws(29);
-        let ekf2_g = Vector3::new(2e-3, -1e-3, 0.5e-3);
-        let ekf2_a = Vector3::new(0.03, 0.01, -0.02);
+        let target_g = Vector3::new(2e-3, -1e-3, 0.5e-3);
+        let target_a = Vector3::new(0.03, 0.01, -0.02);
+        let (mut pub_g, mut pub_a, mut pub_t) = (Vector3::zeros(), Vector3::zeros(), -1.0);
         let (mut gates, mut notes) = (Vec::new(), Vec::new());
-        for k in 0..n {
+        for k in 0..run.n {
             let t_us = 5_000_000 + k * 5_000;
             let t = k as f64 * 0.005;
-            let wobble = 0.01 * (3.0 * t).sin();
-            let motion_g = Vector3::new(wobble, -0.5 * wobble, 0.002);
-            let motion_a = Vector3::new(0.2 * wobble, 0.1, -9.80665);
-            let g = motion_g + Vector3::from_fn(|_, _| 0.5e-3 * noise());
-            let a = motion_a + Vector3::from_fn(|_, _| 7e-3 * noise());
-            if drop_every == 0 || k % drop_every != 0 {
-                s.on_highres(t_us, g - ekf2_g, a - ekf2_a);
+            let learnt = 1.0 - (-(t + 1.0) / 2.0).exp();
+            let (bg, ba) = (target_g * learnt, target_a * learnt);
+            if (bg - pub_g).norm() > 1e-3 || (ba - pub_a).norm() > 1e-3 || t - pub_t >= 1.0 {
+                (pub_g, pub_a, pub_t) = (bg, ba, t);
+            }
+            let wobble = if run.still {
+                0.0
+            } else {
+                0.01 * (3.0 * t).sin()
+            };
+            let motion_g = Vector3::new(wobble, -0.5 * wobble, 0.2 * wobble);
+            let motion_a = Vector3::new(0.2 * wobble, 0.1 * wobble, -9.80665);
+            let g = motion_g + Vector3::from_fn(|_, _| run.noise.0 * noise());
+            let a = motion_a + Vector3::from_fn(|_, _| run.noise.1 * noise());
+            if run.drop_every == 0 || k % run.drop_every != 0 {
+                s.on_highres(t_us, g - pub_g, a - pub_a);
                 let (gate, note) = s.gate(t_us);
                 gates.push(gate);
                 notes.extend(note);
             }
-            if scaled && k % 4 == 0 {
-                let (sg, sa) = match other {
+            if run.scaled && k % 4 == 0 {
+                let (sg, sa) = match run.other {
                     Some((ng, na, from)) if k >= from => (
                         motion_g
                             + Vector3::new(1e-3, 2e-3, -1e-3)
@@ -642,78 +730,117 @@ mod tests {
         (gates, notes)
     }
 
-    /// GIVEN PX4 at rest (rates near zero, where a count is read as 0 and
-    /// may be a whole count off) WHEN SCALED_IMU is the same IMU THEN
-    /// `auto` holds the IMU for ten pairs and 20 checks (≈ 0.4 s), none
-    /// fails, and restores from then on — also with every fifth
-    /// HIGHRES_IMU lost; WHEN SCALED_IMU is another IMU, as noisy as the
-    /// first (σ 0.5 mrad/s, 0.7 mG per 5 ms sample) or quieter (0.3 mrad/s,
-    /// 0.5 mG) THEN most checks fail and the samples go as sent, said
-    /// once.
+    /// GIVEN PX4 with a wobble, or at rest (every gyro axis and the
+    /// horizontal accelerometer in the zero interval, where a count is read
+    /// as 0 and may be a whole count off), EKF2 republishing its bias in
+    /// steps WHEN SCALED_IMU is the same IMU THEN `auto` holds the IMU for
+    /// ten pairs and 20 checks (≈ 0.4 s), at most the bias steps fail, and
+    /// it restores from then on — also with every fifth HIGHRES_IMU lost,
+    /// and for a quiet IMU (0.2 mrad/s, 0.2 mG per sample); WHEN SCALED_IMU
+    /// is another IMU, as noisy as the first (σ 0.5 mrad/s, 0.7 mG per 5 ms
+    /// sample) or quieter (0.3 mrad/s, 0.5 mG), moving or at rest, THEN
+    /// most checks fail and the samples go as sent, said once.
     #[test]
     fn auto_restores_only_when_scaled_imu_carries_the_same_samples() {
-        for drop_every in [0, 5] {
+        let quiet = (0.2e-3, 2e-3);
+        for (still, drop_every, noise) in [
+            (false, 0, (0.5e-3, 7e-3)),
+            (false, 5, (0.5e-3, 7e-3)),
+            (true, 0, (0.5e-3, 7e-3)),
+            (true, 5, quiet),
+        ] {
             let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Auto, 5_000_000, 3.0);
-            let (gates, notes) = px4_at_rest(&mut s, 2_000, None, true, drop_every);
+            let run = Px4Run {
+                still,
+                drop_every,
+                noise,
+                ..Px4Run::new(2_000)
+            };
+            let (gates, notes) = px4_at_rest(&mut s, run);
             let held = gates
                 .iter()
                 .take_while(|g| **g == Ekf2BiasGate::Hold)
                 .count();
             println!(
-                "same IMU, every {drop_every}th lost: held {held} samples, {} checks failed, {} unpaired",
+                "same IMU, still {still}, every {drop_every}th lost, noise {noise:?}: held {held} samples, {} checks failed, {} unpaired",
                 s.restorer.checks_failed, s.restorer.unpaired
             );
             assert!(notes.is_empty(), "{notes:?}");
             assert_eq!(s.restorer.same_imu(), SameImu::Same);
-            assert_eq!(s.restorer.checks_failed, 0);
+            assert!(
+                s.restorer.checks_failed <= 2,
+                "{}",
+                s.restorer.checks_failed
+            );
             assert!((80..=90).contains(&held), "{held}");
             assert!(gates[held..].iter().all(|g| *g == Ekf2BiasGate::Restore));
-            let (bg, _) = s.restorer.bias().expect("known");
+            let (bg, _) = s.bias().expect("restoring");
             assert!(
                 (bg - Vector3::new(2e-3, -1e-3, 0.5e-3)).amax() < 0.3e-3,
                 "{bg}"
             );
         }
-        for (ng, na) in [(0.5e-3, 7e-3), (0.3e-3, 5e-3)] {
-            let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Auto, 5_000_000, 3.0);
-            let (gates, notes) = px4_at_rest(&mut s, 2_000, Some((ng, na, 0)), true, 0);
-            let checks = s.restorer.pairs.saturating_sub(1).max(1);
-            println!(
-                "another IMU (σ {:.1} mrad/s, {:.1} mG): {} of ≈{checks} checks failed, notes {notes:?}",
-                ng * 1e3,
-                na / 9.80665e-3,
-                s.restorer.checks_failed
-            );
-            assert_eq!(s.restorer.same_imu(), SameImu::Different);
-            assert_eq!(notes, vec![Ekf2BiasStop::NotTheSameImu]);
-            assert!(!gates.contains(&Ekf2BiasGate::Restore));
-            assert_eq!(*gates.last().expect("gated"), Ekf2BiasGate::AsSent);
-            assert!(!s.restoring());
+        for still in [false, true] {
+            for (ng, na) in [(0.5e-3, 7e-3), (0.3e-3, 5e-3)] {
+                let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Auto, 5_000_000, 3.0);
+                let run = Px4Run {
+                    other: Some((ng, na, 0)),
+                    still,
+                    ..Px4Run::new(2_000)
+                };
+                let (gates, notes) = px4_at_rest(&mut s, run);
+                let checks = s.restorer.pairs.saturating_sub(1).max(1);
+                println!(
+                    "another IMU (σ {:.1} mrad/s, {:.1} mG), still {still}: {} of ≈{checks} checks failed, notes {notes:?}",
+                    ng * 1e3,
+                    na / 9.80665e-3,
+                    s.restorer.checks_failed
+                );
+                assert_eq!(s.restorer.same_imu(), SameImu::Different);
+                assert_eq!(notes, vec![Ekf2BiasStop::NotTheSameImu]);
+                assert!(!gates.contains(&Ekf2BiasGate::Restore));
+                assert_eq!(*gates.last().expect("gated"), Ekf2BiasGate::AsSent);
+                assert!(!s.restoring() && s.bias().is_none());
+            }
         }
     }
 
     /// GIVEN `auto` restoring WHEN SCALED_IMU becomes another IMU at 5 s
-    /// (PX4 switched something over) THEN within the 50-check window
-    /// restoring stops, said once, and stays stopped.
+    /// (PX4 switched something over) THEN within the 50-check window the
+    /// check says so, once, and the difference in use is frozen: every
+    /// sample is still restored, by the same difference to the end, though
+    /// the restorer's own average goes on moving.
     #[test]
-    fn auto_stops_restoring_when_scaled_imu_turns_into_another_imu() {
+    fn a_switch_to_another_imu_freezes_the_restored_difference() {
         let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Auto, 5_000_000, 3.0);
-        let (gates, notes) = px4_at_rest(&mut s, 2_000, Some((0.5e-3, 7e-3, 1_000)), true, 0);
+        let before = Px4Run::new(1_100);
+        let (gates, notes) = px4_at_rest(&mut s, before);
+        assert!(notes.is_empty());
+        let at_switch = s.bias().expect("restoring");
+        let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Auto, 5_000_000, 3.0);
+        let run = Px4Run {
+            other: Some((0.5e-3, 7e-3, 1_000)),
+            ..Px4Run::new(2_000)
+        };
+        let (gates2, notes) = px4_at_rest(&mut s, run);
         assert_eq!(notes, vec![Ekf2BiasStop::NotTheSameImu]);
-        let restored = gates
+        let held = gates
             .iter()
-            .filter(|g| **g == Ekf2BiasGate::Restore)
+            .take_while(|g| **g == Ekf2BiasGate::Hold)
             .count();
-        let first_as_sent = gates
-            .iter()
-            .rposition(|g| *g == Ekf2BiasGate::Restore)
-            .map_or(0, |i| i + 1);
-        println!("restored {restored} samples, as sent from sample {first_as_sent}");
-        // Ten failed checks of 50 at 50 Hz: 0.2–1 s after the switch.
-        assert!((1_040..=1_200).contains(&first_as_sent), "{first_as_sent}");
-        assert!(gates[first_as_sent..]
-            .iter()
-            .all(|g| *g == Ekf2BiasGate::AsSent));
+        assert!(gates2[held..].iter().all(|g| *g == Ekf2BiasGate::Restore));
+        let frozen = s.bias().expect("frozen");
+        let moving = s.restorer.bias().expect("learnt");
+        println!(
+            "frozen gyro {:?} mrad/s (at 5.5 s without the switch {:?}), the restorer's own {:?}",
+            (frozen.0 * 1e3).as_slice(),
+            (at_switch.0 * 1e3).as_slice(),
+            (moving.0 * 1e3).as_slice()
+        );
+        // Frozen within 0.25 s of the switch: close to the same IMU's
+        // difference then, far from what the second IMU's pairs teach.
+        assert!((frozen.0 - at_switch.0).amax() < 0.3e-3, "{:?}", frozen.0);
+        assert!((moving.0 - frozen.0).amax() > 0.8e-3, "{:?}", moving.0);
     }
 
     /// GIVEN `restore` (forced) WHEN SCALED_IMU is another IMU THEN it
@@ -722,7 +849,11 @@ mod tests {
     #[test]
     fn restore_ignores_the_check_and_a_missing_scaled_imu_ends_the_wait() {
         let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Restore, 5_000_000, 3.0);
-        let (gates, notes) = px4_at_rest(&mut s, 1_000, Some((0.5e-3, 7e-3, 0)), true, 0);
+        let run = Px4Run {
+            other: Some((0.5e-3, 7e-3, 0)),
+            ..Px4Run::new(1_000)
+        };
+        let (gates, notes) = px4_at_rest(&mut s, run);
         assert!(notes.is_empty());
         assert_eq!(s.restorer.same_imu(), SameImu::Different);
         let held = gates
@@ -733,7 +864,11 @@ mod tests {
         assert!(gates[held..].iter().all(|g| *g == Ekf2BiasGate::Restore));
 
         let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Auto, 5_000_000, 3.0);
-        let (gates, notes) = px4_at_rest(&mut s, 1_000, None, false, 0);
+        let run = Px4Run {
+            scaled: false,
+            ..Px4Run::new(1_000)
+        };
+        let (gates, notes) = px4_at_rest(&mut s, run);
         assert_eq!(notes, vec![Ekf2BiasStop::NoScaledImu]);
         let held = gates
             .iter()

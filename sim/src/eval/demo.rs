@@ -100,6 +100,8 @@ pub struct DemoTrace {
     pub gyro_bias_steps: u64,
     /// PX4: EKF2's biases were being added back at the end.
     pub ekf2_bias_restored: bool,
+    /// PX4: HIGHRES_IMU samples EKF2's biases were added back to.
+    pub ekf2_bias_restored_samples: u64,
 }
 
 /// How long the IMU may be held for PX4's EKF2 biases, s
@@ -304,8 +306,9 @@ pub fn run_demo_ekf2_bias(
                         match s.gate(t).0 {
                             Ekf2BiasGate::Hold => continue,
                             Ekf2BiasGate::Restore => {
+                                trace.ekf2_bias_restored_samples += 1;
                                 (imu.gyro_radps, imu.accel_mps2) =
-                                    s.restorer.restore(imu.gyro_radps, imu.accel_mps2);
+                                    s.restore(imu.gyro_radps, imu.accel_mps2);
                             }
                             Ekf2BiasGate::AsSent => {}
                         }
@@ -534,7 +537,7 @@ pub fn demo(opts: SuiteOptions, mut progress: impl FnMut(usize)) -> Result<Suite
                 att.push(DemoFigures::of(&tr, after_s).att_with_gps_deg);
                 flagged += usize::from(tr.gyro_bias_steps > 0);
                 steps.push(tr.gyro_bias_steps);
-                restored += usize::from(tr.ekf2_bias_restored);
+                restored += usize::from(tr.ekf2_bias_restored_samples > 0);
             }
             out.insert(
                 format!("tau_{tau_s:.0}_s"),
@@ -582,7 +585,8 @@ mod tests {
             run_demo_ekf2_bias(&scenario, 1, ap, cfg, 10.0, Some(mode)).expect("runs")
         };
         assert!(run(false, Ekf2BiasMode::Auto).ekf2_bias_restored);
-        assert!(!run(true, Ekf2BiasMode::Auto).ekf2_bias_restored);
+        let other = run(true, Ekf2BiasMode::Auto);
+        assert!(!other.ekf2_bias_restored && other.ekf2_bias_restored_samples == 0);
         assert!(run(true, Ekf2BiasMode::Restore).ekf2_bias_restored);
     }
 
