@@ -564,7 +564,7 @@ impl Pipeline {
             // EKF2 restarted with the autopilot: its biases are learnt
             // afresh (the last ones in use meanwhile).
             if let Some(s) = self.ekf2_bias.as_mut() {
-                s.restorer.relearn();
+                s.on_reboot(local_us);
             }
         }
         step

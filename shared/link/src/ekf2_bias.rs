@@ -434,6 +434,16 @@ impl Ekf2BiasSession {
         self.restorer.on_highres(time_usec, gyro, accel);
     }
 
+    /// The autopilot rebooted at `now_us`: EKF2 learns afresh
+    /// ([`Ekf2BiasRestorer::relearn`]; the last difference stays in use),
+    /// and a session still holding the IMU waits from now.
+    pub fn on_reboot(&mut self, now_us: u64) {
+        self.restorer.relearn();
+        if !self.restoring && self.stopped.is_none() {
+            self.began_us = now_us;
+        }
+    }
+
     /// True while EKF2's biases are being added back (learnt, or frozen).
     pub fn restoring(&self) -> bool {
         self.restoring
@@ -863,7 +873,11 @@ mod tests {
         assert!((30..=45).contains(&held), "{held}");
         assert!(gates[held..].iter().all(|g| *g == Ekf2BiasGate::Restore));
 
-        let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Auto, 5_000_000, 3.0);
+        // Begun 1.5 s before the first sample: the wait would be over at
+        // once, but a reboot then, while the IMU is held, starts it afresh.
+        let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Auto, 3_500_000, 3.0);
+        s.on_reboot(5_000_000);
+        assert_eq!(s.restorer.relearned, 1);
         let run = Px4Run {
             scaled: false,
             ..Px4Run::new(1_000)
