@@ -205,7 +205,9 @@ pub async fn run(opts: AppOptions) -> anyhow::Result<Summary> {
         Display::Tui => Some(Tui::start()?),
         _ => None,
     };
-    let deadline = opts.run_for.map(|d| tokio::time::Instant::now() + d);
+    let deadline = opts
+        .run_for
+        .and_then(|d| tokio::time::Instant::now().checked_add(d));
     let mut tick = tokio::time::interval(Duration::from_millis(100));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut next_status = opts.status_interval_s;

@@ -125,8 +125,10 @@ fn main() -> anyhow::Result<()> {
         .with_context(|| format!("--connect {}", cli.connect))?;
     anyhow::ensure!(cli.limit_m > 0.0, "--limit-m must be positive");
     let run_for = match cli.run_for {
-        Some(s) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
-        Some(s) => anyhow::bail!("--run-for {s}: must be a positive number of seconds"),
+        Some(s) if s.is_finite() && s > 0.0 && s <= 1e9 => Some(Duration::from_secs_f64(s)),
+        Some(s) => anyhow::bail!(
+            "--run-for {s}: must be a positive number of seconds, at most 1e9 (omit it to run until stopped)"
+        ),
         None => None,
     };
     let tracker = TrackerConfig {

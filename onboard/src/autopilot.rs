@@ -381,7 +381,8 @@ impl StreamSupervisor {
         if ack.command != apm::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL {
             return;
         }
-        *self.acks.entry(ack.result as u8).or_insert(0) += 1;
+        let n = self.acks.entry(ack.result as u8).or_insert(0);
+        *n = n.saturating_add(1);
         if !matches!(
             ack.result,
             MavResult::MAV_RESULT_ACCEPTED | MavResult::MAV_RESULT_IN_PROGRESS

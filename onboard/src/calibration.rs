@@ -409,4 +409,4 @@ pub fn from_estimator(est: &Estimator, p: Provenance) -> Option<Calibration> {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

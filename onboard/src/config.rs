@@ -613,6 +613,178 @@ impl OnboardConfig {
         toml::to_string(self).unwrap_or_else(|e| format!("# cannot serialise: {e}"))
     }
 
+    /// `[clock]`'s ranges: every value feeds the offset arithmetic (a NaN or
+    /// negative slew limit would stop it, a negative jump threshold make
+    /// every sample a reboot).
+    fn validate_clock(&self) -> Result<(), ConfigError> {
+        let c = &self.clock;
+        for (field, v, lo, hi, why) in [
+            (
+                "clock.reboot_jump_s",
+                c.reboot_jump_s,
+                1e-3,
+                3600.0,
+                "must be 0.001 to 3600 s",
+            ),
+            (
+                "clock.forward_jump_s",
+                c.forward_jump_s,
+                1e-3,
+                3600.0,
+                "must be 0.001 to 3600 s",
+            ),
+            (
+                "clock.max_slew_ppm",
+                c.max_slew_ppm,
+                0.0,
+                1e6,
+                "must be 0 to 1e6 ppm",
+            ),
+            (
+                "clock.min_delay_leak_ppm",
+                c.min_delay_leak_ppm,
+                0.0,
+                1e6,
+                "must be 0 to 1e6 ppm",
+            ),
+            (
+                "clock.timesync_max_rtt_ms",
+                c.timesync_max_rtt_ms,
+                1e-3,
+                1e5,
+                "must be 0.001 to 100 000 ms",
+            ),
+            (
+                "clock.timesync_tolerance_ms",
+                c.timesync_tolerance_ms,
+                1e-3,
+                1e5,
+                "must be 0.001 to 100 000 ms",
+            ),
+            (
+                "clock.confirm_samples",
+                f64::from(c.confirm_samples),
+                1.0,
+                1000.0,
+                "must be 1 to 1000 samples",
+            ),
+            (
+                "clock.timesync_samples",
+                c.timesync_samples as f64,
+                3.0,
+                10_000.0,
+                "must be 3 to 10 000 round trips",
+            ),
+        ] {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return Err(ConfigError::Invalid {
+                    field,
+                    value: v.to_string(),
+                    why,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// `[maneuvers.fly]`'s ranges: these are the safety limits of the
+    /// command path (docs/SAFETY.md), so a NaN, which every comparison
+    /// would let through, is refused.
+    fn validate_fly(&self) -> Result<(), ConfigError> {
+        let f = &self.maneuvers.fly;
+        let bad = |field: &'static str, v: f64, why: &'static str| ConfigError::Invalid {
+            field,
+            value: v.to_string(),
+            why,
+        };
+        for (field, v, lo, hi, why) in [
+            (
+                "maneuvers.fly.fence_radius_m",
+                f.fence_radius_m,
+                1.0,
+                1e5,
+                "must be 1 to 100 000 m",
+            ),
+            (
+                "maneuvers.fly.min_height_m",
+                f.min_height_m,
+                -1e4,
+                1e4,
+                "must be −10 000 to 10 000 m",
+            ),
+            (
+                "maneuvers.fly.max_height_m",
+                f.max_height_m,
+                -1e4,
+                1e4,
+                "must be −10 000 to 10 000 m",
+            ),
+            (
+                "maneuvers.fly.setpoint_rate_hz",
+                f.setpoint_rate_hz,
+                1.0,
+                100.0,
+                "must be 1 to 100 Hz (PX4 leaves OFFBOARD below 2 Hz)",
+            ),
+            (
+                "maneuvers.fly.heartbeat_timeout_s",
+                f.heartbeat_timeout_s,
+                0.1,
+                60.0,
+                "must be 0.1 to 60 s",
+            ),
+            (
+                "maneuvers.fly.rc_deadband_us",
+                f.rc_deadband_us,
+                1.0,
+                1000.0,
+                "must be 1 to 1000 µs",
+            ),
+            (
+                "maneuvers.fly.max_sigma_h_m",
+                f.max_sigma_h_m,
+                1e-3,
+                1e4,
+                "must be 0.001 to 10 000 m",
+            ),
+        ] {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return Err(bad(field, v, why));
+            }
+        }
+        if f.min_height_m >= f.max_height_m {
+            return Err(bad(
+                "maneuvers.fly.min_height_m",
+                f.min_height_m,
+                "must be below maneuvers.fly.max_height_m",
+            ));
+        }
+        if let Some([lat, lon, alt]) = f.home {
+            if !(lat.is_finite() && lat.abs() <= 90.0) {
+                return Err(bad(
+                    "maneuvers.fly.home",
+                    lat,
+                    "latitude must be −90 to 90°",
+                ));
+            }
+            if !(lon.is_finite() && lon.abs() <= 180.0) {
+                return Err(bad(
+                    "maneuvers.fly.home",
+                    lon,
+                    "longitude must be −180 to 180°",
+                ));
+            }
+            if !(alt.is_finite() && alt.abs() <= 1e5) {
+                return Err(bad(
+                    "maneuvers.fly.home",
+                    alt,
+                    "altitude must be within ±100 km",
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// Range checks the parser cannot do.
     pub fn validate(&self) -> Result<(), ConfigError> {
         fn positive(field: &'static str, v: f64) -> Result<(), ConfigError> {
@@ -626,10 +798,50 @@ impl OnboardConfig {
                 })
             }
         }
+        /// A finite number in `lo..=hi`.
+        fn within(
+            field: &'static str,
+            v: f64,
+            lo: f64,
+            hi: f64,
+            why: &'static str,
+        ) -> Result<(), ConfigError> {
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(ConfigError::Invalid {
+                    field,
+                    value: v.to_string(),
+                    why,
+                })
+            }
+        }
+        /// A positive number of seconds up to an hour (timers and
+        /// durations are built from them).
+        fn seconds(field: &'static str, v: f64) -> Result<(), ConfigError> {
+            positive(field, v)?;
+            within(
+                field,
+                v,
+                0.0,
+                3600.0,
+                "must be a number of seconds up to 3600",
+            )
+        }
+        /// A positive rate up to 1 kHz.
+        fn rate(field: &'static str, v: f64) -> Result<(), ConfigError> {
+            positive(field, v)?;
+            within(field, v, 0.0, 1000.0, "must be a rate in Hz up to 1000")
+        }
         self.estimator.validate()?;
         self.outage_calibration
             .validate()
             .map_err(ConfigError::OutageCalibration)?;
+        self.validate_clock()?;
+        self.validate_fly()?;
+        if let Some(c) = &self.calibration.values {
+            c.check(Path::new("[calibration.values]"))?;
+        }
         positive("streams.imu_rate_hz", self.streams.imu_rate_hz)?;
         let wait = self.streams.imu_lowpass_wait_s;
         if !(wait.is_finite() && wait >= 0.0) {
@@ -656,6 +868,10 @@ impl OnboardConfig {
         for (field, v) in m.limits.fields() {
             positive(field, v)?;
         }
+        seconds("maneuvers.limits.max_duration_s", m.limits.max_duration_s)?;
+        seconds("maneuvers.interval_s", m.interval_s)?;
+        seconds("maneuvers.catalogue.reference_s", c.reference_s)?;
+        seconds("maneuvers.catalogue.pulse_s", c.pulse_s)?;
         if !(c.eight_bank_deg > 0.0 && c.eight_bank_deg <= 60.0) {
             return Err(ConfigError::Invalid {
                 field: "maneuvers.catalogue.eight_bank_deg",
@@ -679,21 +895,26 @@ impl OnboardConfig {
                 why: "must be 0 (not asked) to 1000 Hz",
             });
         }
-        positive("streams.rerequest_s", self.streams.rerequest_s)?;
-        positive("streams.rate_window_s", self.streams.rate_window_s)?;
-        positive("output.rate_hz", self.output.rate_hz)?;
+        seconds("streams.rerequest_s", self.streams.rerequest_s)?;
+        seconds("streams.rate_window_s", self.streams.rate_window_s)?;
+        seconds("streams.imu_lowpass_wait_s", wait.max(f64::MIN_POSITIVE))?;
+        rate("streams.imu_rate_hz", self.streams.imu_rate_hz)?;
+        rate("streams.gps_rate_hz", self.streams.gps_rate_hz)?;
+        rate("output.rate_hz", self.output.rate_hz)?;
         positive("output.max_sigma_h_m", self.output.max_sigma_h_m)?;
-        positive("output.max_heading_wait_s", self.output.max_heading_wait_s)?;
-        positive(
+        positive("output.max_test_ratio", self.output.max_test_ratio)?;
+        seconds("output.max_heading_wait_s", self.output.max_heading_wait_s)?;
+        rate(
             "telemetry.estimator_status_hz",
             self.telemetry.estimator_status_hz,
         )?;
-        positive("telemetry.named_value_hz", self.telemetry.named_value_hz)?;
+        rate("telemetry.named_value_hz", self.telemetry.named_value_hz)?;
         positive("telemetry.limit_sigma_h_m", self.telemetry.limit_sigma_h_m)?;
-        positive("link.heartbeat_hz", self.link.heartbeat_hz)?;
-        positive("link.reconnect_min_s", self.link.reconnect_min_s)?;
-        positive("link.reconnect_max_s", self.link.reconnect_max_s)?;
-        positive("record.flush_interval_s", self.record.flush_interval_s)?;
+        rate("link.heartbeat_hz", self.link.heartbeat_hz)?;
+        seconds("link.connect_timeout_s", self.link.connect_timeout_s)?;
+        seconds("link.reconnect_min_s", self.link.reconnect_min_s)?;
+        seconds("link.reconnect_max_s", self.link.reconnect_max_s)?;
+        seconds("record.flush_interval_s", self.record.flush_interval_s)?;
         for (field, v) in [
             ("link.rx_batch_ms", self.link.rx_batch_ms),
             ("link.rx_guard_ms", self.link.rx_guard_ms),
@@ -773,6 +994,148 @@ mod tests {
             .expect_err("negative rate")
             .to_string();
         assert!(err.contains("streams.imu_rate_hz"), "{err}");
+    }
+
+    /// GIVEN values that would stop the clock's arithmetic, switch a fly
+    /// mode safety limit off (NaN passes every comparison), open the
+    /// output gate, or overflow a timer WHEN the file is read THEN each is
+    /// refused, naming the field.
+    #[test]
+    fn values_that_would_panic_or_disable_a_check_are_refused() {
+        for (text, field) in [
+            (
+                "[clock]
+max_slew_ppm = nan
+",
+                "clock.max_slew_ppm",
+            ),
+            (
+                "[clock]
+max_slew_ppm = -1.0
+",
+                "clock.max_slew_ppm",
+            ),
+            (
+                "[clock]
+max_slew_ppm = inf
+",
+                "clock.max_slew_ppm",
+            ),
+            (
+                "[clock]
+reboot_jump_s = -1.0
+",
+                "clock.reboot_jump_s",
+            ),
+            (
+                "[clock]
+forward_jump_s = 0.0
+",
+                "clock.forward_jump_s",
+            ),
+            (
+                "[clock]
+timesync_samples = 0
+",
+                "clock.timesync_samples",
+            ),
+            (
+                "[maneuvers.fly]
+fence_radius_m = nan
+",
+                "maneuvers.fly.fence_radius_m",
+            ),
+            (
+                "[maneuvers.fly]
+max_height_m = nan
+",
+                "maneuvers.fly.max_height_m",
+            ),
+            (
+                "[maneuvers.fly]
+min_height_m = 200.0
+",
+                "maneuvers.fly.min_height_m",
+            ),
+            (
+                "[maneuvers.fly]
+max_sigma_h_m = nan
+",
+                "maneuvers.fly.max_sigma_h_m",
+            ),
+            (
+                "[maneuvers.fly]
+rc_deadband_us = nan
+",
+                "maneuvers.fly.rc_deadband_us",
+            ),
+            (
+                "[maneuvers.fly]
+home = [nan, 8.0, 400.0]
+",
+                "maneuvers.fly.home",
+            ),
+            (
+                "[maneuvers.fly]
+home = [47.0, 200.0, 400.0]
+",
+                "maneuvers.fly.home",
+            ),
+            (
+                "[maneuvers.limits]
+max_duration_s = 1e12
+",
+                "maneuvers.limits.max_duration_s",
+            ),
+            (
+                "[output]
+max_test_ratio = nan
+",
+                "output.max_test_ratio",
+            ),
+            (
+                "[link]
+connect_timeout_s = 1e30
+",
+                "link.connect_timeout_s",
+            ),
+            (
+                "[link]
+connect_timeout_s = inf
+",
+                "link.connect_timeout_s",
+            ),
+            (
+                "[link]
+reconnect_min_s = 1e19
+",
+                "link.reconnect_min_s",
+            ),
+            (
+                "[link]
+heartbeat_hz = 1e10
+",
+                "link.heartbeat_hz",
+            ),
+            (
+                "[telemetry]
+named_value_hz = 5e9
+",
+                "telemetry.named_value_hz",
+            ),
+        ] {
+            let err = OnboardConfig::from_toml(text, Path::new("x"))
+                .expect_err(text)
+                .to_string();
+            assert!(err.contains(field), "{text}: {err}");
+        }
+        // Inline calibration values get the file's checks.
+        let mut cfg = OnboardConfig::default();
+        let mut c = crate::calibration::tests::sample();
+        c.gps_pos_latency_s = [f64::NAN, 0.01];
+        cfg.calibration.values = Some(c);
+        let err = cfg.validate().expect_err("NaN latency").to_string();
+        assert!(err.contains("[calibration.values]"), "{err}");
     }
 
     #[test]

@@ -429,7 +429,12 @@ pub fn gpst_calendar_to_sow_us(
     sod_us: u64,
     week: u32,
 ) -> Option<u64> {
-    if !(1..=12).contains(&month) || !(1..=31).contains(&day) || sod_us >= 86_400_000_000 {
+    // Years outside GPS's era would overflow the day arithmetic below.
+    if !(1980..=2200).contains(&year)
+        || !(1..=12).contains(&month)
+        || !(1..=31).contains(&day)
+        || sod_us >= 86_400_000_000
+    {
         return None;
     }
     let days = days_from_civil(year, month, day);
@@ -1473,6 +1478,11 @@ pub(crate) mod tests {
             Some(604_799_000_000)
         );
         assert_eq!(gpst_unix_to_sow_us(1_752_003_261, 1.0, 2374), None);
+        // A year whose day count would overflow (a corrupt .pos line) is
+        // not a date of GPS's era: no overflow, none.
+        for year in [i64::MIN, -1, 1979, 2201, 300_000_000_000, i64::MAX] {
+            assert_eq!(gpst_calendar_to_sow_us(year, 7, 6, 0, 2374), None, "{year}");
+        }
         assert_eq!(gpst_unix_to_sow_us(1_752_003_261, f64::NAN, 2374), None);
         assert!(parse_pos_time("2025/07/08", "19:34:61.0").is_err());
         assert!(parse_pos_time("2374", "243258.499").is_err());

@@ -16,6 +16,9 @@ use mavins_onboard::dataset::{Drive0708, OutageProtocol};
 use mavins_onboard::replay_dataset::{run_protocol, FilterReport, ReplaySettings};
 use mavins_onboard::run::{run, RunOptions};
 
+/// Longest `--run-for`, s (about 32 years: timers are built from it).
+const MAX_RUN_FOR_S: f64 = 1e9;
+
 /// GPS/INS estimator for drones with low-cost MEMS sensors, attached to a PX4
 /// or ArduPilot autopilot over MAVLink (serial, UDP or TCP).
 ///
@@ -537,8 +540,8 @@ fn run_command(
     }
     cfg.validate()?;
     let run_for = match run_for {
-        Some(s) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
-        Some(s) => bail!("--run-for {s}: give a positive number of seconds"),
+        Some(s) if s.is_finite() && s > 0.0 && s <= MAX_RUN_FOR_S => Some(Duration::from_secs_f64(s)),
+        Some(s) => bail!("--run-for {s}: give a positive number of seconds, at most {MAX_RUN_FOR_S:e} (omit it to run until stopped)"),
         None => None,
     };
     // One thread: the link tasks and the estimator task hand every message

@@ -87,7 +87,13 @@ pub struct IngressCounters {
     pub ekf2_bias_unpaired: u64,
     /// Local time (µs) EKF2's biases began to be added back, if they were.
     pub ekf2_bias_restoring_since: Option<u64>,
+    /// SYSTEM_TIME with a Unix time outside 2000–2200, not used.
+    pub implausible_system_time: u64,
 }
+
+/// The Unix times (µs) a SYSTEM_TIME may carry to be used: 2000-01-01 to
+/// 2200-01-01.
+const PLAUSIBLE_UNIX_US: (u64, u64) = (946_684_800_000_000, 7_258_118_400_000_000);
 
 /// What one message did.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -438,8 +444,16 @@ impl Pipeline {
                 return step;
             }
             MavMessage::SYSTEM_TIME(st) if st.time_unix_usec > 0 => {
-                // Kept for GPS_INPUT's week / time of week.
-                self.unix_minus_local_us = Some(st.time_unix_usec as i64 - local_us as i64);
+                // Kept for GPS_INPUT's week / time of week; a time outside
+                // 2000–2200 (no GPS time yet, a corrupt field) is not used.
+                let plausible =
+                    (PLAUSIBLE_UNIX_US.0..PLAUSIBLE_UNIX_US.1).contains(&st.time_unix_usec);
+                match (plausible, i64::try_from(local_us)) {
+                    (true, Ok(local)) => {
+                        self.unix_minus_local_us = Some(st.time_unix_usec as i64 - local);
+                    }
+                    _ => self.counters.implausible_system_time += 1,
+                }
                 return step;
             }
             _ => {}
@@ -756,6 +770,35 @@ mod tests {
             }
         }
         p
+    }
+
+    /// GIVEN a detected autopilot WHEN SYSTEM_TIME carries a Unix time
+    /// outside 2000–2200 (u64::MAX, i64::MAX: the subtraction from the local
+    /// clock would overflow) THEN it is counted and not used; a plausible
+    /// one is used.
+    #[test]
+    fn an_implausible_system_time_is_counted_not_used() {
+        use mavins_link::dialect::SYSTEM_TIME_DATA;
+        let mut p = detected(
+            &OnboardConfig::default(),
+            MavAutopilot::MAV_AUTOPILOT_PX4,
+            MavType::MAV_TYPE_QUADROTOR,
+        );
+        for t in [u64::MAX, i64::MAX as u64, 1, 7_300_000_000_000_000] {
+            let m = MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+                time_unix_usec: t,
+                time_boot_ms: 1000,
+            });
+            p.handle(Role::Autopilot, 5_000, &HEADER, &m);
+            assert!(p.unix_minus_local_us.is_none(), "{t}");
+        }
+        assert_eq!(p.counters().implausible_system_time, 4);
+        let m = MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+            time_unix_usec: 1_780_272_000_000_000,
+            time_boot_ms: 1000,
+        });
+        p.handle(Role::Autopilot, 5_000, &HEADER, &m);
+        assert_eq!(p.unix_minus_local_us, Some(1_780_272_000_000_000 - 5_000));
     }
 
     /// GIVEN PX4 WHEN HIGHRES_IMU carries EKF2's bias subtracted and

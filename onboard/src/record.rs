@@ -405,15 +405,30 @@ pub fn read_lenient(bytes: &[u8]) -> Result<LenientRead, mcap::McapError> {
     )?;
     let mut messages = Vec::new();
     let mut stopped_at = None;
-    for m in stream {
-        match m {
-            Ok(m) => messages.push(m),
-            Err(e) => {
+    let mut stream = stream;
+    // The mcap crate (0.26) indexes some damaged records without a length
+    // check (an attachment cut before its CRC) and panics: such a file is
+    // read up to that record, as any other damage is, and the panic's
+    // message is not printed (the hook is silent while reading; the
+    // callers are command-line tools reading one file).
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    loop {
+        let next = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| stream.next()));
+        match next {
+            Ok(None) => break,
+            Ok(Some(Ok(m))) => messages.push(m),
+            Ok(Some(Err(e))) => {
                 stopped_at = Some(e.to_string());
+                break;
+            }
+            Err(_) => {
+                stopped_at = Some("a damaged record the MCAP reader cannot parse".into());
                 break;
             }
         }
     }
+    std::panic::set_hook(hook);
     Ok(LenientRead {
         messages,
         stopped_at,

@@ -249,3 +249,29 @@ async fn kill_9_leaves_a_file_readable_up_to_the_last_flush() {
     );
     let _ = std::fs::remove_file(&path);
 }
+
+/// GIVEN an MCAP file whose attachment record ends before its CRC (the
+/// mcap 0.26 reader slices it without a length check and panics) WHEN it is
+/// read leniently, and replayed THEN the read stops at that record with an
+/// error text — no panic — and `replay` says the recording holds nothing
+/// to rerun.
+#[test]
+fn a_damaged_record_the_mcap_reader_would_panic_on_ends_the_read() {
+    let mut bytes = b"\x89MCAP0\r\n".to_vec();
+    // Attachment (opcode 9): log time, create time, empty name and media
+    // type, data length 0 — and no CRC.
+    bytes.push(0x09);
+    bytes.extend_from_slice(&32u64.to_le_bytes());
+    bytes.extend_from_slice(&[0u8; 32]);
+    let read = mavins_onboard::record::read_lenient(&bytes).expect("a stream");
+    assert!(read.messages.is_empty());
+    let why = read.stopped_at.expect("stopped at the record");
+    println!("stopped: {why}");
+    let path = temp_mcap("damaged-attachment");
+    std::fs::write(&path, &bytes).expect("write");
+    let (ok, out) = replay(&path);
+    let _ = std::fs::remove_file(&path);
+    println!("{out}");
+    assert!(!ok, "nothing to replay");
+    assert!(!out.contains("panicked"), "{out}");
+}

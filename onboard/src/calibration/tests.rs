@@ -12,7 +12,7 @@ fn temp(name: &str) -> PathBuf {
     std::env::temp_dir().join(format!("mavins-cal-{}-{name}.toml", std::process::id()))
 }
 
-fn sample() -> Calibration {
+pub(crate) fn sample() -> Calibration {
     let t = TriadValues {
         bias: [1e-3, -2e-3, 5e-4],
         scale_factor: [0.004, -0.002, 0.006],
