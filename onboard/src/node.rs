@@ -546,6 +546,9 @@ impl Node {
                 (mavins_link::ekf2_bias::Ekf2BiasStop::TooFewPairs, _) => {
                     Some("INS: SCALED_IMU unpaired: HIGHRES as sent")
                 }
+                (mavins_link::ekf2_bias::Ekf2BiasStop::NotEverySampleStreamed, _) => {
+                    Some("INS: IMU_INTEG_RATE > IMU rate: HIGHRES as sent")
+                }
             };
             if let Some(text) = text {
                 let ev = Event {

@@ -367,6 +367,26 @@ impl Pipeline {
             debug_assert!(set, "upstream IMU processing {c:?} refused");
             self.imu_filter_applied = true;
             step.imu_filter = Some(c);
+            // PX4: every integrated sample must be streamed for SCALED_IMU
+            // to pair (`px4_ekf2_bias = "auto"`).
+            let imu_interval_s = self
+                .plan
+                .as_ref()
+                .and_then(|p| p.requests.first())
+                .map_or(0.0, |r| f64::from(r.interval_us) * 1e-6);
+            if let Some(s) = self.ekf2_bias.as_mut() {
+                if let Some(why) =
+                    s.on_integration_interval(c.upstream.integration_interval_s, imu_interval_s)
+                {
+                    tracing::warn!(
+                        integration_interval_ms = c.upstream.integration_interval_s * 1e3,
+                        highres_interval_ms = imu_interval_s * 1e3,
+                        "{}",
+                        why.describe()
+                    );
+                    step.ekf2_bias_stop = Some((why, s.restoring()));
+                }
+            }
         }
     }
 
@@ -770,6 +790,32 @@ mod tests {
             }
         }
         p
+    }
+
+    /// GIVEN PX4 with `px4_ekf2_bias = "auto"` WHEN it integrates at 400 Hz
+    /// (`IMU_INTEG_RATE`), faster than the 4 ms HIGHRES_IMU asked THEN the
+    /// restore stops at once (SCALED_IMU's sample is often not streamed),
+    /// said in the step; at 250 Hz it goes on.
+    #[test]
+    fn px4_integrating_faster_than_highres_imu_streams_is_not_restored() {
+        for (rate, stops) in [(400, true), (250, false), (200, false)] {
+            let mut p = detected(
+                &OnboardConfig::default(),
+                MavAutopilot::MAV_AUTOPILOT_PX4,
+                MavType::MAV_TYPE_QUADROTOR,
+            );
+            let m = param_value_int32_bytewise("IMU_INTEG_RATE", rate, 0, 1).expect("valid");
+            let step = p.handle(Role::Autopilot, 2_000, &HEADER, &m);
+            assert_eq!(
+                step.ekf2_bias_stop,
+                stops.then_some((Ekf2BiasStop::NotEverySampleStreamed, false)),
+                "{rate} Hz"
+            );
+            assert_eq!(
+                p.ekf2_bias_stopped(),
+                stops.then_some(Ekf2BiasStop::NotEverySampleStreamed)
+            );
+        }
     }
 
     /// GIVEN a detected autopilot WHEN SYSTEM_TIME carries a Unix time

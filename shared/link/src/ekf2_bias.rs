@@ -370,6 +370,11 @@ pub enum Ekf2BiasStop {
     TooFewPairs,
     /// SCALED_IMU carries another IMU ([`SameImu::Different`]; `auto`).
     NotTheSameImu,
+    /// HIGHRES_IMU is asked for less often than PX4 integrates samples
+    /// (`IMU_INTEG_RATE` above the stream's rate): SCALED_IMU's sample is
+    /// often not among those streamed, and the check would call the same
+    /// IMU another (`auto`).
+    NotEverySampleStreamed,
 }
 
 impl Ekf2BiasStop {
@@ -379,6 +384,7 @@ impl Ekf2BiasStop {
             Self::NoScaledImu => "PX4 streams no SCALED_IMU: EKF2's biases stay subtracted from HIGHRES_IMU",
             Self::TooFewPairs => "PX4's SCALED_IMU did not pair with HIGHRES_IMU often enough in time: EKF2's biases stay subtracted",
             Self::NotTheSameImu => "PX4's SCALED_IMU is not HIGHRES_IMU's IMU (their differences jump by more than the counts allow): EKF2's biases stay subtracted, or frozen at the last difference if they were being restored",
+            Self::NotEverySampleStreamed => "PX4 integrates IMU samples faster (IMU_INTEG_RATE) than HIGHRES_IMU is streamed, so SCALED_IMU cannot be paired sample for sample: EKF2's biases stay subtracted (raise the IMU rate asked, or set px4_ekf2_bias = \"restore\")",
         }
     }
 }
@@ -504,20 +510,45 @@ impl Ekf2BiasSession {
                 return (Ekf2BiasGate::Hold, None);
             }
         };
-        if let Some(s) = stop {
-            self.stopped = Some(s);
+        match stop {
+            Some(s) => (self.stop(s), Some(s)),
+            None => (Ekf2BiasGate::Restore, None),
+        }
+    }
+
+    /// Stops the session for `why` (a session restoring freezes its
+    /// difference); returns the gate from now on. A second stop keeps the
+    /// first reason.
+    pub fn stop(&mut self, why: Ekf2BiasStop) -> Ekf2BiasGate {
+        if self.stopped.is_none() {
+            self.stopped = Some(why);
             if self.restoring {
                 self.frozen = self.restorer.bias();
                 self.restoring = self.frozen.is_some();
             }
-            let g = if self.restoring {
-                Ekf2BiasGate::Restore
-            } else {
-                Ekf2BiasGate::AsSent
-            };
-            return (g, Some(s));
         }
-        (Ekf2BiasGate::Restore, None)
+        if self.restoring {
+            Ekf2BiasGate::Restore
+        } else {
+            Ekf2BiasGate::AsSent
+        }
+    }
+
+    /// `auto` only: PX4's integration interval became known; when
+    /// HIGHRES_IMU is asked for less often (`imu_interval_s` more than
+    /// 1.2 × `integration_interval_s`), stops with
+    /// [`Ekf2BiasStop::NotEverySampleStreamed`] and returns it.
+    pub fn on_integration_interval(
+        &mut self,
+        integration_interval_s: f64,
+        imu_interval_s: f64,
+    ) -> Option<Ekf2BiasStop> {
+        let sparse = integration_interval_s > 0.0 && imu_interval_s > 1.2 * integration_interval_s;
+        if self.mode != Ekf2BiasMode::Auto || !sparse || self.stopped.is_some() {
+            return None;
+        }
+        self.stop(Ekf2BiasStop::NotEverySampleStreamed);
+        Some(Ekf2BiasStop::NotEverySampleStreamed)
     }
 }
 
@@ -890,6 +921,32 @@ mod tests {
             .count();
         assert_eq!(held, 300, "1.5 s at 200 Hz");
         assert!(gates[held..].iter().all(|g| *g == Ekf2BiasGate::AsSent));
+    }
+
+    /// GIVEN `auto` WHEN HIGHRES_IMU is asked every 4 ms and PX4
+    /// integrates every 2.5 ms THEN it stops, once; at 4 or 5 ms it does
+    /// not; `restore` never stops for it; a restoring session freezes.
+    #[test]
+    fn an_integration_faster_than_the_stream_stops_auto() {
+        let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Auto, 0, 3.0);
+        assert_eq!(s.on_integration_interval(0.005, 0.004), None);
+        assert_eq!(s.on_integration_interval(0.004, 0.004), None);
+        assert_eq!(
+            s.on_integration_interval(0.0025, 0.004),
+            Some(Ekf2BiasStop::NotEverySampleStreamed)
+        );
+        assert_eq!(s.on_integration_interval(0.0025, 0.004), None);
+        assert_eq!(s.gate(1).0, Ekf2BiasGate::AsSent);
+        let mut r = Ekf2BiasSession::new(Ekf2BiasMode::Restore, 0, 3.0);
+        assert_eq!(r.on_integration_interval(0.0025, 0.004), None);
+        // Restoring, then stopped: the difference in use stays.
+        let mut s = Ekf2BiasSession::new(Ekf2BiasMode::Auto, 5_000_000, 3.0);
+        let (gates, _) = px4_at_rest(&mut s, Px4Run::new(400));
+        assert_eq!(*gates.last().expect("gated"), Ekf2BiasGate::Restore);
+        let before = s.bias().expect("restoring");
+        assert_eq!(s.stop(Ekf2BiasStop::TooFewPairs), Ekf2BiasGate::Restore);
+        assert_eq!(s.bias(), Some(before));
+        assert_eq!(s.stopped(), Some(Ekf2BiasStop::TooFewPairs));
     }
 
     #[test]
