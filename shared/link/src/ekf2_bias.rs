@@ -679,6 +679,14 @@ mod tests {
         }
     }
 
+    /// HIGHRES_IMU samples held before the first decision.
+    fn held_samples(gates: &[Ekf2BiasGate]) -> usize {
+        gates
+            .iter()
+            .take_while(|g| **g == Ekf2BiasGate::Hold)
+            .count()
+    }
+
     /// One simulated PX4 run for the session tests.
     #[derive(Debug, Clone, Copy)]
     struct Px4Run {
@@ -798,10 +806,7 @@ mod tests {
                 ..Px4Run::new(2_000)
             };
             let (gates, notes) = px4_at_rest(&mut s, run);
-            let held = gates
-                .iter()
-                .take_while(|g| **g == Ekf2BiasGate::Hold)
-                .count();
+            let held = held_samples(&gates);
             println!(
                 "same IMU, still {still}, every {drop_every}th lost, noise {noise:?}: held {held} samples, {} checks failed, {} unpaired",
                 s.restorer.checks_failed, s.restorer.unpaired
@@ -865,10 +870,7 @@ mod tests {
         };
         let (gates2, notes) = px4_at_rest(&mut s, run);
         assert_eq!(notes, vec![Ekf2BiasStop::NotTheSameImu]);
-        let held = gates
-            .iter()
-            .take_while(|g| **g == Ekf2BiasGate::Hold)
-            .count();
+        let held = held_samples(&gates);
         assert!(gates2[held..].iter().all(|g| *g == Ekf2BiasGate::Restore));
         let frozen = s.bias().expect("frozen");
         let moving = s.restorer.bias().expect("learnt");
@@ -897,10 +899,7 @@ mod tests {
         let (gates, notes) = px4_at_rest(&mut s, run);
         assert!(notes.is_empty());
         assert_eq!(s.restorer.same_imu(), SameImu::Different);
-        let held = gates
-            .iter()
-            .take_while(|g| **g == Ekf2BiasGate::Hold)
-            .count();
+        let held = held_samples(&gates);
         assert!((30..=45).contains(&held), "{held}");
         assert!(gates[held..].iter().all(|g| *g == Ekf2BiasGate::Restore));
 
@@ -915,10 +914,7 @@ mod tests {
         };
         let (gates, notes) = px4_at_rest(&mut s, run);
         assert_eq!(notes, vec![Ekf2BiasStop::NoScaledImu]);
-        let held = gates
-            .iter()
-            .take_while(|g| **g == Ekf2BiasGate::Hold)
-            .count();
+        let held = held_samples(&gates);
         assert_eq!(held, 300, "1.5 s at 200 Hz");
         assert!(gates[held..].iter().all(|g| *g == Ekf2BiasGate::AsSent));
     }
