@@ -383,7 +383,7 @@ impl Ekf2BiasStop {
         match self {
             Self::NoScaledImu => "PX4 streams no SCALED_IMU: EKF2's biases stay subtracted from HIGHRES_IMU",
             Self::TooFewPairs => "PX4's SCALED_IMU did not pair with HIGHRES_IMU often enough in time: EKF2's biases stay subtracted",
-            Self::NotTheSameImu => "PX4's SCALED_IMU is not HIGHRES_IMU's IMU (their differences jump by more than the counts allow): EKF2's biases stay subtracted, or frozen at the last difference if they were being restored",
+            Self::NotTheSameImu => "PX4's SCALED_IMU is not HIGHRES_IMU's IMU, or HIGHRES_IMU does not carry every sample (their differences jump by more than the counts allow): EKF2's biases stay subtracted, or frozen at the last difference if they were being restored",
             Self::NotEverySampleStreamed => "PX4 integrates IMU samples faster (IMU_INTEG_RATE) than HIGHRES_IMU is streamed, so SCALED_IMU cannot be paired sample for sample: EKF2's biases stay subtracted (raise the IMU rate asked, or set px4_ekf2_bias = \"restore\")",
         }
     }
