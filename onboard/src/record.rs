@@ -20,6 +20,8 @@
 //! the last flush is readable by a lenient reader (see [`read_lenient`]).
 //! `finish` writes the summary and footer on SIGINT / SIGTERM.
 
+pub use mavins_link::mcap_read::{read_lenient, record_length_limit, LenientRead};
+
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
@@ -383,54 +385,4 @@ pub fn role_name(r: Role) -> &'static str {
         Role::Autopilot => "autopilot",
         Role::Gcs => "gcs",
     }
-}
-
-/// A recording read back leniently.
-#[derive(Debug)]
-pub struct LenientRead {
-    /// Messages read, in file order.
-    pub messages: Vec<mcap::Message<'static>>,
-    /// The read ended at an error (a truncated or damaged file) rather than
-    /// at the data end; its text.
-    pub stopped_at: Option<String>,
-}
-
-/// Reads every message of an MCAP file up to the end or the first damaged
-/// record: a file cut by `kill -9` (no summary, no footer, no end magic)
-/// yields everything up to the last completed chunk, i.e. the last flush.
-pub fn read_lenient(bytes: &[u8]) -> Result<LenientRead, mcap::McapError> {
-    let stream = mcap::read::MessageStream::new_with_options(
-        bytes,
-        mcap::read::Options::IgnoreEndMagic.into(),
-    )?;
-    let mut messages = Vec::new();
-    let mut stopped_at = None;
-    let mut stream = stream;
-    // The mcap crate (0.26) indexes some damaged records without a length
-    // check (an attachment cut before its CRC) and panics: such a file is
-    // read up to that record, as any other damage is, and the panic's
-    // message is not printed (the hook is silent while reading; the
-    // callers are command-line tools reading one file).
-    let hook = std::panic::take_hook();
-    std::panic::set_hook(Box::new(|_| {}));
-    loop {
-        let next = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| stream.next()));
-        match next {
-            Ok(None) => break,
-            Ok(Some(Ok(m))) => messages.push(m),
-            Ok(Some(Err(e))) => {
-                stopped_at = Some(e.to_string());
-                break;
-            }
-            Err(_) => {
-                stopped_at = Some("a damaged record the MCAP reader cannot parse".into());
-                break;
-            }
-        }
-    }
-    std::panic::set_hook(hook);
-    Ok(LenientRead {
-        messages,
-        stopped_at,
-    })
 }

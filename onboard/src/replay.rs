@@ -31,14 +31,13 @@ pub enum ReplayError {
         #[source]
         source: std::io::Error,
     },
-    /// Not an MCAP file.
-    #[error("{path} is not a readable MCAP file: {source}")]
+    /// Not an MCAP file, or damaged before its first message.
+    #[error("{path} is not a readable MCAP file: {why}")]
     Mcap {
         /// The file.
         path: PathBuf,
         /// The reader's reason.
-        #[source]
-        source: mcap::McapError,
+        why: String,
     },
     /// The recording has no configuration message.
     #[error("{0} has no {TOPIC_CONFIG} message (not recorded by mavins-onboard run?)")]
@@ -176,10 +175,13 @@ pub(crate) fn walk(
         path: path.to_path_buf(),
         source,
     })?;
-    let read = read_lenient(&bytes).map_err(|source| ReplayError::Mcap {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let read = read_lenient(&bytes);
+    if let (true, Some(why)) = (read.messages.is_empty(), &read.stopped_at) {
+        return Err(ReplayError::Mcap {
+            path: path.to_path_buf(),
+            why: why.clone(),
+        });
+    }
     let msgs = read.messages;
     let config = msgs
         .iter()

@@ -222,7 +222,7 @@ async fn kill_9_leaves_a_file_readable_up_to_the_last_flush() {
         .and_then(|r| r);
     assert!(strict.is_err(), "a killed recording is not a complete MCAP");
     // … the lenient one reads everything up to the last flush.
-    let read = mavins_onboard::record::read_lenient(&bytes).expect("lenient read");
+    let read = mavins_onboard::record::read_lenient(&bytes);
     let estimates = read
         .messages
         .iter()
@@ -263,7 +263,7 @@ fn a_damaged_record_the_mcap_reader_would_panic_on_ends_the_read() {
     bytes.push(0x09);
     bytes.extend_from_slice(&32u64.to_le_bytes());
     bytes.extend_from_slice(&[0u8; 32]);
-    let read = mavins_onboard::record::read_lenient(&bytes).expect("a stream");
+    let read = mavins_onboard::record::read_lenient(&bytes);
     assert!(read.messages.is_empty());
     let why = read.stopped_at.expect("stopped at the record");
     println!("stopped: {why}");
@@ -274,4 +274,86 @@ fn a_damaged_record_the_mcap_reader_would_panic_on_ends_the_read() {
     println!("{out}");
     assert!(!ok, "nothing to replay");
     assert!(!out.contains("panicked"), "{out}");
+}
+
+/// An MCAP record: opcode, little-endian u64 length, body.
+fn mcap_record(opcode: u8, body: &[u8]) -> Vec<u8> {
+    let mut r = vec![opcode];
+    r.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    r.extend_from_slice(body);
+    r
+}
+
+/// An MCAP string: little-endian u32 length, bytes.
+fn mcap_string(s: &str) -> Vec<u8> {
+    let mut r = (s.len() as u32).to_le_bytes().to_vec();
+    r.extend_from_slice(s.as_bytes());
+    r
+}
+
+/// GIVEN a crafted MCAP file whose LZ4 chunk holds one good message and
+/// then a message record whose length field claims 2⁴⁰ bytes (1 TiB; the
+/// chunk and the file are a few hundred bytes) WHEN it is read leniently,
+/// and replayed THEN the read keeps the good message and stops at the
+/// lying record with a text that names its size — it does not ask the
+/// allocator for a terabyte (which aborts the process: no panic hook, no
+/// error) — and `replay` ends with an error, not an abort.
+#[test]
+fn a_chunk_record_claiming_a_terabyte_ends_the_read_without_allocating_it() {
+    let mut records = Vec::new();
+    // Channel 1, no schema, topic /t, encoding json, no metadata.
+    let mut channel = 1u16.to_le_bytes().to_vec();
+    channel.extend_from_slice(&0u16.to_le_bytes());
+    channel.extend(mcap_string("/t"));
+    channel.extend(mcap_string("json"));
+    channel.extend_from_slice(&0u32.to_le_bytes());
+    records.extend(mcap_record(0x04, &channel));
+    // A good message: channel 1, sequence 0, log and publish time 1 s.
+    let mut message = 1u16.to_le_bytes().to_vec();
+    message.extend_from_slice(&0u32.to_le_bytes());
+    message.extend_from_slice(&1_000_000_000u64.to_le_bytes());
+    message.extend_from_slice(&1_000_000_000u64.to_le_bytes());
+    message.extend_from_slice(b"{}");
+    records.extend(mcap_record(0x05, &message));
+    // The lying record: a message header claiming 2⁴⁰ bytes, 22 present.
+    records.push(0x05);
+    records.extend_from_slice(&(1u64 << 40).to_le_bytes());
+    records.extend_from_slice(&message[..22]);
+    let mut encoder = lz4::EncoderBuilder::new()
+        .build(Vec::new())
+        .expect("lz4 encoder");
+    std::io::Write::write_all(&mut encoder, &records).expect("lz4 write");
+    let (compressed, done) = encoder.finish();
+    done.expect("lz4 finish");
+    // Chunk: start / end time, uncompressed size and CRC (0: unchecked),
+    // compression, compressed length, compressed records.
+    let mut chunk = 1_000_000_000u64.to_le_bytes().to_vec();
+    chunk.extend_from_slice(&1_000_000_000u64.to_le_bytes());
+    chunk.extend_from_slice(&(records.len() as u64).to_le_bytes());
+    chunk.extend_from_slice(&0u32.to_le_bytes());
+    chunk.extend(mcap_string("lz4"));
+    chunk.extend_from_slice(&(compressed.len() as u64).to_le_bytes());
+    chunk.extend_from_slice(&compressed);
+    let mut bytes = b"\x89MCAP0\r\n".to_vec();
+    let mut header = mcap_string("");
+    header.extend(mcap_string("crafted"));
+    bytes.extend(mcap_record(0x01, &header));
+    bytes.extend(mcap_record(0x06, &chunk));
+
+    let read = mavins_onboard::record::read_lenient(&bytes);
+    assert_eq!(read.messages.len(), 1, "the good message before the lie");
+    assert_eq!(read.messages[0].channel.topic, "/t");
+    let why = read.stopped_at.expect("stopped at the lying record");
+    println!("stopped: {why}");
+    assert!(why.contains(&(1u64 << 40).to_string()), "{why}");
+    let path = temp_mcap("terabyte-record");
+    std::fs::write(&path, &bytes).expect("write");
+    let (ok, out) = replay(&path);
+    let _ = std::fs::remove_file(&path);
+    println!("{out}");
+    assert!(!ok, "nothing of mavins' to replay");
+    assert!(
+        !out.contains("memory allocation") && !out.contains("panicked"),
+        "{out}"
+    );
 }

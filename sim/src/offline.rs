@@ -50,6 +50,15 @@ pub enum OfflineError {
         #[source]
         source: mcap::McapError,
     },
+    /// The MCAP's messages end at a damaged record or before the file's
+    /// data end.
+    #[error("{path}: the MCAP read stopped early: {why} (was it finished? try `mcap recover`)")]
+    Damaged {
+        /// The file.
+        path: PathBuf,
+        /// The reader's reason.
+        why: String,
+    },
     /// A message or CSV line does not parse.
     #[error("{path}: {what}")]
     Format {
@@ -150,6 +159,20 @@ fn mcap_err(path: &Path) -> impl Fn(mcap::McapError) -> OfflineError + '_ {
     }
 }
 
+/// Every message of the MCAP file `buf` (read from `path`), read within
+/// bounds (`mavins_link::mcap_read`); a file that ends early is an error,
+/// not a shorter log.
+fn mcap_messages(path: &Path, buf: &[u8]) -> Result<Vec<mcap::Message<'static>>, OfflineError> {
+    let read = mavins_link::mcap_read::read_lenient(buf);
+    match read.stopped_at {
+        Some(why) => Err(OfflineError::Damaged {
+            path: path.to_path_buf(),
+            why,
+        }),
+        None => Ok(read.messages),
+    }
+}
+
 fn json<'a, T: Deserialize<'a>>(
     path: &Path,
     topic: &str,
@@ -192,8 +215,7 @@ fn load_truth(path: &Path) -> Result<Truth, OfflineError> {
     let origin = metadata_origin(path, &buf)?;
     let mut fixes: Vec<(u64, Geodetic)> = Vec::new();
     let mut att = Vec::new();
-    for m in mcap::MessageStream::new(&buf).map_err(mcap_err(path))? {
-        let m = m.map_err(mcap_err(path))?;
+    for m in mcap_messages(path, &buf)? {
         let t_us = m.log_time / 1000;
         match m.channel.topic.as_str() {
             topics::TRUTH_FIX => {
@@ -232,8 +254,7 @@ enum Est {
 fn load_mcap_estimates(path: &Path, frame: &LocalNed) -> Result<Vec<Est>, OfflineError> {
     let buf = read(path)?;
     let mut out = Vec::new();
-    for m in mcap::MessageStream::new(&buf).map_err(mcap_err(path))? {
-        let m = m.map_err(mcap_err(path))?;
+    for m in mcap_messages(path, &buf)? {
         if !m.channel.topic.starts_with("/estimate") {
             continue;
         }

@@ -146,5 +146,15 @@ async fn a_lockstep_run_records_mcap_and_csv() {
     assert_eq!(s.score.horizontal_m.n, 251);
     assert!(s.score.horizontal_m.max < 1e-3 && s.score.vertical_m.max < 1e-3);
     assert!(s.score.attitude_deg.max < 1e-6);
+    // The same truth cut in half (a run killed mid-way) is refused, with
+    // the reason, rather than scored as a shorter flight.
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &buf[..buf.len() / 2]).unwrap_or_else(|e| panic!("{e}"));
+    let refused = mavins_sim::offline::score_files(&cut, &dir.join("csv").join("truth.csv"));
+    let why = match refused {
+        Err(e) => e.to_string(),
+        Ok(s) => panic!("a cut truth file was scored: {s:?}"),
+    };
+    assert!(why.contains("was it finished?"), "{why}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -33,6 +33,9 @@
 //!   and verifies when [`LinkOptions::signing`] is set.
 //! - [`estimate`]: ODOMETRY, VISION_POSITION_ESTIMATE and GPS_INPUT, built
 //!   by a companion and decoded by an autopilot (or the simulator's scoring).
+//! - [`mcap_read`]: recordings read back leniently and within bounds
+//!   ([`mcap_read::read_lenient`]: a cut file reads to its last flush, a
+//!   damaged or lying record ends the read with its reason).
 //! - [`modes`]: the flight modes ([`modes::FlightMode`]: mission, guided,
 //!   hold) and their `custom_mode` numbers per stack and airframe —
 //!   [`modes::custom_mode`], [`modes::flight_mode`].
@@ -68,6 +71,7 @@ pub mod ekf2_bias;
 pub mod estimate;
 pub mod frame;
 pub mod gcs;
+pub mod mcap_read;
 pub mod modes;
 pub mod outbound;
 pub mod params;
