@@ -472,7 +472,10 @@ impl Node {
                 let reply = outbound::timesync_response(
                     now_ns,
                     ts.ts1,
-                    header.system_id as u8,
+                    // A 32-bit sender id (MAVLink 2's extension) cannot be
+                    // targeted in the 8-bit field: broadcast (0) rather
+                    // than name another system.
+                    u8::try_from(header.system_id).unwrap_or(0),
                     header.component_id,
                 );
                 self.send_to(link, reply);

@@ -125,7 +125,8 @@ impl Node {
                         let ack = command::command_ack(
                             c.command,
                             MavResult::MAV_RESULT_ACCEPTED,
-                            header.system_id as u8,
+                            // 0 (broadcast) for a 32-bit sender id.
+                            u8::try_from(header.system_id).unwrap_or(0),
                             header.component_id,
                         );
                         self.broadcast(&ack);

@@ -212,8 +212,11 @@ fn text_of(bytes: &[u8]) -> String {
 }
 
 /// The tracker's view of `msg` from `header`'s sender; `None` for messages
-/// it does not use.
+/// it does not use, and for senders whose id does not fit 8 bits (a
+/// MAVLink 2 32-bit system id: truncated, it would be taken for another
+/// vehicle).
 pub fn observe(header: &MavHeader, msg: &MavMessage) -> Option<Observed> {
+    let system_id = u8::try_from(header.system_id).ok()?;
     let observation = match msg {
         MavMessage::HEARTBEAT(m) => Observation::Heartbeat {
             mav_type: m.mavtype as u8,
@@ -262,7 +265,7 @@ pub fn observe(header: &MavHeader, msg: &MavMessage) -> Option<Observed> {
         _ => return None,
     };
     Some(Observed {
-        system_id: header.system_id as u8,
+        system_id,
         component_id: header.component_id,
         observation,
     })
@@ -314,6 +317,22 @@ mod tests {
                 name: "SIG_H_M".into(),
                 value: 3.5
             }
+        );
+    }
+
+    /// GIVEN the same message from system 257 (a 32-bit id), 1 and 255 WHEN
+    /// observed THEN 257 is not taken for system 1 (its low byte): it is
+    /// not observed at all; 1 and 255 are.
+    #[test]
+    fn a_32_bit_system_id_is_not_taken_for_its_low_byte() {
+        let msg = named_value_float(1, "SIG_H_M", 3.5).expect("valid name");
+        let mut wide = hdr(1, 191);
+        wide.system_id = 257;
+        assert!(observe(&wide, &msg).is_none());
+        assert_eq!(observe(&hdr(1, 191), &msg).map(|o| o.system_id), Some(1));
+        assert_eq!(
+            observe(&hdr(255, 191), &msg).map(|o| o.system_id),
+            Some(255)
         );
     }
 
