@@ -166,6 +166,95 @@ pub struct StreamPlan {
     pub requests: Vec<StreamRequest>,
     /// REQUEST_DATA_STREAM fallback (ArduPilot only): stream group and rate.
     pub data_streams: Vec<(DataStream, u16)>,
+    /// What fitting the streams into the link changed
+    /// ([`StreamConfig::link_bytes_per_s`]), one warning each.
+    pub link_notes: Vec<LinkNote>,
+}
+
+/// One change made to fit the streams into a slow link.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinkNote {
+    /// For the ground station: at most 50 bytes.
+    pub statustext: String,
+    /// For the log: what, why, and what to change.
+    pub detail: String,
+}
+
+/// Lowest IMU rate the link fitting asks for, Hz (below it the estimator
+/// flags the stream as too slow anyway; asking less would only hide it).
+pub const MIN_FITTED_IMU_HZ: f64 = 10.0;
+
+/// Bytes/s that `r` takes on the link: its whole frame at its rate.
+fn stream_bytes_per_s(r: &StreamRequest) -> f64 {
+    let frame = mavins_link::frame::stream_frame_len(r.msg_id).unwrap_or(0);
+    frame as f64 * 1e6 / f64::from(r.interval_us.max(1))
+}
+
+/// Fits `requests` (the IMU first) into `cfg.link_share` of
+/// `cfg.link_bytes_per_s`: SCALED_IMU beside HIGHRES_IMU (PX4's EKF2
+/// biases) is dropped first — pairing needs HIGHRES_IMU at PX4's
+/// integration rate, 250 × 75 bytes/s, which a link this slow cannot
+/// carry anyway — then the IMU interval is lengthened (onto PX4's 4 ms
+/// grid when `px4_grid`), not below [`MIN_FITTED_IMU_HZ`]. Returns what
+/// changed, for the operator.
+fn fit_to_link(
+    requests: &mut Vec<StreamRequest>,
+    px4_grid: bool,
+    cfg: &StreamConfig,
+) -> Vec<LinkNote> {
+    let mut notes = Vec::new();
+    let Some(capacity) = cfg.link_bytes_per_s.filter(|c| *c > 0.0) else {
+        return notes;
+    };
+    let budget = cfg.link_share * capacity;
+    let total = |rs: &[StreamRequest]| rs.iter().map(stream_bytes_per_s).sum::<f64>();
+    if total(requests) <= budget {
+        return notes;
+    }
+    let link = format!(
+        "link {capacity:.0} B/s ({:.0} % for our streams)",
+        cfg.link_share * 100.0
+    );
+    if let Some(k) = requests
+        .iter()
+        .skip(1)
+        .position(|r| r.msg_id == MSG_SCALED_IMU)
+    {
+        requests.remove(k + 1);
+        notes.push(LinkNote {
+            statustext: "INS: slow link: EKF2 biases left as sent".into(),
+            detail: format!(
+                "{link}: SCALED_IMU not asked, PX4's EKF2 biases stay subtracted in HIGHRES_IMU as sent (restoring them needs HIGHRES_IMU at PX4's integration rate)"
+            ),
+        });
+    }
+    let others = total(&requests[1..]);
+    let Some(imu) = requests.first_mut() else {
+        return notes;
+    };
+    let frame = mavins_link::frame::stream_frame_len(imu.msg_id).unwrap_or(1) as f64;
+    let asked_hz = imu.expected_hz;
+    if stream_bytes_per_s(imu) + others <= budget {
+        return notes;
+    }
+    let fits_hz = ((budget - others) / frame).max(MIN_FITTED_IMU_HZ);
+    let mut interval = (1e6 / fits_hz).ceil().min(f64::from(u32::MAX)) as u32;
+    if px4_grid {
+        interval = interval.div_ceil(PX4_IMU_GRID_US) * PX4_IMU_GRID_US;
+    }
+    imu.interval_us = interval.max(imu.interval_us);
+    imu.expected_hz = 1e6 / f64::from(imu.interval_us);
+    notes.push(LinkNote {
+        statustext: format!(
+            "INS: slow link: {} {:.0} Hz of {asked_hz:.0}",
+            imu.name, imu.expected_hz
+        ),
+        detail: format!(
+            "{link}: {} asked at {:.0} Hz instead of {asked_hz:.0} Hz; a faster link (921600 baud) carries it in full",
+            imu.name, imu.expected_hz
+        ),
+    });
+    notes
 }
 
 fn imu_name(msg_id: u32) -> &'static str {
@@ -240,11 +329,14 @@ impl StreamPlan {
                 expected_hz: 1e6 / f64::from(interval),
             });
         }
+        let px4_grid = kind == AutopilotKind::Px4 && cfg.px4_imu_grid && msg_id == MSG_HIGHRES_IMU;
+        let link_notes = fit_to_link(&mut requests, px4_grid, cfg);
+        let imu_hz = requests.first().map_or(cfg.imu_rate_hz, |r| r.expected_hz);
         let data_streams = if kind == AutopilotKind::ArduPilot {
             let mut d = vec![
                 (
                     DataStream::RawSensors,
-                    cfg.imu_rate_hz.round().clamp(1.0, 400.0) as u16,
+                    imu_hz.round().clamp(1.0, 400.0) as u16,
                 ),
                 (
                     DataStream::ExtendedStatus,
@@ -266,6 +358,7 @@ impl StreamPlan {
             gps_index,
             requests,
             data_streams,
+            link_notes,
         }
     }
 }
@@ -624,6 +717,127 @@ mod tests {
         };
         let px4 = StreamPlan::for_autopilot(AutopilotKind::Px4, &fast);
         assert_eq!(px4.requests[0].interval_us, 4_000, "never below the grid");
+    }
+
+    /// Bytes/s of a plan's requests, from frames actually encoded: each
+    /// stream's message with every payload byte non-zero (so nothing is
+    /// truncated), times its rate.
+    fn plan_bytes_per_s(plan: &StreamPlan) -> f64 {
+        use mavins_link::frame::encode_frame;
+        let full = |id: u32| -> MavMessage {
+            match id {
+                MSG_HIGHRES_IMU => MavMessage::HIGHRES_IMU(apm::HIGHRES_IMU_DATA {
+                    time_usec: 1,
+                    fields_updated: apm::HighresImuUpdatedFlags::all(),
+                    id: 1,
+                    ..Default::default()
+                }),
+                MSG_RAW_IMU => MavMessage::RAW_IMU(apm::RAW_IMU_DATA {
+                    time_usec: 1,
+                    id: 1,
+                    temperature: 0x0101,
+                    ..Default::default()
+                }),
+                MSG_SCALED_IMU => MavMessage::SCALED_IMU(apm::SCALED_IMU_DATA {
+                    time_boot_ms: 1,
+                    temperature: 0x0101,
+                    ..Default::default()
+                }),
+                MSG_GPS_RAW_INT => MavMessage::GPS_RAW_INT(apm::GPS_RAW_INT_DATA {
+                    time_usec: 1,
+                    yaw: 0x0101, // the last extension: both bytes non-zero
+                    ..Default::default()
+                }),
+                _ => MavMessage::ATTITUDE(apm::ATTITUDE_DATA {
+                    yawspeed: 1.0,
+                    ..Default::default()
+                }),
+            }
+        };
+        plan.requests
+            .iter()
+            .map(|r| {
+                let frame = encode_frame(&MavHeader::default(), &full(r.msg_id)).len();
+                frame as f64 * 1e6 / f64::from(r.interval_us)
+            })
+            .sum()
+    }
+
+    /// GIVEN the default streams and an autopilot link of 57600 / 115200 /
+    /// 921600 baud or an unlimited one WHEN planned THEN what is asked fits
+    /// 60 % of the link (bytes counted from encoded frames), as much IMU as
+    /// fits is asked (one step — a PX4 grid step, or 1 µs — shorter would
+    /// not fit), SCALED_IMU goes first, and every change is noted.
+    #[test]
+    fn the_streams_asked_fit_a_slow_serial_link() {
+        let at = |baud: f64| StreamConfig {
+            link_bytes_per_s: Some(baud / 10.0),
+            ..StreamConfig::default()
+        };
+        for (kind, baud, imu_hz, scaled_imu, notes) in [
+            // PX4: 0.6 × 5760 B/s less GPS (10 × 64) and ATTITUDE (10 ×
+            // 40) leaves 2416 B/s: 32.2 HIGHRES_IMU (75 B), 32 ms on the grid.
+            (AutopilotKind::Px4, 57_600.0, 31.25, false, 2),
+            // 0.6 × 11520 − 1040 = 5872 B/s: 78.3 Hz, 16 ms on the grid.
+            (AutopilotKind::Px4, 115_200.0, 62.5, false, 2),
+            (AutopilotKind::Px4, 921_600.0, 250.0, true, 0),
+            // ArduPilot's RAW_IMU (41 B): 2416 / 41 = 58.9 Hz.
+            (AutopilotKind::ArduPilot, 57_600.0, 58.9, false, 1),
+            (AutopilotKind::ArduPilot, 115_200.0, 143.2, false, 1),
+            (AutopilotKind::ArduPilot, 921_600.0, 200.0, false, 0),
+        ] {
+            let cfg = at(baud);
+            let plan = StreamPlan::for_autopilot(kind, &cfg);
+            let what = format!("{kind:?} at {baud} baud: {:?}", plan.link_notes);
+            let got_hz = plan.requests[0].expected_hz;
+            assert!((got_hz - imu_hz).abs() < 0.1, "{what}: IMU {got_hz} Hz");
+            assert_eq!(
+                plan.requests.iter().any(|r| r.msg_id == MSG_SCALED_IMU),
+                scaled_imu,
+                "{what}"
+            );
+            assert_eq!(plan.link_notes.len(), notes, "{what}");
+            for n in &plan.link_notes {
+                assert!(n.statustext.len() <= 50, "{}", n.statustext);
+            }
+            let budget = 0.6 * baud / 10.0;
+            assert!(plan_bytes_per_s(&plan) <= budget, "{what}");
+            if notes > 0 {
+                let mut more = plan.clone();
+                let step = if kind == AutopilotKind::Px4 {
+                    PX4_IMU_GRID_US
+                } else {
+                    1
+                };
+                more.requests[0].interval_us -= step;
+                assert!(
+                    plan_bytes_per_s(&more) > budget,
+                    "{what}: not the most that fits"
+                );
+            }
+            if kind == AutopilotKind::ArduPilot {
+                assert_eq!(
+                    plan.data_streams[0],
+                    (DataStream::RawSensors, imu_hz.round() as u16),
+                    "{what}"
+                );
+            }
+        }
+        for unlimited in [None, Some(0.0)] {
+            let cfg = StreamConfig {
+                link_bytes_per_s: unlimited,
+                ..StreamConfig::default()
+            };
+            let plan = StreamPlan::for_autopilot(AutopilotKind::Px4, &cfg);
+            assert_eq!(
+                plan,
+                StreamPlan::for_autopilot(AutopilotKind::Px4, &StreamConfig::default())
+            );
+            assert!(plan.link_notes.is_empty());
+        }
+        // A link too slow for anything: the IMU is still asked at 10 Hz.
+        let plan = StreamPlan::for_autopilot(AutopilotKind::ArduPilot, &at(1200.0));
+        assert_eq!(plan.requests[0].expected_hz, MIN_FITTED_IMU_HZ);
     }
 
     fn sends(actions: &[StreamAction]) -> Vec<MavMessage> {

@@ -370,6 +370,17 @@ pub struct StreamConfig {
     pub rate_warn_fraction: f64,
     /// Grace period after a request before rates are judged, s. Default 5.
     pub rate_warn_after_s: f64,
+    /// What the autopilot link carries towards us, bytes/s; the streams
+    /// asked for are fitted into `link_share` of it (SCALED_IMU for PX4's
+    /// EKF2 biases dropped first, then the IMU rate lowered), each change
+    /// warned about. Not set (the default): from a serial URL's baud rate,
+    /// baud / 10 (8N1), except on USB CDC devices (`ttyACM…`,
+    /// `…usbmodem…`: USB ignores the baud rate); unlimited over UDP and
+    /// TCP. 0: unlimited.
+    pub link_bytes_per_s: Option<f64>,
+    /// Fraction of `link_bytes_per_s` the streams asked for may take; the
+    /// rest is left for the autopilot's own streams. Default 0.6.
+    pub link_share: f64,
 }
 
 impl Default for StreamConfig {
@@ -391,6 +402,8 @@ impl Default for StreamConfig {
             rate_window_s: 2.0,
             rate_warn_fraction: 0.8,
             rate_warn_after_s: 5.0,
+            link_bytes_per_s: None,
+            link_share: 0.6,
         }
     }
 }
@@ -895,6 +908,24 @@ impl OnboardConfig {
                 why: "must be 0 (not asked) to 1000 Hz",
             });
         }
+        if let Some(b) = self.streams.link_bytes_per_s {
+            if !(b.is_finite() && (0.0..=1e9).contains(&b)) {
+                return Err(ConfigError::Invalid {
+                    field: "streams.link_bytes_per_s",
+                    value: b.to_string(),
+                    why: "must be 0 (unlimited) to 1e9 bytes/s (57600 baud: 5760), or left out to take it from the serial URL",
+                });
+            }
+        }
+        let share = self.streams.link_share;
+        if !(share > 0.0 && share <= 1.0) {
+            return Err(ConfigError::Invalid {
+                field: "streams.link_share",
+                value: share.to_string(),
+                why:
+                    "must be above 0 and at most 1 (the fraction of the link our streams may take)",
+            });
+        }
         seconds("streams.rerequest_s", self.streams.rerequest_s)?;
         seconds("streams.rate_window_s", self.streams.rate_window_s)?;
         seconds("streams.imu_lowpass_wait_s", wait.max(f64::MIN_POSITIVE))?;
@@ -970,6 +1001,31 @@ mod tests {
             .to_string();
         assert!(err.contains("estimator.noise.gyro_bias_tau_s = 0"), "{err}");
         assert!(err.contains("> 0"), "{err}");
+    }
+
+    #[test]
+    fn link_capacity_and_share_are_range_checked() {
+        for (text, field) in [
+            (
+                "[streams]\nlink_bytes_per_s = -1.0\n",
+                "streams.link_bytes_per_s",
+            ),
+            (
+                "[streams]\nlink_bytes_per_s = nan\n",
+                "streams.link_bytes_per_s",
+            ),
+            ("[streams]\nlink_share = 0.0\n", "streams.link_share"),
+            ("[streams]\nlink_share = 1.5\n", "streams.link_share"),
+            ("[streams]\nlink_share = nan\n", "streams.link_share"),
+        ] {
+            let err = OnboardConfig::from_toml(text, Path::new("x"))
+                .expect_err(text)
+                .to_string();
+            assert!(err.contains(field), "{text}: {err}");
+        }
+        let ok = OnboardConfig::from_toml("[streams]\nlink_bytes_per_s = 0.0\n", Path::new("x"))
+            .expect("0 is unlimited");
+        assert_eq!(ok.streams.link_bytes_per_s, Some(0.0));
     }
 
     #[test]

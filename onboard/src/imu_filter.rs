@@ -376,7 +376,8 @@ impl FilterQuery {
             .filter(|(k, _)| on_this_imu(*k))
             .filter_map(|(_, n)| n.as_ref())
             .map(|n| n.delay_s(ARDUPILOT_GYRO_BACKEND_HZ))
-            .sum::<f64>()
+            // fold from +0 (`sum` starts at −0: "−0 ms" with no notch)
+            .fold(0.0, |total, d| total + d)
             .min(mavins_core::estimator::upstream_delay::MAX_NOTCH_DELAY_S);
         ImuUpstream {
             upstream: UpstreamImu {

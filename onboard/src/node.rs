@@ -497,6 +497,15 @@ impl Node {
             }
             let mut sup = StreamSupervisor::new(ap, &self.cfg.streams);
             let plan = sup.plan().clone();
+            for note in &plan.link_notes {
+                warn!("{}", note.detail);
+                let ev = Event {
+                    kind: EventKind::RateLow,
+                    severity: MavSeverity::MAV_SEVERITY_WARNING,
+                    text: note.statustext.clone(),
+                };
+                self.statustext(local_us, ev, false);
+            }
             for r in &plan.requests {
                 info!(
                     message = r.name,

@@ -60,14 +60,48 @@ fn parse(url: &str) -> Result<LinkUrl, RunError> {
     })
 }
 
+/// What the autopilot link `url` carries towards us, bytes/s (0:
+/// unlimited), said in the log: a UART's baud rate / 10; a USB CDC device
+/// (after resolving links such as `/dev/serial/by-id/…`), UDP and TCP
+/// unlimited.
+fn link_capacity(url: &LinkUrl, share: f64) -> f64 {
+    let LinkUrl::Serial { device, baud } = url else {
+        return 0.0;
+    };
+    let name = std::fs::canonicalize(device)
+        .map(|p| p.display().to_string())
+        .unwrap_or_else(|_| device.clone());
+    match url.serial_bytes_per_s(&name) {
+        Some(b) => {
+            tracing::info!(
+                "autopilot link: {name} at {baud} baud carries {b:.0} bytes/s; the streams asked are fitted into {:.0} % of it (if it is USB, set [streams] link_bytes_per_s = 0)",
+                share * 100.0
+            );
+            b
+        }
+        None => {
+            tracing::info!(
+                "autopilot link: {name} is USB (CDC): the baud rate is ignored, streams not limited"
+            );
+            0.0
+        }
+    }
+}
+
 /// Runs the onboard program; needs a tokio runtime.
-pub async fn run(cfg: OnboardConfig, opts: RunOptions) -> Result<RunSummary, RunError> {
+pub async fn run(mut cfg: OnboardConfig, opts: RunOptions) -> Result<RunSummary, RunError> {
     let ap = cfg.link.autopilot.clone().ok_or(RunError::NoAutopilot)?;
+    let ap_url = parse(&ap)?;
+    if cfg.streams.link_bytes_per_s.is_none() {
+        // Resolved into the configuration, so a recording replays the
+        // same stream plan.
+        cfg.streams.link_bytes_per_s = Some(link_capacity(&ap_url, cfg.streams.link_share));
+    }
     let mut specs = vec![(
         LinkSpec {
             id: 0,
             role: Role::Autopilot,
-            url: parse(&ap)?,
+            url: ap_url,
         },
         "autopilot".to_string(),
         ap,

@@ -240,6 +240,29 @@ pub fn message_name(msg: &MavMessage) -> &'static str {
     Message::message_name(msg)
 }
 
+/// Bytes of one unsigned MAVLink 2 frame of message `id` with its whole
+/// payload (extensions included: 10 header bytes, the payload, 2 checksum
+/// bytes) — an upper bound, as trailing zeros are truncated — for the
+/// streams a companion asks an autopilot for (the IMU messages,
+/// GPS_RAW_INT, GPS2_RAW, ATTITUDE); `None` for other ids. A signed frame
+/// is 13 bytes longer.
+pub fn stream_frame_len(id: u32) -> Option<usize> {
+    use crate::dialect::*;
+    use mavlink::MessageData;
+    let payload = match id {
+        HIGHRES_IMU_DATA::ID => HIGHRES_IMU_DATA::ENCODED_LEN,
+        RAW_IMU_DATA::ID => RAW_IMU_DATA::ENCODED_LEN,
+        SCALED_IMU_DATA::ID => SCALED_IMU_DATA::ENCODED_LEN,
+        SCALED_IMU2_DATA::ID => SCALED_IMU2_DATA::ENCODED_LEN,
+        SCALED_IMU3_DATA::ID => SCALED_IMU3_DATA::ENCODED_LEN,
+        GPS_RAW_INT_DATA::ID => GPS_RAW_INT_DATA::ENCODED_LEN,
+        GPS2_RAW_DATA::ID => GPS2_RAW_DATA::ENCODED_LEN,
+        ATTITUDE_DATA::ID => ATTITUDE_DATA::ENCODED_LEN,
+        _ => return None,
+    };
+    Some(10 + payload + 2)
+}
+
 /// Serialises `msg` as one unsigned MAVLink 2 frame with `header` (sequence
 /// number included as given), trailing zero bytes of the payload truncated as
 /// the protocol prescribes.
@@ -256,6 +279,32 @@ mod tests {
         self as apm, MavAutopilot, MavModeFlag, MavState, MavType,
     };
     use mavlink::MessageData;
+
+    /// GIVEN a HIGHRES_IMU and an ATTITUDE with no zero byte at the end of
+    /// their payloads WHEN encoded THEN the frame is exactly
+    /// `stream_frame_len` long (the bound is reached), and ids outside
+    /// the streams have none.
+    #[test]
+    fn a_full_stream_frame_is_as_long_as_its_bound() {
+        let imu = MavMessage::HIGHRES_IMU(apm::HIGHRES_IMU_DATA {
+            time_usec: 1,
+            xacc: 1.0,
+            fields_updated: apm::HighresImuUpdatedFlags::all(),
+            id: 1,
+            ..Default::default()
+        });
+        let att = MavMessage::ATTITUDE(apm::ATTITUDE_DATA {
+            yawspeed: 1.0,
+            ..Default::default()
+        });
+        for (msg, id) in [(imu, 105), (att, 30)] {
+            let frame = encode_frame(&MavHeader::default(), &msg);
+            assert_eq!(Some(frame.len()), stream_frame_len(id), "id {id}");
+        }
+        assert_eq!(stream_frame_len(105), Some(75));
+        assert_eq!(stream_frame_len(27), Some(41));
+        assert_eq!(stream_frame_len(0), None);
+    }
 
     fn heartbeat() -> MavMessage {
         MavMessage::HEARTBEAT(apm::HEARTBEAT_DATA {

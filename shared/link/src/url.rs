@@ -153,6 +153,30 @@ impl LinkUrl {
             LinkUrl::Serial { .. } => None,
         }
     }
+
+    /// What the link carries in one direction, bytes/s, where its URL says:
+    /// a serial port's baud rate / 10 (8N1: ten bits a byte), given the
+    /// device's real name (`device_name`, e.g. a `/dev/serial/by-id/…`
+    /// link resolved by the caller). `None` for UDP and TCP, and for USB CDC
+    /// devices ([`is_usb_cdc`]), where the baud rate is ignored.
+    pub fn serial_bytes_per_s(&self, device_name: &str) -> Option<f64> {
+        match self {
+            LinkUrl::Serial { baud, .. } if !is_usb_cdc(device_name) => {
+                Some(f64::from(*baud) / 10.0)
+            }
+            _ => None,
+        }
+    }
+}
+
+/// True for a USB CDC-ACM serial device — a flight controller's own USB
+/// port (`/dev/ttyACM0` on Linux, `/dev/cu.usbmodem…` / `/dev/tty.usbmodem…`
+/// on macOS) — whose speed is USB's whatever baud rate is set; false for
+/// UARTs and USB-serial adapters (`/dev/ttyUSB0`, `/dev/ttyAMA0`,
+/// `/dev/serial0`, `/dev/ttyTHS1`, `COM3`), which run at the baud rate.
+pub fn is_usb_cdc(device_name: &str) -> bool {
+    let name = device_name.rsplit('/').next().unwrap_or(device_name);
+    name.starts_with("ttyACM") || name.contains("usbmodem")
 }
 
 impl fmt::Display for LinkUrl {
@@ -303,6 +327,19 @@ mod tests {
 
     fn p(s: &str) -> Result<LinkUrl, UrlError> {
         s.parse()
+    }
+
+    #[test]
+    fn a_uart_carries_a_tenth_of_its_baud_rate_and_usb_is_not_limited() {
+        let u = p("serial:/dev/ttyUSB0:57600").expect("valid");
+        assert_eq!(u.serial_bytes_per_s("/dev/ttyUSB0"), Some(5760.0));
+        assert_eq!(u.serial_bytes_per_s("/dev/ttyAMA0"), Some(5760.0));
+        assert_eq!(u.serial_bytes_per_s("COM3"), Some(5760.0));
+        // A by-id link resolved to the flight controller's own USB port.
+        assert_eq!(u.serial_bytes_per_s("/dev/ttyACM0"), None);
+        assert_eq!(u.serial_bytes_per_s("/dev/cu.usbmodem01"), None);
+        let udp = p("udpin:0.0.0.0:14540").expect("valid");
+        assert_eq!(udp.serial_bytes_per_s("/dev/ttyUSB0"), None);
     }
 
     #[test]
