@@ -879,8 +879,14 @@ mod tests {
                         } else {
                             (half_or_one(g[i] * 1e3), half_or_one(a[i] / MILLI_G_MPS2))
                         };
-                        prop_assert!((d.gyro_radps[i] - g[i]).abs() <= lg * 1e-3 + 1e-12);
-                        prop_assert!((d.accel_mps2[i] - a[i]).abs() <= la * MILLI_G_MPS2 + 1e-12);
+                        // The messages carry f32 values: the count is of the
+                        // value rounded to f32 (8.863999999 rad/s → 8.864,
+                        // count 8864, read 8864.5 mrad/s).
+                        let (fg, fa) = (g[i].abs() * 1.2e-7, a[i].abs() * 1.2e-7);
+                        prop_assert!((d.gyro_radps[i] - g[i]).abs() <= lg * 1e-3 + fg + 1e-12);
+                        prop_assert!(
+                            (d.accel_mps2[i] - a[i]).abs() <= la * MILLI_G_MPS2 + fa + 1e-12
+                        );
                     }
                     // Temperatures are not dequantised (whole centidegrees).
                     let lsb = if q == Quantise::Nearest { 0.5 } else { 1.0 };
