@@ -32,6 +32,37 @@ const GPS_LEAP_S: i64 = 18;
 /// One GPS week, s.
 const WEEK_S: i64 = 604_800;
 
+/// Bytes of one estimate sent in `mode` (its frames at their full length,
+/// [`mavins_link::frame::stream_frame_len`]); 0 for `none`.
+pub fn estimate_frame_bytes(mode: OutputMode) -> usize {
+    let len = |id| mavins_link::frame::stream_frame_len(id).unwrap_or(0);
+    match mode {
+        OutputMode::None => 0,
+        OutputMode::Odometry => len(331),
+        OutputMode::Vision => len(102) + len(103),
+        OutputMode::GpsInput => len(232),
+    }
+}
+
+/// Lowers `out.rate_hz` so the estimates take at most `share` of a link
+/// carrying `bytes_per_s` towards the autopilot (0: unlimited) — a serial
+/// port is full duplex, so this direction has the same capacity as the
+/// streams' — and says what it did; `None` when they fit. At least 1 Hz.
+pub fn fit_rate_to_link(out: &mut OutputConfig, bytes_per_s: f64, share: f64) -> Option<String> {
+    let frame = estimate_frame_bytes(out.mode) as f64;
+    if bytes_per_s <= 0.0 || frame == 0.0 || frame * out.rate_hz <= share * bytes_per_s {
+        return None;
+    }
+    let asked = out.rate_hz;
+    out.rate_hz = (share * bytes_per_s / frame).floor().max(1.0);
+    Some(format!(
+        "link {bytes_per_s:.0} B/s ({:.0} % for the estimates): {:?} sent at {:.0} Hz instead of {asked:.0} Hz ({frame:.0} bytes each); a faster link (921600 baud) carries it in full",
+        share * 100.0,
+        out.mode,
+        out.rate_hz
+    ))
+}
+
 /// Whether estimates may be sent.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Gate {
@@ -318,6 +349,54 @@ mod tests {
         assert!((o.velocity_covariance[6] - 0.01).abs() < 1e-6);
         let w = o.q[0];
         assert!((w - std::f32::consts::FRAC_1_SQRT_2).abs() < 1e-6);
+    }
+
+    /// GIVEN each output mode's messages for a real estimate WHEN encoded
+    /// THEN they are no longer than `estimate_frame_bytes` says, and at
+    /// 57600 baud (5760 B/s, 60 %) the rate is lowered to what fits: ODOMETRY
+    /// (244 bytes) 14 Hz, VISION (129 + 69 bytes) 17 Hz, while GPS_INPUT
+    /// (75 bytes) keeps its 30 Hz; unlimited links and `none` are untouched.
+    #[test]
+    fn estimates_fit_the_link_towards_the_autopilot() {
+        let n = nav();
+        let origin = LocalNed::new(Geodetic::from_degrees(47.0, 7.9999, 500.0));
+        let ctx = OutputContext {
+            origin: &origin,
+            unix_minus_local_us: Some(1_700_000_000_000_000),
+            geoid_undulation_m: 48.0,
+        };
+        for (mode, hz) in [
+            (OutputMode::Odometry, 14.0),
+            (OutputMode::Vision, 17.0),
+            (OutputMode::GpsInput, 30.0),
+        ] {
+            let msgs = build(mode, &n, &healthy(), &ctx, &OutputConfig::default());
+            let bytes: usize = msgs
+                .iter()
+                .map(|m| {
+                    mavins_link::frame::encode_frame(&mavins_link::MavHeader::default(), m).len()
+                })
+                .sum();
+            assert!(bytes <= estimate_frame_bytes(mode), "{mode:?}: {bytes}");
+            let mut out = OutputConfig {
+                mode,
+                ..OutputConfig::default()
+            };
+            let note = fit_rate_to_link(&mut out, 5760.0, 0.6);
+            assert_eq!(out.rate_hz, hz, "{mode:?}: {note:?}");
+            assert_eq!(note.is_some(), hz < 30.0, "{note:?}");
+            let frame = estimate_frame_bytes(mode) as f64;
+            assert!(frame * out.rate_hz <= 0.6 * 5760.0);
+            assert!(hz == 30.0 || frame * (out.rate_hz + 1.0) > 0.6 * 5760.0);
+            let mut free = OutputConfig {
+                mode,
+                ..OutputConfig::default()
+            };
+            assert_eq!(fit_rate_to_link(&mut free, 0.0, 0.6), None);
+            assert_eq!(free.rate_hz, 30.0);
+        }
+        let mut none = OutputConfig::default();
+        assert_eq!(fit_rate_to_link(&mut none, 10.0, 0.6), None);
     }
 
     #[test]

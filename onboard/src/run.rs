@@ -97,6 +97,12 @@ pub async fn run(mut cfg: OnboardConfig, opts: RunOptions) -> Result<RunSummary,
         // same stream plan.
         cfg.streams.link_bytes_per_s = Some(link_capacity(&ap_url, cfg.streams.link_share));
     }
+    let capacity = cfg.streams.link_bytes_per_s.unwrap_or(0.0);
+    if let Some(note) =
+        crate::outputs::fit_rate_to_link(&mut cfg.output, capacity, cfg.streams.link_share)
+    {
+        tracing::warn!("{note}");
+    }
     let mut specs = vec![(
         LinkSpec {
             id: 0,

@@ -4,8 +4,9 @@
 //! pseudo-terminal pair, no hardware) and a PX4 heartbeat on the other end
 //! WHEN it sets up its streams THEN it asks HIGHRES_IMU every 32 ms (what
 //! fits 60 % of 5760 bytes/s beside GPS_RAW_INT and ATTITUDE, on PX4's 4 ms
-//! grid), never asks SCALED_IMU, says so in a STATUSTEXT and in its log,
-//! (over UDP the full 4 ms is asked: `live.rs`).
+//! grid), never asks SCALED_IMU, says so in a STATUSTEXT and in its log
+//! (over UDP the full 4 ms is asked: `live.rs`), and lowers its ODOMETRY
+//! to the 14 Hz that fit the other direction.
 #![cfg(unix)]
 
 mod common;
@@ -83,7 +84,15 @@ async fn a_57600_baud_link_gets_the_imu_rate_it_can_carry() {
         .set_timeout(Duration::from_millis(50))
         .expect("pty timeout");
     let url = format!("serial:{path}:57600");
-    let onboard = spawn_onboard(&["run", "--autopilot", &url, "--run-for", "20"]);
+    let onboard = spawn_onboard(&[
+        "run",
+        "--autopilot",
+        &url,
+        "--output",
+        "odometry",
+        "--run-for",
+        "20",
+    ]);
     let (intervals, texts) =
         tokio::task::block_in_place(|| px4_end(&mut master, Duration::from_secs(15)));
     signal(&onboard, "-TERM");
@@ -111,6 +120,11 @@ async fn a_57600_baud_link_gets_the_imu_rate_it_can_carry() {
     );
     assert!(
         log.contains("57600 baud carries 5760 bytes/s") && log.contains("SCALED_IMU not asked"),
+        "{log}"
+    );
+    // The other direction: ODOMETRY (244 bytes) at 14 Hz, not 30.
+    assert!(
+        log.contains("Odometry sent at 14 Hz instead of 30 Hz"),
         "{log}"
     );
 }

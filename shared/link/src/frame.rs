@@ -243,9 +243,11 @@ pub fn message_name(msg: &MavMessage) -> &'static str {
 /// Bytes of one unsigned MAVLink 2 frame of message `id` with its whole
 /// payload (extensions included: 10 header bytes, the payload, 2 checksum
 /// bytes) — an upper bound, as trailing zeros are truncated — for the
-/// streams a companion asks an autopilot for (the IMU messages,
-/// GPS_RAW_INT, GPS2_RAW, ATTITUDE); `None` for other ids. A signed frame
-/// is 13 bytes longer.
+/// messages whose rates the programs fit into a link: the streams a
+/// companion asks an autopilot for (the IMU messages, GPS_RAW_INT,
+/// GPS2_RAW, ATTITUDE) and the estimates it sends back (ODOMETRY,
+/// VISION_POSITION_ESTIMATE, VISION_SPEED_ESTIMATE, GPS_INPUT); `None` for
+/// other ids. A signed frame is 13 bytes longer.
 pub fn stream_frame_len(id: u32) -> Option<usize> {
     use crate::dialect::*;
     use mavlink::MessageData;
@@ -258,6 +260,10 @@ pub fn stream_frame_len(id: u32) -> Option<usize> {
         GPS_RAW_INT_DATA::ID => GPS_RAW_INT_DATA::ENCODED_LEN,
         GPS2_RAW_DATA::ID => GPS2_RAW_DATA::ENCODED_LEN,
         ATTITUDE_DATA::ID => ATTITUDE_DATA::ENCODED_LEN,
+        ODOMETRY_DATA::ID => ODOMETRY_DATA::ENCODED_LEN,
+        VISION_POSITION_ESTIMATE_DATA::ID => VISION_POSITION_ESTIMATE_DATA::ENCODED_LEN,
+        VISION_SPEED_ESTIMATE_DATA::ID => VISION_SPEED_ESTIMATE_DATA::ENCODED_LEN,
+        GPS_INPUT_DATA::ID => GPS_INPUT_DATA::ENCODED_LEN,
         _ => return None,
     };
     Some(10 + payload + 2)
