@@ -83,6 +83,15 @@ impl Autopilot {
         }
     }
 
+    /// The stack whose receivers our estimates are built for (ODOMETRY's
+    /// frame label): ArduPilot's, else PX4's (the MAVLink standard's).
+    pub fn receiver_stack(&self) -> mavins_link::autopilot::Stack {
+        match self.kind {
+            AutopilotKind::ArduPilot => mavins_link::autopilot::Stack::ArduPilot,
+            _ => mavins_link::autopilot::Stack::Px4,
+        }
+    }
+
     /// The `autopilot` field value for decoding (RAW_IMU scaling).
     pub fn mav_autopilot(&self) -> MavAutopilot {
         match self.kind {

@@ -495,12 +495,24 @@ impl Node {
             for m in self.pipeline.imu_filter_requests(local_us) {
                 self.send_autopilot(m);
             }
+            if ap.kind == crate::autopilot::AutopilotKind::Px4
+                && self.cfg.output.mode == crate::config::OutputMode::GpsInput
+            {
+                // PX4's mavlink_receiver has no GPS_INPUT handler (HIL_GPS only).
+                warn!("--output gps-input: PX4 has no GPS_INPUT receiver, it will ignore every one; use --output odometry (docs/AUTOPILOT.md)");
+                let ev = Event {
+                    kind: EventKind::Setup,
+                    severity: MavSeverity::MAV_SEVERITY_WARNING,
+                    text: "INS: PX4 ignores GPS_INPUT: use odometry".into(),
+                };
+                self.statustext(local_us, ev, false);
+            }
             let mut sup = StreamSupervisor::new(ap, &self.cfg.streams);
             let plan = sup.plan().clone();
             for note in &plan.link_notes {
                 warn!("{}", note.detail);
                 let ev = Event {
-                    kind: EventKind::RateLow,
+                    kind: EventKind::Setup,
                     severity: MavSeverity::MAV_SEVERITY_WARNING,
                     text: note.statustext.clone(),
                 };
@@ -666,8 +678,13 @@ impl Node {
             return;
         }
         let Some(origin) = self.origin else { return };
+        let stack = self
+            .pipeline
+            .autopilot()
+            .map_or(mavins_link::autopilot::Stack::Px4, |a| a.receiver_stack());
         let ctx = OutputContext {
             origin: &origin,
+            stack,
             unix_minus_local_us: self.pipeline.unix_minus_local_us(),
             geoid_undulation_m: self.cfg.gps.geoid_undulation_m,
         };

@@ -126,6 +126,9 @@ pub fn gate(h: &Health, cfg: &OutputConfig, running_for_s: f64) -> Gate {
 pub struct OutputContext<'a> {
     /// Origin of the local NED frame (first fix).
     pub origin: &'a LocalNed,
+    /// The autopilot's stack: ODOMETRY's frame label is what its receiver
+    /// takes ([`mavins_link::estimate::odometry_frame`]).
+    pub stack: mavins_link::autopilot::Stack,
     /// Unix − local time, µs, when known (GPS_INPUT week / time of week).
     pub unix_minus_local_us: Option<i64>,
     /// Geoid undulation used for heights, m (GPS_INPUT's MSL altitude).
@@ -183,6 +186,7 @@ pub fn build(
                 (100.0 * (1.0 - health.sigma_pos_horiz_m / cfg.max_sigma_h_m)).clamp(1.0, 100.0);
             let q = nav.q_nb.quaternion();
             vec![outbound::odometry(&Odometry {
+                stack: ctx.stack,
                 time_usec: nav.t_us,
                 pos_ned_m: pos,
                 q_wxyz: [q.w, q.i, q.j, q.k],
@@ -325,6 +329,7 @@ mod tests {
         let origin = LocalNed::new(Geodetic::from_degrees(47.0, 8.0, 500.0));
         let ctx = OutputContext {
             origin: &origin,
+            stack: mavins_link::autopilot::Stack::Px4,
             unix_minus_local_us: None,
             geoid_undulation_m: 0.0,
         };
@@ -362,6 +367,7 @@ mod tests {
         let origin = LocalNed::new(Geodetic::from_degrees(47.0, 7.9999, 500.0));
         let ctx = OutputContext {
             origin: &origin,
+            stack: mavins_link::autopilot::Stack::Px4,
             unix_minus_local_us: Some(1_700_000_000_000_000),
             geoid_undulation_m: 48.0,
         };
@@ -405,6 +411,7 @@ mod tests {
         let origin = LocalNed::new(Geodetic::from_degrees(47.0, 7.9999, 500.0));
         let ctx = OutputContext {
             origin: &origin,
+            stack: mavins_link::autopilot::Stack::Px4,
             unix_minus_local_us: Some(1_700_000_000_000_000),
             geoid_undulation_m: 48.0,
         };

@@ -251,6 +251,9 @@ pub enum EventKind {
     /// so that a sensor fault in the same seconds does not rate-limit it
     /// away).
     GyroBiasStep,
+    /// A set-up problem found when the autopilot is detected (a link too
+    /// slow for the streams, an output the autopilot ignores).
+    Setup,
 }
 
 /// One STATUSTEXT event.

@@ -91,8 +91,11 @@ async fn observe(
                         f64::from(m.q[0]), f64::from(m.q[1]), f64::from(m.q[2]), f64::from(m.q[3]),
                     ));
                     let da = attitude_error_angle(&tr.q_nb, &q).to_degrees();
-                    o.odometry_types_ok &= m.estimator_type as u8 == 5
+                    // VIO (3): PX4 drops GPS_INS; LOCAL_NED (1) — and PX4's
+                    // receiver as the simulator models it takes it.
+                    o.odometry_types_ok &= m.estimator_type as u8 == 3
                         && m.frame_id as u8 == 1
+                        && mavins_link::estimate::decode_odometry(&m, mavins_link::autopilot::Stack::Px4).is_ok()
                         && m.child_frame_id as u8 == 12
                         && m.pose_covariance.iter().all(|c| c.is_finite())
                         && m.pose_covariance[0] > 0.0;
@@ -379,4 +382,43 @@ async fn ardupilot_refusing_set_interval_gets_request_data_stream_and_a_virtual_
         .unwrap_or(0);
     assert!(n > 10, "duplicates dropped: {dup}");
     assert!(stderr.contains("autopilot: ArduPilot"));
+}
+
+/// GIVEN the fake PX4 and `--output gps-input` WHEN the autopilot is
+/// detected THEN the GCS gets a STATUSTEXT that PX4 ignores GPS_INPUT (it
+/// has no receiver for it) naming the output to use, and the log says so.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_with_gps_input_output_is_told_to_use_odometry() {
+    let (ap_url, _seen) = start_fake(Flavour::Px4);
+    let (gcs_url, mut gcs) = start_gcs();
+    let onboard = spawn_onboard(&[
+        "run",
+        "--autopilot",
+        &ap_url,
+        "--gcs",
+        &gcs_url,
+        "--output",
+        "gps-input",
+        "--run-for",
+        "30",
+    ]);
+    let text = within("the STATUSTEXT", Duration::from_secs(20), async {
+        loop {
+            let (h, msg) = gcs.recv().await.expect("gcs alive");
+            if let (191, MavMessage::STATUSTEXT(t)) = (h.component_id, msg) {
+                let text = t.text.to_str().map(str::to_string).unwrap_or_default();
+                if text.contains("GPS_INPUT") {
+                    return text;
+                }
+            }
+        }
+    })
+    .await;
+    signal(&onboard, "-TERM");
+    let (_, stderr) = wait_exit(onboard, Duration::from_secs(10)).await;
+    assert_eq!(text, "INS: PX4 ignores GPS_INPUT: use odometry");
+    assert!(
+        strip_ansi(&stderr).contains("PX4 has no GPS_INPUT receiver"),
+        "{stderr}"
+    );
 }

@@ -242,8 +242,9 @@ fn pymavlink_decodes_every_message_we_send_field_by_field() {
     let local = LocalNed::new(origin);
     // Unix time of the estimate: 2026-01-01T00:00:00Z = GPS week 2399,
     // 345 618 000 ms (18 leap seconds).
-    let ctx = OutputContext {
+    let mut ctx = OutputContext {
         origin: &local,
+        stack: mavins_link::autopilot::Stack::Px4,
         unix_minus_local_us: Some(1_767_225_600_000_000 - 123_456_789),
         geoid_undulation_m: 48.5,
     };
@@ -297,10 +298,18 @@ fn pymavlink_decodes_every_message_we_send_field_by_field() {
         "frame_id": en("MAV_FRAME_LOCAL_NED"),
         "child_frame_id": en("MAV_FRAME_BODY_FRD"),
         "reset_counter": 3,
-        "estimator_type": en("MAV_ESTIMATOR_TYPE_GPS_INS"),
+        "estimator_type": en("MAV_ESTIMATOR_TYPE_VIO"),
         "quality": 75,
     });
     f.add(&odom[0], "ODOMETRY", odom_fields.clone());
+    // For ArduPilot the same pose, labelled LOCAL_FRD (its receiver takes
+    // nothing else).
+    ctx.stack = mavins_link::autopilot::Stack::ArduPilot;
+    let odom_ap = outputs::build(OutputMode::Odometry, &nav, &health, &ctx, &cfg);
+    let mut ap_fields = odom_fields.clone();
+    ap_fields["frame_id"] = en("MAV_FRAME_LOCAL_FRD");
+    f.add(&odom_ap[0], "ODOMETRY", ap_fields);
+    ctx.stack = mavins_link::autopilot::Stack::Px4;
 
     let vision = outputs::build(OutputMode::Vision, &nav, &health, &ctx, &cfg);
     assert_eq!(vision.len(), 2);

@@ -10,7 +10,7 @@ use std::future::Future;
 use std::time::Duration;
 
 use mavins_core::geodesy::LocalNed;
-use mavins_link::autopilot::request_data_stream;
+use mavins_link::autopilot::{request_data_stream, Stack};
 use mavins_link::dialect::{MavAutopilot, MavCmd, MavDataStream, MavResult, MavType};
 use mavins_link::estimate::{gps_input, odometry, vision_position_estimate, GpsInputFix};
 use mavins_link::outbound::{self, set_message_interval, MessageInterval};
@@ -230,7 +230,7 @@ async fn px4_over_udp_streams_by_default_honours_intervals_and_scores_odometry()
         let p = frame.geodetic_to_ned(&truth.position) + Vector3::new(offset, 0.0, 0.0);
         send(
             &peer,
-            &odometry(t_boot, &p, &truth.q_nb, &truth.vel_ned_mps, 100),
+            &odometry(Stack::Px4, t_boot, &p, &truth.q_nb, &truth.vel_ned_mps, 100),
         )
         .await;
     }

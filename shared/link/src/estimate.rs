@@ -14,8 +14,27 @@ use mavlink::dialects::ardupilotmega::{
 };
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-use crate::autopilot::mav_fix_type;
+use crate::autopilot::{mav_fix_type, Stack};
 use crate::decode::SourceTime;
+
+/// ODOMETRY's pose frame for `stack`, as its receiver accepts it:
+/// ArduPilot's `handle_odometry` drops every ODOMETRY that is not
+/// `MAV_FRAME_LOCAL_FRD` with child `MAV_FRAME_BODY_FRD` (an earth-fixed
+/// FRD frame whose yaw it aligns itself: north-aligned NED axes are one
+/// such frame); PX4's `mavlink_receiver` takes `MAV_FRAME_LOCAL_NED` (and
+/// LOCAL_FRD) with a BODY_FRD child.
+pub fn odometry_frame(stack: Stack) -> MavFrame {
+    match stack {
+        Stack::Px4 => MavFrame::MAV_FRAME_LOCAL_NED,
+        Stack::ArduPilot => MavFrame::MAV_FRAME_LOCAL_FRD,
+    }
+}
+
+/// ODOMETRY's `estimator_type`: PX4 routes ODOMETRY by it (UNKNOWN, NAIVE,
+/// VISION and VIO to EKF2's external vision, MOCAP to motion capture) and
+/// drops GPS, GPS_INS, LIDAR and AUTOPILOT as unsupported, so an INS
+/// estimate goes as `MAV_ESTIMATOR_TYPE_VIO` (ArduPilot ignores the field).
+pub const ODOMETRY_ESTIMATOR_TYPE: MavEstimatorType = MavEstimatorType::MAV_ESTIMATOR_TYPE_VIO;
 
 /// Which message an estimate came in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -74,12 +93,32 @@ pub struct ExternalEstimate {
 /// Why an estimate message was rejected.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EstimateError {
-    /// ODOMETRY in a frame other than `MAV_FRAME_LOCAL_NED`.
-    #[error("ODOMETRY frame_id {0:?} is not supported; send MAV_FRAME_LOCAL_NED (1)")]
-    UnsupportedFrame(MavFrame),
+    /// ODOMETRY in a frame the stack does not take.
+    #[error("{stack:?} drops ODOMETRY with frame_id {frame:?}; send {wanted:?}")]
+    UnsupportedFrame {
+        /// The receiving stack.
+        stack: Stack,
+        /// The frame sent.
+        frame: MavFrame,
+        /// What it takes.
+        wanted: MavFrame,
+    },
     /// ODOMETRY child frame other than `MAV_FRAME_BODY_FRD`.
     #[error("ODOMETRY child_frame_id {0:?} is not supported; send MAV_FRAME_BODY_FRD (12)")]
     UnsupportedChildFrame(MavFrame),
+    /// ODOMETRY of an estimator type PX4 does not route anywhere.
+    #[error("PX4 drops ODOMETRY with estimator_type {0:?} (it takes UNKNOWN, NAIVE, VISION, VIO, MOCAP); send MAV_ESTIMATOR_TYPE_VIO (3)")]
+    UnsupportedEstimatorType(MavEstimatorType),
+    /// A message the stack has no receiver for.
+    #[error("{stack:?} has no {message} receiver; send {instead}")]
+    NotReceived {
+        /// The receiving stack.
+        stack: Stack,
+        /// The message.
+        message: &'static str,
+        /// What to send instead.
+        instead: &'static str,
+    },
     /// A quaternion that is far from unit length.
     #[error("{message} quaternion has norm {norm}; send a unit quaternion (w, x, y, z) or NaN for unknown")]
     BadQuaternion {
@@ -103,27 +142,66 @@ fn finite3(x: f32, y: f32, z: f32) -> Option<Vector3<f64>> {
     v.iter().all(|c| c.is_finite()).then_some(v)
 }
 
-/// Decodes ODOMETRY, VISION_POSITION_ESTIMATE and GPS_INPUT; `None` for
-/// every other message.
-pub fn decode_estimate(msg: &MavMessage) -> Option<Result<ExternalEstimate, EstimateError>> {
+/// Decodes ODOMETRY, VISION_POSITION_ESTIMATE and GPS_INPUT as `stack`
+/// receives them (what it drops is an error saying what it takes); `None`
+/// for every other message. PX4 has no GPS_INPUT receiver (its
+/// `mavlink_receiver` handles HIL_GPS only).
+pub fn decode_estimate(
+    msg: &MavMessage,
+    stack: Stack,
+) -> Option<Result<ExternalEstimate, EstimateError>> {
     Some(match msg {
-        MavMessage::ODOMETRY(m) => decode_odometry(m),
+        MavMessage::ODOMETRY(m) => decode_odometry(m, stack),
         MavMessage::VISION_POSITION_ESTIMATE(m) => Ok(decode_vision_position_estimate(m)),
+        MavMessage::GPS_INPUT(_) if stack == Stack::Px4 => Err(EstimateError::NotReceived {
+            stack,
+            message: "GPS_INPUT",
+            instead: "ODOMETRY (--output odometry)",
+        }),
         MavMessage::GPS_INPUT(m) => decode_gps_input(m),
         _ => return None,
     })
 }
 
-/// ODOMETRY → [`ExternalEstimate`]: `frame_id` must be LOCAL_NED and
-/// `child_frame_id` BODY_FRD; position x, y, z (m, NED; NaN x = unknown),
-/// `q` = (w, x, y, z) body → NED (NaN w = unknown), velocity in the child
-/// (body) frame rotated into NED with `q` (needs `q`).
-pub fn decode_odometry(m: &apm::ODOMETRY_DATA) -> Result<ExternalEstimate, EstimateError> {
-    if m.frame_id != MavFrame::MAV_FRAME_LOCAL_NED {
-        return Err(EstimateError::UnsupportedFrame(m.frame_id));
+/// ODOMETRY → [`ExternalEstimate`] as `stack` takes it: `frame_id`
+/// LOCAL_NED or LOCAL_FRD for PX4 (v1.13's `mavlink_receiver`) with an
+/// estimator type it routes, LOCAL_FRD for ArduPilot; `child_frame_id`
+/// BODY_FRD. Position x, y, z (m; NED axes — a LOCAL_FRD frame is taken as
+/// north-aligned, its yaw offset being the receiver's to align; NaN x =
+/// unknown), `q` = (w, x, y, z) body → NED (NaN w = unknown), velocity in
+/// the child (body) frame rotated into NED with `q` (needs `q`).
+pub fn decode_odometry(
+    m: &apm::ODOMETRY_DATA,
+    stack: Stack,
+) -> Result<ExternalEstimate, EstimateError> {
+    let frame_ok = match stack {
+        Stack::Px4 => matches!(
+            m.frame_id,
+            MavFrame::MAV_FRAME_LOCAL_NED | MavFrame::MAV_FRAME_LOCAL_FRD
+        ),
+        Stack::ArduPilot => m.frame_id == MavFrame::MAV_FRAME_LOCAL_FRD,
+    };
+    if !frame_ok {
+        return Err(EstimateError::UnsupportedFrame {
+            stack,
+            frame: m.frame_id,
+            wanted: odometry_frame(stack),
+        });
     }
     if m.child_frame_id != MavFrame::MAV_FRAME_BODY_FRD {
         return Err(EstimateError::UnsupportedChildFrame(m.child_frame_id));
+    }
+    if stack == Stack::Px4
+        && !matches!(
+            m.estimator_type,
+            MavEstimatorType::MAV_ESTIMATOR_TYPE_UNKNOWN
+                | MavEstimatorType::MAV_ESTIMATOR_TYPE_NAIVE
+                | MavEstimatorType::MAV_ESTIMATOR_TYPE_VISION
+                | MavEstimatorType::MAV_ESTIMATOR_TYPE_VIO
+                | MavEstimatorType::MAV_ESTIMATOR_TYPE_MOCAP
+        )
+    {
+        return Err(EstimateError::UnsupportedEstimatorType(m.estimator_type));
     }
     let q = Quaternion::new(
         f64::from(m.q[0]),
@@ -202,11 +280,13 @@ pub fn decode_gps_input(m: &apm::GPS_INPUT_DATA) -> Result<ExternalEstimate, Est
     })
 }
 
-/// ODOMETRY in LOCAL_NED with child BODY_FRD: position `pos_ned_m` (m),
-/// attitude `q_nb`, velocity `vel_ned_mps` sent in the body frame (as PX4
-/// expects for a BODY_FRD child), rates and covariances unknown (NaN first
-/// element), `estimator_type` GPS_INS, `quality` 0–100 (0 = unknown).
+/// ODOMETRY for `stack` ([`odometry_frame`], child BODY_FRD): position
+/// `pos_ned_m` (m), attitude `q_nb`, velocity `vel_ned_mps` sent in the
+/// body frame (as both expect for a BODY_FRD child), rates and covariances
+/// unknown (NaN first element), [`ODOMETRY_ESTIMATOR_TYPE`], `quality`
+/// 0–100 (0 = unknown).
 pub fn odometry(
+    stack: Stack,
     time_usec: u64,
     pos_ned_m: &Vector3<f64>,
     q_nb: &QuatNb,
@@ -231,10 +311,10 @@ pub fn odometry(
         yawspeed: f32::NAN,
         pose_covariance: unknown,
         velocity_covariance: unknown,
-        frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
+        frame_id: odometry_frame(stack),
         child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
         reset_counter: 0,
-        estimator_type: MavEstimatorType::MAV_ESTIMATOR_TYPE_GPS_INS,
+        estimator_type: ODOMETRY_ESTIMATOR_TYPE,
         quality,
     })
 }
@@ -329,7 +409,11 @@ mod tests {
     }
 
     fn decoded(msg: &MavMessage) -> ExternalEstimate {
-        match decode_estimate(&wire(msg)) {
+        decoded_by(msg, Stack::Px4)
+    }
+
+    fn decoded_by(msg: &MavMessage, stack: Stack) -> ExternalEstimate {
+        match decode_estimate(&wire(msg), stack) {
             Some(Ok(e)) => e,
             other => panic!("not an estimate: {other:?}"),
         }
@@ -343,7 +427,8 @@ mod tests {
             let p = Vector3::new(x, y, z);
             let q = quat_from_euler(roll, pitch, yaw);
             let v = Vector3::new(vn, ve, vd);
-            let e = decoded(&odometry(77, &p, &q, &v, 90));
+            let stack = if x > 0.0 { Stack::Px4 } else { Stack::ArduPilot };
+            let e = decoded_by(&odometry(stack, 77, &p, &q, &v, 90), stack);
             prop_assert_eq!(e.source, EstimateSource::Odometry);
             prop_assert_eq!(e.time, SourceTime::Usec(77));
             let Some(EstimatePosition::LocalNed(pd)) = e.position else { panic!("no position") };
@@ -372,7 +457,12 @@ mod tests {
             fix_type: GpsFixType::Fix3d,
             satellites: 14,
         };
-        let e = decoded(&gps_input(&f));
+        let e = decoded_by(&gps_input(&f), Stack::ArduPilot);
+        // PX4 has no GPS_INPUT receiver.
+        assert!(matches!(
+            decode_estimate(&gps_input(&f), Stack::Px4),
+            Some(Err(EstimateError::NotReceived { .. }))
+        ));
         let Some(EstimatePosition::Global {
             lat_rad,
             lon_rad,
@@ -409,36 +499,56 @@ mod tests {
     #[test]
     fn odometry_unknowns_and_bad_frames() {
         let q = quat_from_euler(0.0, 0.0, 1.0);
-        let MavMessage::ODOMETRY(mut m) = odometry(1, &Vector3::zeros(), &q, &Vector3::zeros(), 0)
+        let MavMessage::ODOMETRY(mut m) =
+            odometry(Stack::Px4, 1, &Vector3::zeros(), &q, &Vector3::zeros(), 0)
         else {
             panic!()
         };
+        assert_eq!(m.frame_id, MavFrame::MAV_FRAME_LOCAL_NED);
         m.x = f32::NAN;
         m.q[0] = f32::NAN;
-        let e = decode_odometry(&m).expect("valid");
+        let e = decode_odometry(&m, Stack::Px4).expect("valid");
         assert_eq!((e.position, e.q_nb, e.vel_ned_mps), (None, None, None));
         m.q = [2.0, 0.0, 0.0, 0.0];
         assert!(matches!(
-            decode_odometry(&m),
+            decode_odometry(&m, Stack::Px4),
             Err(EstimateError::BadQuaternion { .. })
         ));
+        m.q = [1.0, 0.0, 0.0, 0.0];
+        // PX4 takes LOCAL_FRD too; ArduPilot nothing else.
         m.frame_id = MavFrame::MAV_FRAME_LOCAL_FRD;
+        assert!(decode_odometry(&m, Stack::Px4).is_ok());
+        assert!(decode_odometry(&m, Stack::ArduPilot).is_ok());
+        m.frame_id = MavFrame::MAV_FRAME_LOCAL_NED;
         assert_eq!(
-            decode_odometry(&m),
-            Err(EstimateError::UnsupportedFrame(
-                MavFrame::MAV_FRAME_LOCAL_FRD
+            decode_odometry(&m, Stack::ArduPilot),
+            Err(EstimateError::UnsupportedFrame {
+                stack: Stack::ArduPilot,
+                frame: MavFrame::MAV_FRAME_LOCAL_NED,
+                wanted: MavFrame::MAV_FRAME_LOCAL_FRD,
+            })
+        );
+        // PX4 drops the INS types; ArduPilot does not look.
+        m.estimator_type = MavEstimatorType::MAV_ESTIMATOR_TYPE_GPS_INS;
+        assert_eq!(
+            decode_odometry(&m, Stack::Px4),
+            Err(EstimateError::UnsupportedEstimatorType(
+                MavEstimatorType::MAV_ESTIMATOR_TYPE_GPS_INS
             ))
         );
-        m.frame_id = MavFrame::MAV_FRAME_LOCAL_NED;
+        m.frame_id = MavFrame::MAV_FRAME_LOCAL_FRD;
+        assert!(decode_odometry(&m, Stack::ArduPilot).is_ok());
+        m.estimator_type = ODOMETRY_ESTIMATOR_TYPE;
         m.child_frame_id = MavFrame::MAV_FRAME_GLOBAL;
         assert!(matches!(
-            decode_odometry(&m),
+            decode_odometry(&m, Stack::Px4),
             Err(EstimateError::UnsupportedChildFrame(_))
         ));
         assert_eq!(
-            decode_estimate(&outbound::heartbeat(
-                mavlink::dialects::ardupilotmega::MavState::MAV_STATE_ACTIVE
-            )),
+            decode_estimate(
+                &outbound::heartbeat(mavlink::dialects::ardupilotmega::MavState::MAV_STATE_ACTIVE),
+                Stack::Px4
+            ),
             None
         );
         assert_eq!(EstimateSource::GpsInput.name(), "GPS_INPUT");

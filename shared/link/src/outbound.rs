@@ -178,10 +178,14 @@ pub fn covariance_upper_triangle(m: &Matrix6<f64>) -> [f32; COVARIANCE_6X6_LEN] 
     out
 }
 
-/// Everything ODOMETRY carries, in SI units. Pose in `MAV_FRAME_LOCAL_NED`
-/// (north, east, down of a fixed origin), body `MAV_FRAME_BODY_FRD`.
+/// Everything ODOMETRY carries, in SI units. Pose on north, east, down
+/// axes of a fixed origin, labelled as the receiving stack takes it
+/// ([`crate::estimate::odometry_frame`]: `MAV_FRAME_LOCAL_NED` for PX4,
+/// `MAV_FRAME_LOCAL_FRD` for ArduPilot), body `MAV_FRAME_BODY_FRD`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Odometry {
+    /// The stack it is for (the pose frame's label).
+    pub stack: crate::autopilot::Stack,
     /// Time of validity, µs (the sender's time base; PX4 maps it with its
     /// TIMESYNC offset to the companion, ArduPilot with its own jitter filter).
     pub time_usec: u64,
@@ -205,9 +209,12 @@ pub struct Odometry {
     pub quality: i8,
 }
 
-/// ODOMETRY (331) from our estimate: `frame_id` `MAV_FRAME_LOCAL_NED`,
-/// `child_frame_id` `MAV_FRAME_BODY_FRD`, `estimator_type`
-/// `MAV_ESTIMATOR_TYPE_GPS_INS`.
+/// ODOMETRY (331) from our estimate: `frame_id` for its stack
+/// ([`crate::estimate::odometry_frame`]), `child_frame_id`
+/// `MAV_FRAME_BODY_FRD`, `estimator_type`
+/// [`crate::estimate::ODOMETRY_ESTIMATOR_TYPE`] (VIO: PX4 drops GPS_INS).
+/// Both receivers use `reset_counter` and `quality` (PX4's EKF2 against
+/// `EKF2_EV_QMIN`).
 pub fn odometry(o: &Odometry) -> MavMessage {
     MavMessage::ODOMETRY(apm::ODOMETRY_DATA {
         time_usec: o.time_usec,
@@ -223,10 +230,10 @@ pub fn odometry(o: &Odometry) -> MavMessage {
         yawspeed: o.rate_body_radps.z as f32,
         pose_covariance: o.pose_covariance,
         velocity_covariance: o.velocity_covariance,
-        frame_id: apm::MavFrame::MAV_FRAME_LOCAL_NED,
+        frame_id: crate::estimate::odometry_frame(o.stack),
         child_frame_id: apm::MavFrame::MAV_FRAME_BODY_FRD,
         reset_counter: o.reset_counter,
-        estimator_type: apm::MavEstimatorType::MAV_ESTIMATOR_TYPE_GPS_INS,
+        estimator_type: crate::estimate::ODOMETRY_ESTIMATOR_TYPE,
         quality: o.quality,
     })
 }
@@ -653,7 +660,8 @@ mod tests {
     fn odometry_round_trips_with_extension_fields() {
         let mut cov = [0.0f32; COVARIANCE_6X6_LEN];
         cov[0] = 4.0;
-        let o = Odometry {
+        let mut o = Odometry {
+            stack: crate::autopilot::Stack::Px4,
             time_usec: 1_234_567,
             pos_ned_m: Vector3::new(1.5, -2.0, -10.0),
             q_wxyz: [1.0, 0.0, 0.0, 0.0],
@@ -676,9 +684,15 @@ mod tests {
         assert_eq!(m.child_frame_id, apm::MavFrame::MAV_FRAME_BODY_FRD);
         assert_eq!(
             m.estimator_type,
-            apm::MavEstimatorType::MAV_ESTIMATOR_TYPE_GPS_INS
+            apm::MavEstimatorType::MAV_ESTIMATOR_TYPE_VIO
         );
         assert_eq!((m.reset_counter, m.quality), (3, 80));
+        o.stack = crate::autopilot::Stack::ArduPilot;
+        let MavMessage::ODOMETRY(m) = wire(&odometry(&o)) else {
+            panic!("not odometry");
+        };
+        assert_eq!(m.frame_id, apm::MavFrame::MAV_FRAME_LOCAL_FRD);
+        assert_eq!((m.x, m.y, m.z), (1.5, -2.0, -10.0));
     }
 
     #[test]

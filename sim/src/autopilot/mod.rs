@@ -739,7 +739,7 @@ impl Autopilot {
         if self.on_flight_message(msg, now_us, sim, sys, comp, out) {
             return;
         }
-        if let Some(est) = decode_estimate(msg) {
+        if let Some(est) = decode_estimate(msg, self.cfg.flavour.stack()) {
             match est {
                 Ok(e) => self.on_estimate(&e, now_us, sim),
                 Err(e) => {

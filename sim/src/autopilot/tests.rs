@@ -585,6 +585,7 @@ fn estimates_from_truth_score_zero_and_offsets_score_the_offset() {
                 Vector3::zeros()
             };
             let m = odometry(
+                flavour.stack(),
                 t + 10_000_000,
                 &(p + offset),
                 &truth.q_nb,
