@@ -558,6 +558,14 @@ impl Node {
             warn!(param = %p.name, ?value, "autopilot IMU filter or integration rate changed; its delay is re-stamped only at start (PX4 applies IMU_INTEG_RATE after a reboot: restart onboard after it)");
             self.statustext(self.clock.now_us(), ev, true);
         }
+        if let (Some(v), Some(ap)) = (step.firmware, self.pipeline.autopilot()) {
+            match v {
+                Some(v) => info!(kind = ?ap.kind, "autopilot firmware {v}"),
+                None => {
+                    info!(kind = ?ap.kind, "autopilot sent AUTOPILOT_VERSION without a version")
+                }
+            }
+        }
         if let Some((why, frozen)) = step.ekf2_bias_stop {
             let text = match (why, frozen) {
                 (mavins_link::ekf2_bias::Ekf2BiasStop::NoScaledImu, _) => None,
@@ -572,6 +580,12 @@ impl Node {
                 }
                 (mavins_link::ekf2_bias::Ekf2BiasStop::NotEverySampleStreamed, _) => {
                     Some("INS: IMU_INTEG_RATE > IMU rate: HIGHRES as sent")
+                }
+                (mavins_link::ekf2_bias::Ekf2BiasStop::ScaledImuGyroScaling, true) => {
+                    Some("INS: PX4 <1.14 SCALED_IMU: EKF2 bias frozen")
+                }
+                (mavins_link::ekf2_bias::Ekf2BiasStop::ScaledImuGyroScaling, false) => {
+                    Some("INS: PX4 <1.14 SCALED_IMU: HIGHRES as sent")
                 }
             };
             if let Some(text) = text {

@@ -15,12 +15,13 @@ use mavins_core::geodesy::Geodetic;
 use mavins_core::sample::GpsSample;
 use mavins_link::decode::{self, DecodeOptions, DecodeStats, Decoded, ImuSource, SourceTime};
 use mavins_link::dialect::ATTITUDE_DATA;
-use mavins_link::ekf2_bias::{Ekf2BiasGate, Ekf2BiasSession, Ekf2BiasStop};
+use mavins_link::ekf2_bias::{Ekf2BiasGate, Ekf2BiasMode, Ekf2BiasSession, Ekf2BiasStop};
+use mavins_link::firmware::{decode_autopilot_version, FirmwareVersion, MSG_AUTOPILOT_VERSION};
 use mavins_link::params::{decode_param_value, ParamValue};
 use mavins_link::{MavHeader, MavMessage};
 use serde::{Deserialize, Serialize};
 
-use crate::autopilot::{self, Autopilot, StreamPlan};
+use crate::autopilot::{self, Autopilot, AutopilotKind, StreamPlan};
 use crate::clock::{ClockAligner, ClockStats, StreamId};
 use crate::config::OnboardConfig;
 use crate::imu_filter::{param_encoding, FilterQuery, ImuUpstream, UpstreamSource};
@@ -118,7 +119,24 @@ pub struct Step {
     /// Restoring PX4's EKF2 biases stopped (or never began), and whether
     /// the last difference stays in use, frozen.
     pub ekf2_bias_stop: Option<(Ekf2BiasStop, bool)>,
+    /// The autopilot said its firmware version (AUTOPILOT_VERSION; `None`
+    /// inside: sent without one).
+    pub firmware: Option<Option<FirmwareVersion>>,
 }
+
+/// AUTOPILOT_VERSION asks: at detection, then every
+/// [`FIRMWARE_ASK_INTERVAL_US`] until answered, [`FIRMWARE_ASKS`] at most.
+#[derive(Debug, Clone, Default)]
+struct FirmwareQuery {
+    asks: u32,
+    last_ask_us: Option<u64>,
+    answer: Option<Option<FirmwareVersion>>,
+}
+
+/// Times AUTOPILOT_VERSION is asked for before going without it.
+pub const FIRMWARE_ASKS: u32 = 3;
+/// Between two asks, µs.
+pub const FIRMWARE_ASK_INTERVAL_US: u64 = 2_000_000;
 
 /// Ingress + estimator; see the [module documentation](self).
 #[derive(Debug, Clone)]
@@ -144,6 +162,7 @@ pub struct Pipeline {
     /// PX4's EKF2 biases, from paired SCALED_IMU (`px4_ekf2_bias` `auto`
     /// or `restore`), on the local clock.
     ekf2_bias: Option<Ekf2BiasSession>,
+    firmware: FirmwareQuery,
     last_gps: Option<GpsSample>,
     last_gps_local_us: Option<u64>,
     last_imu_local_us: Option<u64>,
@@ -172,6 +191,7 @@ impl Pipeline {
             imu_filter: None,
             imu_filter_applied: false,
             ekf2_bias: None,
+            firmware: FirmwareQuery::default(),
             last_gps: None,
             last_gps_local_us: None,
             last_imu_local_us: None,
@@ -266,9 +286,52 @@ impl Pipeline {
     /// The PARAM_REQUEST_READs for the autopilot's IMU processing due
     /// at `local_us` (call once a second, and right after detection).
     pub fn imu_filter_requests(&mut self, local_us: u64) -> Vec<MavMessage> {
-        self.imu_filter
+        let mut out = self
+            .imu_filter
             .as_mut()
-            .map_or_else(Vec::new, |q| q.requests(local_us))
+            .map_or_else(Vec::new, |q| q.requests(local_us));
+        if let Some(ap) = self.autopilot {
+            let f = &mut self.firmware;
+            let due = f
+                .last_ask_us
+                .is_none_or(|t| local_us.saturating_sub(t) >= FIRMWARE_ASK_INTERVAL_US);
+            if f.answer.is_none() && f.asks < FIRMWARE_ASKS && due {
+                f.asks += 1;
+                f.last_ask_us = Some(local_us);
+                out.push(mavins_link::autopilot::request_message(
+                    ap.system_id,
+                    ap.component_id,
+                    MSG_AUTOPILOT_VERSION,
+                ));
+            }
+        }
+        out
+    }
+
+    /// The firmware version the autopilot said, once it did (`None` inside:
+    /// it sent AUTOPILOT_VERSION without one).
+    pub fn firmware(&self) -> Option<Option<FirmwareVersion>> {
+        self.firmware.answer
+    }
+
+    /// AUTOPILOT_VERSION from the autopilot: kept, and PX4 v1.12–v1.13
+    /// (whose SCALED_IMU divides the gyro's integral by the accelerometer's
+    /// interval, fixed by PX4 PR #20925) ends `auto`'s EKF2-bias restore.
+    fn on_firmware(&mut self, ap: Autopilot, v: Option<FirmwareVersion>, step: &mut Step) {
+        let first = self.firmware.answer.is_none();
+        self.firmware.answer = Some(v);
+        if first {
+            step.firmware = Some(v);
+        }
+        let buggy =
+            ap.kind == AutopilotKind::Px4 && v.is_some_and(|v| v.minor_in((1, 12), (1, 14)));
+        if let (true, Some(s)) = (buggy, self.ekf2_bias.as_mut()) {
+            if s.mode() == Ekf2BiasMode::Auto && s.stopped().is_none() {
+                s.stop(Ekf2BiasStop::ScaledImuGyroScaling);
+                tracing::warn!("{}", Ekf2BiasStop::ScaledImuGyroScaling.describe());
+                step.ekf2_bias_stop = Some((Ekf2BiasStop::ScaledImuGyroScaling, s.restoring()));
+            }
+        }
     }
 
     /// What to do with the next HIGHRES_IMU sample about PX4's EKF2
@@ -452,6 +515,10 @@ impl Pipeline {
         self.counters.from_autopilot += 1;
         step.from_autopilot = true;
         self.learn_imu_filter(msg, local_us, &mut step);
+        if let Some(v) = decode_autopilot_version(msg) {
+            self.on_firmware(ap, v, &mut step);
+            return step;
+        }
         match msg {
             MavMessage::TIMESYNC(ts) if ts.tc1 != 0 => {
                 if self.clock.timesync_response(ts.tc1, ts.ts1, local_us) {
@@ -816,6 +883,65 @@ mod tests {
                 stops.then_some(Ekf2BiasStop::NotEverySampleStreamed)
             );
         }
+    }
+
+    /// GIVEN PX4 detected with `px4_ekf2_bias = "auto"` WHEN its requests
+    /// are polled THEN AUTOPILOT_VERSION is asked at once, again every 2 s,
+    /// three times at most; WHEN it answers v1.13.3 THEN the asks stop and
+    /// the restore ends (its SCALED_IMU gyro is scaled by the accelerometer's
+    /// interval); v1.14.0, v1.15.4, and an ArduPilot reporting 1.13.3,
+    /// change nothing.
+    #[test]
+    fn px4_before_1_14_ends_the_ekf2_bias_restore_and_the_version_is_asked_until_answered() {
+        use mavins_link::firmware::{autopilot_version, FirmwareVersion};
+        let asks = |p: &mut Pipeline, t: u64| {
+            p.imu_filter_requests(t)
+                .iter()
+                .filter(|m| matches!(m, MavMessage::COMMAND_LONG(c) if c.param1 == 148.0))
+                .count()
+        };
+        let px4 = MavAutopilot::MAV_AUTOPILOT_PX4;
+        let mut p = detected(&OnboardConfig::default(), px4, MavType::MAV_TYPE_QUADROTOR);
+        let times = [
+            1_000, 1_500_000, 2_001_000, 3_000_000, 4_001_000, 6_001_000, 8_001_000,
+        ];
+        let n: Vec<usize> = times.iter().map(|&t| asks(&mut p, t)).collect();
+        assert_eq!(n, [1, 0, 1, 0, 1, 0, 0], "three asks, 2 s apart");
+        for (version, stops) in [
+            (FirmwareVersion::release(1, 13, 3), true),
+            (FirmwareVersion::release(1, 12, 0), true),
+            (FirmwareVersion::release(1, 14, 0), false),
+            (FirmwareVersion::release(1, 15, 4), false),
+        ] {
+            let mut p = detected(&OnboardConfig::default(), px4, MavType::MAV_TYPE_QUADROTOR);
+            assert_eq!(asks(&mut p, 1_000), 1);
+            let step = p.handle(
+                Role::Autopilot,
+                5_000,
+                &HEADER,
+                &autopilot_version(version, 1),
+            );
+            assert_eq!(step.firmware, Some(Some(version)));
+            assert_eq!(p.firmware(), Some(Some(version)));
+            assert_eq!(
+                step.ekf2_bias_stop,
+                stops.then_some((Ekf2BiasStop::ScaledImuGyroScaling, false)),
+                "{version}"
+            );
+            assert_eq!(asks(&mut p, 3_000_000), 0, "answered: not asked again");
+        }
+        // ArduPilot 1.13 (a number PX4 uses) is not PX4.
+        let ardupilot = MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA;
+        let mut p = detected(
+            &OnboardConfig::default(),
+            ardupilot,
+            MavType::MAV_TYPE_QUADROTOR,
+        );
+        let m = autopilot_version(FirmwareVersion::release(1, 13, 3), 1);
+        assert_eq!(
+            p.handle(Role::Autopilot, 5_000, &HEADER, &m).ekf2_bias_stop,
+            None
+        );
     }
 
     /// GIVEN a detected autopilot WHEN SYSTEM_TIME carries a Unix time

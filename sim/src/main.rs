@@ -193,6 +193,10 @@ struct RunArgs {
     /// as when EKF2's primary IMU is not instance 0.
     #[arg(long)]
     px4_scaled_imu_second_imu: bool,
+    /// The firmware version AUTOPILOT_VERSION reports, MAJOR.MINOR.PATCH
+    /// (default: PX4 1.15.4, ArduPilot 4.5.7).
+    #[arg(long, value_name = "VERSION")]
+    firmware: Option<mavins_link::firmware::FirmwareVersion>,
 }
 
 fn runtime() -> Result<tokio::runtime::Runtime> {
@@ -262,6 +266,9 @@ fn run_command(a: RunArgs) -> Result<()> {
     autopilot.px4_scaled_imu_second_imu = a
         .px4_scaled_imu_second_imu
         .then(|| mavins_sim::autopilot::SecondImu::consumer(seed));
+    if let Some(v) = a.firmware {
+        autopilot.firmware = v;
+    }
     let time = if a.lockstep {
         TimeMode::Lockstep { speed: a.speed }
     } else {

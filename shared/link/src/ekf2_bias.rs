@@ -375,6 +375,11 @@ pub enum Ekf2BiasStop {
     /// often not among those streamed, and the check would call the same
     /// IMU another (`auto`).
     NotEverySampleStreamed,
+    /// The firmware is PX4 v1.12–v1.13, whose SCALED_IMU divides the
+    /// gyro's integral by the accelerometer's interval (fixed by PX4 PR
+    /// #20925): a difference right at rest, wrong in proportion to the rate
+    /// once the vehicle turns (`auto`).
+    ScaledImuGyroScaling,
 }
 
 impl Ekf2BiasStop {
@@ -385,6 +390,7 @@ impl Ekf2BiasStop {
             Self::TooFewPairs => "PX4's SCALED_IMU did not pair with HIGHRES_IMU often enough in time: EKF2's biases stay subtracted",
             Self::NotTheSameImu => "PX4's SCALED_IMU is not HIGHRES_IMU's IMU, or HIGHRES_IMU does not carry every sample (their differences jump by more than the counts allow): EKF2's biases stay subtracted, or frozen at the last difference if they were being restored",
             Self::NotEverySampleStreamed => "PX4 integrates IMU samples faster (IMU_INTEG_RATE) than HIGHRES_IMU is streamed, so SCALED_IMU cannot be paired sample for sample: EKF2's biases stay subtracted (raise the IMU rate asked, or set px4_ekf2_bias = \"restore\")",
+            Self::ScaledImuGyroScaling => "PX4 v1.12-v1.13 scale SCALED_IMU's gyro by the accelerometer's interval (fixed in v1.14, PR #20925): EKF2's biases stay subtracted, or frozen at the difference learnt at rest (update PX4 to restore them)",
         }
     }
 }
@@ -471,6 +477,11 @@ impl Ekf2BiasSession {
             Some((bg, ba)) => (gyro + bg, accel + ba),
             None => (gyro, accel),
         }
+    }
+
+    /// The mode it runs in.
+    pub fn mode(&self) -> Ekf2BiasMode {
+        self.mode
     }
 
     /// Why the session stopped, if it did.

@@ -36,6 +36,7 @@
 //! - [`mcap_read`]: recordings read back leniently and within bounds
 //!   ([`mcap_read::read_lenient`]: a cut file reads to its last flush, a
 //!   damaged or lying record ends the read with its reason).
+//! - [`firmware`]: the autopilot's firmware version from AUTOPILOT_VERSION.
 //! - [`modes`]: the flight modes ([`modes::FlightMode`]: mission, guided,
 //!   hold) and their `custom_mode` numbers per stack and airframe —
 //!   [`modes::custom_mode`], [`modes::flight_mode`].
@@ -69,6 +70,7 @@ pub mod connection;
 pub mod decode;
 pub mod ekf2_bias;
 pub mod estimate;
+pub mod firmware;
 pub mod frame;
 pub mod gcs;
 pub mod mcap_read;

@@ -56,6 +56,7 @@ use mavins_link::autopilot::{
 };
 use mavins_link::dialect::{EkfStatusFlags, MavCmd, MavResult};
 use mavins_link::estimate::{decode_estimate, ExternalEstimate};
+use mavins_link::firmware::{autopilot_version, FirmwareVersion, MSG_AUTOPILOT_VERSION};
 use mavins_link::outbound::MessageInterval;
 use mavins_link::params;
 use mavins_link::{MavHeader, MavMessage};
@@ -184,6 +185,10 @@ pub struct AutopilotConfig {
     /// IMU's own offset and white noise. None (default): SCALED_IMU is
     /// HIGHRES_IMU's IMU.
     pub px4_scaled_imu_second_imu: Option<SecondImu>,
+    /// The firmware version AUTOPILOT_VERSION reports when asked
+    /// (`MAV_CMD_REQUEST_MESSAGE` 148). Default: PX4 1.15.4, ArduPilot
+    /// 4.5.7.
+    pub firmware: FirmwareVersion,
 }
 
 /// A second IMU on the same board: what it adds to the first one's
@@ -269,6 +274,10 @@ impl AutopilotConfig {
             ekf2_bias_tau_s: None,
             gyro_notch: None,
             px4_scaled_imu_second_imu: None,
+            firmware: match flavour {
+                Flavour::Px4 => FirmwareVersion::release(1, 15, 4),
+                Flavour::ArduPilot => FirmwareVersion::release(4, 5, 7),
+            },
         }
     }
 }
@@ -794,6 +803,20 @@ impl Autopilot {
                     result,
                     sys,
                     comp,
+                ));
+            }
+            Request::RequestMessage {
+                message_id: MSG_AUTOPILOT_VERSION,
+            } => {
+                out.push(ap::command_ack(
+                    MavCmd::MAV_CMD_REQUEST_MESSAGE,
+                    MavResult::MAV_RESULT_ACCEPTED,
+                    sys,
+                    comp,
+                ));
+                out.push(autopilot_version(
+                    self.cfg.firmware,
+                    u64::from(self.cfg.system_id),
                 ));
             }
             Request::RequestMessage { message_id } => {

@@ -701,3 +701,34 @@ fn px4_subtracts_ekf2s_bias_estimates_as_they_converge() {
         assert!(checked >= 2, "{checked}");
     }
 }
+
+/// GIVEN either flavour WHEN AUTOPILOT_VERSION is asked for
+/// (MAV_CMD_REQUEST_MESSAGE 148) THEN it is ACKed and sent with the
+/// configured firmware version (the default, then 1.13.3 as configured).
+#[test]
+fn autopilot_version_answers_with_the_configured_firmware() {
+    use mavins_link::firmware::{decode_autopilot_version, FirmwareVersion};
+    for flavour in [Flavour::Px4, Flavour::ArduPilot] {
+        for version in [None, Some(FirmwareVersion::release(1, 13, 3))] {
+            let s = scenario(200);
+            let Ok(mut sim) = Simulation::new(&s, 3) else {
+                panic!("simulation")
+            };
+            let mut cfg = AutopilotConfig::new(flavour);
+            let expected = version.unwrap_or(cfg.firmware);
+            if let Some(v) = version {
+                cfg.firmware = v;
+            }
+            let mut ap = Autopilot::new(cfg, &s);
+            let ask = mavins_link::autopilot::request_message(1, 1, 148);
+            let mut out = Vec::new();
+            ap.on_message(&peer(), &ask, 1_000_000, &mut sim, &mut out);
+            assert!(
+                matches!(&out[0], MavMessage::COMMAND_ACK(a) if a.result == MavResult::MAV_RESULT_ACCEPTED),
+                "{out:?}"
+            );
+            let got: Vec<_> = out.iter().filter_map(decode_autopilot_version).collect();
+            assert_eq!(got, [Some(expected)], "{flavour:?}");
+        }
+    }
+}
