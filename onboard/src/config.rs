@@ -735,9 +735,9 @@ impl OnboardConfig {
             (
                 "maneuvers.fly.setpoint_rate_hz",
                 f.setpoint_rate_hz,
-                1.0,
+                5.0,
                 100.0,
-                "must be 1 to 100 Hz (PX4 leaves OFFBOARD below 2 Hz)",
+                "must be 5 to 100 Hz (PX4 wants more than 2 Hz to stay in OFFBOARD)",
             ),
             (
                 "maneuvers.fly.heartbeat_timeout_s",

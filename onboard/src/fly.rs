@@ -117,6 +117,10 @@ pub enum Refusal {
     /// Already flown or aborted in this engagement: leave GUIDED/OFFBOARD
     /// and engage again.
     Latched,
+    /// The autopilot cannot fly position targets: ArduPlane's GUIDED takes
+    /// only the altitude of SET_POSITION_TARGET_GLOBAL_INT
+    /// (`GCS_MAVLink_Plane.cpp` `handle_set_position_target_global_int`).
+    StackCannotFollow,
 }
 
 impl Refusal {
@@ -129,6 +133,7 @@ impl Refusal {
             Refusal::NotGuided => "not in GUIDED/OFFBOARD".to_string(),
             Refusal::Estimator(w) | Refusal::Envelope(w) | Refusal::Fence(w) => w.clone(),
             Refusal::Latched => "re-engage GUIDED/OFFBOARD first".to_string(),
+            Refusal::StackCannotFollow => "ArduPlane follows no targets".to_string(),
         };
         let mut t = format!("INS: fly refused: {why}");
         truncate(&mut t);
@@ -146,6 +151,7 @@ impl Refusal {
             Refusal::Envelope(_) => "envelope",
             Refusal::Fence(_) => "fence",
             Refusal::Latched => "latched",
+            Refusal::StackCannotFollow => "stack_cannot_follow",
         }
     }
 }
@@ -165,8 +171,12 @@ pub enum Abort {
     Fence(String),
     /// The estimator degraded.
     Estimator(String),
-    /// A GCS asked (pause or mode command).
-    GcsCommand,
+    /// A GCS asked us to pause (MAV_CMD_DO_PAUSE_CONTINUE 0 to our
+    /// component): we hand back to hold.
+    GcsPause,
+    /// A GCS commanded the autopilot (a mode, or a pause): its command
+    /// stands, nothing is sent after it.
+    GcsModeCommand,
 }
 
 impl Abort {
@@ -175,7 +185,7 @@ impl Abort {
     fn we_hand_back(&self) -> bool {
         matches!(
             self,
-            Abort::Fence(_) | Abort::Estimator(_) | Abort::GcsCommand
+            Abort::Fence(_) | Abort::Estimator(_) | Abort::GcsPause
         )
     }
 
@@ -187,7 +197,8 @@ impl Abort {
             Abort::LinkLost => "link lost",
             Abort::Fence(_) => "fence",
             Abort::Estimator(_) => "estimator",
-            Abort::GcsCommand => "GCS command",
+            Abort::GcsPause => "GCS pause",
+            Abort::GcsModeCommand => "GCS mode command",
         }
     }
 }
@@ -266,7 +277,7 @@ pub struct Executor {
     active: Option<Active>,
     pending: Option<Pending>,
     latched: bool,
-    gcs_abort: bool,
+    gcs_abort: Option<Abort>,
     counters: FlyCounters,
 }
 
@@ -298,7 +309,7 @@ impl Executor {
             active: None,
             pending: None,
             latched: false,
-            gcs_abort: false,
+            gcs_abort: None,
             counters: FlyCounters::default(),
         }
     }
@@ -343,9 +354,17 @@ impl Executor {
         self.vehicle.override_seen = true;
     }
 
-    /// A GCS asked to stop (pause, or a mode command).
-    pub fn on_gcs_abort(&mut self) {
-        self.gcs_abort = true;
+    /// A GCS asked us to pause (DO_PAUSE_CONTINUE 0 to our component):
+    /// the stream stops and we hand back to hold.
+    pub fn on_gcs_pause(&mut self) {
+        self.gcs_abort = Some(Abort::GcsPause);
+    }
+
+    /// A GCS commanded the autopilot (DO_SET_MODE, or a pause to it): the
+    /// stream stops and nothing follows — a hold-mode command of ours would
+    /// override the mode the operator chose.
+    pub fn on_gcs_mode_command(&mut self) {
+        self.gcs_abort = Some(Abort::GcsModeCommand);
     }
 
     fn guided(&self) -> bool {
@@ -416,6 +435,9 @@ impl Executor {
     ) -> Result<(), Refusal> {
         if !(self.cfg.enabled && self.on_command_line) {
             return Err(Refusal::NotEnabled);
+        }
+        if !command::follows_position_targets(self.stack, self.airframe) {
+            return Err(Refusal::StackCannotFollow);
         }
         if !self.heartbeat_fresh(now_us) {
             return Err(Refusal::NoHeartbeat);
@@ -500,7 +522,7 @@ impl Executor {
         health: &Health,
     ) -> Vec<FlyAction> {
         self.counters.started += 1;
-        self.gcs_abort = false;
+        self.gcs_abort = None;
         self.vehicle.override_seen = false;
         self.active = Some(Active {
             candidate: candidate.clone(),
@@ -553,11 +575,16 @@ impl Executor {
         if now_us < active.next_setpoint_us {
             return Vec::new();
         }
-        let period_us = (1e6 / self.cfg.setpoint_rate_hz.max(2.0)) as u64;
+        let period_us = (1e6 / self.cfg.setpoint_rate_hz.max(5.0)) as u64;
         let sp = self.setpoint(active, t_s);
         let time_boot_ms = (now_us / 1000) as u32;
-        let msg =
-            command::set_position_target_global(time_boot_ms, self.target.0, self.target.1, &sp);
+        let msg = command::set_position_target_global(
+            time_boot_ms,
+            self.target.0,
+            self.target.1,
+            command::setpoint_type_mask(self.stack),
+            &sp,
+        );
         if let Some(a) = self.active.as_mut() {
             a.next_setpoint_us = now_us + period_us;
         }
@@ -625,7 +652,7 @@ impl Executor {
         if now_us < p.next_setpoint_us {
             return Vec::new();
         }
-        let period_us = (1e6 / self.cfg.setpoint_rate_hz.max(2.0)) as u64;
+        let period_us = (1e6 / self.cfg.setpoint_rate_hz.max(5.0)) as u64;
         if let Some(q) = self.pending.as_mut() {
             q.next_setpoint_us = now_us + period_us;
         }
@@ -641,7 +668,13 @@ impl Executor {
             yaw_rate_radps: 0.0,
         };
         let time_boot_ms = (now_us / 1000) as u32;
-        match command::set_position_target_global(time_boot_ms, self.target.0, self.target.1, &sp) {
+        match command::set_position_target_global(
+            time_boot_ms,
+            self.target.0,
+            self.target.1,
+            command::setpoint_type_mask(self.stack),
+            &sp,
+        ) {
             Ok(m) => {
                 self.counters.prestream_setpoints_sent += 1;
                 vec![FlyAction::Send(Box::new(m))]
@@ -681,8 +714,8 @@ impl Executor {
                 return Some(Abort::RcOverride);
             }
         }
-        if self.gcs_abort {
-            return Some(Abort::GcsCommand);
+        if let Some(a) = &self.gcs_abort {
+            return Some(a.clone());
         }
         if let Some(w) = self.estimator_problem(health) {
             return Some(Abort::Estimator(w));
@@ -736,7 +769,7 @@ impl Executor {
     fn abort(&mut self, why: Abort) -> Vec<FlyAction> {
         self.active = None;
         self.latched = true;
-        self.gcs_abort = false;
+        self.gcs_abort = None;
         *self.counters.aborted.entry(why.name()).or_default() += 1;
         let detail = match &why {
             Abort::Fence(w) | Abort::Estimator(w) => format!(": {w}"),

@@ -486,13 +486,13 @@ impl Node {
         if step.detected.is_none() && matches!(msg, MavMessage::PARAM_VALUE(_)) {
             // An answer may call for more (a notch's details once its
             // ENABLE reads 1): asked at once, not at the next second.
-            for m in self.pipeline.imu_filter_requests(local_us) {
+            for m in self.pipeline.autopilot_requests(local_us) {
                 self.send_autopilot(m);
             }
         }
         if let Some(ap) = step.detected {
             info!(kind = ?ap.kind, sysid = ap.system_id, compid = ap.component_id, "autopilot detected");
-            for m in self.pipeline.imu_filter_requests(local_us) {
+            for m in self.pipeline.autopilot_requests(local_us) {
                 self.send_autopilot(m);
             }
             if ap.kind == crate::autopilot::AutopilotKind::Px4
@@ -878,7 +878,7 @@ impl Node {
     fn supervise(&mut self) {
         let now = self.clock.now_us();
         self.fly_tick(now, None);
-        for m in self.pipeline.imu_filter_requests(now) {
+        for m in self.pipeline.autopilot_requests(now) {
             self.send_autopilot(m);
         }
         if let Some(sup) = self.supervisor.as_mut() {

@@ -283,9 +283,11 @@ impl Pipeline {
         self.unix_minus_local_us
     }
 
-    /// The PARAM_REQUEST_READs for the autopilot's IMU processing due
-    /// at `local_us` (call once a second, and right after detection).
-    pub fn imu_filter_requests(&mut self, local_us: u64) -> Vec<MavMessage> {
+    /// What to ask the autopilot at `local_us` (call once a second, right
+    /// after detection and after each PARAM_VALUE): the PARAM_REQUEST_READs
+    /// for its IMU processing, and AUTOPILOT_VERSION until it answers
+    /// ([`FIRMWARE_ASKS`] times at most).
+    pub fn autopilot_requests(&mut self, local_us: u64) -> Vec<MavMessage> {
         let mut out = self
             .imu_filter
             .as_mut()
@@ -895,7 +897,7 @@ mod tests {
     fn px4_before_1_14_ends_the_ekf2_bias_restore_and_the_version_is_asked_until_answered() {
         use mavins_link::firmware::{autopilot_version, FirmwareVersion};
         let asks = |p: &mut Pipeline, t: u64| {
-            p.imu_filter_requests(t)
+            p.autopilot_requests(t)
                 .iter()
                 .filter(|m| matches!(m, MavMessage::COMMAND_LONG(c) if c.param1 == 148.0))
                 .count()
@@ -1059,7 +1061,7 @@ mod tests {
         let ardupilot = MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA;
         let mut p = detected(&auto, ardupilot, MavType::MAV_TYPE_QUADROTOR);
         let asked: Vec<String> = p
-            .imu_filter_requests(1_000)
+            .autopilot_requests(1_000)
             .iter()
             .filter_map(|m| mavins_link::params::requested_name(m).map(|r| r.2))
             .collect();
@@ -1142,7 +1144,7 @@ mod tests {
             MavType::MAV_TYPE_QUADROTOR,
         );
         let asked: Vec<String> = p
-            .imu_filter_requests(1_000)
+            .autopilot_requests(1_000)
             .iter()
             .filter_map(|m| mavins_link::params::requested_name(m).map(|r| r.2))
             .collect();
@@ -1165,7 +1167,11 @@ mod tests {
             MavAutopilot::MAV_AUTOPILOT_GENERIC,
             MavType::MAV_TYPE_QUADROTOR,
         );
-        assert!(p.imu_filter_requests(1_000).is_empty());
+        // (Only the firmware version: no parameter reads.)
+        assert!(!p
+            .autopilot_requests(1_000)
+            .iter()
+            .any(|m| matches!(m, MavMessage::PARAM_REQUEST_READ(_))));
         assert_eq!(
             p.imu_filter().map(|c| c.source),
             Some(UpstreamSource::NotFiltered)
@@ -1178,7 +1184,11 @@ mod tests {
         tuned.estimator.imu.gyro_lowpass_hz = 40.0;
         tuned.estimator.imu.accel_lowpass_hz = 20.0;
         let mut p = detected(&tuned, ardupilot, MavType::MAV_TYPE_FIXED_WING);
-        assert!(p.imu_filter_requests(1_000).is_empty());
+        // (Only the firmware version: no parameter reads.)
+        assert!(!p
+            .autopilot_requests(1_000)
+            .iter()
+            .any(|m| matches!(m, MavMessage::PARAM_REQUEST_READ(_))));
         let got = p.estimator().health().imu_filter_delay_s * 1e3;
         assert!((got - delay_ms(20.0)).abs() < 0.001, "{got} ms");
     }

@@ -336,6 +336,11 @@ fn given_guided_or_offboard_when_a_circle_is_streamed_then_the_truth_follows_it(
         ("fixed-wing", fixedwing_scenario(), 150.0, 20.0),
     ] {
         for flavour in [Flavour::Px4, Flavour::ArduPilot] {
+            if name == "fixed-wing" && flavour == Flavour::ArduPilot {
+                // ArduPlane follows no position targets: see
+                // `given_arduplane_in_guided_when_position_targets_arrive_then_they_are_refused`.
+                continue;
+            }
             // GIVEN the vehicle armed in its mission mode, WHEN a circle with
             // full feed-forward is streamed at 10 Hz and guided is entered
             let (rig, path) = fly_circle(&scenario, flavour, r, speed, 60.0);
@@ -515,7 +520,9 @@ fn given_a_setpoint_timeout_when_it_expires_then_the_vehicle_holds() {
     }
     // GIVEN a fixed-wing climbing on velocity setpoints, WHEN they stop
     let sc = fixedwing_scenario();
-    for flavour in [Flavour::Px4, Flavour::ArduPilot] {
+    // (PX4 only: ArduPlane follows no position targets.)
+    {
+        let flavour = Flavour::Px4;
         let af = airframe(&sc);
         let mut rig = Rig::flavour(&sc, flavour);
         rig.run(60_000_000, |t| {
@@ -688,7 +695,9 @@ fn given_mode_and_arm_commands_when_answered_then_acks_and_heartbeats_follow() {
 #[test]
 fn given_a_fixedwing_when_asked_below_its_minimum_speed_then_it_refuses_and_counts() {
     let sc = fixedwing_scenario();
-    for flavour in [Flavour::ArduPilot, Flavour::Px4] {
+    // (PX4 only: ArduPlane follows no position targets.)
+    {
+        let flavour = Flavour::Px4;
         let af = airframe(&sc);
         // GIVEN a fixed-wing in guided on a 20 m/s velocity stream
         let fly = |slow_from_us: u64| {
@@ -733,6 +742,27 @@ fn given_a_fixedwing_when_asked_below_its_minimum_speed_then_it_refuses_and_coun
         };
         assert_eq!((c.timeouts, c.holds), (timeouts, holds), "{flavour}");
     }
+}
+
+/// GIVEN the ArduPilot fixed-wing armed in GUIDED WHEN a circle of full
+/// position targets is streamed THEN every one is refused as unsupported
+/// (ArduPlane's `handle_set_position_target_global_int` takes only the
+/// altitude, its LOCAL_NED handler does not exist) and the truth flies on
+/// as if nothing had been sent.
+#[test]
+fn given_arduplane_in_guided_when_position_targets_arrive_then_they_are_refused() {
+    let sc = fixedwing_scenario();
+    let (rig, _) = fly_circle(&sc, Flavour::ArduPilot, 150.0, 20.0, 30.0);
+    let c = rig.counters();
+    println!("ArduPlane: {}", c.one_line());
+    assert!(c.received > 200, "{}", c.one_line());
+    assert_eq!(c.executed, 0, "{}", c.one_line());
+    assert_eq!(
+        c.rejected_unsupported + c.ignored_mode,
+        c.received,
+        "{}",
+        c.one_line()
+    );
 }
 
 #[test]

@@ -1,4 +1,5 @@
-//! GIVEN the simulator as an ArduPilot fixed-wing flying its mission (AUTO)
+//! GIVEN the simulator as an ArduPilot Copter flying its survey mission
+//! (AUTO; ArduPlane is not used: its GUIDED follows no position targets)
 //! and `mavins-onboard run --maneuvers fly` with `[maneuvers.fly] enabled`,
 //! through a relay that plays the pilot's ground station
 //! WHEN the vehicle is in AUTO THEN every offer is refused by STATUSTEXT and
@@ -9,7 +10,7 @@
 //! WHEN the pilot switches back to AUTO mid-manoeuvre THEN the stream stops
 //! at once, the abort is reported, and nothing is commanded;
 //! WHEN the pilot engages GUIDED again THEN the next manoeuvre is flown to
-//! its end and the vehicle is handed back in LOITER (mode 12), which the
+//! its end and the vehicle is handed back in LOITER (mode 5), which the
 //! simulator then reports.
 //!
 //! Real time, about a minute; the signing case 16 s.
@@ -21,9 +22,10 @@ use mavins_tests::{bin_path, free_udp_port};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-const GUIDED: f32 = 15.0;
-const AUTO: f32 = 10.0;
-const LOITER: u32 = 12;
+/// ArduCopter's mode numbers (`ArduCopter/mode.h`).
+const GUIDED: f32 = 4.0;
+const AUTO: f32 = 3.0;
+const LOITER: u32 = 5;
 
 fn set_mode(mode: f32) -> MavMessage {
     MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA {
@@ -92,8 +94,8 @@ struct Rig {
 
 impl Rig {
     /// Starts both programs: `config` is the onboard TOML, `extra` more
-    /// `run` arguments, the simulator flies `fixedwing` as `flavour` for
-    /// `sim_s` seconds.
+    /// `run` arguments, the simulator flies `fixedwing` as PX4 or `survey`
+    /// (a multirotor) as ArduPilot for `sim_s` seconds.
     fn start(
         tag: &str,
         config: &str,
@@ -123,6 +125,11 @@ impl Rig {
         sim_s: u32,
         impairments: Impairments,
     ) -> Self {
+        let scenario = if flavour == "ardupilot" {
+            "survey"
+        } else {
+            "fixedwing"
+        };
         let dir = std::env::temp_dir().join(format!("mavins-fly-{tag}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("temp dir");
         let cfg = dir.join("fly.toml");
@@ -149,7 +156,7 @@ impl Rig {
         );
         let sim = Kill(
             Command::new(bin_path("mavins-sim").expect("built"))
-                .args(["run", "--scenario", "fixedwing", "--flavour", flavour])
+                .args(["run", "--scenario", scenario, "--flavour", flavour])
                 .args([
                     "--link",
                     &format!("udpout:127.0.0.1:{}", relay.autopilot_port()),
@@ -210,7 +217,7 @@ fn fly_mode_flies_only_when_engaged_stops_on_a_mode_change_and_hands_back_in_loi
     );
     assert_eq!(
         r.autopilot_modes.last().map(|m| (m.1, m.2)),
-        Some((10, true)),
+        Some((AUTO as u32, true)),
         "armed in AUTO"
     );
 

@@ -55,13 +55,22 @@ fn cfg() -> FlyConfig {
     }
 }
 
+/// The airframe the tests fly for `stack`: ArduPilot's Copter (ArduPlane's
+/// GUIDED flies no position targets), PX4's fixed-wing.
+fn airframe_of(stack: Stack) -> Airframe {
+    match stack {
+        Stack::ArduPilot => Airframe::Multirotor,
+        Stack::Px4 => Airframe::FixedWing,
+    }
+}
+
 fn executor(cfg: FlyConfig, cli: bool, stack: Stack) -> Executor {
     Executor::new(
         cfg,
         cli,
         EnvelopeLimits::default(),
         stack,
-        Airframe::FixedWing,
+        airframe_of(stack),
         SYS,
         0.0,
     )
@@ -70,7 +79,7 @@ fn executor(cfg: FlyConfig, cli: bool, stack: Stack) -> Executor {
 /// An executor that has seen home and an armed, guided HEARTBEAT at `t`.
 fn ready(stack: Stack, t: u64) -> Executor {
     let mut e = executor(cfg(), true, stack);
-    e.on_heartbeat(t, true, guided_mode(stack, Airframe::FixedWing));
+    e.on_heartbeat(t, true, guided_mode(stack, airframe_of(stack)));
     let _ = e.tick(t, Some(&nav_at(home(), t)), &healthy());
     e
 }
@@ -107,7 +116,7 @@ fn reports(actions: &[FlyAction]) -> Vec<String> {
 }
 
 fn sends_hold(actions: &[FlyAction], stack: Stack) -> bool {
-    let want = hold_mode(stack, Airframe::FixedWing);
+    let want = hold_mode(stack, airframe_of(stack));
     actions.iter().any(|a| match a {
         FlyAction::Send(m) => match &**m {
             MavMessage::COMMAND_LONG(c) => {
@@ -132,7 +141,7 @@ fn fly_for(e: &mut Executor, c: &Candidate, t0: u64, secs: f64, heartbeat: bool)
     for i in 1..=n {
         let t = t0 + i * 20_000;
         if heartbeat && i % 50 == 0 {
-            e.on_heartbeat(t, true, guided_mode(Stack::ArduPilot, Airframe::FixedWing));
+            e.on_heartbeat(t, true, guided_mode(e.stack, e.airframe));
         }
         let tau = (t - t0) as f64 * 1e-6;
         let p = frame.ned_to_geodetic(&c.trajectory.kinematics(tau.min(c.duration_s)).pos_l_m);
@@ -147,7 +156,32 @@ fn every_start_check_refuses_with_its_reason_and_sends_nothing() {
     let t = 10 * S;
     let nav = nav_at(home(), t);
     let h = healthy();
-    let g = guided_mode(Stack::ArduPilot, Airframe::FixedWing);
+    let g = guided_mode(Stack::ArduPilot, airframe_of(Stack::ArduPilot));
+    // ArduPlane: its GUIDED takes only a target's altitude, so nothing is
+    // flown, however ready everything else is.
+    let mut plane = Executor::new(
+        cfg(),
+        true,
+        EnvelopeLimits::default(),
+        Stack::ArduPilot,
+        Airframe::FixedWing,
+        SYS,
+        0.0,
+    );
+    plane.on_heartbeat(t, true, guided_mode(Stack::ArduPilot, Airframe::FixedWing));
+    let _ = plane.tick(t, Some(&nav), &h);
+    let a = plane.offer(t, &c, &nav, &h);
+    assert!(
+        matches!(
+            a.as_slice(),
+            [FlyAction::Refused(Refusal::StackCannotFollow)]
+        ),
+        "{a:?}"
+    );
+    assert_eq!(
+        Refusal::StackCannotFollow.text(),
+        "INS: fly refused: ArduPlane follows no targets"
+    );
     // Not enabled in the config, or not on the command line.
     for (enabled, cli) in [(false, true), (true, false), (false, false)] {
         let mut e = executor(FlyConfig { enabled, ..cfg() }, cli, Stack::ArduPilot);
@@ -211,7 +245,7 @@ fn every_start_check_refuses_with_its_reason_and_sends_nothing() {
             ..EnvelopeLimits::default()
         },
         Stack::ArduPilot,
-        Airframe::FixedWing,
+        airframe_of(Stack::ArduPilot),
         SYS,
         0.0,
     );
@@ -302,7 +336,7 @@ fn a_manoeuvre_streams_setpoints_along_its_trajectory_and_hands_back_in_hold() {
     assert!(!e.flying());
     // One per engagement: still GUIDED → refused until the pilot leaves it.
     let t1 = t0 + 40 * S;
-    let g = guided_mode(Stack::ArduPilot, Airframe::FixedWing);
+    let g = guided_mode(Stack::ArduPilot, airframe_of(Stack::ArduPilot));
     e.on_heartbeat(t1, true, g);
     let a = e.offer(t1, &c, &nav_at(home(), t1), &healthy());
     assert!(
@@ -312,7 +346,7 @@ fn a_manoeuvre_streams_setpoints_along_its_trajectory_and_hands_back_in_hold() {
     e.on_heartbeat(
         t1 + S,
         true,
-        hold_mode(Stack::ArduPilot, Airframe::FixedWing),
+        hold_mode(Stack::ArduPilot, airframe_of(Stack::ArduPilot)),
     );
     e.on_heartbeat(t1 + 2 * S, true, g);
     let a = e.offer(t1 + 2 * S, &c, &nav_at(home(), t1 + 2 * S), &healthy());
@@ -342,7 +376,7 @@ fn abort_after(
 
 #[test]
 fn every_abort_stops_the_stream_and_only_ours_hand_back() {
-    let g = guided_mode(Stack::ArduPilot, Airframe::FixedWing);
+    let g = guided_mode(Stack::ArduPilot, airframe_of(Stack::ArduPilot));
     type Disturb = Box<dyn FnOnce(&mut Executor, u64)>;
     let cases: Vec<(&str, Disturb, Health, bool)> = vec![
         (
@@ -364,10 +398,18 @@ fn every_abort_stops_the_stream_and_only_ours_hand_back() {
             false,
         ),
         (
-            "GCS command",
-            Box::new(|e, _| e.on_gcs_abort()),
+            "GCS pause",
+            Box::new(|e, _| e.on_gcs_pause()),
             healthy(),
             true,
+        ),
+        // The operator commanded the autopilot: our hold-mode command
+        // would override the mode it chose.
+        (
+            "GCS mode command",
+            Box::new(|e, _| e.on_gcs_mode_command()),
+            healthy(),
+            false,
         ),
         (
             "estimator",
@@ -598,12 +640,12 @@ fn the_calibration_flight_is_one_engagement_inside_raised_limits() {
         },
         true,
         raised,
-        Stack::ArduPilot,
+        Stack::Px4,
         Airframe::FixedWing,
         SYS,
         0.0,
     );
-    e.on_heartbeat(t0, true, guided_mode(Stack::ArduPilot, Airframe::FixedWing));
+    e.on_heartbeat(t0, true, guided_mode(Stack::Px4, Airframe::FixedWing));
     let _ = e.tick(t0, Some(&nav_at(home(), t0)), &healthy());
     let a = e.offer(t0, &c, &nav_at(home(), t0), &healthy());
     assert!(
@@ -623,7 +665,7 @@ fn the_calibration_flight_is_one_engagement_inside_raised_limits() {
         c.duration_s
     );
     assert!(n.abs_diff(want) <= 2, "{n} setpoints vs {want}");
-    assert!(sends_hold(&a, Stack::ArduPilot), "hand-back in LOITER");
+    assert!(sends_hold(&a, Stack::Px4), "hand-back in AUTO.LOITER");
     assert_eq!(e.counters().completed, 1);
     assert!(!e.flying());
     assert_eq!(e.flying_name(), None);

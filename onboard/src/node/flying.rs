@@ -114,13 +114,22 @@ impl Node {
             }
             MavMessage::RC_CHANNELS_OVERRIDE(_) => fly.on_rc_override(),
             MavMessage::COMMAND_LONG(c) if role == Role::Gcs => {
-                let pause = c.command == MavCmd::MAV_CMD_DO_PAUSE_CONTINUE
-                    && c.param1 == 0.0
-                    && c.target_system == our_sysid
-                    && c.target_component == our_compid;
-                if pause || c.command == MavCmd::MAV_CMD_DO_SET_MODE {
+                let pause_cmd = c.command == MavCmd::MAV_CMD_DO_PAUSE_CONTINUE && c.param1 == 0.0;
+                let pause =
+                    pause_cmd && c.target_system == our_sysid && c.target_component == our_compid;
+                // A mode command, or a pause, for the autopilot (or for
+                // everyone): the operator's command stands.
+                let to_autopilot = (c.target_system == ap.system_id || c.target_system == 0)
+                    && (c.target_component == ap.component_id || c.target_component == 0);
+                let for_autopilot =
+                    to_autopilot && (c.command == MavCmd::MAV_CMD_DO_SET_MODE || pause_cmd);
+                if pause || for_autopilot {
                     let was_flying = fly.flying();
-                    fly.on_gcs_abort();
+                    if pause {
+                        fly.on_gcs_pause();
+                    } else {
+                        fly.on_gcs_mode_command();
+                    }
                     if pause {
                         let ack = command::command_ack(
                             c.command,

@@ -99,15 +99,41 @@ pub enum SetpointError {
     NotFinite,
 }
 
+/// Whether `stack`'s `airframe` flies SET_POSITION_TARGET_GLOBAL_INT
+/// setpoints in GUIDED / OFFBOARD: every PX4 airframe (OFFBOARD) and
+/// ArduPilot Copter and Rover; not ArduPlane, whose GUIDED takes only the
+/// altitude (`GCS_MAVLink_Plane.cpp`: `handle_change_alt_request`).
+pub fn follows_position_targets(stack: Stack, airframe: Airframe) -> bool {
+    !(stack == Stack::ArduPilot && airframe == Airframe::FixedWing)
+}
+
+/// The `type_mask` our setpoints go with for `stack`: PX4 uses position,
+/// velocity and acceleration (feed-forward) in OFFBOARD; ArduPilot's
+/// handlers ignore the acceleration of a GLOBAL_INT target (Copter's
+/// `set_destination_posvel`) or drop the whole message unless it is
+/// flagged ignored (Rover: "acceleration ... must be ignored"), so it is
+/// flagged (AX | AY | AZ, 0x01C0).
+pub fn setpoint_type_mask(stack: Stack) -> Tm {
+    match stack {
+        Stack::Px4 => Tm::empty(),
+        Stack::ArduPilot => {
+            Tm::POSITION_TARGET_TYPEMASK_AX_IGNORE
+                | Tm::POSITION_TARGET_TYPEMASK_AY_IGNORE
+                | Tm::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+        }
+    }
+}
+
 /// SET_POSITION_TARGET_GLOBAL_INT in `MAV_FRAME_GLOBAL_INT` (altitude
-/// AMSL) with position, velocity, acceleration, yaw and yaw rate all used
-/// (`type_mask` 0), to (`target_system`, `target_component`);
-/// `time_boot_ms` is ours. [`decode_setpoint`] inverts it (to degE7 and f32
-/// precision).
+/// AMSL) with position, velocity, yaw and yaw rate used and the
+/// acceleration as `type_mask` says ([`setpoint_type_mask`]), to
+/// (`target_system`, `target_component`); `time_boot_ms` is ours.
+/// [`decode_setpoint`] inverts it (to degE7 and f32 precision).
 pub fn set_position_target_global(
     time_boot_ms: u32,
     target_system: u8,
     target_component: u8,
+    type_mask: Tm,
     sp: &GlobalSetpoint,
 ) -> Result<MavMessage, SetpointError> {
     let all = [
@@ -138,7 +164,7 @@ pub fn set_position_target_global(
             afz: sp.acc_ned_mps2[2] as f32,
             yaw: sp.yaw_rad as f32,
             yaw_rate: sp.yaw_rate_radps as f32,
-            type_mask: Tm::empty(),
+            type_mask,
             target_system,
             target_component,
             // 5, deprecated in favour of MAV_FRAME_GLOBAL (0) since 2024, but
@@ -238,6 +264,9 @@ pub enum SetpointDecodeError {
     /// `POSITION_TARGET_TYPEMASK_FORCE_SET`.
     #[error("{0}: FORCE_SET (force setpoints) is not supported")]
     Force(&'static str),
+    /// The receiving stack's handler drops it (why).
+    #[error("{0}")]
+    NotFollowed(&'static str),
     /// A used field is not finite or out of range.
     #[error("{message}: {field} = {value} is not finite or out of range")]
     NonFinite {
@@ -490,7 +519,7 @@ mod tests {
     }
 
     fn sent_and_decoded(sp: &GlobalSetpoint) -> DecodedSetpoint {
-        let msg = set_position_target_global(123_456, 1, 2, sp).expect("test data");
+        let msg = set_position_target_global(123_456, 1, 2, Tm::empty(), sp).expect("test data");
         decode_setpoint(&wire(&msg))
             .expect("a setpoint")
             .expect("valid")
@@ -569,7 +598,7 @@ mod tests {
             yaw_rate_radps: 0.1,
         };
         let MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) =
-            set_position_target_global(7, 1, 1, &sp).expect("test data")
+            set_position_target_global(7, 1, 1, Tm::empty(), &sp).expect("test data")
         else {
             panic!("setpoint");
         };
@@ -583,7 +612,7 @@ mod tests {
             ..sp
         };
         assert_eq!(
-            set_position_target_global(7, 1, 1, &bad),
+            set_position_target_global(7, 1, 1, Tm::empty(), &bad),
             Err(SetpointError::NotFinite)
         );
     }

@@ -48,12 +48,13 @@ use std::str::FromStr;
 use mavins_core::attitude::euler_from_quat;
 use mavins_core::geodesy::LocalNed;
 use mavins_core::lowpass::{ardupilot_default_cutoffs_hz, Butterworth2};
-use mavins_core::maneuver::trajectory::FollowLimits;
+use mavins_core::maneuver::trajectory::{FollowLimits, FollowTarget};
 use mavins_core::sample::{BaroSample, GpsSample, ImuSample};
 use mavins_link::autopilot::{
     self as ap, Airframe, EkfStatus, GpsRawFix, HighresBaro, Quantise, Request, SimState, Stack,
     AUTOPILOT_COMPONENT_ID, EKF_HEALTHY_FLAGS,
 };
+use mavins_link::command::SetpointDecodeError;
 use mavins_link::dialect::{EkfStatusFlags, MavCmd, MavResult};
 use mavins_link::estimate::{decode_estimate, ExternalEstimate};
 use mavins_link::firmware::{autopilot_version, FirmwareVersion, MSG_AUTOPILOT_VERSION};
@@ -892,6 +893,37 @@ impl Autopilot {
     }
 
     /// Setpoints, SET_MODE, DO_SET_MODE and ARM_DISARM; false for others.
+    /// What ArduPilot's handlers do with a position target (PX4 takes it
+    /// as decoded): ArduPlane's GUIDED flies none (it takes only a
+    /// GLOBAL_INT's altitude, which this simulator does not model: refused);
+    /// Rover drops any whose acceleration is not flagged ignored; Copter
+    /// drops a GLOBAL_INT's acceleration (`set_destination_posvel`).
+    fn ardupilot_takes(
+        &self,
+        msg: &MavMessage,
+        mut t: FollowTarget,
+    ) -> Result<FollowTarget, SetpointDecodeError> {
+        if self.cfg.flavour != Flavour::ArduPilot {
+            return Ok(t);
+        }
+        match self.airframe {
+            Airframe::FixedWing => Err(SetpointDecodeError::NotFollowed(
+                "ArduPlane's GUIDED flies no position targets (only a GLOBAL_INT's altitude)",
+            )),
+            Airframe::Rover if t.acc_mps2.iter().any(Option::is_some) => Err(
+                SetpointDecodeError::NotFollowed(
+                    "Rover drops position targets whose acceleration is not ignored (type_mask AX|AY|AZ)",
+                ),
+            ),
+            _ => {
+                if matches!(msg, MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_)) {
+                    t.acc_mps2 = [None; 3];
+                }
+                Ok(t)
+            }
+        }
+    }
+
     // SET_MODE is deprecated in common.xml but still sent and honoured.
     #[allow(deprecated)]
     fn on_flight_message(
@@ -912,6 +944,7 @@ impl Autopilot {
             let here = sim.flat_at(t_ref_s).pos_m;
             let n = self.cfg.geoid_undulation_m;
             if let Some(decoded) = setpoint::decode_setpoint(msg, t_ref_s, &self.frame, n, &here) {
+                let decoded = decoded.and_then(|t| self.ardupilot_takes(msg, t));
                 self.guidance
                     .on_setpoint(now_us, decoded, sim, &mut self.notes);
             }
