@@ -365,12 +365,7 @@ mod tests {
     fn estimates_fit_the_link_towards_the_autopilot() {
         let n = nav();
         let origin = LocalNed::new(Geodetic::from_degrees(47.0, 7.9999, 500.0));
-        let ctx = OutputContext {
-            origin: &origin,
-            stack: mavins_link::autopilot::Stack::Px4,
-            unix_minus_local_us: Some(1_700_000_000_000_000),
-            geoid_undulation_m: 48.0,
-        };
+        let ctx = px4_context(&origin);
         for (mode, hz) in [
             (OutputMode::Odometry, 14.0),
             (OutputMode::Vision, 17.0),
@@ -405,16 +400,21 @@ mod tests {
         assert_eq!(fit_rate_to_link(&mut none, 10.0, 0.6), None);
     }
 
+    /// PX4, Unix time known (2023-11), geoid 48 m above the ellipsoid.
+    fn px4_context(origin: &LocalNed) -> OutputContext<'_> {
+        OutputContext {
+            origin,
+            stack: mavins_link::autopilot::Stack::Px4,
+            unix_minus_local_us: Some(1_700_000_000_000_000),
+            geoid_undulation_m: 48.0,
+        }
+    }
+
     #[test]
     fn vision_and_gps_input() {
         let n = nav();
         let origin = LocalNed::new(Geodetic::from_degrees(47.0, 7.9999, 500.0));
-        let ctx = OutputContext {
-            origin: &origin,
-            stack: mavins_link::autopilot::Stack::Px4,
-            unix_minus_local_us: Some(1_700_000_000_000_000),
-            geoid_undulation_m: 48.0,
-        };
+        let ctx = px4_context(&origin);
         let msgs = build(
             OutputMode::Vision,
             &n,
