@@ -33,7 +33,7 @@ use mavins_core::kinematics::TangentTrajectory;
 use mavins_core::maneuver::{Candidate, EnvelopeLimits};
 use mavins_link::autopilot::{Airframe, Stack};
 use mavins_link::command::{self, GlobalSetpoint};
-use mavins_link::dialect::MavSeverity;
+use mavins_link::dialect::{MavCmd, MavResult, MavSeverity};
 use mavins_link::MavMessage;
 use serde::{Deserialize, Serialize};
 
@@ -231,6 +231,8 @@ pub struct FlyCounters {
     pub refused: std::collections::BTreeMap<&'static str, u64>,
     /// Aborts, by reason.
     pub aborted: std::collections::BTreeMap<&'static str, u64>,
+    /// Hand-backs (our hold-mode command) the autopilot refused.
+    pub hand_backs_refused: u64,
 }
 
 /// The vehicle as its messages describe it.
@@ -278,6 +280,8 @@ pub struct Executor {
     pending: Option<Pending>,
     latched: bool,
     gcs_abort: Option<Abort>,
+    /// Our hold-mode command went out and its COMMAND_ACK has not come.
+    awaiting_hand_back_ack: bool,
     counters: FlyCounters,
 }
 
@@ -310,6 +314,7 @@ impl Executor {
             pending: None,
             latched: false,
             gcs_abort: None,
+            awaiting_hand_back_ack: false,
             counters: FlyCounters::default(),
         }
     }
@@ -347,6 +352,28 @@ impl Executor {
         if valid(roll_us) && valid(pitch_us) && valid(yaw_us) {
             self.vehicle.sticks = Some([roll_us, pitch_us, yaw_us]);
         }
+    }
+
+    /// The autopilot's COMMAND_ACK: when it refuses our hand-back (the
+    /// hold-mode command), the vehicle is still in GUIDED / OFFBOARD with
+    /// nothing streaming — said at once, so the pilot takes over.
+    pub fn on_command_ack(&mut self, command: MavCmd, result: MavResult) -> Vec<FlyAction> {
+        if !self.awaiting_hand_back_ack || command != MavCmd::MAV_CMD_DO_SET_MODE {
+            return Vec::new();
+        }
+        if result == MavResult::MAV_RESULT_IN_PROGRESS {
+            return Vec::new();
+        }
+        self.awaiting_hand_back_ack = false;
+        if result == MavResult::MAV_RESULT_ACCEPTED {
+            return Vec::new();
+        }
+        self.counters.hand_backs_refused += 1;
+        let name = format!("{result:?}");
+        let short = name.trim_start_matches("MAV_RESULT_");
+        let mut t = format!("INS: hold refused ({short}): take over");
+        truncate(&mut t);
+        vec![FlyAction::Report(MavSeverity::MAV_SEVERITY_CRITICAL, t)]
     }
 
     /// Someone (not us) sent RC_CHANNELS_OVERRIDE.
@@ -742,7 +769,8 @@ impl Executor {
         }
     }
 
-    fn hand_back(&self) -> FlyAction {
+    fn hand_back(&mut self) -> FlyAction {
+        self.awaiting_hand_back_ack = true;
         let mode = command::hold_mode(self.stack, self.airframe);
         FlyAction::Send(Box::new(command::set_mode(
             self.stack,

@@ -670,3 +670,45 @@ fn the_calibration_flight_is_one_engagement_inside_raised_limits() {
     assert!(!e.flying());
     assert_eq!(e.flying_name(), None);
 }
+
+/// GIVEN a manoeuvre flown to its end (the hold-mode command sent) WHEN
+/// the autopilot refuses that command THEN a critical STATUSTEXT tells the
+/// pilot to take over, and it is counted; an accepted one, an ACK of
+/// another command, or one with no hand-back outstanding say nothing.
+#[test]
+fn a_refused_hand_back_tells_the_pilot_to_take_over() {
+    use mavins_link::dialect::{MavCmd, MavResult};
+    let c = s_turns();
+    let t0 = 10 * S;
+    for (result, warns) in [
+        (MavResult::MAV_RESULT_DENIED, true),
+        (MavResult::MAV_RESULT_FAILED, true),
+        (MavResult::MAV_RESULT_ACCEPTED, false),
+    ] {
+        let mut e = ready(Stack::ArduPilot, t0);
+        // No hand-back outstanding yet.
+        let before = e.on_command_ack(MavCmd::MAV_CMD_DO_SET_MODE, MavResult::MAV_RESULT_DENIED);
+        assert!(before.is_empty(), "{before:?}");
+        let _ = e.offer(t0, &c, &nav_at(home(), t0), &healthy());
+        let a = fly_for(&mut e, &c, t0, c.duration_s + 1.0, true);
+        assert!(sends_hold(&a, Stack::ArduPilot));
+        let other = e.on_command_ack(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, result);
+        assert!(other.is_empty());
+        let a = e.on_command_ack(MavCmd::MAV_CMD_DO_SET_MODE, result);
+        let texts = reports(&a);
+        assert_eq!(!texts.is_empty(), warns, "{result:?}: {a:?}");
+        if warns {
+            assert!(texts[0].contains("hold refused") && texts[0].contains("take over"));
+            assert!(texts[0].len() <= 50);
+            assert!(matches!(
+                a[0],
+                FlyAction::Report(MavSeverity::MAV_SEVERITY_CRITICAL, _)
+            ));
+        }
+        assert_eq!(e.counters().hand_backs_refused, u64::from(warns));
+        // Answered: a second ACK says nothing.
+        assert!(e
+            .on_command_ack(MavCmd::MAV_CMD_DO_SET_MODE, result)
+            .is_empty());
+    }
+}

@@ -113,6 +113,16 @@ impl Node {
                 fly.on_rc_channels(rc.chan1_raw, rc.chan2_raw, rc.chan4_raw)
             }
             MavMessage::RC_CHANNELS_OVERRIDE(_) => fly.on_rc_override(),
+            MavMessage::COMMAND_ACK(ack) if from_autopilot => {
+                let actions = fly.on_command_ack(ack.command, ack.result);
+                if !actions.is_empty() {
+                    warn!(
+                        "fly: the autopilot refused the hand-back to its hold mode ({:?})",
+                        ack.result
+                    );
+                }
+                self.fly_apply(local_us, actions);
+            }
             MavMessage::COMMAND_LONG(c) if role == Role::Gcs => {
                 let pause_cmd = c.command == MavCmd::MAV_CMD_DO_PAUSE_CONTINUE && c.param1 == 0.0;
                 let pause =
