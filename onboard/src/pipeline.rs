@@ -15,7 +15,7 @@ use mavins_core::geodesy::Geodetic;
 use mavins_core::sample::GpsSample;
 use mavins_link::decode::{self, DecodeOptions, DecodeStats, Decoded, ImuSource, SourceTime};
 use mavins_link::dialect::ATTITUDE_DATA;
-use mavins_link::ekf2_bias::{Ekf2BiasGate, Ekf2BiasMode, Ekf2BiasSession, Ekf2BiasStop};
+use mavins_link::ekf2_bias::{Ekf2BiasGate, Ekf2BiasSession, Ekf2BiasStop};
 use mavins_link::firmware::{decode_autopilot_version, FirmwareVersion, MSG_AUTOPILOT_VERSION};
 use mavins_link::params::{decode_param_value, ParamValue};
 use mavins_link::{MavHeader, MavMessage};
@@ -328,10 +328,9 @@ impl Pipeline {
         let buggy =
             ap.kind == AutopilotKind::Px4 && v.is_some_and(|v| v.minor_in((1, 12), (1, 14)));
         if let (true, Some(s)) = (buggy, self.ekf2_bias.as_mut()) {
-            if s.mode() == Ekf2BiasMode::Auto && s.stopped().is_none() {
-                s.stop(Ekf2BiasStop::ScaledImuGyroScaling);
-                tracing::warn!("{}", Ekf2BiasStop::ScaledImuGyroScaling.describe());
-                step.ekf2_bias_stop = Some((Ekf2BiasStop::ScaledImuGyroScaling, s.restoring()));
+            if let Some(why) = s.stop_auto(Ekf2BiasStop::ScaledImuGyroScaling) {
+                tracing::warn!("{}", why.describe());
+                step.ekf2_bias_stop = Some((why, s.restoring()));
             }
         }
     }

@@ -113,14 +113,14 @@ impl Node {
                 fly.on_rc_channels(rc.chan1_raw, rc.chan2_raw, rc.chan4_raw)
             }
             MavMessage::RC_CHANNELS_OVERRIDE(_) => fly.on_rc_override(),
-            MavMessage::COMMAND_ACK(ack) if from_autopilot => {
+            // Only an ACK addressed to us (or to no one in particular) answers
+            // our hand-back: one for a GCS's own mode command is not ours.
+            MavMessage::COMMAND_ACK(ack)
+                if from_autopilot
+                    && (ack.target_system == our_sysid || ack.target_system == 0)
+                    && (ack.target_component == our_compid || ack.target_component == 0) =>
+            {
                 let actions = fly.on_command_ack(ack.command, ack.result);
-                if !actions.is_empty() {
-                    warn!(
-                        "fly: the autopilot refused the hand-back to its hold mode ({:?})",
-                        ack.result
-                    );
-                }
                 self.fly_apply(local_us, actions);
             }
             MavMessage::COMMAND_LONG(c) if role == Role::Gcs => {
@@ -137,10 +137,6 @@ impl Node {
                     let was_flying = fly.flying();
                     if pause {
                         fly.on_gcs_pause();
-                    } else {
-                        fly.on_gcs_mode_command();
-                    }
-                    if pause {
                         let ack = command::command_ack(
                             c.command,
                             MavResult::MAV_RESULT_ACCEPTED,
@@ -149,6 +145,8 @@ impl Node {
                             header.component_id,
                         );
                         self.broadcast(&ack);
+                    } else {
+                        fly.on_gcs_mode_command();
                     }
                     info!(pause, was_flying, "fly: GCS command");
                     let now = self.clock.now_us();

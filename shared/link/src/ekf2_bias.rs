@@ -479,11 +479,6 @@ impl Ekf2BiasSession {
         }
     }
 
-    /// The mode it runs in.
-    pub fn mode(&self) -> Ekf2BiasMode {
-        self.mode
-    }
-
     /// Why the session stopped, if it did.
     pub fn stopped(&self) -> Option<Ekf2BiasStop> {
         self.stopped
@@ -555,11 +550,21 @@ impl Ekf2BiasSession {
         imu_interval_s: f64,
     ) -> Option<Ekf2BiasStop> {
         let sparse = integration_interval_s > 0.0 && imu_interval_s > 1.2 * integration_interval_s;
-        if self.mode != Ekf2BiasMode::Auto || !sparse || self.stopped.is_some() {
+        if !sparse {
             return None;
         }
-        self.stop(Ekf2BiasStop::NotEverySampleStreamed);
-        Some(Ekf2BiasStop::NotEverySampleStreamed)
+        self.stop_auto(Ekf2BiasStop::NotEverySampleStreamed)
+    }
+
+    /// Stops an `auto` session that has not stopped yet, for `why` (a
+    /// reason `restore`, which skips the checks, ignores); returns `why`
+    /// when it did.
+    pub fn stop_auto(&mut self, why: Ekf2BiasStop) -> Option<Ekf2BiasStop> {
+        if self.mode != Ekf2BiasMode::Auto || self.stopped.is_some() {
+            return None;
+        }
+        self.stop(why);
+        Some(why)
     }
 }
 

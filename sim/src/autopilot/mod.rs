@@ -892,7 +892,6 @@ impl Autopilot {
         MavResult::MAV_RESULT_ACCEPTED
     }
 
-    /// Setpoints, SET_MODE, DO_SET_MODE and ARM_DISARM; false for others.
     /// What ArduPilot's handlers do with a position target (PX4 takes it
     /// as decoded): ArduPlane's GUIDED flies none (it takes only a
     /// GLOBAL_INT's altitude, which this simulator does not model: refused);
@@ -924,6 +923,7 @@ impl Autopilot {
         }
     }
 
+    /// Setpoints, SET_MODE, DO_SET_MODE and ARM_DISARM; false for others.
     // SET_MODE is deprecated in common.xml but still sent and honoured.
     #[allow(deprecated)]
     fn on_flight_message(
