@@ -14,12 +14,35 @@
 //!   (SVD), exact for any initial heading — no linearisation, no initial
 //!   guess. It completes once the horizontal velocity has changed by a
 //!   configured amount, i.e. once heading became observable.
+//!
+//!   The sensors' residual biases matter over the window: a gyro bias `β_g`
+//!   tilts the frozen frame and leaks gravity into the horizontal
+//!   (`≈ β_g g t² / 2`), an accelerometer bias `β_a` adds `β_a t`. A roll
+//!   bias of 0.3 °/s turned a restart alignment (8 s on a figure-eight's
+//!   loop, Δv 10 m/s) 21° with a misfit of 0.1 m/s. With
+//!   [`MotionAligner::with_bias_priors`] the aligner carries both biases'
+//!   first-order effect on every pair, `u(β) = û + J_g β_g + J_a β_a`
+//!   (`J_g ≈ ∫ [C_bb0 f ×] G dt`, `J_a ≈ −G`, `G = ∫ C_bb0 dt`;
+//!   accumulated with the track as the exact derivatives of its discrete
+//!   integration, [`MotionAligner::push_increment`]),
+//!   and solves rotation and biases together, the biases held to their
+//!   priors (alternating Wahba for the rotation and linear least squares for
+//!   the biases: each step lowers the same cost). From that solve it takes
+//!   the heading, with its 1σ from the problem's information (biases
+//!   marginalised), and the gyro bias; the tilt comes from the solve with
+//!   the gyro bias alone (see [`MotionAligner::with_bias_priors`]). With a
+//!   heading 1σ limit ([`MotionAligner::with_heading_sigma_limit`]) a
+//!   window that is excited enough goes on until the heading is that good,
+//!   up to an extended length ([`MotionAligner::with_windows_s`]).
 
 use std::collections::VecDeque;
 
-use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
 
-use crate::attitude::{quat_from_dcm, quat_from_euler, quat_from_rotation_vector, QuatNb};
+use crate::attitude::{
+    euler_from_quat, quat_from_dcm, quat_from_euler, quat_from_rotation_vector, right_jacobian,
+    QuatNb,
+};
 use crate::increment::ImuIncrement;
 
 /// Roll and pitch (rad) of a body at rest whose accelerometers read the mean
@@ -57,7 +80,31 @@ struct Track {
     t_us: u64,
     q_b0b: UnitQuaternion<f64>,
     u_b0: Vector3<f64>,
+    /// `G ≈ ∫ C_bb0 dt` (s): a body-frame gyro bias β tilts `b0` by `−G β`.
+    g_b0: Matrix3<f64>,
+    /// `∂u/∂β_g` (m/s per rad/s; `≈ ∫ [C_bb0 f ×] G dt`).
+    jg_b0: Matrix3<f64>,
+    /// `∂u/∂β_a` (s; `≈ −G`).
+    ja_b0: Matrix3<f64>,
 }
+
+/// One vector pair of the window: the velocity change with gravity removed
+/// (NED, m/s), the integrated specific force (`b0`, m/s) and its Jacobian
+/// with respect to the residual biases `[β_g (rad/s), β_a (m/s²)]`.
+#[derive(Debug, Clone, Copy)]
+struct Pair {
+    v: Vector3<f64>,
+    u: Vector3<f64>,
+    j: SMatrix<f64, 3, 6>,
+}
+
+/// Velocity noise the bias-aware solve weights each pair with, m/s: two GPS
+/// velocities' difference (0.1–0.3 m/s each) and what the model leaves out
+/// (scale factors, Coriolis, the latency's error).
+pub const PAIR_SIGMA_MPS: f64 = 0.3;
+/// Most alternations of the bias-aware solve (each lowers the cost; it
+/// stops once the biases move by less than 1e-12).
+const BIAS_SOLVE_ITERATIONS: usize = 30;
 
 /// The result of a completed alignment.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -70,6 +117,15 @@ pub struct Alignment {
     pub residual_mps: f64,
     /// Largest horizontal velocity change used, m/s.
     pub horizontal_dv_mps: f64,
+    /// 1σ of the heading from the pairs' information with the biases
+    /// marginalised (rad), when solved with bias priors
+    /// ([`MotionAligner::with_bias_priors`]); `None` without them.
+    pub heading_sigma_rad: Option<f64>,
+    /// The residual gyro bias the solve found (rad/s, body FRD; the
+    /// increments less it give [`Self::q_nb`]), zero without bias priors.
+    /// The accelerometer bias it solves for is not reported: see
+    /// [`MotionAligner::with_bias_priors`].
+    pub gyro_bias_radps: Vector3<f64>,
 }
 
 /// In-motion attitude alignment from GPS velocity and IMU increments.
@@ -78,8 +134,23 @@ pub struct MotionAligner {
     track: VecDeque<Track>,
     q_b0b: UnitQuaternion<f64>,
     u_b0: Vector3<f64>,
+    g_b0: Matrix3<f64>,
+    jg_b0: Matrix3<f64>,
+    ja_b0: Matrix3<f64>,
     start: Option<(u64, Vector3<f64>)>,
     b: Matrix3<f64>,
+    pair_log: Vec<Pair>,
+    /// Prior 1σ of the residual gyro (rad/s) and accelerometer (m/s²)
+    /// biases; `None`: plain Wahba.
+    bias_priors: Option<(f64, f64)>,
+    /// With bias priors: complete only once the heading's 1σ is at most
+    /// this, rad.
+    max_heading_sigma_rad: f64,
+    /// The latest solution that met every criterion but the heading 1σ:
+    /// taken, with its 1σ, when the extended window runs out.
+    candidate: Option<Alignment>,
+    /// With a candidate, the window goes on up to this, s.
+    extended_window_s: f64,
     pairs: usize,
     max_dv_h: f64,
     sum_v2: f64,
@@ -102,8 +173,16 @@ impl MotionAligner {
             track: VecDeque::new(),
             q_b0b: UnitQuaternion::identity(),
             u_b0: Vector3::zeros(),
+            g_b0: Matrix3::zeros(),
+            jg_b0: Matrix3::zeros(),
+            ja_b0: Matrix3::zeros(),
             start: None,
             b: Matrix3::zeros(),
+            pair_log: Vec::new(),
+            bias_priors: None,
+            max_heading_sigma_rad: f64::INFINITY,
+            candidate: None,
+            extended_window_s: 8.0,
             pairs: 0,
             max_dv_h: 0.0,
             sum_v2: 0.0,
@@ -124,6 +203,45 @@ impl MotionAligner {
         self
     }
 
+    /// The same aligner solving for the residual gyro and accelerometer
+    /// biases with the rotation, held to prior 1σ `gyro_radps` (rad/s) and
+    /// `accel_mps2` (m/s²) — what the compensation may still be off by (see
+    /// the module's doc).
+    pub fn with_bias_priors(mut self, gyro_radps: f64, accel_mps2: f64) -> Self {
+        self.bias_priors = Some((gyro_radps.max(1e-9), accel_mps2.max(1e-9)));
+        self
+    }
+
+    /// The same aligner completing, with bias priors, only once the
+    /// heading's 1σ (biases marginalised) is at most `rad`.
+    pub fn with_heading_sigma_limit(mut self, rad: f64) -> Self {
+        self.max_heading_sigma_rad = rad;
+        self
+    }
+
+    /// The same aligner with windows of at most `s` seconds (default 8),
+    /// extended up to `extended_s` while a solution that meets every
+    /// criterion but the heading 1σ ([`Self::with_heading_sigma_limit`])
+    /// waits for it; at that end the solution is taken with its 1σ.
+    pub fn with_windows_s(mut self, s: f64, extended_s: f64) -> Self {
+        self.max_window_s = s;
+        self.extended_window_s = extended_s.max(s);
+        self
+    }
+
+    /// The solution from the pairs so far, whether or not the completion
+    /// criteria hold (a probe's view; `None` before three pairs).
+    pub fn solve_now(&self) -> Option<Alignment> {
+        if self.pairs < 3 {
+            return None;
+        }
+        let last = *self.track.back()?;
+        match self.bias_priors {
+            Some((sg, sa)) => self.solve_with_biases(&last, sg, sa),
+            None => None,
+        }
+    }
+
     /// A fresh window with this aligner's settings, the IMU track and the
     /// outlier count kept.
     fn fresh_window(&mut self) {
@@ -131,9 +249,15 @@ impl MotionAligner {
         let old = std::mem::replace(self, fresh);
         self.max_window_s = old.max_window_s;
         self.outliers = old.outliers;
+        self.bias_priors = old.bias_priors;
+        self.max_heading_sigma_rad = old.max_heading_sigma_rad;
+        self.extended_window_s = old.extended_window_s;
         self.track = old.track;
         self.q_b0b = old.q_b0b;
         self.u_b0 = old.u_b0;
+        self.g_b0 = old.g_b0;
+        self.jg_b0 = old.jg_b0;
+        self.ja_b0 = old.ja_b0;
     }
 
     /// GPS velocities refused as outliers since this aligner was made: the
@@ -143,15 +267,33 @@ impl MotionAligner {
         self.outliers
     }
 
-    /// Integrates one (compensated) IMU increment.
+    /// Integrates one (compensated) IMU increment:
+    /// `u ← u + C (Δv + ½ Δθ × Δv)`, `C ← C Exp(Δθ)`, and the derivatives
+    /// of both with respect to residual biases β (`Δθ − β_g Δt`, `Δv − β_a
+    /// Δt`), exact to first order for this discrete scheme: the attitude's
+    /// error `δφ = −G β_g` (in `b0`) with `G ← G + C⁺ J_r(Δθ) Δt`,
+    /// `J_g ← J_g + [(C w) ×] G + ½ C [Δv ×] Δt`, `J_a ← J_a − C (I + ½
+    /// [Δθ ×]) Δt`.
     pub fn push_increment(&mut self, inc: &ImuIncrement) {
-        let dv = inc.dvel_mps + 0.5 * inc.dtheta_rad.cross(&inc.dvel_mps);
-        self.u_b0 += self.q_b0b * dv;
-        self.q_b0b *= quat_from_rotation_vector(&inc.dtheta_rad);
+        let (dth, dvel) = (inc.dtheta_rad, inc.dvel_mps);
+        let w_b = dvel + 0.5 * dth.cross(&dvel);
+        let c = self.q_b0b.to_rotation_matrix().into_inner();
+        let q_next = self.q_b0b * quat_from_rotation_vector(&dth);
+        let c_next = q_next.to_rotation_matrix().into_inner();
+        let dt = inc.dt_s();
+        let w = c * w_b;
+        self.jg_b0 += w.cross_matrix() * self.g_b0 + c * dvel.cross_matrix() * (0.5 * dt);
+        self.ja_b0 -= c * (Matrix3::identity() + dth.cross_matrix() * 0.5) * dt;
+        self.g_b0 += c_next * right_jacobian(&dth) * dt;
+        self.u_b0 += w;
+        self.q_b0b = q_next;
         self.track.push_back(Track {
             t_us: inc.t_us,
             q_b0b: self.q_b0b,
             u_b0: self.u_b0,
+            g_b0: self.g_b0,
+            jg_b0: self.jg_b0,
+            ja_b0: self.ja_b0,
         });
         // Keep 2 s for interpolation at delayed GPS times.
         while let (Some(f), Some(b)) = (self.track.front(), self.track.back()) {
@@ -163,7 +305,7 @@ impl MotionAligner {
         }
     }
 
-    fn track_at(&self, t_us: u64) -> Option<(UnitQuaternion<f64>, Vector3<f64>)> {
+    fn track_at(&self, t_us: u64) -> Option<Track> {
         let first = self.track.front()?;
         let last = self.track.back()?;
         if t_us < first.t_us || t_us > last.t_us {
@@ -172,11 +314,18 @@ impl MotionAligner {
         let i = self.track.partition_point(|s| s.t_us < t_us);
         let b = self.track.get(i)?;
         if i == 0 || b.t_us == t_us {
-            return Some((b.q_b0b, b.u_b0));
+            return Some(*b);
         }
         let a = self.track.get(i - 1)?;
         let f = (t_us - a.t_us) as f64 / (b.t_us - a.t_us) as f64;
-        Some((a.q_b0b.nlerp(&b.q_b0b, f), a.u_b0 + (b.u_b0 - a.u_b0) * f))
+        Some(Track {
+            t_us,
+            q_b0b: a.q_b0b.nlerp(&b.q_b0b, f),
+            u_b0: a.u_b0 + (b.u_b0 - a.u_b0) * f,
+            g_b0: a.g_b0 + (b.g_b0 - a.g_b0) * f,
+            jg_b0: a.jg_b0 + (b.jg_b0 - a.jg_b0) * f,
+            ja_b0: a.ja_b0 + (b.ja_b0 - a.ja_b0) * f,
+        })
     }
 
     /// Adds a GPS velocity valid at `t_valid_us` (NED, m/s) with normal
@@ -187,26 +336,57 @@ impl MotionAligner {
         vel_ned_mps: &Vector3<f64>,
         gravity_mps2: f64,
     ) -> Option<Alignment> {
-        let (_, u_now) = self.track_at(t_valid_us)?;
+        let now = self.track_at(t_valid_us)?;
+        let u_now = now.u_b0;
         let Some((t0, v0)) = self.start else {
             // The reference epoch: subtract its integral so U(t0) = 0.
             self.start = Some((t_valid_us, *vel_ned_mps));
-            let (q0, u0) = (self.track_at(t_valid_us)?.0, u_now);
-            // Re-base the track on the body frame at t0.
-            let q0_inv = q0.inverse();
+            // Re-base the track on the body frame at t0 (R = C_b0'b0):
+            // u' = R (u − u0), G' = R (G − G0),
+            // J_g' = R (J_g − J_g0 − [(u − u0) ×] G0), J_a' = R (J_a − J_a0)
+            // (the new frame is the body at t0, itself tilted by −G0 β_g).
+            let r = now.q_b0b.inverse();
+            let rm = r.to_rotation_matrix().into_inner();
+            let rebase = |s: &mut Track| {
+                let du = s.u_b0 - now.u_b0;
+                s.jg_b0 = rm * (s.jg_b0 - now.jg_b0 - du.cross_matrix() * now.g_b0);
+                s.ja_b0 = rm * (s.ja_b0 - now.ja_b0);
+                s.g_b0 = rm * (s.g_b0 - now.g_b0);
+                s.u_b0 = rm * du;
+                s.q_b0b = r * s.q_b0b;
+            };
             for s in &mut self.track {
-                s.q_b0b = q0_inv * s.q_b0b;
-                s.u_b0 = q0_inv * (s.u_b0 - u0);
+                rebase(s);
             }
-            self.q_b0b = q0_inv * self.q_b0b;
-            self.u_b0 = q0_inv * (self.u_b0 - u0);
+            let mut running = Track {
+                t_us: 0,
+                q_b0b: self.q_b0b,
+                u_b0: self.u_b0,
+                g_b0: self.g_b0,
+                jg_b0: self.jg_b0,
+                ja_b0: self.ja_b0,
+            };
+            rebase(&mut running);
+            self.q_b0b = running.q_b0b;
+            self.u_b0 = running.u_b0;
+            self.g_b0 = running.g_b0;
+            self.jg_b0 = running.jg_b0;
+            self.ja_b0 = running.ja_b0;
             return None;
         };
         let dt = (t_valid_us.saturating_sub(t0)) as f64 * 1e-6;
         if dt <= 0.0 {
             return None;
         }
-        if dt > self.max_window_s {
+        if dt > self.max_window_s && self.candidate.is_some() && dt <= self.extended_window_s {
+            // Excited enough, but the heading not yet as good as asked:
+            // the window goes on, the biases being solved for.
+        } else if dt > self.max_window_s {
+            if let Some(a) = self.candidate.take() {
+                // The extended window ran out before the heading became as
+                // good as asked: the best it has, with its honest 1σ.
+                return Some(a);
+            }
             // A long window lets gyro bias tilt the integrated gravity into
             // the horizontal (error ≈ b·g·t²/2): start a fresh window here.
             self.fresh_window();
@@ -230,6 +410,10 @@ impl MotionAligner {
             return None;
         }
         self.b += v * u_now.transpose();
+        let mut j = SMatrix::<f64, 3, 6>::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&now.jg_b0);
+        j.fixed_view_mut::<3, 3>(0, 3).copy_from(&now.ja_b0);
+        self.pair_log.push(Pair { v, u: u_now, j });
         self.sum_v2 += v.norm_squared();
         self.sum_u2 += u_now.norm_squared();
         self.pairs += 1;
@@ -253,16 +437,124 @@ impl MotionAligner {
         if self.max_dv_h < self.min_dv_h_mps || orth < 0.1 * self.min_dv_h_mps || self.pairs < 3 {
             return None;
         }
+        let last = *self.track.back()?;
+        if let Some((sg, sa)) = self.bias_priors {
+            let a = self.solve_with_biases(&last, sg, sa)?;
+            if a.heading_sigma_rad
+                .is_some_and(|s| s <= self.max_heading_sigma_rad)
+            {
+                return Some(a);
+            }
+            self.candidate = Some(a);
+            return None;
+        }
         let c = wahba(&self.b)?;
         // Misfit: Σ|v − C u|² = Σ|v|² + Σ|u|² − 2 tr(Cᵀ B).
         let misfit = (self.sum_v2 + self.sum_u2 - 2.0 * (c.transpose() * self.b).trace()).max(0.0);
-        let last = self.track.back()?;
         let q_nb0 = quat_from_dcm(&c);
         Some(Alignment {
             q_nb: q_nb0 * last.q_b0b,
             t_us: last.t_us,
             residual_mps: (misfit / self.pairs as f64).sqrt(),
             horizontal_dv_mps: self.max_dv_h,
+            heading_sigma_rad: None,
+            gyro_bias_radps: Vector3::zeros(),
+        })
+    }
+
+    /// Rotation and residual biases together (see the module's doc):
+    /// minimises `Σ |v − C (û + J β)|² / σ² + βᵀ Λ⁻¹ β` by alternating
+    /// Wahba (C given β) and linear least squares (β given C); the final
+    /// attitude carries the gyro bias's tilt of `b0`, `C_nb = C Exp(−G β_g)
+    /// Ĉ_b0b`.
+    fn solve_with_biases(&self, last: &Track, sg: f64, sa: f64) -> Option<Alignment> {
+        let s2 = PAIR_SIGMA_MPS * PAIR_SIGMA_MPS;
+        let prior = SVector::<f64, 6>::new(
+            s2 / (sg * sg),
+            s2 / (sg * sg),
+            s2 / (sg * sg),
+            s2 / (sa * sa),
+            s2 / (sa * sa),
+            s2 / (sa * sa),
+        );
+        let mut jtj = SMatrix::<f64, 6, 6>::from_diagonal(&prior);
+        for p in &self.pair_log {
+            jtj += p.j.transpose() * p.j;
+        }
+        let jtj_inv = jtj.try_inverse()?;
+        let mut beta = SVector::<f64, 6>::zeros();
+        let mut c = wahba(&self.b)?;
+        for _ in 0..BIAS_SOLVE_ITERATIONS {
+            let mut rhs = SVector::<f64, 6>::zeros();
+            for p in &self.pair_log {
+                rhs += p.j.transpose() * (c.transpose() * p.v - p.u);
+            }
+            let next = jtj_inv * rhs;
+            let step = (next - beta).norm();
+            beta = next;
+            let mut b = Matrix3::zeros();
+            for p in &self.pair_log {
+                b += p.v * (p.u + p.j * beta).transpose();
+            }
+            c = wahba(&b)?;
+            if step < 1e-12 {
+                break;
+            }
+        }
+        // Information of (α, β), α the rotation error in NED:
+        // r = v − Exp(α) C ũ ⇒ ∂r/∂α = [C ũ ×], ∂r/∂β = −C J.
+        let mut h = SMatrix::<f64, 9, 9>::zeros();
+        for p in &self.pair_log {
+            let cu = c * (p.u + p.j * beta);
+            let mut a = SMatrix::<f64, 3, 9>::zeros();
+            a.fixed_view_mut::<3, 3>(0, 0).copy_from(&cu.cross_matrix());
+            a.fixed_view_mut::<3, 6>(0, 3).copy_from(&(-c * p.j));
+            h += a.transpose() * a / s2;
+        }
+        for k in 0..6 {
+            h[(3 + k, 3 + k)] += prior[k] / s2;
+        }
+        let cov = h.try_inverse()?;
+        // The final attitude's NED error: α − C G(T) β_g.
+        let mut m = SMatrix::<f64, 3, 9>::zeros();
+        m.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&Matrix3::identity());
+        m.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-c * last.g_b0));
+        let heading_var = (m * cov * m.transpose())[(2, 2)];
+        // The heading comes from this joint solve, where the accelerometer
+        // bias's horizontal integral β_a t does not turn it; the tilt from
+        // the solve with the gyro bias alone, where a horizontal
+        // accelerometer bias tilts the solution by β_a / g — the levelling
+        // error the filter's level 1σ is set for. (The joint solve splits
+        // the two by the prior's trade, told apart only as the body turns,
+        // and model errors such as a latency's move the split: on the
+        // figure-eight it put the accelerometer bias 0.3 m/s² off and the
+        // roll 2.5° off for 200 s.) Only the gyro bias is reported, to be
+        // fed back: the attitude is carried back through the replay with
+        // it.
+        let bg = Vector3::new(beta[0], beta[1], beta[2]);
+        let mut b_g = Matrix3::zeros();
+        for p in &self.pair_log {
+            let jg = p.j.fixed_view::<3, 3>(0, 0).into_owned();
+            b_g += p.v * (p.u + jg * bg).transpose();
+        }
+        let c_tilt = wahba(&b_g)?;
+        let mut misfit = 0.0;
+        for p in &self.pair_log {
+            misfit += (p.v - c * (p.u + p.j * beta)).norm_squared();
+        }
+        let gyro_tilt = quat_from_rotation_vector(&(-(last.g_b0 * bg)));
+        let joint = quat_from_dcm(&c) * gyro_tilt * last.q_b0b;
+        let levelled = quat_from_dcm(&c_tilt) * gyro_tilt * last.q_b0b;
+        let (roll, pitch, _) = euler_from_quat(&levelled);
+        let (_, _, yaw) = euler_from_quat(&joint);
+        Some(Alignment {
+            q_nb: quat_from_euler(roll, pitch, yaw),
+            t_us: last.t_us,
+            residual_mps: (misfit / self.pairs as f64).sqrt(),
+            horizontal_dv_mps: self.max_dv_h,
+            heading_sigma_rad: Some(heading_var.max(0.0).sqrt()),
+            gyro_bias_radps: bg,
         })
     }
 }
@@ -356,6 +648,171 @@ mod tests {
             assert!(a.residual_mps < 0.1, "residual {} m/s", a.residual_mps);
             assert_eq!(al.outliers(), counted, "spike at epoch {spike_epoch}");
         }
+    }
+
+    /// A level figure-eight (Gerono lemniscate, 200 m, Ω 0.06 rad/s, about
+    /// 12 m/s) rotated by `yaw0`, heading along the velocity: the restart
+    /// probe's drive, where the acceleration turns slowly on the loops.
+    struct Lemniscate {
+        yaw0: f64,
+    }
+    impl TangentTrajectory for Lemniscate {
+        fn kinematics(&self, t: f64) -> TangentKinematics {
+            let (r, w) = (200.0, 0.06);
+            let (s1, c1) = (w * t).sin_cos();
+            let (s2, c2) = (2.0 * w * t).sin_cos();
+            let rot = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw0);
+            let v = Vector3::new(r * w * c1, r * w * c2, 0.0);
+            let a = Vector3::new(-r * w * w * s1, -2.0 * r * w * w * s2, 0.0);
+            TangentKinematics {
+                pos_l_m: rot * Vector3::new(r * s1, 0.5 * r * s2, 0.0),
+                vel_l_mps: rot * v,
+                acc_l_mps2: rot * a,
+                q_lb: quat_from_euler(0.0, 0.0, v.y.atan2(v.x) + self.yaw0),
+                omega_lb_b_radps: Vector3::new(
+                    0.0,
+                    0.0,
+                    (v.x * a.y - v.y * a.x) / (v.x * v.x + v.y * v.y),
+                ),
+            }
+        }
+    }
+
+    /// An increment with residual biases `bg` (rad/s) and `ba` (m/s²) left
+    /// in it: what the aligner sees when the compensation is off by them.
+    fn biased(inc: &ImuIncrement, bg: &Vector3<f64>, ba: &Vector3<f64>) -> ImuIncrement {
+        let dt = inc.dt_s();
+        ImuIncrement {
+            dtheta_rad: inc.dtheta_rad + bg * dt,
+            dvel_mps: inc.dvel_mps + ba * dt,
+            ..*inc
+        }
+    }
+
+    /// GIVEN the figure-eight's increments, a reference epoch (the re-base)
+    /// a third of the way WHEN a bias ±ε is left in them THEN the
+    /// integrated specific force and the frozen frame's tilt change as the
+    /// accumulated Jacobians say, within 1e-6 relative (central
+    /// differences): by `−J ε` and `+G ε`, the Jacobians being those of the
+    /// true value with respect to a bias taken out.
+    #[test]
+    fn the_bias_jacobians_match_finite_differences() {
+        let origin = Geodetic::from_degrees(47.0, 8.0, 400.0);
+        let truth = TruthModel::new(Lemniscate { yaw0: 0.7 }, origin, true);
+        let g = normal_gravity_mps2(origin.lat_rad, origin.h_m);
+        let run = |bg: Vector3<f64>, ba: Vector3<f64>| {
+            let mut al = MotionAligner::new(1e9);
+            for i in 0..1200u64 {
+                let t0 = 20_000_000 + i * 5_000;
+                al.push_increment(&biased(&truth.increment(t0, t0 + 5_000), &bg, &ba));
+                if i == 400 {
+                    let v = truth.at((t0 + 5_000) as f64 * 1e-6).vel_ned_mps;
+                    assert!(al.push_gps_velocity(t0 + 5_000, &v, g).is_none());
+                }
+            }
+            al
+        };
+        let nominal = run(Vector3::zeros(), Vector3::zeros());
+        for k in 0..6 {
+            let eps = if k < 3 { 1e-5 } else { 1e-4 };
+            let mut d = SVector::<f64, 6>::zeros();
+            d[k] = eps;
+            let plus = run(d.fixed_rows::<3>(0).into(), d.fixed_rows::<3>(3).into());
+            let minus = run(-d.fixed_rows::<3>(0), -d.fixed_rows::<3>(3));
+            let du = (plus.u_b0 - minus.u_b0) / (2.0 * eps);
+            let j = -if k < 3 {
+                nominal.jg_b0.column(k).into_owned()
+            } else {
+                nominal.ja_b0.column(k - 3).into_owned()
+            };
+            assert!(
+                (du - j).norm() <= 1e-6 * j.norm(),
+                "∂u/∂β[{k}]: finite differences {du:?}, Jacobian {j:?}"
+            );
+            if k < 3 {
+                // The true frame is tilted by δφ = −G β_g from the one
+                // integrated (left perturbation, in b0): this one by +G ε.
+                let tilt = |a: &MotionAligner| {
+                    crate::attitude::rotation_vector_from_quat(&(a.q_b0b * nominal.q_b0b.inverse()))
+                };
+                let dphi = (tilt(&plus) - tilt(&minus)) / (2.0 * eps);
+                let gk = nominal.g_b0.column(k).into_owned();
+                assert!(
+                    (dphi - gk).norm() <= 1e-6 * gk.norm(),
+                    "∂φ/∂β_g[{k}]: finite differences {dphi:?}, −G {gk:?}"
+                );
+            }
+        }
+    }
+
+    /// GIVEN the figure-eight with a consumer IMU's residual biases (gyro
+    /// 0.3 / −0.2 / 0.25 °/s, accelerometer 0.08 / −0.05 / 0.1 m/s²: no
+    /// calibration after a restart) WHEN aligning from eight points on its
+    /// loops THEN plain Wahba misses by tens of degrees while its misfit
+    /// says a few; the bias-aware solve misses less, and never by more than
+    /// three of its own heading 1σ.
+    #[test]
+    fn with_bias_priors_the_alignment_is_honest_about_residual_biases() {
+        let origin = Geodetic::from_degrees(47.0, 8.0, 400.0);
+        let truth = TruthModel::new(Lemniscate { yaw0: -0.4 }, origin, true);
+        let g = normal_gravity_mps2(origin.lat_rad, origin.h_m);
+        let bg = Vector3::new(0.3, -0.2, 0.25).map(f64::to_radians);
+        let ba = Vector3::new(0.08, -0.05, 0.1);
+        let align = |t_start_s: f64, priors: bool| {
+            let mut al = MotionAligner::new(3.0);
+            if priors {
+                al = al
+                    .with_bias_priors(0.5f64.to_radians(), 0.3)
+                    .with_heading_sigma_limit(25f64.to_radians())
+                    .with_windows_s(8.0, 15.0);
+            }
+            let k0 = (t_start_s * 200.0) as u64;
+            for k in k0..k0 + 12_000 {
+                let (t0, t1) = (k * 5_000, (k + 1) * 5_000);
+                al.push_increment(&biased(&truth.increment(t0, t1), &bg, &ba));
+                if t1 % 200_000 == 0 {
+                    let tv = t1 - 200_000;
+                    let v = truth.at(tv as f64 * 1e-6).vel_ned_mps;
+                    if let Some(a) = al.push_gps_velocity(tv, &v, g) {
+                        let (_, _, y) = euler_from_quat(&a.q_nb);
+                        let (_, _, yt) = euler_from_quat(&truth.at(a.t_us as f64 * 1e-6).q_nb);
+                        let e = (y - yt + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                            - std::f64::consts::PI;
+                        return (e.abs(), a);
+                    }
+                }
+            }
+            panic!("no alignment from {t_start_s} s");
+        };
+        let (mut plain, mut aware) = (Vec::new(), Vec::new());
+        for k in 0..8 {
+            let t = 8.0 + 12.0 * k as f64;
+            let (e, a) = align(t, false);
+            plain.push(e);
+            let (e2, a2) = align(t, true);
+            let s = a2.heading_sigma_rad.expect("a 1σ with bias priors");
+            assert!(
+                e2 <= 3.0 * s,
+                "from {t} s: {:.1}° off against a 1σ of {:.1}°",
+                e2.to_degrees(),
+                s.to_degrees()
+            );
+            eprintln!(
+                "from {t} s: plain {:.1}° (misfit {:.3} m/s over {:.1}), bias-aware {:.1}° (1σ {:.1}°)",
+                e.to_degrees(),
+                a.residual_mps,
+                a.horizontal_dv_mps,
+                e2.to_degrees(),
+                s.to_degrees()
+            );
+            aware.push(e2);
+        }
+        let median = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            0.5 * (v[3] + v[4])
+        };
+        let (mp, ma) = (median(&mut plain), median(&mut aware));
+        assert!(ma < mp, "median error: bias-aware {ma} rad, plain {mp} rad");
     }
 
     #[test]

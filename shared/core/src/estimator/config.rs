@@ -351,6 +351,21 @@ pub struct EstimatorConfig {
     /// Horizontal specific-force change needed for heading alignment, m/s
     /// (integrated horizontal velocity change seen by both GPS and IMU).
     pub alignment_min_dv_mps: f64,
+    /// The in-motion alignment completes once its heading 1σ — from its
+    /// own vector pairs, the residual gyro and accelerometer biases solved
+    /// with it and marginalised at the filter's starting 1σ
+    /// ([`super::align`]) — is at most this, rad (default 25°). An
+    /// extended window (`alignment_extended_window_s`) that ends first
+    /// gives its best solution. (The filter still starts from the misfit
+    /// rule's heading 1σ, `initial.heading_rad` at least; docs/ESTIMATOR.md.)
+    pub alignment_max_heading_sigma_rad: f64,
+    /// How long an alignment window that met the velocity-change criteria
+    /// goes on for its heading 1σ (`alignment_max_heading_sigma_rad`), s
+    /// (default 15; a window that has not met them starts afresh after 8
+    /// s). The biases' effect is carried to first order, which holds for
+    /// about that long at 0.5 °/s (the second-order error β² g t³ / 6 is
+    /// 0.4 m/s at 15 s).
+    pub alignment_extended_window_s: f64,
     /// Seconds of input kept before the in-motion alignment and replayed
     /// through the filter when it completes, the filter starting at their
     /// beginning with the aligned attitude carried back by the gyro
@@ -441,6 +456,8 @@ impl Default for EstimatorConfig {
             heading_alignment: true,
             two_loop_rate_time_constant_s: 300.0,
             alignment_min_dv_mps: 3.0,
+            alignment_max_heading_sigma_rad: 25f64.to_radians(),
+            alignment_extended_window_s: 15.0,
             alignment_replay_s: 30.0,
             observability_window_s: 30.0,
             still_gyro_bias: true,
@@ -570,6 +587,18 @@ impl EstimatorConfig {
             f64::from(b.min_updates),
             b.min_updates >= 1,
             "must be at least 1",
+        )?;
+        check(
+            "alignment_max_heading_sigma_rad",
+            self.alignment_max_heading_sigma_rad,
+            self.alignment_max_heading_sigma_rad > 0.0,
+            "must be > 0 rad (inf: complete on the velocity change alone)",
+        )?;
+        check(
+            "alignment_extended_window_s",
+            self.alignment_extended_window_s,
+            self.alignment_extended_window_s.is_finite() && self.alignment_extended_window_s >= 8.0,
+            "must be a finite number ≥ 8 s (the window it extends; 15: the default)",
         )?;
         let m = &self.innovation_matching;
         check(

@@ -95,11 +95,31 @@ const PLAUSIBLE_PRIOR_SIGMAS: f64 = 4.0;
 /// the filter had learnt it: its posterior 1σ at most this fraction of the
 /// 1σ the filter started from ([`Estimator::drop_unlearnt_calibration`]).
 const LEARNT_SIGMA_FRACTION: f64 = 0.5;
-/// An in-motion aligner with `config`'s velocity change to wait for, its
-/// outlier test allowing three prior 1σ of accelerometer bias.
-fn new_aligner(config: &EstimatorConfig) -> MotionAligner {
+/// The largest heading 1σ a filter starting from an in-motion alignment
+/// takes from the alignment's own 1σ, rad (15°): that 1σ is ≈ 25° when a
+/// window completes on it, and the cubature rule samples a heading that
+/// spread poorly (docs/ESTIMATOR.md, restart probe runs silently wrong of
+/// 400: uncapped 3, capped at 20° 2, at 15° 0, the misfit rule alone 1;
+/// uncapped, the figure-eight test's heading after 60 s was 7.0°, 4.7°
+/// with the misfit rule alone, which left a restart 3.6σ off).
+const ALIGNED_HEADING_SIGMA_CAP_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
+
+/// The in-motion alignment's window, s: a window that has not met the
+/// velocity-change criteria by then starts afresh (gyro bias tilts the
+/// integrated gravity into the horizontal, ≈ b g t² / 2); one that has,
+/// but not the heading 1σ, goes on up to `alignment_extended_window_s`.
+const ALIGNMENT_WINDOW_S: f64 = 8.0;
+
+/// An in-motion aligner with `config`'s velocity change, heading 1σ and
+/// windows, solving for the residual biases at the gyro's
+/// `gyro_bias_sigma_radps` and the accelerometer's prior 1σ, its outlier
+/// test allowing three of the latter.
+fn new_aligner(config: &EstimatorConfig, gyro_bias_sigma_radps: f64) -> MotionAligner {
     MotionAligner::new(config.alignment_min_dv_mps)
         .with_bias_allowance(3.0 * config.initial.accel_bias_mps2)
+        .with_bias_priors(gyro_bias_sigma_radps, config.initial.accel_bias_mps2)
+        .with_heading_sigma_limit(config.alignment_max_heading_sigma_rad)
+        .with_windows_s(ALIGNMENT_WINDOW_S, config.alignment_extended_window_s)
 }
 
 /// The tilt 1σ a velocity reset leaves at least, rad (10°;
@@ -274,7 +294,7 @@ impl Estimator {
             filter: None,
             segment: Segment::default(),
             history: History::new(1_500_000),
-            aligner: new_aligner(&config),
+            aligner: new_aligner(&config, config.initial.gyro_bias_radps),
             level_accel_mps2: None,
             still: StillnessDetector::new(StillnessConfig::default()),
             still_bias: None,
@@ -479,15 +499,7 @@ impl Estimator {
         set(Block::Attitude, sigma_att.as_slice());
         set(Block::Velocity, sigma_vel.as_slice());
         set(Block::Position, sigma_pos.as_slice());
-        let in_run = self.layout.has(Block::GyroBiasInRun);
-        let gyro_bias_sigma = match self.still_bias {
-            // The still measurement, and what the bias may have drifted
-            // since (the in-run part's own state when it has one).
-            Some(b) if in_run => b.sigma_radps,
-            Some(b) => b.sigma_radps.hypot(self.config.noise.gyro_bias_sigma),
-            None => init.gyro_bias_radps,
-        };
-        set(Block::GyroBias, &[gyro_bias_sigma; 3]);
+        set(Block::GyroBias, &[self.gyro_bias_start_sigma(); 3]);
         set(Block::AccelBias, &[init.accel_bias_mps2; 3]);
         // The in-run parts start at their stationary σ.
         set(
@@ -649,7 +661,7 @@ impl Estimator {
             Phase::WaitingForGps | Phase::Aligning if bridged => {
                 // The alignment's window cannot hold what the gap hid:
                 // it starts afresh after it.
-                self.aligner = new_aligner(&self.config);
+                self.aligner = self.new_aligner();
             }
             Phase::WaitingForGps | Phase::Aligning => {
                 let a = comp.accel_mps2;
@@ -674,6 +686,23 @@ impl Estimator {
         Ok(self.output())
     }
 
+    /// The gyro bias 1σ a filter starting now gets, rad/s: the still
+    /// measurement and what the bias may have drifted since (the in-run
+    /// part's own state when it has one), else the prior.
+    fn gyro_bias_start_sigma(&self) -> f64 {
+        match self.still_bias {
+            Some(b) if self.layout.has(Block::GyroBiasInRun) => b.sigma_radps,
+            Some(b) => b.sigma_radps.hypot(self.config.noise.gyro_bias_sigma),
+            None => self.config.initial.gyro_bias_radps,
+        }
+    }
+
+    /// An in-motion aligner for the current compensation: the residual gyro
+    /// bias held to [`Self::gyro_bias_start_sigma`].
+    fn new_aligner(&self) -> MotionAligner {
+        new_aligner(&self.config, self.gyro_bias_start_sigma())
+    }
+
     /// Before navigating: measures the gyro bias over still intervals and,
     /// when a new measurement is available, compensates it from now on and
     /// starts the alignment window afresh (what it integrated carried the
@@ -694,7 +723,7 @@ impl Estimator {
         self.corrector.set_gyro_bias(b.bias_radps);
         self.prior_corrector.set_gyro_bias(b.bias_radps);
         self.still_bias = Some(b);
-        self.aligner = new_aligner(&self.config);
+        self.aligner = self.new_aligner();
         self.integrator.reset();
     }
 
@@ -869,7 +898,7 @@ impl Estimator {
         self.bias_step.clear();
         self.last_bias_step_us = None;
         self.history.clear();
-        self.aligner = new_aligner(&self.config);
+        self.aligner = self.new_aligner();
         self.integrator.reset();
         self.level_accel_mps2 = None;
         self.hover.reset();
@@ -1311,6 +1340,7 @@ impl Estimator {
                 let done = self.aligner.push_gps_velocity(t_vel, &g.vel_ned_mps, grav);
                 self.count_alignment_outliers(before);
                 if let Some(a) = done {
+                    self.absorb_alignment_gyro_bias(&a);
                     if self.start_with_replay(&a, now_us) {
                         return;
                     }
@@ -1322,6 +1352,18 @@ impl Estimator {
             }
             Phase::Running => self.fuse_gps(g, now_us, t_pos, t_vel),
         }
+    }
+
+    /// Feeds the residual gyro bias the alignment solved for with its
+    /// attitude into the compensation, before the replay carries the
+    /// attitude back through the logged increments and the filter starts:
+    /// the attitude was fitted to the increments with that bias taken out.
+    /// (Its 1σ stays the filter's starting one; `restart` drops it again
+    /// unless the filter learnt it.) Measured in docs/ESTIMATOR.md ("The
+    /// alignment's residual biases").
+    fn absorb_alignment_gyro_bias(&mut self, a: &Alignment) {
+        let gb = self.corrector.gyro().bias;
+        self.corrector.set_gyro_bias(gb + a.gyro_bias_radps);
     }
 
     /// Counts the GPS velocities the aligner refused since it held
@@ -1340,9 +1382,16 @@ impl Estimator {
         let i = self.config.initial;
         // The alignment's misfit bounds its accuracy: a misfit of r m/s
         // over a horizontal change of Δv m/s is r/Δv rad.
+        // And the alignment's own heading 1σ (biases marginalised) up to
+        // ALIGNED_HEADING_SIGMA_CAP_RAD.
         let heading = i
             .heading_rad
-            .max(3.0 * a.residual_mps / a.horizontal_dv_mps.max(1e-3));
+            .max(3.0 * a.residual_mps / a.horizontal_dv_mps.max(1e-3))
+            .max(
+                a.heading_sigma_rad
+                    .unwrap_or(0.0)
+                    .min(ALIGNED_HEADING_SIGMA_CAP_RAD),
+            );
         (
             Vector3::new(
                 i.level_rad,
