@@ -981,17 +981,19 @@ mod alignment_replay_tests {
     }
 
     /// GIVEN survey seed 79 (an IMU whose tilt error after the in-motion
-    /// alignment, 3.6°, is balanced by an accelerometer bias the filter
+    /// alignment was 3.6°, balanced by an accelerometer bias the filter
     /// cannot yet tell from it) WHEN the filter starts at the alignment THEN
-    /// the heading walks off by 30° on the first straight leg; WHEN it
-    /// replays the 30 s before (standing still, hover yaw turns) THEN the
-    /// heading stays within 3°.
+    /// the heading is worse than WHEN it replays the 30 s before (standing
+    /// still, hover yaw turns), which keeps it within 3°. (Starting at the
+    /// alignment the heading walked off by 30° on the first straight leg
+    /// until the alignment solved for the residual biases, 2026-12-18:
+    /// 2.4° since, 0.7° with the replay.)
     #[test]
     fn replaying_the_inputs_before_the_alignment_keeps_the_heading() {
         let (at_alignment, c0) = worst_heading_deg("survey", 79, 0.0);
         let (replayed, c1) = worst_heading_deg("survey", 79, 30.0);
         println!("survey seed 79: worst heading {at_alignment:.1}° from the alignment, {replayed:.1}° with the replay");
-        assert!(at_alignment > 10.0, "{at_alignment}");
+        assert!(replayed < at_alignment, "{replayed} against {at_alignment}");
         assert!(replayed < 3.0, "{replayed}");
         // The same inputs, each counted once, whether replayed or not; the
         // replay started the filter once (one attitude reset, no restart).

@@ -27,10 +27,12 @@
 //!   integration, [`MotionAligner::push_increment`]),
 //!   and solves rotation and biases together, the biases held to their
 //!   priors (alternating Wahba for the rotation and linear least squares for
-//!   the biases: each step lowers the same cost). From that solve it takes
+//!   the biases, each step lowering the same cost; stopped after 30 steps,
+//!   short of the optimum on purpose: `solve_with_biases`). From that solve
+//!   it takes
 //!   the heading, with its 1σ from the problem's information (biases
 //!   marginalised), and the gyro bias; the tilt comes from the solve with
-//!   the gyro bias alone (see [`MotionAligner::with_bias_priors`]). With a
+//!   the gyro bias alone (why: [`MotionAligner::with_bias_priors`]). With a
 //!   heading 1σ limit ([`MotionAligner::with_heading_sigma_limit`]) a
 //!   window that is excited enough goes on until the heading is that good,
 //!   up to an extended length ([`MotionAligner::with_windows_s`]).
@@ -123,8 +125,8 @@ pub struct Alignment {
     pub heading_sigma_rad: Option<f64>,
     /// The residual gyro bias the solve found (rad/s, body FRD; the
     /// increments less it give [`Self::q_nb`]), zero without bias priors.
-    /// The accelerometer bias it solves for is not reported: see
-    /// [`MotionAligner::with_bias_priors`].
+    /// The accelerometer bias it solves for is not reported
+    /// ([`MotionAligner::with_bias_priors`] says why).
     pub gyro_bias_radps: Vector3<f64>,
 }
 
@@ -146,10 +148,10 @@ pub struct MotionAligner {
     /// With bias priors: complete only once the heading's 1σ is at most
     /// this, rad.
     max_heading_sigma_rad: f64,
-    /// The latest solution that met every criterion but the heading 1σ:
-    /// taken, with its 1σ, when the extended window runs out.
-    candidate: Option<Alignment>,
-    /// With a candidate, the window goes on up to this, s.
+    /// The window has met every criterion but the heading 1σ: when the
+    /// extended window runs out its pairs give the solution, with its 1σ.
+    excited: bool,
+    /// Once excited, the window goes on up to this, s.
     extended_window_s: f64,
     pairs: usize,
     max_dv_h: f64,
@@ -163,7 +165,8 @@ pub struct MotionAligner {
 }
 
 impl MotionAligner {
-    /// An aligner that completes once, within one window of at most 8 s, the
+    /// An aligner that completes once, within one window of at most 8 s
+    /// (see [`Self::with_windows_s`]), the
     /// horizontal velocity changed by `min_dv_h_mps` (m/s) *and* the
     /// integrated specific force spread across its dominant (gravity)
     /// direction by a tenth of that (RMS) — together the excitation that
@@ -181,7 +184,7 @@ impl MotionAligner {
             pair_log: Vec::new(),
             bias_priors: None,
             max_heading_sigma_rad: f64::INFINITY,
-            candidate: None,
+            excited: false,
             extended_window_s: 8.0,
             pairs: 0,
             max_dv_h: 0.0,
@@ -205,8 +208,15 @@ impl MotionAligner {
 
     /// The same aligner solving for the residual gyro and accelerometer
     /// biases with the rotation, held to prior 1σ `gyro_radps` (rad/s) and
-    /// `accel_mps2` (m/s²) — what the compensation may still be off by (see
-    /// the module's doc).
+    /// `accel_mps2` (m/s²) — what the compensation may still be off by (the
+    /// module's doc has the model). The alignment then takes its heading,
+    /// with the heading's 1σ (biases marginalised), and the gyro bias from
+    /// this joint solve; its roll and pitch from the solve with the gyro
+    /// bias alone, where a horizontal accelerometer bias tilts the solution
+    /// by β_a / g as a levelling at rest does. The joint solve splits tilt
+    /// and that bias by the prior's trade (they are told apart only as the
+    /// body turns) and model errors move the split; the accelerometer bias
+    /// is therefore not reported.
     pub fn with_bias_priors(mut self, gyro_radps: f64, accel_mps2: f64) -> Self {
         self.bias_priors = Some((gyro_radps.max(1e-9), accel_mps2.max(1e-9)));
         self
@@ -227,19 +237,6 @@ impl MotionAligner {
         self.max_window_s = s;
         self.extended_window_s = extended_s.max(s);
         self
-    }
-
-    /// The solution from the pairs so far, whether or not the completion
-    /// criteria hold (a probe's view; `None` before three pairs).
-    pub fn solve_now(&self) -> Option<Alignment> {
-        if self.pairs < 3 {
-            return None;
-        }
-        let last = *self.track.back()?;
-        match self.bias_priors {
-            Some((sg, sa)) => self.solve_with_biases(&last, sg, sa),
-            None => None,
-        }
     }
 
     /// A fresh window with this aligner's settings, the IMU track and the
@@ -378,14 +375,17 @@ impl MotionAligner {
         if dt <= 0.0 {
             return None;
         }
-        if dt > self.max_window_s && self.candidate.is_some() && dt <= self.extended_window_s {
+        if dt > self.max_window_s && self.excited && dt <= self.extended_window_s {
             // Excited enough, but the heading not yet as good as asked:
             // the window goes on, the biases being solved for.
         } else if dt > self.max_window_s {
-            if let Some(a) = self.candidate.take() {
+            if let (true, Some((sg, sa)), Some(last)) =
+                (self.excited, self.bias_priors, self.track.back().copied())
+            {
                 // The extended window ran out before the heading became as
-                // good as asked: the best it has, with its honest 1σ.
-                return Some(a);
+                // good as asked: the best its pairs give, at the latest IMU
+                // time, with its honest 1σ.
+                return self.solve_with_biases(&last, sg, sa);
             }
             // A long window lets gyro bias tilt the integrated gravity into
             // the horizontal (error ≈ b·g·t²/2): start a fresh window here.
@@ -445,7 +445,7 @@ impl MotionAligner {
             {
                 return Some(a);
             }
-            self.candidate = Some(a);
+            self.excited = true;
             return None;
         }
         let c = wahba(&self.b)?;
@@ -503,17 +503,30 @@ impl MotionAligner {
         }
         // Information of (α, β), α the rotation error in NED:
         // r = v − Exp(α) C ũ ⇒ ∂r/∂α = [C ũ ×], ∂r/∂β = −C J.
-        let mut h = SMatrix::<f64, 9, 9>::zeros();
-        for p in &self.pair_log {
-            let cu = c * (p.u + p.j * beta);
-            let mut a = SMatrix::<f64, 3, 9>::zeros();
-            a.fixed_view_mut::<3, 3>(0, 0).copy_from(&cu.cross_matrix());
-            a.fixed_view_mut::<3, 6>(0, 3).copy_from(&(-c * p.j));
-            h += a.transpose() * a / s2;
-        }
-        for k in 0..6 {
-            h[(3 + k, 3 + k)] += prior[k] / s2;
-        }
+        let information = |c: &Matrix3<f64>, beta: &SVector<f64, 6>| {
+            let mut h = SMatrix::<f64, 9, 9>::zeros();
+            for p in &self.pair_log {
+                let cu = c * (p.u + p.j * beta);
+                let mut a = SMatrix::<f64, 3, 9>::zeros();
+                a.fixed_view_mut::<3, 3>(0, 0).copy_from(&cu.cross_matrix());
+                a.fixed_view_mut::<3, 6>(0, 3).copy_from(&(-c * p.j));
+                h += a.transpose() * a / s2;
+            }
+            for k in 0..6 {
+                h[(3 + k, 3 + k)] += prior[k] / s2;
+            }
+            h
+        };
+        // Where heading and a horizontal accelerometer bias trade against
+        // each other the alternation crawls (its rate is one less the ratio
+        // of their conditional and marginal variances), so 30 steps leave it
+        // short of the optimum, nearer the plain solution it started from.
+        // That is kept on purpose: five Gauss–Newton steps on both together
+        // after it, reaching the optimum, made the restart probe worse (5
+        // runs of 400 silently wrong instead of 0; one 37° off) — the
+        // optimum's split is the prior's and the model errors' (a latency,
+        // scale factors), not the data's.
+        let h = information(&c, &beta);
         let cov = h.try_inverse()?;
         // The final attitude's NED error: α − C G(T) β_g.
         let mut m = SMatrix::<f64, 3, 9>::zeros();
@@ -521,6 +534,9 @@ impl MotionAligner {
             .copy_from(&Matrix3::identity());
         m.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-c * last.g_b0));
         let heading_var = (m * cov * m.transpose())[(2, 2)];
+        if !heading_var.is_finite() || !beta.iter().all(|b| b.is_finite()) {
+            return None;
+        }
         // The heading comes from this joint solve, where the accelerometer
         // bias's horizontal integral β_a t does not turn it; the tilt from
         // the solve with the gyro bias alone, where a horizontal

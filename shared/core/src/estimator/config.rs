@@ -356,8 +356,9 @@ pub struct EstimatorConfig {
     /// with it and marginalised at the filter's starting 1σ
     /// ([`super::align`]) — is at most this, rad (default 25°). An
     /// extended window (`alignment_extended_window_s`) that ends first
-    /// gives its best solution. (The filter still starts from the misfit
-    /// rule's heading 1σ, `initial.heading_rad` at least; docs/ESTIMATOR.md.)
+    /// gives its best solution. (The filter starts from the larger of the
+    /// misfit rule's heading 1σ, `initial.heading_rad` at least, and this
+    /// 1σ capped at 15°; docs/ESTIMATOR.md.)
     pub alignment_max_heading_sigma_rad: f64,
     /// How long an alignment window that met the velocity-change criteria
     /// goes on for its heading 1σ (`alignment_max_heading_sigma_rad`), s

@@ -73,7 +73,8 @@ use self::upstream_delay::UpstreamDelay;
 pub use self::upstream_delay::UpstreamImu;
 
 /// Shortest stretch before the alignment worth replaying, s. The aligner's
-/// own window is up to 8 s long: a replay of no more than that shows the
+/// own window is up to 8 s long (15 s when it waits for its heading 1σ,
+/// which it reaches rarely after a still period): a replay of no more than that shows the
 /// filter nothing new but starts it less certain (the figure-eight test,
 /// which aligns 6 s after starting to move: largest heading error after
 /// 60 s 3.7° without the replay, 6.6° with it).
