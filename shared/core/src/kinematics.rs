@@ -297,6 +297,43 @@ pub mod analytic {
             }
         }
     }
+
+    /// A level figure-eight (Gerono lemniscate) rotated by `yaw0`:
+    /// `p = R [sin Ωt, ½ sin 2Ωt]`, heading along the velocity, body level.
+    /// Acceleration changes direction in the body frame all the time, so
+    /// heading and the accelerometer biases are separable (a constant-rate
+    /// turn alone would leave heading and a body-fixed accelerometer bias
+    /// indistinguishable); on the loops it turns slowly.
+    #[derive(Debug, Clone, Copy)]
+    pub struct FigureEight {
+        /// Rotation of the whole figure about down, rad.
+        pub yaw0: f64,
+        /// Half-length, m.
+        pub radius_m: f64,
+        /// Angular rate of the parameter, rad/s.
+        pub rate_radps: f64,
+    }
+
+    impl TangentTrajectory for FigureEight {
+        fn kinematics(&self, t: f64) -> TangentKinematics {
+            let (r, w) = (self.radius_m, self.rate_radps);
+            let (s1, c1) = (w * t).sin_cos();
+            let (s2, c2) = (2.0 * w * t).sin_cos();
+            let rot = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw0);
+            let p = Vector3::new(r * s1, 0.5 * r * s2, 0.0);
+            let v = Vector3::new(r * w * c1, r * w * c2, 0.0);
+            let a = Vector3::new(-r * w * w * s1, -2.0 * r * w * w * s2, 0.0);
+            let yaw = v.y.atan2(v.x) + self.yaw0;
+            let yaw_rate = (v.x * a.y - v.y * a.x) / (v.x * v.x + v.y * v.y);
+            TangentKinematics {
+                pos_l_m: rot * p,
+                vel_l_mps: rot * v,
+                acc_l_mps2: rot * a,
+                q_lb: quat_from_euler(0.0, 0.0, yaw),
+                omega_lb_b_radps: Vector3::new(0.0, 0.0, yaw_rate),
+            }
+        }
+    }
 }
 
 #[cfg(test)]

@@ -77,6 +77,8 @@ pub const DEFAULT_BIAS_ALLOWANCE_MPS2: f64 = 0.9;
 /// Coriolis term.
 pub const OUTLIER_REL: f64 = 0.02;
 
+/// The integration at one IMU time: the attitude of the body relative to
+/// `b0`, the specific force integrated in `b0` and their bias Jacobians.
 #[derive(Debug, Clone, Copy)]
 struct Track {
     t_us: u64,
@@ -99,6 +101,11 @@ struct Pair {
     u: Vector3<f64>,
     j: SMatrix<f64, 3, 6>,
 }
+
+/// An alignment window's length, s, unless extended
+/// ([`MotionAligner::with_windows_s`]): a longer one lets an unknown gyro
+/// bias tilt the integrated gravity into the horizontal (≈ b g t² / 2).
+pub const WINDOW_S: f64 = 8.0;
 
 /// Velocity noise the bias-aware solve weights each pair with, m/s: two GPS
 /// velocities' difference (0.1–0.3 m/s each) and what the model leaves out
@@ -134,11 +141,9 @@ pub struct Alignment {
 #[derive(Debug, Clone)]
 pub struct MotionAligner {
     track: VecDeque<Track>,
-    q_b0b: UnitQuaternion<f64>,
-    u_b0: Vector3<f64>,
-    g_b0: Matrix3<f64>,
-    jg_b0: Matrix3<f64>,
-    ja_b0: Matrix3<f64>,
+    /// The integration at the latest increment (the track's last entry
+    /// until the track is trimmed; kept through fresh windows).
+    head: Track,
     start: Option<(u64, Vector3<f64>)>,
     b: Matrix3<f64>,
     pair_log: Vec<Pair>,
@@ -174,25 +179,28 @@ impl MotionAligner {
     pub fn new(min_dv_h_mps: f64) -> Self {
         Self {
             track: VecDeque::new(),
-            q_b0b: UnitQuaternion::identity(),
-            u_b0: Vector3::zeros(),
-            g_b0: Matrix3::zeros(),
-            jg_b0: Matrix3::zeros(),
-            ja_b0: Matrix3::zeros(),
+            head: Track {
+                t_us: 0,
+                q_b0b: UnitQuaternion::identity(),
+                u_b0: Vector3::zeros(),
+                g_b0: Matrix3::zeros(),
+                jg_b0: Matrix3::zeros(),
+                ja_b0: Matrix3::zeros(),
+            },
             start: None,
             b: Matrix3::zeros(),
             pair_log: Vec::new(),
             bias_priors: None,
             max_heading_sigma_rad: f64::INFINITY,
             excited: false,
-            extended_window_s: 8.0,
+            extended_window_s: WINDOW_S,
             pairs: 0,
             max_dv_h: 0.0,
             sum_v2: 0.0,
             sum_u2: 0.0,
             sum_uu: Matrix3::zeros(),
             min_dv_h_mps,
-            max_window_s: 8.0,
+            max_window_s: WINDOW_S,
             outliers: 0,
             bias_allowance_mps2: DEFAULT_BIAS_ALLOWANCE_MPS2,
         }
@@ -229,7 +237,8 @@ impl MotionAligner {
         self
     }
 
-    /// The same aligner with windows of at most `s` seconds (default 8),
+    /// The same aligner with windows of at most `s` seconds (default
+    /// [`WINDOW_S`]),
     /// extended up to `extended_s` while a solution that meets every
     /// criterion but the heading 1σ ([`Self::with_heading_sigma_limit`])
     /// waits for it; at that end the solution is taken with its 1σ.
@@ -250,11 +259,7 @@ impl MotionAligner {
         self.max_heading_sigma_rad = old.max_heading_sigma_rad;
         self.extended_window_s = old.extended_window_s;
         self.track = old.track;
-        self.q_b0b = old.q_b0b;
-        self.u_b0 = old.u_b0;
-        self.g_b0 = old.g_b0;
-        self.jg_b0 = old.jg_b0;
-        self.ja_b0 = old.ja_b0;
+        self.head = old.head;
     }
 
     /// GPS velocities refused as outliers since this aligner was made: the
@@ -274,24 +279,19 @@ impl MotionAligner {
     pub fn push_increment(&mut self, inc: &ImuIncrement) {
         let (dth, dvel) = (inc.dtheta_rad, inc.dvel_mps);
         let w_b = dvel + 0.5 * dth.cross(&dvel);
-        let c = self.q_b0b.to_rotation_matrix().into_inner();
-        let q_next = self.q_b0b * quat_from_rotation_vector(&dth);
+        let h = &mut self.head;
+        let c = h.q_b0b.to_rotation_matrix().into_inner();
+        let q_next = h.q_b0b * quat_from_rotation_vector(&dth);
         let c_next = q_next.to_rotation_matrix().into_inner();
         let dt = inc.dt_s();
         let w = c * w_b;
-        self.jg_b0 += w.cross_matrix() * self.g_b0 + c * dvel.cross_matrix() * (0.5 * dt);
-        self.ja_b0 -= c * (Matrix3::identity() + dth.cross_matrix() * 0.5) * dt;
-        self.g_b0 += c_next * right_jacobian(&dth) * dt;
-        self.u_b0 += w;
-        self.q_b0b = q_next;
-        self.track.push_back(Track {
-            t_us: inc.t_us,
-            q_b0b: self.q_b0b,
-            u_b0: self.u_b0,
-            g_b0: self.g_b0,
-            jg_b0: self.jg_b0,
-            ja_b0: self.ja_b0,
-        });
+        h.jg_b0 += w.cross_matrix() * h.g_b0 + c * dvel.cross_matrix() * (0.5 * dt);
+        h.ja_b0 -= c * (Matrix3::identity() + dth.cross_matrix() * 0.5) * dt;
+        h.g_b0 += c_next * right_jacobian(&dth) * dt;
+        h.u_b0 += w;
+        h.q_b0b = q_next;
+        h.t_us = inc.t_us;
+        self.track.push_back(*h);
         // Keep 2 s for interpolation at delayed GPS times.
         while let (Some(f), Some(b)) = (self.track.front(), self.track.back()) {
             if b.t_us - f.t_us > 2_000_000 && self.track.len() > 2 {
@@ -355,20 +355,7 @@ impl MotionAligner {
             for s in &mut self.track {
                 rebase(s);
             }
-            let mut running = Track {
-                t_us: 0,
-                q_b0b: self.q_b0b,
-                u_b0: self.u_b0,
-                g_b0: self.g_b0,
-                jg_b0: self.jg_b0,
-                ja_b0: self.ja_b0,
-            };
-            rebase(&mut running);
-            self.q_b0b = running.q_b0b;
-            self.u_b0 = running.u_b0;
-            self.g_b0 = running.g_b0;
-            self.jg_b0 = running.jg_b0;
-            self.ja_b0 = running.ja_b0;
+            rebase(&mut self.head);
             return None;
         };
         let dt = (t_valid_us.saturating_sub(t0)) as f64 * 1e-6;
@@ -503,20 +490,17 @@ impl MotionAligner {
         }
         // Information of (α, β), α the rotation error in NED:
         // r = v − Exp(α) C ũ ⇒ ∂r/∂α = [C ũ ×], ∂r/∂β = −C J.
-        let information = |c: &Matrix3<f64>, beta: &SVector<f64, 6>| {
-            let mut h = SMatrix::<f64, 9, 9>::zeros();
-            for p in &self.pair_log {
-                let cu = c * (p.u + p.j * beta);
-                let mut a = SMatrix::<f64, 3, 9>::zeros();
-                a.fixed_view_mut::<3, 3>(0, 0).copy_from(&cu.cross_matrix());
-                a.fixed_view_mut::<3, 6>(0, 3).copy_from(&(-c * p.j));
-                h += a.transpose() * a / s2;
-            }
-            for k in 0..6 {
-                h[(3 + k, 3 + k)] += prior[k] / s2;
-            }
-            h
-        };
+        let mut h = SMatrix::<f64, 9, 9>::zeros();
+        for p in &self.pair_log {
+            let cu = c * (p.u + p.j * beta);
+            let mut a = SMatrix::<f64, 3, 9>::zeros();
+            a.fixed_view_mut::<3, 3>(0, 0).copy_from(&cu.cross_matrix());
+            a.fixed_view_mut::<3, 6>(0, 3).copy_from(&(-c * p.j));
+            h += a.transpose() * a / s2;
+        }
+        for k in 0..6 {
+            h[(3 + k, 3 + k)] += prior[k] / s2;
+        }
         // Where heading and a horizontal accelerometer bias trade against
         // each other the alternation crawls (its rate is one less the ratio
         // of their conditional and marginal variances), so 30 steps leave it
@@ -526,7 +510,6 @@ impl MotionAligner {
         // runs of 400 silently wrong instead of 0; one 37° off) — the
         // optimum's split is the prior's and the model errors' (a latency,
         // scale factors), not the data's.
-        let h = information(&c, &beta);
         let cov = h.try_inverse()?;
         // The final attitude's NED error: α − C G(T) β_g.
         let mut m = SMatrix::<f64, 3, 9>::zeros();
@@ -590,6 +573,7 @@ mod tests {
     use super::*;
     use crate::attitude::{attitude_error_angle, euler_from_quat};
     use crate::geodesy::{normal_gravity_mps2, Geodetic};
+    use crate::kinematics::analytic::FigureEight;
     use crate::kinematics::{TangentKinematics, TangentTrajectory, TruthModel};
 
     #[test]
@@ -666,31 +650,13 @@ mod tests {
         }
     }
 
-    /// A level figure-eight (Gerono lemniscate, 200 m, Ω 0.06 rad/s, about
-    /// 12 m/s) rotated by `yaw0`, heading along the velocity: the restart
-    /// probe's drive, where the acceleration turns slowly on the loops.
-    struct Lemniscate {
-        yaw0: f64,
-    }
-    impl TangentTrajectory for Lemniscate {
-        fn kinematics(&self, t: f64) -> TangentKinematics {
-            let (r, w) = (200.0, 0.06);
-            let (s1, c1) = (w * t).sin_cos();
-            let (s2, c2) = (2.0 * w * t).sin_cos();
-            let rot = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw0);
-            let v = Vector3::new(r * w * c1, r * w * c2, 0.0);
-            let a = Vector3::new(-r * w * w * s1, -2.0 * r * w * w * s2, 0.0);
-            TangentKinematics {
-                pos_l_m: rot * Vector3::new(r * s1, 0.5 * r * s2, 0.0),
-                vel_l_mps: rot * v,
-                acc_l_mps2: rot * a,
-                q_lb: quat_from_euler(0.0, 0.0, v.y.atan2(v.x) + self.yaw0),
-                omega_lb_b_radps: Vector3::new(
-                    0.0,
-                    0.0,
-                    (v.x * a.y - v.y * a.x) / (v.x * v.x + v.y * v.y),
-                ),
-            }
+    /// The restart probe's drive: a 200 m figure-eight at Ω 0.06 rad/s
+    /// (about 12 m/s), where the acceleration turns slowly on the loops.
+    fn figure_eight(yaw0: f64) -> FigureEight {
+        FigureEight {
+            yaw0,
+            radius_m: 200.0,
+            rate_radps: 0.06,
         }
     }
 
@@ -714,7 +680,7 @@ mod tests {
     #[test]
     fn the_bias_jacobians_match_finite_differences() {
         let origin = Geodetic::from_degrees(47.0, 8.0, 400.0);
-        let truth = TruthModel::new(Lemniscate { yaw0: 0.7 }, origin, true);
+        let truth = TruthModel::new(figure_eight(0.7), origin, true);
         let g = normal_gravity_mps2(origin.lat_rad, origin.h_m);
         let run = |bg: Vector3<f64>, ba: Vector3<f64>| {
             let mut al = MotionAligner::new(1e9);
@@ -735,11 +701,11 @@ mod tests {
             d[k] = eps;
             let plus = run(d.fixed_rows::<3>(0).into(), d.fixed_rows::<3>(3).into());
             let minus = run(-d.fixed_rows::<3>(0), -d.fixed_rows::<3>(3));
-            let du = (plus.u_b0 - minus.u_b0) / (2.0 * eps);
+            let du = (plus.head.u_b0 - minus.head.u_b0) / (2.0 * eps);
             let j = -if k < 3 {
-                nominal.jg_b0.column(k).into_owned()
+                nominal.head.jg_b0.column(k).into_owned()
             } else {
-                nominal.ja_b0.column(k - 3).into_owned()
+                nominal.head.ja_b0.column(k - 3).into_owned()
             };
             assert!(
                 (du - j).norm() <= 1e-6 * j.norm(),
@@ -749,10 +715,12 @@ mod tests {
                 // The true frame is tilted by δφ = −G β_g from the one
                 // integrated (left perturbation, in b0): this one by +G ε.
                 let tilt = |a: &MotionAligner| {
-                    crate::attitude::rotation_vector_from_quat(&(a.q_b0b * nominal.q_b0b.inverse()))
+                    crate::attitude::rotation_vector_from_quat(
+                        &(a.head.q_b0b * nominal.head.q_b0b.inverse()),
+                    )
                 };
                 let dphi = (tilt(&plus) - tilt(&minus)) / (2.0 * eps);
-                let gk = nominal.g_b0.column(k).into_owned();
+                let gk = nominal.head.g_b0.column(k).into_owned();
                 assert!(
                     (dphi - gk).norm() <= 1e-6 * gk.norm(),
                     "∂φ/∂β_g[{k}]: finite differences {dphi:?}, −G {gk:?}"
@@ -770,7 +738,7 @@ mod tests {
     #[test]
     fn with_bias_priors_the_alignment_is_honest_about_residual_biases() {
         let origin = Geodetic::from_degrees(47.0, 8.0, 400.0);
-        let truth = TruthModel::new(Lemniscate { yaw0: -0.4 }, origin, true);
+        let truth = TruthModel::new(figure_eight(-0.4), origin, true);
         let g = normal_gravity_mps2(origin.lat_rad, origin.h_m);
         let bg = Vector3::new(0.3, -0.2, 0.25).map(f64::to_radians);
         let ba = Vector3::new(0.08, -0.05, 0.1);
@@ -780,7 +748,7 @@ mod tests {
                 al = al
                     .with_bias_priors(0.5f64.to_radians(), 0.3)
                     .with_heading_sigma_limit(25f64.to_radians())
-                    .with_windows_s(8.0, 15.0);
+                    .with_windows_s(WINDOW_S, 15.0);
             }
             let k0 = (t_start_s * 200.0) as u64;
             for k in k0..k0 + 12_000 {

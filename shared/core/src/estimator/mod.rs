@@ -73,8 +73,8 @@ use self::upstream_delay::UpstreamDelay;
 pub use self::upstream_delay::UpstreamImu;
 
 /// Shortest stretch before the alignment worth replaying, s. The aligner's
-/// own window is up to 8 s long (15 s when it waits for its heading 1σ,
-/// which it reaches rarely after a still period): a replay of no more than that shows the
+/// own window is up to 8 s long (up to `alignment_extended_window_s` when
+/// it waits for its heading 1σ): a replay of no more than that shows the
 /// filter nothing new but starts it less certain (the figure-eight test,
 /// which aligns 6 s after starting to move: largest heading error after
 /// 60 s 3.7° without the replay, 6.6° with it).
@@ -105,12 +105,6 @@ const LEARNT_SIGMA_FRACTION: f64 = 0.5;
 /// with the misfit rule alone, which left a restart 3.6σ off).
 const ALIGNED_HEADING_SIGMA_CAP_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
 
-/// The in-motion alignment's window, s: a window that has not met the
-/// velocity-change criteria by then starts afresh (gyro bias tilts the
-/// integrated gravity into the horizontal, ≈ b g t² / 2); one that has,
-/// but not the heading 1σ, goes on up to `alignment_extended_window_s`.
-const ALIGNMENT_WINDOW_S: f64 = 8.0;
-
 /// An in-motion aligner with `config`'s velocity change, heading 1σ and
 /// windows, solving for the residual biases at the gyro's
 /// `gyro_bias_sigma_radps` and the accelerometer's prior 1σ, its outlier
@@ -120,7 +114,7 @@ fn new_aligner(config: &EstimatorConfig, gyro_bias_sigma_radps: f64) -> MotionAl
         .with_bias_allowance(3.0 * config.initial.accel_bias_mps2)
         .with_bias_priors(gyro_bias_sigma_radps, config.initial.accel_bias_mps2)
         .with_heading_sigma_limit(config.alignment_max_heading_sigma_rad)
-        .with_windows_s(ALIGNMENT_WINDOW_S, config.alignment_extended_window_s)
+        .with_windows_s(align::WINDOW_S, config.alignment_extended_window_s)
 }
 
 /// The tilt 1σ a velocity reset leaves at least, rad (10°;
