@@ -1,7 +1,10 @@
 //! Flying testing manoeuvres (`--maneuvers fly` *and* `[maneuvers.fly]
 //! enabled = true`): the chosen candidate's trajectory streamed to the
-//! autopilot as SET_POSITION_TARGET_GLOBAL_INT setpoints, inside the safety
-//! model of docs/SAFETY.md. Pure (no I/O, no clock): the node feeds it the
+//! autopilot as SET_POSITION_TARGET_GLOBAL_INT setpoints — or, to
+//! ArduPlane, whose GUIDED flies no position targets, as its bank-angle
+//! schedule (SET_ATTITUDE_TARGET, the roll forced) and altitude profile
+//! ([`mavins_link::plane_guided`]) — inside the safety model of
+//! docs/SAFETY.md. Pure (no I/O, no clock): the node feeds it the
 //! autopilot's HEARTBEAT, RC_CHANNELS, GCS commands and the estimator's
 //! output, and sends what it returns.
 //!
@@ -32,7 +35,8 @@ use mavins_core::geodesy::{Geodetic, LocalNed};
 use mavins_core::kinematics::TangentTrajectory;
 use mavins_core::maneuver::{Candidate, EnvelopeLimits};
 use mavins_link::autopilot::{Airframe, Stack};
-use mavins_link::command::{self, GlobalSetpoint};
+use mavins_link::command::{self, GlobalSetpoint, Steering};
+use mavins_link::plane_guided;
 use mavins_link::dialect::{MavCmd, MavResult, MavSeverity};
 use mavins_link::MavMessage;
 use serde::{Deserialize, Serialize};
@@ -42,6 +46,18 @@ const FENCE_CHECK_STEP_S: f64 = 0.5;
 
 /// How long a PX4 pre-stream waits for the pilot to engage OFFBOARD, s.
 pub const PRESTREAM_MAX_S: f64 = 15.0;
+
+/// ArduPlane: gain of the course correction added to the planned turn
+/// rate, 1/s (the course error closes with a 2 s time constant, slower
+/// than ArduPlane's roll loop).
+pub const PLANE_COURSE_GAIN_PER_S: f64 = 0.5;
+
+/// ArduPlane: period of the altitude targets beside the 5–10 Hz bank
+/// targets, µs (TECS climbs towards the latest).
+pub const PLANE_ALTITUDE_PERIOD_US: u64 = 500_000;
+
+/// Standard gravity, m/s² (the coordinated-turn relation `ω = g tan φ / V`).
+const G_MPS2: f64 = mavins_core::imu_error::STANDARD_GRAVITY_MPS2;
 
 /// `[maneuvers.fly]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -117,10 +133,6 @@ pub enum Refusal {
     /// Already flown or aborted in this engagement: leave GUIDED/OFFBOARD
     /// and engage again.
     Latched,
-    /// The autopilot cannot fly position targets: ArduPlane's GUIDED takes
-    /// only the altitude of SET_POSITION_TARGET_GLOBAL_INT
-    /// (`GCS_MAVLink_Plane.cpp` `handle_set_position_target_global_int`).
-    StackCannotFollow,
 }
 
 impl Refusal {
@@ -133,7 +145,6 @@ impl Refusal {
             Refusal::NotGuided => "not in GUIDED/OFFBOARD".to_string(),
             Refusal::Estimator(w) | Refusal::Envelope(w) | Refusal::Fence(w) => w.clone(),
             Refusal::Latched => "re-engage GUIDED/OFFBOARD first".to_string(),
-            Refusal::StackCannotFollow => "ArduPlane follows no targets".to_string(),
         };
         let mut t = format!("INS: fly refused: {why}");
         truncate(&mut t);
@@ -151,7 +162,6 @@ impl Refusal {
             Refusal::Envelope(_) => "envelope",
             Refusal::Fence(_) => "fence",
             Refusal::Latched => "latched",
-            Refusal::StackCannotFollow => "stack_cannot_follow",
         }
     }
 }
@@ -219,8 +229,10 @@ pub enum FlyAction {
 /// Counters for the run summary.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct FlyCounters {
-    /// Setpoints sent.
+    /// Setpoints sent (position targets; to ArduPlane, bank targets).
     pub setpoints_sent: u64,
+    /// ArduPlane: altitude targets sent beside the bank targets.
+    pub altitude_targets_sent: u64,
     /// "Stay as you are" setpoints of PX4 pre-streams.
     pub prestream_setpoints_sent: u64,
     /// Manoeuvres started.
@@ -253,6 +265,8 @@ struct Active {
     frame: LocalNed,
     start_us: u64,
     next_setpoint_us: u64,
+    /// ArduPlane: when the next altitude target is due, µs.
+    next_altitude_us: u64,
     sticks0: Option<[u16; 3]>,
 }
 
@@ -463,9 +477,6 @@ impl Executor {
         if !(self.cfg.enabled && self.on_command_line) {
             return Err(Refusal::NotEnabled);
         }
-        if !command::follows_position_targets(self.stack, self.airframe) {
-            return Err(Refusal::StackCannotFollow);
-        }
         if !self.heartbeat_fresh(now_us) {
             return Err(Refusal::NoHeartbeat);
         }
@@ -556,6 +567,7 @@ impl Executor {
             frame: LocalNed::new(nav.position),
             start_us: now_us,
             next_setpoint_us: now_us,
+            next_altitude_us: now_us,
             sticks0: self.vehicle.sticks,
         });
         let mut t = format!(
@@ -603,6 +615,9 @@ impl Executor {
             return Vec::new();
         }
         let period_us = (1e6 / self.cfg.setpoint_rate_hz.max(5.0)) as u64;
+        if command::steering(self.stack, self.airframe) == Steering::BankAndAltitude {
+            return self.plane_commands(now_us, t_s, nav, period_us);
+        }
         let sp = self.setpoint(active, t_s);
         let time_boot_ms = (now_us / 1000) as u32;
         let msg = command::set_position_target_global(
@@ -767,6 +782,65 @@ impl Executor {
             yaw_rad: yaw,
             yaw_rate_radps: yaw_rate,
         }
+    }
+
+    /// ArduPlane: the bank target due at `t_s` into the manoeuvre (and the
+    /// altitude target when one is due).
+    fn plane_commands(
+        &mut self,
+        now_us: u64,
+        t_s: f64,
+        nav: Option<&NavOutput>,
+        period_us: u64,
+    ) -> Vec<FlyAction> {
+        let Some(active) = &self.active else {
+            return Vec::new();
+        };
+        let k = active.candidate.trajectory.kinematics(t_s);
+        let roll = self.bank(&k, nav);
+        let altitude_due = now_us >= active.next_altitude_us;
+        let alt_amsl_m = active.frame.ned_to_geodetic(&k.pos_l_m).h_m - self.geoid_undulation_m;
+        let time_boot_ms = (now_us / 1000) as u32;
+        let (sys, comp) = self.target;
+        let Ok(bank) = plane_guided::bank_target(time_boot_ms, sys, comp, roll) else {
+            return self.abort(Abort::Estimator("bank target not finite".into()));
+        };
+        let mut out = vec![FlyAction::Send(Box::new(bank))];
+        self.counters.setpoints_sent += 1;
+        if altitude_due {
+            match plane_guided::altitude_target(time_boot_ms, sys, comp, alt_amsl_m) {
+                Ok(m) => {
+                    out.push(FlyAction::Send(Box::new(m)));
+                    self.counters.altitude_targets_sent += 1;
+                }
+                Err(_) => return self.abort(Abort::Estimator("altitude not finite".into())),
+            }
+        }
+        if let Some(a) = self.active.as_mut() {
+            a.next_setpoint_us = now_us + period_us;
+            if altitude_due {
+                a.next_altitude_us = now_us + PLANE_ALTITUDE_PERIOD_US;
+            }
+        }
+        out
+    }
+
+    /// ArduPlane's bank for the planned motion `k`, rad: the planned bank
+    /// as a turn rate (`g tan φ / V`) plus [`PLANE_COURSE_GAIN_PER_S`]
+    /// times the course error against the estimate `nav`, flown at the
+    /// estimated ground speed and clipped to the envelope's tilt limit.
+    /// Without an estimate (or below 1 m/s) the planned bank alone.
+    fn bank(&self, k: &mavins_core::kinematics::TangentKinematics, nav: Option<&NavOutput>) -> f64 {
+        let (roll_ff, _, _) = euler_from_quat(&k.q_lb);
+        let max = self.limits.max_tilt_rad;
+        let v_ref = k.vel_l_mps.xy();
+        let Some(n) = nav.filter(|n| n.vel_ned_mps.xy().norm() > 1.0 && v_ref.norm() > 1.0) else {
+            return roll_ff.clamp(-max, max);
+        };
+        let v = n.vel_ned_mps.xy();
+        let course_err = mavins_core::geodesy::wrap_pi(v_ref.y.atan2(v_ref.x) - v.y.atan2(v.x));
+        let rate = G_MPS2 * roll_ff.tan() / v_ref.norm() + PLANE_COURSE_GAIN_PER_S * course_err;
+        (v.norm() * rate / G_MPS2).atan().clamp(-max, max)
     }
 
     fn hand_back(&mut self) -> FlyAction {

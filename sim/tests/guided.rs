@@ -744,11 +744,12 @@ fn given_a_fixedwing_when_asked_below_its_minimum_speed_then_it_refuses_and_coun
     }
 }
 
-/// GIVEN the ArduPilot fixed-wing armed in GUIDED WHEN a circle of full
-/// position targets is streamed THEN every one is refused as unsupported
-/// (ArduPlane's `handle_set_position_target_global_int` takes only the
-/// altitude, its LOCAL_NED handler does not exist) and the truth flies on
-/// as if nothing had been sent.
+/// GIVEN the ArduPilot fixed-wing armed in GUIDED WHEN a circle of
+/// LOCAL_NED position targets is streamed THEN every one is refused as
+/// unsupported (ArduPlane's LOCAL_NED handler takes only a
+/// LOCAL_OFFSET_NED altitude change; its GLOBAL_INT handler only the
+/// altitude: the next test) and the truth flies on as if nothing had been
+/// sent.
 #[test]
 fn given_arduplane_in_guided_when_position_targets_arrive_then_they_are_refused() {
     let sc = fixedwing_scenario();
@@ -763,6 +764,79 @@ fn given_arduplane_in_guided_when_position_targets_arrive_then_they_are_refused(
         "{}",
         c.one_line()
     );
+}
+
+/// GIVEN the ArduPilot fixed-wing (20 m/s) armed in GUIDED WHEN a 30°
+/// bank is forced by SET_ATTITUDE_TARGET at 10 Hz for 20 s with a GLOBAL_INT
+/// altitude target 15 m up (its latitude and longitude far away) THEN it
+/// turns at g tan 30° / V, banked 30°, climbs to the altitude and does not
+/// head for the point; 3 s after the stream stops (ArduPlane's forced-roll
+/// hold) it flies straight and level. PX4 takes no SET_ATTITUDE_TARGET
+/// here: refused, counted, the truth untouched.
+#[test]
+fn given_arduplane_in_guided_when_a_bank_is_forced_then_it_turns_and_climbs_as_told() {
+    use mavins_link::plane_guided::{altitude_target, bank_target};
+    let sc = fixedwing_scenario();
+    let bank = 30f64.to_radians();
+    let fly = |flavour: Flavour| {
+        let mut rig = Rig::flavour(&sc, flavour);
+        let frame = LocalNed::new(sc.origin_geodetic());
+        let start = rig.sim.flat_at(4.0).pos_m;
+        let up15 = frame.ned_to_geodetic(&(start - Vector3::new(0.0, 0.0, 15.0)));
+        let af = airframe(&sc);
+        rig.run(40_000_000, |t| {
+            let mut m = Vec::new();
+            if t == 2_500_000 {
+                m.push(set_mode(flavour, af, FlightMode::Guided));
+            }
+            if every(t, 5_000_000, 25_000_000, 100_000) {
+                m.push(bank_target((t / 1000) as u32, 1, 1, bank).expect("finite"));
+            }
+            if every(t, 5_000_000, 25_000_000, 500_000) {
+                let mut a = altitude_target((t / 1000) as u32, 1, 1, up15.h_m).expect("finite");
+                if let MavMessage::SET_POSITION_TARGET_GLOBAL_INT(g) = &mut a {
+                    // A point 5 km away that ArduPlane does not use.
+                    g.lat_int = 474_000_000;
+                    g.lon_int = 85_000_000;
+                }
+                m.push(a);
+            }
+            m
+        });
+        (rig, start)
+    };
+    let (rig, start) = fly(Flavour::ArduPilot);
+    let c = rig.counters();
+    println!("ArduPlane: {}", c.one_line());
+    assert!(c.executed >= 240, "{}", c.one_line());
+    let course = |t: f64| {
+        let v = rig.sim.flat_at(t).vel_mps;
+        v.y.atan2(v.x)
+    };
+    let speed = rig.sim.flat_at(15.0).vel_mps.xy().norm();
+    let want = 9.806_65 * bank.tan() / speed;
+    let rate = mavins_core::geodesy::wrap_pi(course(20.0) - course(15.0)) / 5.0;
+    assert!((rate / want - 1.0).abs() < 0.03, "turn rate {rate} vs {want} rad/s");
+    let (roll, _, _) = mavins_core::attitude::euler_from_quat(&rig.sim.truth_at(18_000_000).q_nb);
+    assert!((roll - bank).abs() < 2f64.to_radians(), "roll {}°", roll.to_degrees());
+    let climbed = start.z - rig.sim.flat_at(25.0).pos_m.z;
+    assert!((climbed - 15.0).abs() < 1.5, "climbed {climbed} m");
+    // Turning, it stays within a circle of radius V/ω about its turn, far
+    // from the 5 km point.
+    let radius = speed / want;
+    let away = (rig.sim.flat_at(25.0).pos_m - start).xy().norm();
+    assert!(away < 2.5 * radius, "{away} m from the start (radius {radius} m)");
+    // After 25 s + 3 s: straight and level.
+    let (roll, _, _) = mavins_core::attitude::euler_from_quat(&rig.sim.truth_at(35_000_000).q_nb);
+    assert!(roll.abs() < 1f64.to_radians(), "roll {}°", roll.to_degrees());
+    // (The follower settles on the course it had when the hold began: a
+    // residual drift of well under 2 % of the forced turn's rate.)
+    let drift = mavins_core::geodesy::wrap_pi(course(39.0) - course(34.0)) / 5.0;
+    assert!(drift.abs() < 0.02 * want, "course drift {drift} rad/s in 34–39 s");
+    // PX4: every SET_ATTITUDE_TARGET refused, the truth as without them.
+    let (px4, _) = fly(Flavour::Px4);
+    let c = px4.counters();
+    assert_eq!(c.rejected_unsupported, 201, "{}", c.one_line());
 }
 
 #[test]

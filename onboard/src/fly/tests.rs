@@ -6,6 +6,7 @@ use super::*;
 use mavins_core::maneuver::{catalogue, CatalogueParams, StartState, VehicleKind};
 use mavins_link::command::{guided_mode, hold_mode};
 use nalgebra::{UnitQuaternion, Vector3};
+use std::f64::consts::FRAC_PI_2;
 
 const SYS: (u8, u8) = (1, 1);
 const S: u64 = 1_000_000;
@@ -55,8 +56,8 @@ fn cfg() -> FlyConfig {
     }
 }
 
-/// The airframe the tests fly for `stack`: ArduPilot's Copter (ArduPlane's
-/// GUIDED flies no position targets), PX4's fixed-wing.
+/// The airframe the tests fly for `stack`: ArduPilot's Copter, PX4's
+/// fixed-wing (ArduPlane, steered by bank and altitude, has its own test).
 fn airframe_of(stack: Stack) -> Airframe {
     match stack {
         Stack::ArduPilot => Airframe::Multirotor,
@@ -157,31 +158,6 @@ fn every_start_check_refuses_with_its_reason_and_sends_nothing() {
     let nav = nav_at(home(), t);
     let h = healthy();
     let g = guided_mode(Stack::ArduPilot, airframe_of(Stack::ArduPilot));
-    // ArduPlane: its GUIDED takes only a target's altitude, so nothing is
-    // flown, however ready everything else is.
-    let mut plane = Executor::new(
-        cfg(),
-        true,
-        EnvelopeLimits::default(),
-        Stack::ArduPilot,
-        Airframe::FixedWing,
-        SYS,
-        0.0,
-    );
-    plane.on_heartbeat(t, true, guided_mode(Stack::ArduPilot, Airframe::FixedWing));
-    let _ = plane.tick(t, Some(&nav), &h);
-    let a = plane.offer(t, &c, &nav, &h);
-    assert!(
-        matches!(
-            a.as_slice(),
-            [FlyAction::Refused(Refusal::StackCannotFollow)]
-        ),
-        "{a:?}"
-    );
-    assert_eq!(
-        Refusal::StackCannotFollow.text(),
-        "INS: fly refused: ArduPlane follows no targets"
-    );
     // Not enabled in the config, or not on the command line.
     for (enabled, cli) in [(false, true), (true, false), (false, false)] {
         let mut e = executor(FlyConfig { enabled, ..cfg() }, cli, Stack::ArduPilot);
@@ -711,4 +687,133 @@ fn a_refused_hand_back_tells_the_pilot_to_take_over() {
             .on_command_ack(MavCmd::MAV_CMD_DO_SET_MODE, result)
             .is_empty());
     }
+}
+
+/// The bank targets (roll, deg; time, s) and altitude targets (m; time, s)
+/// among `actions`; panics on any other flight command.
+fn plane_commands(actions: &[FlyAction]) -> (Vec<(f64, f64)>, Vec<(f64, f64)>) {
+    let (mut banks, mut alts) = (Vec::new(), Vec::new());
+    for a in actions {
+        let FlyAction::Send(m) = a else { continue };
+        match &**m {
+            MavMessage::SET_ATTITUDE_TARGET(t) => {
+                assert_eq!(t.type_mask, plane_guided::BANK_ONLY_MASK);
+                let f = plane_guided::decode_forced_attitude(m)
+                    .expect("attitude target")
+                    .expect("valid");
+                assert_eq!((f.pitch_rad, f.yaw_rad, f.throttle), (None, None, None));
+                let roll = f.roll_rad.expect("roll forced");
+                banks.push((roll.to_degrees(), f64::from(t.time_boot_ms) * 1e-3));
+            }
+            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(g) => {
+                assert_eq!(g.type_mask, plane_guided::altitude_only_mask());
+                alts.push((f64::from(g.alt), f64::from(g.time_boot_ms) * 1e-3));
+            }
+            MavMessage::COMMAND_LONG(_) => {}
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+    (banks, alts)
+}
+
+/// GIVEN ArduPlane (its GUIDED takes a forced roll and an altitude, no
+/// position targets) WHEN the S-turns are flown THEN the same start checks
+/// gate it, it streams the trajectory's bank at 10 Hz (SET_ATTITUDE_TARGET,
+/// the roll alone forced) and its altitude at 2 Hz, corrects a course
+/// error within the tilt limit, stops at a mode change, and hands back in
+/// Plane's LOITER at the end.
+#[test]
+fn arduplane_flies_the_bank_schedule_and_the_altitude_inside_the_same_checks() {
+    let c = s_turns();
+    let (stack, af) = (Stack::ArduPilot, Airframe::FixedWing);
+    let plane = |cfg: FlyConfig, cli: bool| {
+        Executor::new(cfg, cli, EnvelopeLimits::default(), stack, af, SYS, 0.0)
+    };
+    let t0 = 10 * S;
+    let nav0 = nav_at(home(), t0);
+    let h = healthy();
+    // Refused, nothing sent: not enabled, then not in GUIDED.
+    let mut off = plane(FlyConfig { enabled: false, ..cfg() }, true);
+    off.on_heartbeat(t0, true, guided_mode(stack, af));
+    let a = off.offer(t0, &c, &nav0, &h);
+    assert!(plane_commands(&a).0.is_empty() && reports(&a)[0].contains("not enabled"));
+    let mut e = plane(cfg(), true);
+    e.on_heartbeat(t0, true, hold_mode(stack, af));
+    let _ = e.tick(t0, Some(&nav0), &h);
+    let a = e.offer(t0, &c, &nav0, &h);
+    assert!(plane_commands(&a).0.is_empty() && reports(&a)[0].contains("GUIDED"), "{a:?}");
+    // Engaged: flown along the candidate, the estimate on its trajectory.
+    e.on_heartbeat(t0, true, guided_mode(stack, af));
+    let mut out = e.offer(t0, &c, &nav0, &h);
+    assert!(reports(&out)[0].starts_with("INS: flying S-turns"), "{out:?}");
+    let frame = LocalNed::new(home());
+    let nav_on = |tau: f64, t: u64, course_offset_rad: f64| {
+        let k = c.trajectory.kinematics(tau.min(c.duration_s));
+        let r = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), course_offset_rad);
+        NavOutput {
+            vel_ned_mps: r * k.vel_l_mps,
+            ..nav_at(frame.ned_to_geodetic(&k.pos_l_m), t)
+        }
+    };
+    let n = ((c.duration_s + 1.0) * 50.0) as u64;
+    for i in 1..=n {
+        let t = t0 + i * 20_000;
+        if i % 50 == 0 {
+            e.on_heartbeat(t, true, guided_mode(stack, af));
+        }
+        let tau = (t - t0) as f64 * 1e-6;
+        out.extend(e.tick(t, Some(&nav_on(tau, t, 0.0)), &h));
+    }
+    let (banks, alts) = plane_commands(&out);
+    let want = (c.duration_s * 10.0).round() as usize;
+    assert!(banks.len().abs_diff(want) <= 2, "{} bank targets vs {want}", banks.len());
+    let want = (c.duration_s * 2.0).round() as usize;
+    assert!(alts.len().abs_diff(want) <= 2, "{} altitude targets vs {want}", alts.len());
+    let t0_s = t0 as f64 * 1e-6;
+    let mut max_bank = 0.0f64;
+    for (roll, t) in &banks {
+        let k = c.trajectory.kinematics(t - t0_s);
+        let (planned, _, _) = euler_from_quat(&k.q_lb);
+        assert!((roll - planned.to_degrees()).abs() < 0.5, "at {t}: {roll}° vs {planned}");
+        max_bank = max_bank.max(roll.abs());
+    }
+    assert!(max_bank > 15.0, "the S-turns bank: {max_bank}°");
+    for (alt, t) in &alts {
+        let k = c.trajectory.kinematics(t - t0_s);
+        let want = frame.ned_to_geodetic(&k.pos_l_m).h_m;
+        assert!((alt - want).abs() < 0.1, "at {t}: {alt} vs {want} m");
+    }
+    assert!(sends_plane_loiter(&out), "hand-back in Plane's LOITER");
+    assert_eq!(e.counters().completed, 1);
+    assert!(e.counters().altitude_targets_sent >= 2);
+    // A course error: flying 10° left of the plan on the first straight
+    // leg, the bank turns right, inside the 35° tilt limit; 90° off, it is
+    // clipped to that limit.
+    let (mut e, t1) = (plane(cfg(), true), t0 + 100 * S);
+    e.on_heartbeat(t1, true, guided_mode(stack, af));
+    let _ = e.tick(t1, Some(&nav_at(home(), t1)), &h);
+    let _ = e.offer(t1, &c, &nav_at(home(), t1), &h);
+    let a = e.tick(t1 + 200_000, Some(&nav_on(0.2, t1 + 200_000, -10f64.to_radians())), &h);
+    let (b, _) = plane_commands(&a);
+    assert!(b[0].0 > 5.0 && b[0].0 <= 35.0, "{b:?}");
+    let a = e.tick(t1 + 400_000, Some(&nav_on(0.4, t1 + 400_000, -FRAC_PI_2)), &h);
+    let (b, _) = plane_commands(&a);
+    assert!((b[0].0 - 35.0).abs() < 1e-6, "{b:?}");
+    // A mode change stops the stream at once, and nothing follows.
+    e.on_heartbeat(t1 + 500_000, true, hold_mode(stack, af));
+    let a = e.tick(t1 + 600_000, Some(&nav_on(0.6, t1 + 600_000, 0.0)), &h);
+    assert!(plane_commands(&a).0.is_empty(), "{a:?}");
+    assert!(reports(&a).iter().any(|r| r.contains("mode change")), "{a:?}");
+    let a = e.tick(t1 + 800_000, Some(&nav_on(0.8, t1 + 800_000, 0.0)), &h);
+    assert!(a.is_empty(), "{a:?}");
+}
+
+fn sends_plane_loiter(actions: &[FlyAction]) -> bool {
+    let want = hold_mode(Stack::ArduPilot, Airframe::FixedWing);
+    actions.iter().any(|a| match a {
+        FlyAction::Send(m) => matches!(&**m, MavMessage::COMMAND_LONG(c)
+            if c.command == mavins_link::dialect::MavCmd::MAV_CMD_DO_SET_MODE
+                && c.param2 as u32 == want),
+        _ => false,
+    })
 }

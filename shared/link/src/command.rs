@@ -99,12 +99,26 @@ pub enum SetpointError {
     NotFinite,
 }
 
-/// Whether `stack`'s `airframe` flies SET_POSITION_TARGET_GLOBAL_INT
-/// setpoints in GUIDED / OFFBOARD: every PX4 airframe (OFFBOARD) and
-/// ArduPilot Copter and Rover; not ArduPlane, whose GUIDED takes only the
-/// altitude (`GCS_MAVLink_Plane.cpp`: `handle_change_alt_request`).
-pub fn follows_position_targets(stack: Stack, airframe: Airframe) -> bool {
-    !(stack == Stack::ArduPilot && airframe == Airframe::FixedWing)
+/// How a companion steers `stack`'s `airframe` in GUIDED / OFFBOARD.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Steering {
+    /// SET_POSITION_TARGET_GLOBAL_INT setpoints: every PX4 airframe
+    /// (OFFBOARD), ArduPilot Copter and Rover.
+    PositionTargets,
+    /// A forced bank angle (SET_ATTITUDE_TARGET) and a target altitude:
+    /// ArduPlane, whose GUIDED takes only the altitude of a position target
+    /// (`GCS_MAVLink_Plane.cpp`: `handle_change_alt_request`;
+    /// [`crate::plane_guided`]).
+    BankAndAltitude,
+}
+
+/// How `stack`'s `airframe` is steered ([`Steering`]).
+pub fn steering(stack: Stack, airframe: Airframe) -> Steering {
+    if stack == Stack::ArduPilot && airframe == Airframe::FixedWing {
+        Steering::BankAndAltitude
+    } else {
+        Steering::PositionTargets
+    }
 }
 
 /// The `type_mask` our setpoints go with for `stack`: PX4 uses position,

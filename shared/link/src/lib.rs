@@ -44,6 +44,10 @@
 //!   DO_SET_MODE, SET_POSITION_TARGET_GLOBAL_INT built by a companion
 //!   ([`command::set_position_target_global`]) and position-target
 //!   setpoints decoded by an autopilot ([`command::decode_setpoint`]).
+//! - [`plane_guided`]: ArduPlane's GUIDED, which flies a forced bank and a
+//!   target altitude instead of position targets
+//!   ([`plane_guided::bank_target`], [`plane_guided::altitude_target`],
+//!   [`plane_guided::decode_forced_attitude`]).
 //!
 //! ```no_run
 //! # async fn run() -> Result<(), Box<dyn std::error::Error>> {
@@ -77,6 +81,7 @@ pub mod mcap_read;
 pub mod modes;
 pub mod outbound;
 pub mod params;
+pub mod plane_guided;
 pub mod signing;
 pub mod url;
 

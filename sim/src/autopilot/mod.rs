@@ -30,12 +30,15 @@
 //! does), [`modes`] (which mode and arming requests are honoured; the
 //! stacks' mode numbers are [`mavins_link::modes`]), [`setpoint`] (a
 //! setpoint decoded by [`mavins_link::command::decode_setpoint`], placed in
-//! the scenario's tangent frame).
+//! the scenario's tangent frame), [`plane`] (ArduPlane's GUIDED: a forced
+//! bank from SET_ATTITUDE_TARGET and a GLOBAL_INT's altitude, its only
+//! way of being steered).
 
 pub mod ardupilot;
 pub mod guidance;
 pub mod modes;
 pub mod notch;
+pub mod plane;
 pub mod px4;
 pub mod setpoint;
 pub mod streams;
@@ -60,6 +63,7 @@ use mavins_link::estimate::{decode_estimate, ExternalEstimate};
 use mavins_link::firmware::{autopilot_version, FirmwareVersion, MSG_AUTOPILOT_VERSION};
 use mavins_link::outbound::MessageInterval;
 use mavins_link::params;
+use mavins_link::plane_guided;
 use mavins_link::{MavHeader, MavMessage};
 use nalgebra::Vector2;
 use nalgebra::Vector3;
@@ -315,6 +319,8 @@ pub struct Autopilot {
     cfg: AutopilotConfig,
     airframe: Airframe,
     guidance: Guidance,
+    /// ArduPlane's forced roll and target altitude in GUIDED.
+    plane: plane::PlaneGuided,
     frame: LocalNed,
     streams: Streams,
     scorer: Scorer,
@@ -358,6 +364,14 @@ impl Autopilot {
         {
             limits.cruise_speed_mps = scenario.initial.speed_mps;
         }
+        if cfg.flavour == Flavour::ArduPilot && airframe == Airframe::FixedWing {
+            // ArduPlane banks up to its ROLL_LIMIT_DEG when a companion
+            // forces the roll ([`plane`]): a turn's acceleration up to
+            // g tan 45°.
+            limits.max_accel_mps2 = limits
+                .max_accel_mps2
+                .max(mavins_core::imu_error::STANDARD_GRAVITY_MPS2 * plane::ROLL_LIMIT_RAD.tan());
+        }
         let guidance = Guidance::new(cfg.flavour, airframe, scenario.vehicle, limits);
         let lowpass = cfg
             .imu_lowpass
@@ -389,6 +403,7 @@ impl Autopilot {
             cfg,
             airframe,
             guidance,
+            plane: plane::PlaneGuided::default(),
             frame: LocalNed::new(scenario.origin_geodetic()),
             streams,
             scorer: Scorer::new(
@@ -892,23 +907,39 @@ impl Autopilot {
         MavResult::MAV_RESULT_ACCEPTED
     }
 
+    /// True for ArduPlane (ArduPilot's fixed-wing), steered by [`plane`].
+    fn is_arduplane(&self) -> bool {
+        self.cfg.flavour == Flavour::ArduPilot && self.airframe == Airframe::FixedWing
+    }
+
     /// What ArduPilot's handlers do with a position target (PX4 takes it
-    /// as decoded): ArduPlane's GUIDED flies none (it takes only a
-    /// GLOBAL_INT's altitude, which this simulator does not model: refused);
+    /// as decoded): ArduPlane's GUIDED takes only a GLOBAL_INT's altitude
+    /// ([`plane`]; a LOCAL_NED target is refused);
     /// Rover drops any whose acceleration is not flagged ignored; Copter
     /// drops a GLOBAL_INT's acceleration (`set_destination_posvel`).
     fn ardupilot_takes(
-        &self,
+        &mut self,
         msg: &MavMessage,
         mut t: FollowTarget,
+        now_us: u64,
+        sim: &Simulation,
     ) -> Result<FollowTarget, SetpointDecodeError> {
         if self.cfg.flavour != Flavour::ArduPilot {
             return Ok(t);
         }
         match self.airframe {
-            Airframe::FixedWing => Err(SetpointDecodeError::NotFollowed(
-                "ArduPlane's GUIDED flies no position targets (only a GLOBAL_INT's altitude)",
-            )),
+            Airframe::FixedWing => {
+                let (MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_), Some(down_m)) = (msg, t.pos_m[2])
+                else {
+                    return Err(SetpointDecodeError::NotFollowed(
+                        "ArduPlane's GUIDED takes only the altitude of a SET_POSITION_TARGET_GLOBAL_INT",
+                    ));
+                };
+                if self.guidance.mode() == FlightMode::Guided {
+                    self.plane.on_altitude(down_m);
+                }
+                Ok(self.plane.target(t.t_ref_s, now_us, &sim.flat_at(t.t_ref_s)))
+            }
             Airframe::Rover if t.acc_mps2.iter().any(Option::is_some) => Err(
                 SetpointDecodeError::NotFollowed(
                     "Rover drops position targets whose acceleration is not ignored (type_mask AX|AY|AZ)",
@@ -943,11 +974,39 @@ impl Autopilot {
             let t_ref_s = now_us as f64 * 1e-6;
             let here = sim.flat_at(t_ref_s).pos_m;
             let n = self.cfg.geoid_undulation_m;
+            if self.guidance.mode() != FlightMode::Guided {
+                self.plane.clear();
+            }
             if let Some(decoded) = setpoint::decode_setpoint(msg, t_ref_s, &self.frame, n, &here) {
-                let decoded = decoded.and_then(|t| self.ardupilot_takes(msg, t));
+                let decoded = decoded.and_then(|t| self.ardupilot_takes(msg, t, now_us, sim));
                 self.guidance
                     .on_setpoint(now_us, decoded, sim, &mut self.notes);
             }
+            return true;
+        }
+        if matches!(msg, MavMessage::SET_ATTITUDE_TARGET(_)) {
+            let Some(decoded) = plane_guided::decode_forced_attitude(msg) else {
+                return true;
+            };
+            let t_ref_s = now_us as f64 * 1e-6;
+            if self.guidance.mode() != FlightMode::Guided {
+                // ArduPlane drops it outside GUIDED; counted as ignored.
+                self.plane.clear();
+            }
+            let decoded = if self.is_arduplane() {
+                decoded.map(|f| {
+                    if self.guidance.mode() == FlightMode::Guided {
+                        self.plane.on_forced(now_us, &f);
+                    }
+                    self.plane.target(t_ref_s, now_us, &sim.flat_at(t_ref_s))
+                })
+            } else {
+                Err(SetpointDecodeError::NotFollowed(
+                    "SET_ATTITUDE_TARGET is modelled for ArduPlane's GUIDED only",
+                ))
+            };
+            self.guidance
+                .on_setpoint(now_us, decoded, sim, &mut self.notes);
             return true;
         }
         let (flavour, airframe) = (self.cfg.flavour, self.airframe);
@@ -978,6 +1037,10 @@ impl Autopilot {
             }
             _ => return false,
         };
+        if self.guidance.mode() != FlightMode::Guided {
+            // Entering GUIDED again starts from the current location.
+            self.plane.clear();
+        }
         out.push(ap::command_ack(command, result, sys, comp));
         true
     }
