@@ -36,8 +36,8 @@ use mavins_core::kinematics::TangentTrajectory;
 use mavins_core::maneuver::{Candidate, EnvelopeLimits};
 use mavins_link::autopilot::{Airframe, Stack};
 use mavins_link::command::{self, GlobalSetpoint, Steering};
-use mavins_link::plane_guided;
 use mavins_link::dialect::{MavCmd, MavResult, MavSeverity};
+use mavins_link::plane_guided;
 use mavins_link::MavMessage;
 use serde::{Deserialize, Serialize};
 

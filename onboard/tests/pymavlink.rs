@@ -526,6 +526,39 @@ fn pymavlink_decodes_every_message_we_send_field_by_field() {
         &[("target_system", 16, "B"), ("target_component", 17, "B")],
     );
 
+    // ArduPlane's steering: the bank target (the roll of q forced, 0xC6 in
+    // pymavlink's own flag names) and the altitude-only position target.
+    let bank = 30f64.to_radians();
+    f.add(
+        &mavins_link::plane_guided::bank_target(4321, 1, 1, bank).expect("finite"),
+        "SET_ATTITUDE_TARGET",
+        json!({
+            "time_boot_ms": 4321, "target_system": 1, "target_component": 1,
+            "q": [approx((0.5 * bank).cos(), 1e-7), approx((0.5 * bank).sin(), 1e-7), 0.0, 0.0],
+            "body_roll_rate": 0.0, "body_pitch_rate": 0.0, "body_yaw_rate": 0.0, "thrust": 0.0,
+            "type_mask": bits(&["ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE",
+                                "ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE",
+                                "ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE",
+                                "ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE"]),
+        }),
+    );
+    f.add(
+        &mavins_link::plane_guided::altitude_target(4322, 1, 1, 612.5).expect("finite"),
+        "SET_POSITION_TARGET_GLOBAL_INT",
+        json!({
+            "time_boot_ms": 4322, "target_system": 1, "target_component": 1,
+            "coordinate_frame": en("MAV_FRAME_GLOBAL_INT"), "alt": 612.5,
+            "lat_int": 0, "lon_int": 0, "vx": 0.0, "vy": 0.0, "vz": 0.0,
+            "afx": 0.0, "afy": 0.0, "afz": 0.0, "yaw": 0.0, "yaw_rate": 0.0,
+            "type_mask": bits(&["POSITION_TARGET_TYPEMASK_X_IGNORE", "POSITION_TARGET_TYPEMASK_Y_IGNORE",
+                                "POSITION_TARGET_TYPEMASK_VX_IGNORE", "POSITION_TARGET_TYPEMASK_VY_IGNORE",
+                                "POSITION_TARGET_TYPEMASK_VZ_IGNORE", "POSITION_TARGET_TYPEMASK_AX_IGNORE",
+                                "POSITION_TARGET_TYPEMASK_AY_IGNORE", "POSITION_TARGET_TYPEMASK_AZ_IGNORE",
+                                "POSITION_TARGET_TYPEMASK_YAW_IGNORE",
+                                "POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE"]),
+        }),
+    );
+
     // Signed frames (what a GCS link sends with a key): verified by pymavlink.
     let key_bytes: [u8; 32] = std::array::from_fn(|i| (i as u8).wrapping_mul(7).wrapping_add(3));
     let key = SigningKey::from_bytes(key_bytes);
@@ -555,7 +588,8 @@ fn pymavlink_decodes_every_message_we_send_field_by_field() {
         "frames": f.expect,
         "must_cover": ["ODOMETRY", "VISION_POSITION_ESTIMATE", "VISION_SPEED_ESTIMATE", "GPS_INPUT",
                        "HEARTBEAT", "ESTIMATOR_STATUS", "NAMED_VALUE_FLOAT", "STATUSTEXT",
-                       "COMMAND_LONG", "REQUEST_DATA_STREAM", "TIMESYNC"],
+                       "COMMAND_LONG", "REQUEST_DATA_STREAM", "TIMESYNC",
+                       "SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_GLOBAL_INT"],
     });
     std::fs::write(&expect, doc.to_string()).expect("write expectations");
     let (ok, out) = python(

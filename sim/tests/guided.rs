@@ -816,23 +816,40 @@ fn given_arduplane_in_guided_when_a_bank_is_forced_then_it_turns_and_climbs_as_t
     let speed = rig.sim.flat_at(15.0).vel_mps.xy().norm();
     let want = 9.806_65 * bank.tan() / speed;
     let rate = mavins_core::geodesy::wrap_pi(course(20.0) - course(15.0)) / 5.0;
-    assert!((rate / want - 1.0).abs() < 0.03, "turn rate {rate} vs {want} rad/s");
+    assert!(
+        (rate / want - 1.0).abs() < 0.03,
+        "turn rate {rate} vs {want} rad/s"
+    );
     let (roll, _, _) = mavins_core::attitude::euler_from_quat(&rig.sim.truth_at(18_000_000).q_nb);
-    assert!((roll - bank).abs() < 2f64.to_radians(), "roll {}°", roll.to_degrees());
+    assert!(
+        (roll - bank).abs() < 2f64.to_radians(),
+        "roll {}°",
+        roll.to_degrees()
+    );
     let climbed = start.z - rig.sim.flat_at(25.0).pos_m.z;
     assert!((climbed - 15.0).abs() < 1.5, "climbed {climbed} m");
     // Turning, it stays within a circle of radius V/ω about its turn, far
     // from the 5 km point.
     let radius = speed / want;
     let away = (rig.sim.flat_at(25.0).pos_m - start).xy().norm();
-    assert!(away < 2.5 * radius, "{away} m from the start (radius {radius} m)");
+    assert!(
+        away < 2.5 * radius,
+        "{away} m from the start (radius {radius} m)"
+    );
     // After 25 s + 3 s: straight and level.
     let (roll, _, _) = mavins_core::attitude::euler_from_quat(&rig.sim.truth_at(35_000_000).q_nb);
-    assert!(roll.abs() < 1f64.to_radians(), "roll {}°", roll.to_degrees());
+    assert!(
+        roll.abs() < 1f64.to_radians(),
+        "roll {}°",
+        roll.to_degrees()
+    );
     // (The follower settles on the course it had when the hold began: a
     // residual drift of well under 2 % of the forced turn's rate.)
     let drift = mavins_core::geodesy::wrap_pi(course(39.0) - course(34.0)) / 5.0;
-    assert!(drift.abs() < 0.02 * want, "course drift {drift} rad/s in 34–39 s");
+    assert!(
+        drift.abs() < 0.02 * want,
+        "course drift {drift} rad/s in 34–39 s"
+    );
     // PX4: every SET_ATTITUDE_TARGET refused, the truth as without them.
     let (px4, _) = fly(Flavour::Px4);
     let c = px4.counters();

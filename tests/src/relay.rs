@@ -115,6 +115,12 @@ pub struct RelayReport {
     pub statustext: Vec<(f64, String)>,
     /// SET_POSITION_TARGET_GLOBAL_INT from the onboard program: relay time, s.
     pub setpoints: Vec<f64>,
+    /// SET_ATTITUDE_TARGET from the onboard program, as ArduPlane reads it
+    /// ([`mavins_link::plane_guided::decode_forced_attitude`]): relay time,
+    /// s, and the forced roll, deg (NaN: none forced or invalid).
+    pub bank_targets: Vec<(f64, f64)>,
+    /// The autopilot's ATTITUDE roll: relay time, s, and roll, deg.
+    pub autopilot_roll: Vec<(f64, f64)>,
     /// MAV_CMD_DO_SET_MODE from the onboard program: relay time, s, and
     /// param2 (the ArduPilot mode number, the PX4 main mode).
     pub mode_commands: Vec<(f64, f32)>,
@@ -443,6 +449,11 @@ fn watch_heartbeat(datagram: &[u8], t_s: f64, report: &Mutex<RelayReport>) {
     let mut parser = FrameParser::new();
     parser.push(datagram);
     while let Some((h, msg)) = parser.next_message() {
+        if let (1, MavMessage::ATTITUDE(a)) = (h.component_id, &msg) {
+            if let Ok(mut r) = report.lock() {
+                r.autopilot_roll.push((t_s, f64::from(a.roll).to_degrees()));
+            }
+        }
         if let (1, MavMessage::HEARTBEAT(hb)) = (h.component_id, msg) {
             let armed = hb
                 .base_mode
@@ -494,6 +505,16 @@ fn observe(datagram: &[u8], t_s: f64, report: &Mutex<RelayReport>) {
                 if let Ok(mut r) = report.lock() {
                     r.from_onboard += 1;
                     r.setpoints.push(t_s);
+                }
+            }
+            MavMessage::SET_ATTITUDE_TARGET(_) => {
+                let roll = mavins_link::plane_guided::decode_forced_attitude(&msg)
+                    .and_then(Result::ok)
+                    .and_then(|f| f.roll_rad)
+                    .map_or(f64::NAN, f64::to_degrees);
+                if let Ok(mut r) = report.lock() {
+                    r.from_onboard += 1;
+                    r.bank_targets.push((t_s, roll));
                 }
             }
             MavMessage::COMMAND_LONG(c)

@@ -1,6 +1,5 @@
 //! GIVEN the simulator as an ArduPilot Copter flying its survey mission
-//! (AUTO; ArduPlane is not used: its GUIDED follows no position targets)
-//! and `mavins-onboard run --maneuvers fly` with `[maneuvers.fly] enabled`,
+//! (AUTO) and `mavins-onboard run --maneuvers fly` with `[maneuvers.fly] enabled`,
 //! through a relay that plays the pilot's ground station
 //! WHEN the vehicle is in AUTO THEN every offer is refused by STATUSTEXT and
 //! no setpoint is sent;
@@ -12,6 +11,10 @@
 //! WHEN the pilot engages GUIDED again THEN the next manoeuvre is flown to
 //! its end and the vehicle is handed back in LOITER (mode 5), which the
 //! simulator then reports.
+//!
+//! And ArduPlane (its GUIDED takes no position targets): the manoeuvre is
+//! flown as a forced bank with the altitude, and the simulated aircraft
+//! banks as told.
 //!
 //! Real time, about a minute; the signing case 16 s.
 
@@ -94,8 +97,9 @@ struct Rig {
 
 impl Rig {
     /// Starts both programs: `config` is the onboard TOML, `extra` more
-    /// `run` arguments, the simulator flies `fixedwing` as PX4 or `survey`
-    /// (a multirotor) as ArduPilot for `sim_s` seconds.
+    /// `run` arguments, the simulator flies `fixedwing` as PX4 (`px4`),
+    /// `survey` (a multirotor) as ArduPilot (`ardupilot`) or `fixedwing` as
+    /// ArduPlane (`arduplane`) for `sim_s` seconds.
     fn start(
         tag: &str,
         config: &str,
@@ -125,10 +129,10 @@ impl Rig {
         sim_s: u32,
         impairments: Impairments,
     ) -> Self {
-        let scenario = if flavour == "ardupilot" {
-            "survey"
-        } else {
-            "fixedwing"
+        let (flavour, scenario) = match flavour {
+            "ardupilot" => ("ardupilot", "survey"),
+            "arduplane" => ("ardupilot", "fixedwing"),
+            other => (other, "fixedwing"),
         };
         let dir = std::env::temp_dir().join(format!("mavins-fly-{tag}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("temp dir");
@@ -491,5 +495,95 @@ fn px4_prestream_lets_the_pilot_engage_offboard_and_hands_back_in_hold() {
         r.autopilot_modes.last().is_some_and(|m| m.1 == hold)
     });
     println!("modes seen: {:?}", r.autopilot_modes);
+    let _ = rig.stop();
+}
+
+/// ArduPlane's mode numbers (`ArduPlane/mode.h`).
+const PLANE_GUIDED: f32 = 15.0;
+const PLANE_LOITER: u32 = 12;
+
+#[test]
+fn arduplane_flies_the_manoeuvre_as_a_forced_bank_and_is_handed_back_in_loiter() {
+    let rig = Rig::start(
+        "plane",
+        "[maneuvers]\ninterval_s = 5.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\n",
+        &[],
+        200,
+        "arduplane",
+        180,
+    );
+    let relay = &rig.relay;
+    // Wait for the estimator (an offer, refused in AUTO), then engage.
+    let r = wait_for(relay, "a refusal in AUTO", Duration::from_secs(120), |r| {
+        text_after(r, 0.0, "fly refused: not in GUIDED").is_some()
+    });
+    assert!(
+        r.bank_targets.is_empty() && r.setpoints.is_empty(),
+        "commands in AUTO"
+    );
+    assert!(relay.send_to_autopilot(&set_mode(PLANE_GUIDED)));
+    let r = wait_for(relay, "the manoeuvre's end", Duration::from_secs(90), |r| {
+        text_after(r, 0.0, "done, hold").is_some()
+    });
+    let t_fly = text_after(&r, 0.0, "INS: flying").unwrap_or(f64::NAN);
+    let t_done = text_after(&r, 0.0, "done, hold").unwrap_or(f64::NAN);
+    let banks: Vec<(f64, f64)> = r.bank_targets.clone();
+    let rate = banks.len() as f64 / (t_done - t_fly);
+    let max_bank = banks.iter().map(|b| b.1.abs()).fold(0.0, f64::max);
+    println!(
+        "{:?} {t_fly:.1}–{t_done:.1} s: {} bank targets ({rate:.1} Hz, largest {max_bank:.1}°), {} altitude targets",
+        r.statustext.iter().find(|(t, _)| *t == t_fly).map(|x| &x.1),
+        banks.len(),
+        r.setpoints.len()
+    );
+    assert!(rate > 8.0 && rate < 12.0, "bank target rate {rate} Hz");
+    assert!(banks
+        .iter()
+        .all(|b| b.1.is_finite() && b.1.abs() <= 35.0 + 1e-6));
+    assert!(max_bank > 10.0, "the manoeuvre banks: {max_bank}°");
+    let alt_rate = r.setpoints.len() as f64 / (t_done - t_fly);
+    assert!(
+        alt_rate > 1.5 && alt_rate < 2.5,
+        "altitude target rate {alt_rate} Hz"
+    );
+    // The simulated ArduPlane banked as told: its ATTITUDE roll 1 s after
+    // each target with more than 10° within 5° of it, in most of them
+    // (roll transitions lag).
+    let roll_at = |t: f64| {
+        r.autopilot_roll
+            .iter()
+            .find(|(ta, _)| *ta >= t)
+            .map_or(f64::NAN, |x| x.1)
+    };
+    let steep: Vec<(f64, f64)> = banks.iter().copied().filter(|b| b.1.abs() > 10.0).collect();
+    let followed = steep
+        .iter()
+        .filter(|(t, b)| (roll_at(t + 1.0) - b).abs() < 5.0)
+        .count();
+    println!(
+        "{followed} of {} steep bank targets followed within 5° after 1 s",
+        steep.len()
+    );
+    assert!(
+        followed * 10 >= steep.len() * 7,
+        "{followed} of {}",
+        steep.len()
+    );
+    assert!(
+        r.mode_commands
+            .iter()
+            .any(|&(t, m)| t >= t_done - 0.5 && m as u32 == PLANE_LOITER),
+        "{:?}",
+        r.mode_commands
+    );
+    let r = wait_for(relay, "LOITER", Duration::from_secs(5), |r| {
+        r.autopilot_modes
+            .last()
+            .is_some_and(|m| m.1 == PLANE_LOITER)
+    });
+    assert!(
+        r.bank_targets.iter().all(|b| b.0 <= t_done + 0.2),
+        "bank targets after the end"
+    );
     let _ = rig.stop();
 }

@@ -691,7 +691,10 @@ fn a_refused_hand_back_tells_the_pilot_to_take_over() {
 
 /// The bank targets (roll, deg; time, s) and altitude targets (m; time, s)
 /// among `actions`; panics on any other flight command.
-fn plane_commands(actions: &[FlyAction]) -> (Vec<(f64, f64)>, Vec<(f64, f64)>) {
+/// (value, time s) pairs.
+type Timed = Vec<(f64, f64)>;
+
+fn plane_commands(actions: &[FlyAction]) -> (Timed, Timed) {
     let (mut banks, mut alts) = (Vec::new(), Vec::new());
     for a in actions {
         let FlyAction::Send(m) = a else { continue };
@@ -733,7 +736,13 @@ fn arduplane_flies_the_bank_schedule_and_the_altitude_inside_the_same_checks() {
     let nav0 = nav_at(home(), t0);
     let h = healthy();
     // Refused, nothing sent: not enabled, then not in GUIDED.
-    let mut off = plane(FlyConfig { enabled: false, ..cfg() }, true);
+    let mut off = plane(
+        FlyConfig {
+            enabled: false,
+            ..cfg()
+        },
+        true,
+    );
     off.on_heartbeat(t0, true, guided_mode(stack, af));
     let a = off.offer(t0, &c, &nav0, &h);
     assert!(plane_commands(&a).0.is_empty() && reports(&a)[0].contains("not enabled"));
@@ -741,11 +750,17 @@ fn arduplane_flies_the_bank_schedule_and_the_altitude_inside_the_same_checks() {
     e.on_heartbeat(t0, true, hold_mode(stack, af));
     let _ = e.tick(t0, Some(&nav0), &h);
     let a = e.offer(t0, &c, &nav0, &h);
-    assert!(plane_commands(&a).0.is_empty() && reports(&a)[0].contains("GUIDED"), "{a:?}");
+    assert!(
+        plane_commands(&a).0.is_empty() && reports(&a)[0].contains("GUIDED"),
+        "{a:?}"
+    );
     // Engaged: flown along the candidate, the estimate on its trajectory.
     e.on_heartbeat(t0, true, guided_mode(stack, af));
     let mut out = e.offer(t0, &c, &nav0, &h);
-    assert!(reports(&out)[0].starts_with("INS: flying S-turns"), "{out:?}");
+    assert!(
+        reports(&out)[0].starts_with("INS: flying S-turns"),
+        "{out:?}"
+    );
     let frame = LocalNed::new(home());
     let nav_on = |tau: f64, t: u64, course_offset_rad: f64| {
         let k = c.trajectory.kinematics(tau.min(c.duration_s));
@@ -766,15 +781,26 @@ fn arduplane_flies_the_bank_schedule_and_the_altitude_inside_the_same_checks() {
     }
     let (banks, alts) = plane_commands(&out);
     let want = (c.duration_s * 10.0).round() as usize;
-    assert!(banks.len().abs_diff(want) <= 2, "{} bank targets vs {want}", banks.len());
+    assert!(
+        banks.len().abs_diff(want) <= 2,
+        "{} bank targets vs {want}",
+        banks.len()
+    );
     let want = (c.duration_s * 2.0).round() as usize;
-    assert!(alts.len().abs_diff(want) <= 2, "{} altitude targets vs {want}", alts.len());
+    assert!(
+        alts.len().abs_diff(want) <= 2,
+        "{} altitude targets vs {want}",
+        alts.len()
+    );
     let t0_s = t0 as f64 * 1e-6;
     let mut max_bank = 0.0f64;
     for (roll, t) in &banks {
         let k = c.trajectory.kinematics(t - t0_s);
         let (planned, _, _) = euler_from_quat(&k.q_lb);
-        assert!((roll - planned.to_degrees()).abs() < 0.5, "at {t}: {roll}° vs {planned}");
+        assert!(
+            (roll - planned.to_degrees()).abs() < 0.5,
+            "at {t}: {roll}° vs {planned}"
+        );
         max_bank = max_bank.max(roll.abs());
     }
     assert!(max_bank > 15.0, "the S-turns bank: {max_bank}°");
@@ -793,17 +819,28 @@ fn arduplane_flies_the_bank_schedule_and_the_altitude_inside_the_same_checks() {
     e.on_heartbeat(t1, true, guided_mode(stack, af));
     let _ = e.tick(t1, Some(&nav_at(home(), t1)), &h);
     let _ = e.offer(t1, &c, &nav_at(home(), t1), &h);
-    let a = e.tick(t1 + 200_000, Some(&nav_on(0.2, t1 + 200_000, -10f64.to_radians())), &h);
+    let a = e.tick(
+        t1 + 200_000,
+        Some(&nav_on(0.2, t1 + 200_000, -10f64.to_radians())),
+        &h,
+    );
     let (b, _) = plane_commands(&a);
     assert!(b[0].0 > 5.0 && b[0].0 <= 35.0, "{b:?}");
-    let a = e.tick(t1 + 400_000, Some(&nav_on(0.4, t1 + 400_000, -FRAC_PI_2)), &h);
+    let a = e.tick(
+        t1 + 400_000,
+        Some(&nav_on(0.4, t1 + 400_000, -FRAC_PI_2)),
+        &h,
+    );
     let (b, _) = plane_commands(&a);
     assert!((b[0].0 - 35.0).abs() < 1e-6, "{b:?}");
     // A mode change stops the stream at once, and nothing follows.
     e.on_heartbeat(t1 + 500_000, true, hold_mode(stack, af));
     let a = e.tick(t1 + 600_000, Some(&nav_on(0.6, t1 + 600_000, 0.0)), &h);
     assert!(plane_commands(&a).0.is_empty(), "{a:?}");
-    assert!(reports(&a).iter().any(|r| r.contains("mode change")), "{a:?}");
+    assert!(
+        reports(&a).iter().any(|r| r.contains("mode change")),
+        "{a:?}"
+    );
     let a = e.tick(t1 + 800_000, Some(&nav_on(0.8, t1 + 800_000, 0.0)), &h);
     assert!(a.is_empty(), "{a:?}");
 }

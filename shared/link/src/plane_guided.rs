@@ -67,18 +67,20 @@ pub fn bank_target(
         return Err(SetpointError::NotFinite);
     }
     let (s, c) = (0.5 * roll_rad).sin_cos();
-    Ok(MavMessage::SET_ATTITUDE_TARGET(apm::SET_ATTITUDE_TARGET_DATA {
-        time_boot_ms,
-        q: [c as f32, s as f32, 0.0, 0.0],
-        body_roll_rate: 0.0,
-        body_pitch_rate: 0.0,
-        body_yaw_rate: 0.0,
-        thrust: 0.0,
-        target_system,
-        target_component,
-        type_mask: BANK_ONLY_MASK,
-        thrust_body: [0.0; 3],
-    }))
+    Ok(MavMessage::SET_ATTITUDE_TARGET(
+        apm::SET_ATTITUDE_TARGET_DATA {
+            time_boot_ms,
+            q: [c as f32, s as f32, 0.0, 0.0],
+            body_roll_rate: 0.0,
+            body_pitch_rate: 0.0,
+            body_yaw_rate: 0.0,
+            thrust: 0.0,
+            target_system,
+            target_component,
+            type_mask: BANK_ONLY_MASK,
+            thrust_body: [0.0; 3],
+        },
+    ))
 }
 
 /// SET_POSITION_TARGET_GLOBAL_INT carrying only an altitude above mean sea
@@ -134,7 +136,9 @@ pub struct ForcedAttitude {
 ///
 /// [`SetpointDecodeError::NonFinite`] when a forced value is not finite
 /// (ArduPlane would fly a NaN; we refuse it).
-pub fn decode_forced_attitude(msg: &MavMessage) -> Option<Result<ForcedAttitude, SetpointDecodeError>> {
+pub fn decode_forced_attitude(
+    msg: &MavMessage,
+) -> Option<Result<ForcedAttitude, SetpointDecodeError>> {
     let MavMessage::SET_ATTITUDE_TARGET(m) = msg else {
         return None;
     };
@@ -196,7 +200,9 @@ mod tests {
     fn a_bank_target_forces_the_roll_and_nothing_else() {
         for deg in [-38.0f64, -5.0, 0.0, 12.5, 44.0] {
             let m = bank_target(7, 1, 1, deg.to_radians()).expect("finite");
-            let f = decode_forced_attitude(&m).expect("an attitude target").expect("valid");
+            let f = decode_forced_attitude(&m)
+                .expect("an attitude target")
+                .expect("valid");
             let roll = f.roll_rad.expect("roll forced");
             assert!((roll.to_degrees() - deg).abs() < 1e-4, "{deg}: {roll}");
             assert_eq!((f.pitch_rad, f.yaw_rad, f.throttle), (None, None, None));
@@ -222,7 +228,10 @@ mod tests {
         });
         let f = decode_forced_attitude(&m).expect("target").expect("valid");
         let near = |a: Option<f64>, b: f64| a.is_some_and(|a| (a - b).abs() < 1e-5);
-        assert!(near(f.roll_rad, 0.3) && near(f.pitch_rad, -0.1) && near(f.yaw_rad, 1.2), "{f:?}");
+        assert!(
+            near(f.roll_rad, 0.3) && near(f.pitch_rad, -0.1) && near(f.yaw_rad, 1.2),
+            "{f:?}"
+        );
         assert!(near(f.throttle, 0.6), "{f:?}");
         // Everything ignored: nothing forced.
         let m = MavMessage::SET_ATTITUDE_TARGET(apm::SET_ATTITUDE_TARGET_DATA {
@@ -230,7 +239,10 @@ mod tests {
             ..apm::SET_ATTITUDE_TARGET_DATA::DEFAULT
         });
         let f = decode_forced_attitude(&m).expect("target").expect("valid");
-        assert_eq!((f.roll_rad, f.pitch_rad, f.yaw_rad, f.throttle), (None, None, None, None));
+        assert_eq!(
+            (f.roll_rad, f.pitch_rad, f.yaw_rad, f.throttle),
+            (None, None, None, None)
+        );
         // A NaN in a forced quaternion is refused, not flown.
         let m = MavMessage::SET_ATTITUDE_TARGET(apm::SET_ATTITUDE_TARGET_DATA {
             q: [f32::NAN, 0.0, 0.0, 0.0],

@@ -117,7 +117,10 @@ mod tests {
         // Right bank flying north: accelerate east at g tan 30°.
         let a = STANDARD_GRAVITY_MPS2 * 30f64.to_radians().tan();
         assert!(t.acc_mps2[0].is_some_and(|x| x.abs() < 1e-12));
-        assert!(t.acc_mps2[1].is_some_and(|y| (y - a).abs() < 1e-12), "{t:?}");
+        assert!(
+            t.acc_mps2[1].is_some_and(|y| (y - a).abs() < 1e-12),
+            "{t:?}"
+        );
         // The jerk turns the acceleration with the velocity: −ω² v.
         let w = a / 20.0;
         assert!(t.jerk_mps3[0].is_some_and(|x| (x + w * w * 20.0).abs() < 1e-12));
