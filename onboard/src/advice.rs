@@ -170,6 +170,9 @@ pub struct Advisor {
     last_us: Option<u64>,
     imu_rate_hz: f64,
     gps: GpsGeometry,
+    /// How the autopilot is steered, once known: in fly mode only what it
+    /// can fly is chosen ([`crate::fly::steerable`]).
+    steering: Option<mavins_link::command::Steering>,
 }
 
 impl Advisor {
@@ -181,6 +184,22 @@ impl Advisor {
             last_us: None,
             imu_rate_hz,
             gps,
+            steering: None,
+        }
+    }
+
+    /// The autopilot is steered as `steering` (fly mode: candidates it
+    /// cannot fly are not chosen; the calibration flight is offered once
+    /// and refused with its reason).
+    pub fn set_steering(&mut self, steering: mavins_link::command::Steering) {
+        self.steering = Some(steering);
+    }
+
+    /// True when `c` can be flown by the autopilot (always outside fly mode).
+    fn flyable(&self, c: &Candidate) -> bool {
+        match (self.cfg.mode, self.steering) {
+            (ManeuverMode::Fly, Some(s)) => crate::fly::steerable(s, c).is_ok(),
+            _ => true,
         }
     }
 
@@ -208,7 +227,9 @@ impl Advisor {
             "documented calibration flight (sequence version {CALIBRATION_SEQUENCE_VERSION}, {:.0} s, {vehicle:?}) for every modelled sensor error, docs/CALIBRATION.md{outside}",
             c.duration_s
         );
-        if self.cfg.mode == ManeuverMode::Advise {
+        if self.cfg.mode == ManeuverMode::Advise || !self.flyable(&c) {
+            // Advised once; or, not flyable by this autopilot, offered once
+            // so that its refusal says why.
             self.calibration_pending = false;
         }
         let mut text = format!("INS: calibration flight {:.0}s", c.duration_s);
@@ -248,7 +269,14 @@ impl Advisor {
             return None;
         }
         let start = start_state(est)?;
-        let cands = catalogue(vehicle, start, &self.cfg.catalogue);
+        let mut cands = catalogue(vehicle, start, &self.cfg.catalogue);
+        // The first candidate is the reference (carrying on); the others
+        // only if the autopilot can fly them.
+        let mut i = 0;
+        cands.retain(|c| {
+            i += 1;
+            i == 1 || self.flyable(c)
+        });
         let limits = self.cfg.limits.envelope();
         let choice = choose(est, &cands, &flagged, &limits, self.imu_rate_hz, self.gps).ok()?;
         if choice.index == 0 {

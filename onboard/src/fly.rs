@@ -56,6 +56,35 @@ pub const PLANE_COURSE_GAIN_PER_S: f64 = 0.5;
 /// targets, µs (TECS climbs towards the latest).
 pub const PLANE_ALTITUDE_PERIOD_US: u64 = 500_000;
 
+/// ArduPlane: look-ahead time of the cross-track correction, s (the
+/// course is turned towards the planned track by atan(e / (V T))).
+pub const PLANE_CROSS_TRACK_LOOKAHEAD_S: f64 = 5.0;
+
+/// ArduPlane: steepest bank ever forced, rad, whatever the tilt limit
+/// (a bank target must stay below 90°).
+pub const PLANE_MAX_BANK_RAD: f64 = 1.2;
+
+/// ArduPlane: largest along-track (speed) and vertical acceleration of a
+/// manoeuvre it is asked to fly, m/s². Its speed and pitch stay with TECS
+/// (only the roll is forced, the altitude given at 2 Hz), so speed pulses,
+/// pitch doublets and quick climbs cannot be flown as planned and are
+/// refused ([`steerable`]); turns, S-turns, figure-eights and roll doublets
+/// ask ≤ 0.07 m/s² along the track and none vertically.
+pub const PLANE_MAX_ALONG_VERTICAL_MPS2: f64 = 0.5;
+
+/// ArduPilot Rover: gain of the position correction added to the planned
+/// velocity, 1/s (Rover flies no position target on the move: it drives to
+/// one and stops, so the track is closed here).
+pub const ROVER_POSITION_GAIN_PER_S: f64 = 0.5;
+
+/// ArduPilot Rover: largest position correction, m/s.
+pub const ROVER_MAX_CORRECTION_MPS: f64 = 2.0;
+
+/// Below this commanded speed a rover's velocity target points along its
+/// estimated course (Rover turns to the velocity's direction even at zero
+/// speed), m/s.
+const ROVER_MIN_DIRECTED_MPS: f64 = 0.2;
+
 /// Standard gravity, m/s² (the coordinated-turn relation `ω = g tan φ / V`).
 const G_MPS2: f64 = mavins_core::imu_error::STANDARD_GRAVITY_MPS2;
 
@@ -133,6 +162,9 @@ pub enum Refusal {
     /// Already flown or aborted in this engagement: leave GUIDED/OFFBOARD
     /// and engage again.
     Latched,
+    /// The stack cannot be steered through this candidate (ArduPlane: a
+    /// speed change or a pitch manoeuvre; [`steerable`]).
+    NotSteerable(String),
 }
 
 impl Refusal {
@@ -143,7 +175,10 @@ impl Refusal {
             Refusal::NoHeartbeat => "no autopilot HEARTBEAT".to_string(),
             Refusal::NotArmed => "not armed".to_string(),
             Refusal::NotGuided => "not in GUIDED/OFFBOARD".to_string(),
-            Refusal::Estimator(w) | Refusal::Envelope(w) | Refusal::Fence(w) => w.clone(),
+            Refusal::Estimator(w)
+            | Refusal::Envelope(w)
+            | Refusal::Fence(w)
+            | Refusal::NotSteerable(w) => w.clone(),
             Refusal::Latched => "re-engage GUIDED/OFFBOARD first".to_string(),
         };
         let mut t = format!("INS: fly refused: {why}");
@@ -162,6 +197,7 @@ impl Refusal {
             Refusal::Envelope(_) => "envelope",
             Refusal::Fence(_) => "fence",
             Refusal::Latched => "latched",
+            Refusal::NotSteerable(_) => "not_steerable",
         }
     }
 }
@@ -495,6 +531,8 @@ impl Executor {
         if let Some(w) = candidate.envelope.exceeds(&self.limits) {
             return Err(Refusal::Envelope(w));
         }
+        steerable(command::steering(self.stack, self.airframe), candidate)
+            .map_err(Refusal::NotSteerable)?;
         if self.home.is_none() {
             return Err(Refusal::Fence("no home yet".into()));
         }
@@ -615,8 +653,10 @@ impl Executor {
             return Vec::new();
         }
         let period_us = (1e6 / self.cfg.setpoint_rate_hz.max(5.0)) as u64;
-        if command::steering(self.stack, self.airframe) == Steering::BankAndAltitude {
-            return self.plane_commands(now_us, t_s, nav, period_us);
+        match command::steering(self.stack, self.airframe) {
+            Steering::BankAndAltitude => return self.plane_commands(now_us, t_s, nav, period_us),
+            Steering::VelocityTargets => return self.rover_command(now_us, t_s, nav, period_us),
+            Steering::PositionTargets => {}
         }
         let sp = self.setpoint(active, t_s);
         let time_boot_ms = (now_us / 1000) as u32;
@@ -784,6 +824,47 @@ impl Executor {
         }
     }
 
+    /// ArduPilot Rover: the velocity target due at `t_s` into the
+    /// manoeuvre — the planned velocity plus [`ROVER_POSITION_GAIN_PER_S`]
+    /// times the horizontal position error against the estimate `nav`
+    /// (at most [`ROVER_MAX_CORRECTION_MPS`]), level.
+    fn rover_command(
+        &mut self,
+        now_us: u64,
+        t_s: f64,
+        nav: Option<&NavOutput>,
+        period_us: u64,
+    ) -> Vec<FlyAction> {
+        let Some(active) = &self.active else {
+            return Vec::new();
+        };
+        let k = active.candidate.trajectory.kinematics(t_s);
+        let mut v = nalgebra::Vector2::new(k.vel_l_mps.x, k.vel_l_mps.y);
+        if let Some(n) = nav {
+            let err = (k.pos_l_m - active.frame.geodetic_to_ned(&n.position)).xy();
+            let mut c = err * ROVER_POSITION_GAIN_PER_S;
+            if c.norm() > ROVER_MAX_CORRECTION_MPS {
+                c *= ROVER_MAX_CORRECTION_MPS / c.norm();
+            }
+            v += c;
+            let course = n.vel_ned_mps.xy();
+            if v.norm() < ROVER_MIN_DIRECTED_MPS && course.norm() > 1e-3 {
+                v = course / course.norm() * v.norm();
+            }
+        }
+        let time_boot_ms = (now_us / 1000) as u32;
+        let (sys, comp) = self.target;
+        let Ok(m) = command::velocity_target_global(time_boot_ms, sys, comp, [v.x, v.y, 0.0])
+        else {
+            return self.abort(Abort::Estimator("velocity target not finite".into()));
+        };
+        self.counters.setpoints_sent += 1;
+        if let Some(a) = self.active.as_mut() {
+            a.next_setpoint_us = now_us + period_us;
+        }
+        vec![FlyAction::Send(Box::new(m))]
+    }
+
     /// ArduPlane: the bank target due at `t_s` into the manoeuvre (and the
     /// altitude target when one is due).
     fn plane_commands(
@@ -806,7 +887,6 @@ impl Executor {
             return self.abort(Abort::Estimator("bank target not finite".into()));
         };
         let mut out = vec![FlyAction::Send(Box::new(bank))];
-        self.counters.setpoints_sent += 1;
         if altitude_due {
             match plane_guided::altitude_target(time_boot_ms, sys, comp, alt_amsl_m) {
                 Ok(m) => {
@@ -816,6 +896,7 @@ impl Executor {
                 Err(_) => return self.abort(Abort::Estimator("altitude not finite".into())),
             }
         }
+        self.counters.setpoints_sent += 1;
         if let Some(a) = self.active.as_mut() {
             a.next_setpoint_us = now_us + period_us;
             if altitude_due {
@@ -827,18 +908,30 @@ impl Executor {
 
     /// ArduPlane's bank for the planned motion `k`, rad: the planned bank
     /// as a turn rate (`g tan φ / V`) plus [`PLANE_COURSE_GAIN_PER_S`]
-    /// times the course error against the estimate `nav`, flown at the
-    /// estimated ground speed and clipped to the envelope's tilt limit.
-    /// Without an estimate (or below 1 m/s) the planned bank alone.
+    /// times the course error against the estimate `nav` — the planned
+    /// course turned towards the planned track by atan(e / (V T)), e the
+    /// cross-track offset, T [`PLANE_CROSS_TRACK_LOOKAHEAD_S`] — flown at
+    /// the estimated ground speed and clipped to the envelope's tilt limit
+    /// (and [`PLANE_MAX_BANK_RAD`]). Without an estimate (or below 1 m/s)
+    /// the planned bank alone.
     fn bank(&self, k: &mavins_core::kinematics::TangentKinematics, nav: Option<&NavOutput>) -> f64 {
         let (roll_ff, _, _) = euler_from_quat(&k.q_lb);
-        let max = self.limits.max_tilt_rad;
+        let max = self.limits.max_tilt_rad.min(PLANE_MAX_BANK_RAD);
         let v_ref = k.vel_l_mps.xy();
-        let Some(n) = nav.filter(|n| n.vel_ned_mps.xy().norm() > 1.0 && v_ref.norm() > 1.0) else {
+        let (Some(n), Some(active)) = (
+            nav.filter(|n| n.vel_ned_mps.xy().norm() > 1.0 && v_ref.norm() > 1.0),
+            self.active.as_ref(),
+        ) else {
             return roll_ff.clamp(-max, max);
         };
         let v = n.vel_ned_mps.xy();
-        let course_err = mavins_core::geodesy::wrap_pi(v_ref.y.atan2(v_ref.x) - v.y.atan2(v.x));
+        // Cross-track offset, right of the planned velocity positive.
+        let right = nalgebra::Vector2::new(-v_ref.y, v_ref.x) / v_ref.norm();
+        let offset = (active.frame.geodetic_to_ned(&n.position) - k.pos_l_m).xy();
+        let toward_track =
+            -(offset.dot(&right) / (v.norm() * PLANE_CROSS_TRACK_LOOKAHEAD_S)).atan();
+        let course_err =
+            mavins_core::geodesy::wrap_pi(v_ref.y.atan2(v_ref.x) + toward_track - v.y.atan2(v.x));
         let rate = G_MPS2 * roll_ff.tan() / v_ref.norm() + PLANE_COURSE_GAIN_PER_S * course_err;
         (v.norm() * rate / G_MPS2).atan().clamp(-max, max)
     }
@@ -886,6 +979,36 @@ impl Executor {
         out.push(FlyAction::Report(MavSeverity::MAV_SEVERITY_WARNING, t));
         out
     }
+}
+
+/// Whether a stack steered as `steering` can fly `candidate` as planned:
+/// ArduPlane ([`Steering::BankAndAltitude`]) only what asks at most
+/// [`PLANE_MAX_ALONG_VERTICAL_MPS2`] along the track and vertically
+/// (checked every 0.25 s of its trajectory); every other stack anything.
+/// The error names what it would need.
+pub fn steerable(steering: Steering, candidate: &Candidate) -> Result<(), String> {
+    if steering != Steering::BankAndAltitude {
+        return Ok(());
+    }
+    let n = (candidate.duration_s / 0.25).ceil() as usize;
+    let (mut along, mut vertical) = (0.0f64, 0.0f64);
+    for i in 0..=n {
+        let k = candidate
+            .trajectory
+            .kinematics((i as f64 * 0.25).min(candidate.duration_s));
+        let (v, a) = (k.vel_l_mps, k.acc_l_mps2);
+        if v.norm() > 1e-3 {
+            along = along.max((a.dot(&v) / v.norm()).abs());
+        }
+        vertical = vertical.max(a.z.abs());
+    }
+    if along > PLANE_MAX_ALONG_VERTICAL_MPS2 {
+        return Err(format!("ArduPlane: no speed change {along:.1}m/s2"));
+    }
+    if vertical > PLANE_MAX_ALONG_VERTICAL_MPS2 {
+        return Err(format!("ArduPlane: no pitch/climb {vertical:.1}m/s2"));
+    }
+    Ok(())
 }
 
 /// Truncates a STATUSTEXT to 50 bytes at a character boundary.

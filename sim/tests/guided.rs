@@ -850,10 +850,34 @@ fn given_arduplane_in_guided_when_a_bank_is_forced_then_it_turns_and_climbs_as_t
         drift.abs() < 0.02 * want,
         "course drift {drift} rad/s in 34–39 s"
     );
-    // PX4: every SET_ATTITUDE_TARGET refused, the truth as without them.
+    // PX4: every SET_ATTITUDE_TARGET refused, and every GLOBAL_INT (full
+    // position targets with only the altitude at the vehicle's point
+    // meant: PX4 flies them) — the SET_ATTITUDE_TARGETs leave the truth as
+    // the altitude targets alone do.
     let (px4, _) = fly(Flavour::Px4);
     let c = px4.counters();
     assert_eq!(c.rejected_unsupported, 201, "{}", c.one_line());
+    let mut alone = Rig::flavour(&sc, Flavour::Px4);
+    let frame = LocalNed::new(sc.origin_geodetic());
+    let up15 = frame.ned_to_geodetic(&(start - Vector3::new(0.0, 0.0, 15.0)));
+    alone.run(40_000_000, |t| {
+        let mut m = Vec::new();
+        if t == 2_500_000 {
+            m.push(set_mode(Flavour::Px4, airframe(&sc), FlightMode::Guided));
+        }
+        if every(t, 5_000_000, 25_000_000, 500_000) {
+            let mut a = altitude_target((t / 1000) as u32, 1, 1, up15.h_m).expect("finite");
+            if let MavMessage::SET_POSITION_TARGET_GLOBAL_INT(g) = &mut a {
+                g.lat_int = 474_000_000;
+                g.lon_int = 85_000_000;
+            }
+            m.push(a);
+        }
+        m
+    });
+    for t in [10.0, 20.0, 30.0, 39.0] {
+        assert_eq!(px4.pos(t), alone.pos(t), "at {t} s");
+    }
 }
 
 #[test]
@@ -1018,4 +1042,50 @@ fn given_a_rover_in_guided_when_a_velocity_is_streamed_then_it_drives_on_the_gro
         .fold(0.0, f64::max);
     assert!(z_max < 1e-9, "{z_max}");
     assert!((f.yaw_rad - FRAC_PI_2).abs() < 0.01, "{}", f.yaw_rad);
+}
+
+/// GIVEN the rover standing still in ArduPilot Rover GUIDED WHEN a point
+/// 20 m north comes with a velocity of 3 m/s east (acceleration ignored, as
+/// Rover requires) THEN it drives to the point and stops there: Rover's
+/// handler takes a position alone (`set_desired_location`), the velocity
+/// and yaw of the same target unused.
+#[test]
+fn given_a_rover_in_guided_when_a_position_comes_with_a_velocity_then_the_velocity_is_unused() {
+    let sc = Scenario::builtin("rover").expect("built-in");
+    let mut rig = Rig::flavour(&sc, Flavour::ArduPilot);
+    let start = rig.pos(0.5);
+    let target = start + Vector3::new(20.0, 0.0, 0.0);
+    let sp = Sp {
+        p: target,
+        v: Vector3::new(0.0, 3.0, 0.0),
+        a: Vector3::zeros(),
+        yaw: FRAC_PI_2,
+        yaw_rate: 0.0,
+    };
+    let mask = Tm::POSITION_TARGET_TYPEMASK_AX_IGNORE
+        | Tm::POSITION_TARGET_TYPEMASK_AY_IGNORE
+        | Tm::POSITION_TARGET_TYPEMASK_AZ_IGNORE;
+    rig.run(40_000_000, |t| {
+        let mut m = Vec::new();
+        if t == 1_000_000 {
+            m.push(set_mode(
+                Flavour::ArduPilot,
+                Airframe::Rover,
+                FlightMode::Guided,
+            ));
+        }
+        if every(t, 1_000_000, 31_000_000, 100_000) {
+            m.push(local_ned(&sp, mask));
+        }
+        m
+    });
+    let c = rig.counters();
+    assert!(c.executed > 250, "{}", c.one_line());
+    let f = rig.sim.flat_at(30.0);
+    println!(
+        "rover at 30 s: {:.2?} (target {:.2?}), v {:.3?}",
+        f.pos_m, target, f.vel_mps
+    );
+    assert!((f.pos_m - target).xy().norm() < 0.5, "{:?}", f.pos_m);
+    assert!(f.vel_mps.norm() < 0.1, "{:?}", f.vel_mps);
 }

@@ -689,11 +689,11 @@ fn a_refused_hand_back_tells_the_pilot_to_take_over() {
     }
 }
 
-/// The bank targets (roll, deg; time, s) and altitude targets (m; time, s)
-/// among `actions`; panics on any other flight command.
 /// (value, time s) pairs.
 type Timed = Vec<(f64, f64)>;
 
+/// The bank targets (roll, deg; time, s) and altitude targets (m; time, s)
+/// among `actions`; panics on any other flight command.
 fn plane_commands(actions: &[FlyAction]) -> (Timed, Timed) {
     let (mut banks, mut alts) = (Vec::new(), Vec::new());
     for a in actions {
@@ -729,9 +729,12 @@ fn plane_commands(actions: &[FlyAction]) -> (Timed, Timed) {
 fn arduplane_flies_the_bank_schedule_and_the_altitude_inside_the_same_checks() {
     let c = s_turns();
     let (stack, af) = (Stack::ArduPilot, Airframe::FixedWing);
+    // A geoid undulation of 47 m: altitudes go out AMSL, h − N.
+    let n_geoid = 47.0;
     let plane = |cfg: FlyConfig, cli: bool| {
-        Executor::new(cfg, cli, EnvelopeLimits::default(), stack, af, SYS, 0.0)
+        Executor::new(cfg, cli, EnvelopeLimits::default(), stack, af, SYS, n_geoid)
     };
+    let sends = |a: &[FlyAction]| a.iter().any(|x| matches!(x, FlyAction::Send(_)));
     let t0 = 10 * S;
     let nav0 = nav_at(home(), t0);
     let h = healthy();
@@ -745,15 +748,15 @@ fn arduplane_flies_the_bank_schedule_and_the_altitude_inside_the_same_checks() {
     );
     off.on_heartbeat(t0, true, guided_mode(stack, af));
     let a = off.offer(t0, &c, &nav0, &h);
-    assert!(plane_commands(&a).0.is_empty() && reports(&a)[0].contains("not enabled"));
+    assert!(
+        !sends(&a) && reports(&a)[0].contains("not enabled"),
+        "{a:?}"
+    );
     let mut e = plane(cfg(), true);
     e.on_heartbeat(t0, true, hold_mode(stack, af));
     let _ = e.tick(t0, Some(&nav0), &h);
     let a = e.offer(t0, &c, &nav0, &h);
-    assert!(
-        plane_commands(&a).0.is_empty() && reports(&a)[0].contains("GUIDED"),
-        "{a:?}"
-    );
+    assert!(!sends(&a) && reports(&a)[0].contains("GUIDED"), "{a:?}");
     // Engaged: flown along the candidate, the estimate on its trajectory.
     e.on_heartbeat(t0, true, guided_mode(stack, af));
     let mut out = e.offer(t0, &c, &nav0, &h);
@@ -806,8 +809,8 @@ fn arduplane_flies_the_bank_schedule_and_the_altitude_inside_the_same_checks() {
     assert!(max_bank > 15.0, "the S-turns bank: {max_bank}°");
     for (alt, t) in &alts {
         let k = c.trajectory.kinematics(t - t0_s);
-        let want = frame.ned_to_geodetic(&k.pos_l_m).h_m;
-        assert!((alt - want).abs() < 0.1, "at {t}: {alt} vs {want} m");
+        let want = frame.ned_to_geodetic(&k.pos_l_m).h_m - n_geoid;
+        assert!((alt - want).abs() < 0.1, "at {t}: {alt} vs {want} m AMSL");
     }
     assert!(sends_plane_loiter(&out), "hand-back in Plane's LOITER");
     assert_eq!(e.counters().completed, 1);
@@ -833,8 +836,25 @@ fn arduplane_flies_the_bank_schedule_and_the_altitude_inside_the_same_checks() {
     );
     let (b, _) = plane_commands(&a);
     assert!((b[0].0 - 35.0).abs() < 1e-6, "{b:?}");
+    // A cross-track offset on course: 20 m right of the first straight
+    // leg (flying north, so 20 m east), the bank turns left, back to it.
+    let k = c.trajectory.kinematics(0.5);
+    let off_track = NavOutput {
+        vel_ned_mps: k.vel_l_mps,
+        ..nav_at(
+            frame.ned_to_geodetic(&(k.pos_l_m + Vector3::new(0.0, 20.0, 0.0))),
+            t1 + 500_000,
+        )
+    };
+    let (roll_ff, _, _) = euler_from_quat(&k.q_lb);
+    let a = e.tick(t1 + 500_000, Some(&off_track), &h);
+    let (b, _) = plane_commands(&a);
+    assert!(
+        b[0].0 < roll_ff.to_degrees() - 2.0,
+        "{b:?} vs planned {roll_ff}"
+    );
     // A mode change stops the stream at once, and nothing follows.
-    e.on_heartbeat(t1 + 500_000, true, hold_mode(stack, af));
+    e.on_heartbeat(t1 + 550_000, true, hold_mode(stack, af));
     let a = e.tick(t1 + 600_000, Some(&nav_on(0.6, t1 + 600_000, 0.0)), &h);
     assert!(plane_commands(&a).0.is_empty(), "{a:?}");
     assert!(
@@ -853,4 +873,150 @@ fn sends_plane_loiter(actions: &[FlyAction]) -> bool {
                 && c.param2 as u32 == want),
         _ => false,
     })
+}
+
+/// GIVEN the fixed-wing catalogue WHEN judged for ArduPlane (only the
+/// roll forced, the altitude through TECS) THEN what changes the speed or
+/// needs pitch is refused with its reason and never flown, the turns are
+/// flown; every other stack can fly all of them.
+#[test]
+fn arduplane_refuses_what_it_cannot_be_steered_through() {
+    let start = StartState {
+        pos_m: Vector3::zeros(),
+        vel_mps: Vector3::new(20.0, 0.0, 0.0),
+        yaw_rad: 0.0,
+    };
+    let cands = catalogue(VehicleKind::Fixedwing, start, &CatalogueParams::default());
+    let mut refused = Vec::new();
+    for c in &cands {
+        for s in [Steering::PositionTargets, Steering::VelocityTargets] {
+            assert_eq!(steerable(s, c), Ok(()), "{}", c.name);
+        }
+        if let Err(why) = steerable(Steering::BankAndAltitude, c) {
+            assert!(
+                Refusal::NotSteerable(why.clone()).text().len() <= 50,
+                "{why}"
+            );
+            refused.push((c.name.clone(), why));
+        }
+    }
+    println!("{refused:?}");
+    let names: Vec<&str> = refused.iter().map(|r| r.0.as_str()).collect();
+    assert!(
+        names.iter().any(|n| n.starts_with("speed pulse")),
+        "{refused:?}"
+    );
+    assert!(
+        names.iter().any(|n| n.starts_with("pitch doublet")),
+        "{refused:?}"
+    );
+    assert!(names.iter().any(|n| n.starts_with("climb")), "{refused:?}");
+    for flown in [
+        "S-turns",
+        "figure eight",
+        "roll doublet",
+        "right turn",
+        "straight on",
+    ] {
+        assert!(
+            !names.iter().any(|n| n.starts_with(flown)),
+            "{flown}: {refused:?}"
+        );
+    }
+    // And the executor refuses such a candidate at its start checks.
+    let pulse = cands
+        .iter()
+        .find(|c| c.name.starts_with("speed pulse"))
+        .expect("in the catalogue");
+    let (stack, af) = (Stack::ArduPilot, Airframe::FixedWing);
+    let mut e = Executor::new(cfg(), true, EnvelopeLimits::default(), stack, af, SYS, 0.0);
+    let t = 10 * S;
+    e.on_heartbeat(t, true, guided_mode(stack, af));
+    let _ = e.tick(t, Some(&nav_at(home(), t)), &healthy());
+    let a = e.offer(t, pulse, &nav_at(home(), t), &healthy());
+    assert!(
+        matches!(a.as_slice(), [FlyAction::Refused(Refusal::NotSteerable(_))]),
+        "{a:?}"
+    );
+    assert!(
+        reports(&a)[0].contains("ArduPlane: no speed change"),
+        "{a:?}"
+    );
+}
+
+/// GIVEN ArduPilot Rover (a position target makes it drive there and stop,
+/// its velocity unused) WHEN a manoeuvre is flown THEN only velocity
+/// targets go out (position, acceleration and yaw ignored): the planned
+/// velocity on the track, corrected towards it off the track (at most
+/// 2 m/s), level.
+#[test]
+fn a_rover_is_steered_by_velocity_alone() {
+    let start = StartState {
+        pos_m: Vector3::zeros(),
+        vel_mps: Vector3::new(3.0, 0.0, 0.0),
+        yaw_rad: 0.0,
+    };
+    let c = catalogue(VehicleKind::Rover, start, &CatalogueParams::default())
+        .into_iter()
+        .find(|c| c.name == "S-turns 45 deg")
+        .expect("in the catalogue");
+    let (stack, af) = (Stack::ArduPilot, Airframe::Rover);
+    let mut e = Executor::new(cfg(), true, EnvelopeLimits::default(), stack, af, SYS, 0.0);
+    let t0 = 10 * S;
+    let nav0 = NavOutput {
+        vel_ned_mps: Vector3::new(3.0, 0.0, 0.0),
+        ..nav_at(home(), t0)
+    };
+    e.on_heartbeat(t0, true, guided_mode(stack, af));
+    let _ = e.tick(t0, Some(&nav0), &healthy());
+    let mut out = e.offer(t0, &c, &nav0, &healthy());
+    assert!(
+        reports(&out)[0].starts_with("INS: flying S-turns"),
+        "{out:?}"
+    );
+    let frame = LocalNed::new(home());
+    // On the track for 4 s, then 4 m west of it.
+    for i in 1..=250u64 {
+        let t = t0 + i * 20_000;
+        if i % 50 == 0 {
+            e.on_heartbeat(t, true, guided_mode(stack, af));
+        }
+        let tau = (t - t0) as f64 * 1e-6;
+        let k = c.trajectory.kinematics(tau);
+        let west = if tau > 4.0 {
+            Vector3::new(0.0, -4.0, 0.0)
+        } else {
+            Vector3::zeros()
+        };
+        let nav = NavOutput {
+            vel_ned_mps: k.vel_l_mps,
+            ..nav_at(frame.ned_to_geodetic(&(k.pos_l_m + west)), t)
+        };
+        out.extend(e.tick(t, Some(&nav), &healthy()));
+    }
+    let sp = setpoint_msgs(&out);
+    assert!(
+        sp.len() >= 48,
+        "{} velocity targets; {:?}; {} s",
+        sp.len(),
+        reports(&out),
+        c.duration_s
+    );
+    for m in &sp {
+        assert_eq!(m.type_mask, command::velocity_only_mask());
+        let tau = f64::from(m.time_boot_ms) * 1e-3 - t0 as f64 * 1e-6;
+        let k = c.trajectory.kinematics(tau);
+        let v = Vector3::new(f64::from(m.vx), f64::from(m.vy), f64::from(m.vz));
+        assert_eq!(v.z, 0.0);
+        let dv = v - Vector3::new(k.vel_l_mps.x, k.vel_l_mps.y, 0.0);
+        if tau < 3.9 {
+            assert!(dv.norm() < 1e-3, "on the track at {tau}: {dv:?}");
+        } else if tau > 4.1 {
+            // 4 m off at 0.5 /s: 2 m/s east, the correction's limit.
+            assert!(
+                (dv - Vector3::new(0.0, 2.0, 0.0)).norm() < 1e-3,
+                "at {tau}: {dv:?}"
+            );
+        }
+    }
 }

@@ -57,6 +57,8 @@ impl Node {
             VehicleKind::Fixedwing => Airframe::FixedWing,
             VehicleKind::Rover => Airframe::Rover,
         };
+        self.advisor
+            .set_steering(mavins_link::command::steering(stack, airframe));
         self.fly = Some(Executor::new(
             self.cfg.maneuvers.fly,
             self.fly_on_command_line,

@@ -102,9 +102,17 @@ pub enum SetpointError {
 /// How a companion steers `stack`'s `airframe` in GUIDED / OFFBOARD.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Steering {
-    /// SET_POSITION_TARGET_GLOBAL_INT setpoints: every PX4 airframe
-    /// (OFFBOARD), ArduPilot Copter and Rover.
+    /// SET_POSITION_TARGET_GLOBAL_INT setpoints (position, velocity, yaw):
+    /// every PX4 airframe (OFFBOARD) and ArduPilot Copter.
     PositionTargets,
+    /// Velocity-only SET_POSITION_TARGET_GLOBAL_INT
+    /// ([`velocity_target_global`]): ArduPilot Rover, which given a position
+    /// drives to it and stops there, its velocity unused
+    /// (`GCS_MAVLink_Rover.cpp`: a position goes to `set_desired_location`
+    /// alone; a velocity with position, acceleration, yaw and yaw rate
+    /// ignored to `set_desired_heading_and_speed`, heading from the
+    /// velocity's direction, speed from its length).
+    VelocityTargets,
     /// A forced bank angle (SET_ATTITUDE_TARGET) and a target altitude:
     /// ArduPlane, whose GUIDED takes only the altitude of a position target
     /// (`GCS_MAVLink_Plane.cpp`: `handle_change_alt_request`;
@@ -114,11 +122,57 @@ pub enum Steering {
 
 /// How `stack`'s `airframe` is steered ([`Steering`]).
 pub fn steering(stack: Stack, airframe: Airframe) -> Steering {
-    if stack == Stack::ArduPilot && airframe == Airframe::FixedWing {
-        Steering::BankAndAltitude
-    } else {
-        Steering::PositionTargets
+    match (stack, airframe) {
+        (Stack::ArduPilot, Airframe::FixedWing) => Steering::BankAndAltitude,
+        (Stack::ArduPilot, Airframe::Rover) => Steering::VelocityTargets,
+        _ => Steering::PositionTargets,
     }
+}
+
+/// The `type_mask` of [`velocity_target_global`]: position, acceleration,
+/// yaw and yaw rate ignored.
+pub fn velocity_only_mask() -> Tm {
+    Tm::POSITION_TARGET_TYPEMASK_X_IGNORE
+        | Tm::POSITION_TARGET_TYPEMASK_Y_IGNORE
+        | Tm::POSITION_TARGET_TYPEMASK_Z_IGNORE
+        | Tm::POSITION_TARGET_TYPEMASK_AX_IGNORE
+        | Tm::POSITION_TARGET_TYPEMASK_AY_IGNORE
+        | Tm::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+        | Tm::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+        | Tm::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+}
+
+/// SET_POSITION_TARGET_GLOBAL_INT carrying only a velocity, NED, m/s
+/// ([`velocity_only_mask`], `MAV_FRAME_GLOBAL_INT`), to (`target_system`,
+/// `target_component`): what ArduPilot Rover drives at
+/// ([`Steering::VelocityTargets`]).
+///
+/// # Errors
+///
+/// [`SetpointError::NotFinite`] for a non-finite component.
+pub fn velocity_target_global(
+    time_boot_ms: u32,
+    target_system: u8,
+    target_component: u8,
+    vel_ned_mps: [f64; 3],
+) -> Result<MavMessage, SetpointError> {
+    if !vel_ned_mps.iter().all(|v| v.is_finite()) {
+        return Err(SetpointError::NotFinite);
+    }
+    Ok(MavMessage::SET_POSITION_TARGET_GLOBAL_INT(
+        apm::SET_POSITION_TARGET_GLOBAL_INT_DATA {
+            time_boot_ms,
+            vx: vel_ned_mps[0] as f32,
+            vy: vel_ned_mps[1] as f32,
+            vz: vel_ned_mps[2] as f32,
+            type_mask: velocity_only_mask(),
+            target_system,
+            target_component,
+            #[allow(deprecated)]
+            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_INT,
+            ..apm::SET_POSITION_TARGET_GLOBAL_INT_DATA::DEFAULT
+        },
+    ))
 }
 
 /// The `type_mask` our setpoints go with for `stack`: PX4 uses position,
@@ -598,6 +652,28 @@ mod tests {
         };
         assert_eq!((c.param2, c.param3), (4.0, 3.0));
         assert_eq!(c.command, MavCmd::MAV_CMD_DO_SET_MODE);
+    }
+
+    #[test]
+    fn each_stack_is_steered_as_its_handler_reads_and_a_rover_gets_velocity_alone() {
+        use Airframe::*;
+        for (stack, af, want) in [
+            (Stack::Px4, Multirotor, Steering::PositionTargets),
+            (Stack::Px4, FixedWing, Steering::PositionTargets),
+            (Stack::Px4, Rover, Steering::PositionTargets),
+            (Stack::ArduPilot, Multirotor, Steering::PositionTargets),
+            (Stack::ArduPilot, FixedWing, Steering::BankAndAltitude),
+            (Stack::ArduPilot, Rover, Steering::VelocityTargets),
+        ] {
+            assert_eq!(steering(stack, af), want, "{stack:?} {af:?}");
+        }
+        let m = velocity_target_global(5, 1, 1, [1.5, -2.25, 0.0]).expect("finite");
+        let d = decode_setpoint(&m).expect("a setpoint").expect("valid");
+        assert!(!d.position.is_used(), "{:?}", d.position);
+        assert_eq!(d.vel_ned_mps, [Some(1.5), Some(-2.25), Some(0.0)]);
+        assert_eq!(d.acc_ned_mps2, [None; 3]);
+        assert_eq!((d.yaw_rad, d.yaw_rate_radps), (None, None));
+        assert!(velocity_target_global(5, 1, 1, [f64::NAN, 0.0, 0.0]).is_err());
     }
 
     #[test]

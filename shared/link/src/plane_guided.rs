@@ -233,6 +233,34 @@ mod tests {
             "{f:?}"
         );
         assert!(near(f.throttle, 0.6), "{f:?}");
+        // The attitude ignored, one rate bit clear: that angle alone.
+        for (clear, pitch, yaw) in [
+            (
+                Am::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE,
+                true,
+                false,
+            ),
+            (
+                Am::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+                false,
+                true,
+            ),
+        ] {
+            let m = MavMessage::SET_ATTITUDE_TARGET(apm::SET_ATTITUDE_TARGET_DATA {
+                q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+                type_mask: Am::all() - clear,
+                ..apm::SET_ATTITUDE_TARGET_DATA::DEFAULT
+            });
+            let f = decode_forced_attitude(&m).expect("target").expect("valid");
+            assert_eq!(f.roll_rad, None, "{clear:?}");
+            assert_eq!(f.throttle, None, "{clear:?}");
+            assert_eq!(f.pitch_rad.is_some(), pitch, "{clear:?}");
+            assert_eq!(f.yaw_rad.is_some(), yaw, "{clear:?}");
+            assert!(near(
+                f.pitch_rad.or(f.yaw_rad),
+                if pitch { -0.1 } else { 1.2 }
+            ));
+        }
         // Everything ignored: nothing forced.
         let m = MavMessage::SET_ATTITUDE_TARGET(apm::SET_ATTITUDE_TARGET_DATA {
             type_mask: Am::all(),

@@ -296,12 +296,17 @@ impl Guidance {
                 return;
             }
         };
-        // Jerk feed-forward from the previous setpoint's acceleration.
+        // Jerk feed-forward from the previous setpoint's acceleration (MAVLink
+        // carries none), unless the target brings its own (ArduPlane's
+        // coordinated turn, `super::plane`).
         if let Some(prev) = self.latest {
             let dt_us = now_us.saturating_sub(prev.t_us);
             if (JERK_MIN_DT_US..=JERK_FF_MAX_AGE_US).contains(&dt_us) {
                 let dt = dt_us as f64 * 1e-6;
                 for i in 0..3 {
+                    if target.jerk_mps3[i].is_some() {
+                        continue;
+                    }
                     if let (Some(a), Some(a0)) = (target.acc_mps2[i], prev.target.acc_mps2[i]) {
                         target.jerk_mps3[i] = Some((a - a0) / dt);
                     }

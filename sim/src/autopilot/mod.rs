@@ -915,7 +915,8 @@ impl Autopilot {
     /// What ArduPilot's handlers do with a position target (PX4 takes it
     /// as decoded): ArduPlane's GUIDED takes only a GLOBAL_INT's altitude
     /// ([`plane`]; a LOCAL_NED target is refused);
-    /// Rover drops any whose acceleration is not flagged ignored; Copter
+    /// Rover drops any whose acceleration is not flagged ignored and flies
+    /// a position without its velocity and yaw; Copter
     /// drops a GLOBAL_INT's acceleration (`set_destination_posvel`).
     fn ardupilot_takes(
         &mut self,
@@ -945,6 +946,14 @@ impl Autopilot {
                     "Rover drops position targets whose acceleration is not ignored (type_mask AX|AY|AZ)",
                 ),
             ),
+            Airframe::Rover if t.has_position() => {
+                // Rover drives to a position and stops there: the velocity
+                // and yaw of the same target are not used
+                // (`set_desired_location` alone).
+                t.vel_mps = [None; 3];
+                t.yaw = mavins_core::maneuver::trajectory::YawTarget::Auto;
+                Ok(t)
+            }
             _ => {
                 if matches!(msg, MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_)) {
                     t.acc_mps2 = [None; 3];
@@ -1010,6 +1019,7 @@ impl Autopilot {
             return true;
         }
         let (flavour, airframe) = (self.cfg.flavour, self.airframe);
+        let before = (self.guidance.mode(), self.guidance.armed());
         let (command, result) = match msg {
             MavMessage::SET_MODE(m) => {
                 let req = modes::decode_set_mode(flavour, airframe, m);
@@ -1037,8 +1047,9 @@ impl Autopilot {
             }
             _ => return false,
         };
-        if self.guidance.mode() != FlightMode::Guided {
-            // Entering GUIDED again starts from the current location.
+        if (self.guidance.mode(), self.guidance.armed()) != before {
+            // A new engagement (or arming) starts from the current state:
+            // ArduPlane's GUIDED targets where it is entered.
             self.plane.clear();
         }
         out.push(ap::command_ack(command, result, sys, comp));
