@@ -167,6 +167,17 @@ pub struct MotionAligner {
     max_window_s: f64,
     outliers: u64,
     bias_allowance_mps2: f64,
+    /// The residual biases of the latest joint solve of an extended window
+    /// and their covariance (rotation marginalised): later pairs are
+    /// tested against the specific force they correct, within its 3σ.
+    bias_fit: Option<BiasFit>,
+}
+
+/// Residual biases `β = [β_g; β_a]` (rad/s, m/s²) and their covariance.
+#[derive(Debug, Clone, Copy)]
+struct BiasFit {
+    beta: SVector<f64, 6>,
+    cov: SMatrix<f64, 6, 6>,
 }
 
 impl MotionAligner {
@@ -203,6 +214,7 @@ impl MotionAligner {
             max_window_s: WINDOW_S,
             outliers: 0,
             bias_allowance_mps2: DEFAULT_BIAS_ALLOWANCE_MPS2,
+            bias_fit: None,
         }
     }
 
@@ -380,11 +392,28 @@ impl MotionAligner {
             return self.push_gps_velocity(t_valid_us, vel_ned_mps, gravity_mps2);
         }
         let v = vel_ned_mps - v0 - Vector3::new(0.0, 0.0, gravity_mps2 * dt);
+        let mut j = SMatrix::<f64, 3, 6>::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&now.jg_b0);
+        j.fixed_view_mut::<3, 3>(0, 3).copy_from(&now.ja_b0);
         // A rotation keeps lengths: |v| and |u| differ only by the sensors'
         // errors. A GPS velocity that breaks that is an outlier (a glitch,
         // a corrupt solution): one such pair would turn the whole solution.
-        let allowed = OUTLIER_ABS_MPS + OUTLIER_REL * u_now.norm() + self.bias_allowance_mps2 * dt;
-        if (v.norm() - u_now.norm()).abs() > allowed {
+        // Until the biases are solved for, they are allowed for at the
+        // configured bound (`bias_allowance_mps2 · t`, 13.5 m/s at 15 s);
+        // in an extended window, whose joint solve has them, the length of
+        // the corrected `u + J β` is compared within 3σ of its own
+        // uncertainty instead.
+        let (u_len, bias_allowance) = match &self.bias_fit {
+            Some(fit) => {
+                let u_fit = u_now + j * fit.beta;
+                let dir = u_fit / u_fit.norm().max(1e-9);
+                let var = (dir.transpose() * j * fit.cov * j.transpose() * dir)[(0, 0)];
+                (u_fit.norm(), 3.0 * var.max(0.0).sqrt())
+            }
+            None => (u_now.norm(), self.bias_allowance_mps2 * dt),
+        };
+        let allowed = OUTLIER_ABS_MPS + OUTLIER_REL * u_len + bias_allowance;
+        if !allowed.is_finite() || (v.norm() - u_len).abs() > allowed {
             self.outliers += 1;
             if self.pairs == 0 {
                 // The reference epoch may be the outlier: start the window
@@ -397,9 +426,6 @@ impl MotionAligner {
             return None;
         }
         self.b += v * u_now.transpose();
-        let mut j = SMatrix::<f64, 3, 6>::zeros();
-        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&now.jg_b0);
-        j.fixed_view_mut::<3, 3>(0, 3).copy_from(&now.ja_b0);
         self.pair_log.push(Pair { v, u: u_now, j });
         self.sum_v2 += v.norm_squared();
         self.sum_u2 += u_now.norm_squared();
@@ -426,13 +452,14 @@ impl MotionAligner {
         }
         let last = *self.track.back()?;
         if let Some((sg, sa)) = self.bias_priors {
-            let a = self.solve_with_biases(&last, sg, sa)?;
+            let (a, fit) = self.joint_solve(&last, sg, sa)?;
             if a.heading_sigma_rad
                 .is_some_and(|s| s <= self.max_heading_sigma_rad)
             {
                 return Some(a);
             }
             self.excited = true;
+            self.bias_fit = Some(fit);
             return None;
         }
         let c = wahba(&self.b)?;
@@ -455,6 +482,12 @@ impl MotionAligner {
     /// attitude carries the gyro bias's tilt of `b0`, `C_nb = C Exp(−G β_g)
     /// Ĉ_b0b`.
     fn solve_with_biases(&self, last: &Track, sg: f64, sa: f64) -> Option<Alignment> {
+        self.joint_solve(last, sg, sa).map(|(a, _)| a)
+    }
+
+    /// [`Self::solve_with_biases`] with the residual biases it found and
+    /// their covariance (the rotation marginalised).
+    fn joint_solve(&self, last: &Track, sg: f64, sa: f64) -> Option<(Alignment, BiasFit)> {
         let s2 = PAIR_SIGMA_MPS * PAIR_SIGMA_MPS;
         let prior = SVector::<f64, 6>::new(
             s2 / (sg * sg),
@@ -547,14 +580,19 @@ impl MotionAligner {
         let levelled = quat_from_dcm(&c_tilt) * gyro_tilt * last.q_b0b;
         let (roll, pitch, _) = euler_from_quat(&levelled);
         let (_, _, yaw) = euler_from_quat(&joint);
-        Some(Alignment {
+        let fit = BiasFit {
+            beta,
+            cov: cov.fixed_view::<6, 6>(3, 3).into_owned(),
+        };
+        let alignment = Alignment {
             q_nb: quat_from_euler(roll, pitch, yaw),
             t_us: last.t_us,
             residual_mps: (misfit / self.pairs as f64).sqrt(),
             horizontal_dv_mps: self.max_dv_h,
             heading_sigma_rad: Some(heading_var.max(0.0).sqrt()),
             gyro_bias_radps: bg,
-        })
+        };
+        Some((alignment, fit))
     }
 }
 
@@ -797,6 +835,79 @@ mod tests {
         };
         let (mp, ma) = (median(&mut plain), median(&mut aware));
         assert!(ma < mp, "median error: bias-aware {ma} rad, plain {mp} rad");
+    }
+
+    /// GIVEN the figure-eight with the residual biases of the test above
+    /// and an extended window (excited, its heading 1σ not yet 25°) WHEN
+    /// one GPS velocity comes with a 6 m/s vertical glitch — the length of
+    /// the velocity change (gravity's integral in it) 6 m/s off, inside the
+    /// allowance for unsolved biases after 7 s (2 m/s + 2 % + 0.9 m/s² · t)
+    /// THEN the window's own bias solve refuses it, counted, and the
+    /// alignment is what it is without the glitch.
+    #[test]
+    fn in_an_extended_window_a_gps_velocity_is_tested_against_the_solved_biases() {
+        let origin = Geodetic::from_degrees(47.0, 8.0, 400.0);
+        let truth = TruthModel::new(figure_eight(-0.4), origin, true);
+        let g = normal_gravity_mps2(origin.lat_rad, origin.h_m);
+        let bg = Vector3::new(0.3, -0.2, 0.25).map(f64::to_radians);
+        let ba = Vector3::new(0.08, -0.05, 0.1);
+        // Returns the heading error, rad, the outliers counted, and whether
+        // the spike went in (`spike`: 6 m/s down at the second epoch after
+        // the window became excited).
+        let align = |t_start_s: f64, spike: bool| {
+            let mut al = MotionAligner::new(3.0)
+                .with_bias_priors(0.5f64.to_radians(), 0.3)
+                .with_heading_sigma_limit(25f64.to_radians())
+                .with_windows_s(WINDOW_S, 15.0);
+            let k0 = (t_start_s * 200.0) as u64;
+            let mut excited_epochs = 0;
+            let mut spiked = false;
+            for k in k0..k0 + 12_000 {
+                let (t0, t1) = (k * 5_000, (k + 1) * 5_000);
+                al.push_increment(&biased(&truth.increment(t0, t1), &bg, &ba));
+                if t1 % 200_000 == 0 {
+                    let tv = t1 - 200_000;
+                    let mut v = truth.at(tv as f64 * 1e-6).vel_ned_mps;
+                    if al.excited {
+                        excited_epochs += 1;
+                    }
+                    if spike && excited_epochs == 2 {
+                        v.z += 6.0;
+                        spiked = true;
+                    }
+                    if let Some(a) = al.push_gps_velocity(tv, &v, g) {
+                        let (_, _, y) = euler_from_quat(&a.q_nb);
+                        let (_, _, yt) = euler_from_quat(&truth.at(a.t_us as f64 * 1e-6).q_nb);
+                        let e = (y - yt + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                            - std::f64::consts::PI;
+                        return (e.abs(), al.outliers(), spiked);
+                    }
+                }
+            }
+            panic!("no alignment from {t_start_s} s");
+        };
+        let mut tested = 0;
+        for k in 0..8 {
+            let t = 8.0 + 12.0 * k as f64;
+            let (e0, n0, _) = align(t, false);
+            let (e1, n1, spiked) = align(t, true);
+            if !spiked {
+                continue; // this start never needed an extended window
+            }
+            tested += 1;
+            eprintln!(
+                "from {t} s: {:.2}° clean, {:.2}° with the spike; outliers {n0} → {n1}",
+                e0.to_degrees(),
+                e1.to_degrees()
+            );
+            assert_eq!(n1, n0 + 1, "from {t} s: the spike counted as an outlier");
+            // (One pair fewer: the same alignment to a tenth of a degree.)
+            assert!(
+                (e1 - e0).abs() < 0.25f64.to_radians(),
+                "from {t} s: {e1} vs {e0} rad"
+            );
+        }
+        assert!(tested >= 2, "{tested} starts went into an extended window");
     }
 
     #[test]
