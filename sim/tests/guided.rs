@@ -237,14 +237,7 @@ fn velocity_only(v: Vector3<f64>) -> MavMessage {
         yaw: f64::NAN,
         yaw_rate: f64::NAN,
     };
-    let mask = Tm::POSITION_TARGET_TYPEMASK_X_IGNORE
-        | Tm::POSITION_TARGET_TYPEMASK_Y_IGNORE
-        | Tm::POSITION_TARGET_TYPEMASK_Z_IGNORE
-        | Tm::POSITION_TARGET_TYPEMASK_AX_IGNORE
-        | Tm::POSITION_TARGET_TYPEMASK_AY_IGNORE
-        | Tm::POSITION_TARGET_TYPEMASK_AZ_IGNORE
-        | Tm::POSITION_TARGET_TYPEMASK_YAW_IGNORE
-        | Tm::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+    let mask = mavins_link::command::velocity_only_mask();
     local_ned(&sp, mask)
 }
 

@@ -6,8 +6,8 @@
 use std::time::Duration;
 
 use mavins_link::dialect::{
-    MavCmd, MavFrame, MavModeFlag, MavResult, MavState, PositionTargetTypemask as Tm,
-    COMMAND_LONG_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    MavCmd, MavFrame, MavModeFlag, MavResult, MavState, COMMAND_LONG_DATA,
+    SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use mavins_link::{outbound, LinkOptions, LinkUrl, MavLink, MavMessage};
 use mavins_sim::autopilot::{AutopilotConfig, Flavour};
@@ -19,14 +19,7 @@ use tokio::sync::{oneshot, watch};
 const LIMIT: Duration = Duration::from_secs(30);
 
 fn velocity(vn: f32, ve: f32) -> MavMessage {
-    let ignore_all_but_velocity = Tm::POSITION_TARGET_TYPEMASK_X_IGNORE
-        | Tm::POSITION_TARGET_TYPEMASK_Y_IGNORE
-        | Tm::POSITION_TARGET_TYPEMASK_Z_IGNORE
-        | Tm::POSITION_TARGET_TYPEMASK_AX_IGNORE
-        | Tm::POSITION_TARGET_TYPEMASK_AY_IGNORE
-        | Tm::POSITION_TARGET_TYPEMASK_AZ_IGNORE
-        | Tm::POSITION_TARGET_TYPEMASK_YAW_IGNORE
-        | Tm::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+    let ignore_all_but_velocity = mavins_link::command::velocity_only_mask();
     MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
         vx: vn,
         vy: ve,
