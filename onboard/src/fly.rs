@@ -80,10 +80,11 @@ pub const ROVER_POSITION_GAIN_PER_S: f64 = 0.5;
 /// ArduPilot Rover: largest position correction, m/s.
 pub const ROVER_MAX_CORRECTION_MPS: f64 = 2.0;
 
-/// Below this commanded speed a rover's velocity target points along its
-/// estimated course (Rover turns to the velocity's direction even at zero
-/// speed), m/s.
-const ROVER_MIN_DIRECTED_MPS: f64 = 0.2;
+/// Below this commanded speed a rover gets a heading target (the planned
+/// yaw, at zero speed) instead of a velocity, m/s: Rover turns to a
+/// velocity's direction even when it is nearly zero, so a stop or a spot
+/// turn is steered by the heading.
+pub const ROVER_MIN_DIRECTED_MPS: f64 = 0.2;
 
 /// Standard gravity, m/s² (the coordinated-turn relation `ω = g tan φ / V`).
 const G_MPS2: f64 = mavins_core::imu_error::STANDARD_GRAVITY_MPS2;
@@ -827,7 +828,8 @@ impl Executor {
     /// ArduPilot Rover: the velocity target due at `t_s` into the
     /// manoeuvre — the planned velocity plus [`ROVER_POSITION_GAIN_PER_S`]
     /// times the horizontal position error against the estimate `nav`
-    /// (at most [`ROVER_MAX_CORRECTION_MPS`]), level.
+    /// (at most [`ROVER_MAX_CORRECTION_MPS`]), level; below
+    /// [`ROVER_MIN_DIRECTED_MPS`] a heading target with the planned yaw.
     fn rover_command(
         &mut self,
         now_us: u64,
@@ -847,16 +849,17 @@ impl Executor {
                 c *= ROVER_MAX_CORRECTION_MPS / c.norm();
             }
             v += c;
-            let course = n.vel_ned_mps.xy();
-            if v.norm() < ROVER_MIN_DIRECTED_MPS && course.norm() > 1e-3 {
-                v = course / course.norm() * v.norm();
-            }
         }
         let time_boot_ms = (now_us / 1000) as u32;
         let (sys, comp) = self.target;
-        let Ok(m) = command::velocity_target_global(time_boot_ms, sys, comp, [v.x, v.y, 0.0])
-        else {
-            return self.abort(Abort::Estimator("velocity target not finite".into()));
+        let msg = if v.norm() < ROVER_MIN_DIRECTED_MPS {
+            let (_, _, yaw) = euler_from_quat(&k.q_lb);
+            command::heading_target_global(time_boot_ms, sys, comp, yaw)
+        } else {
+            command::velocity_target_global(time_boot_ms, sys, comp, [v.x, v.y, 0.0])
+        };
+        let Ok(m) = msg else {
+            return self.abort(Abort::Estimator("rover target not finite".into()));
         };
         self.counters.setpoints_sent += 1;
         if let Some(a) = self.active.as_mut() {

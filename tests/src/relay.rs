@@ -119,8 +119,12 @@ pub struct RelayReport {
     /// ([`mavins_link::plane_guided::decode_forced_attitude`]): relay time,
     /// s, and the forced roll, deg (NaN: none forced or invalid).
     pub bank_targets: Vec<(f64, f64)>,
-    /// The autopilot's ATTITUDE roll: relay time, s, and roll, deg.
-    pub autopilot_roll: Vec<(f64, f64)>,
+    /// The autopilot's ATTITUDE: relay time, s, roll and yaw, deg.
+    pub autopilot_attitude: Vec<(f64, f64, f64)>,
+    /// Each SET_POSITION_TARGET_GLOBAL_INT from the onboard program as
+    /// sent: relay time, s, `type_mask` bits, its NED velocity, m/s, and
+    /// yaw, rad.
+    pub setpoint_details: Vec<(f64, u16, [f32; 3], f32)>,
     /// MAV_CMD_DO_SET_MODE from the onboard program: relay time, s, and
     /// param2 (the ArduPilot mode number, the PX4 main mode).
     pub mode_commands: Vec<(f64, f32)>,
@@ -451,7 +455,11 @@ fn watch_heartbeat(datagram: &[u8], t_s: f64, report: &Mutex<RelayReport>) {
     while let Some((h, msg)) = parser.next_message() {
         if let (1, MavMessage::ATTITUDE(a)) = (h.component_id, &msg) {
             if let Ok(mut r) = report.lock() {
-                r.autopilot_roll.push((t_s, f64::from(a.roll).to_degrees()));
+                r.autopilot_attitude.push((
+                    t_s,
+                    f64::from(a.roll).to_degrees(),
+                    f64::from(a.yaw).to_degrees(),
+                ));
             }
         }
         if let (1, MavMessage::HEARTBEAT(hb)) = (h.component_id, msg) {
@@ -501,10 +509,12 @@ fn observe(datagram: &[u8], t_s: f64, report: &Mutex<RelayReport>) {
                     });
                 }
             }
-            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_) => {
+            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(g) => {
                 if let Ok(mut r) = report.lock() {
                     r.from_onboard += 1;
                     r.setpoints.push(t_s);
+                    r.setpoint_details
+                        .push((t_s, g.type_mask.bits(), [g.vx, g.vy, g.vz], g.yaw));
                 }
             }
             MavMessage::SET_ATTITUDE_TARGET(_) => {

@@ -14,7 +14,8 @@
 //!
 //! And ArduPlane (its GUIDED takes no position targets): the manoeuvre is
 //! flown as a forced bank with the altitude, and the simulated aircraft
-//! banks as told.
+//! banks as told; ArduPilot Rover (which drives to a position and stops):
+//! as velocity targets, and the simulated rover heads where they point.
 //!
 //! Real time, about a minute; the signing case 16 s.
 
@@ -98,8 +99,9 @@ struct Rig {
 impl Rig {
     /// Starts both programs: `config` is the onboard TOML, `extra` more
     /// `run` arguments, the simulator flies `fixedwing` as PX4 (`px4`),
-    /// `survey` (a multirotor) as ArduPilot (`ardupilot`) or `fixedwing` as
-    /// ArduPlane (`arduplane`) for `sim_s` seconds.
+    /// `survey` (a multirotor) as ArduPilot (`ardupilot`), `fixedwing` as
+    /// ArduPlane (`arduplane`) or `rover` as ArduPilot Rover (`ardurover`)
+    /// for `sim_s` seconds.
     fn start(
         tag: &str,
         config: &str,
@@ -132,6 +134,7 @@ impl Rig {
         let (flavour, scenario) = match flavour {
             "ardupilot" => ("ardupilot", "survey"),
             "arduplane" => ("ardupilot", "fixedwing"),
+            "ardurover" => ("ardupilot", "rover"),
             other => (other, "fixedwing"),
         };
         let dir = std::env::temp_dir().join(format!("mavins-fly-{tag}-{}", std::process::id()));
@@ -550,9 +553,9 @@ fn arduplane_flies_the_manoeuvre_as_a_forced_bank_and_is_handed_back_in_loiter()
     // each target with more than 10° within 5° of it, in most of them
     // (roll transitions lag).
     let roll_at = |t: f64| {
-        r.autopilot_roll
+        r.autopilot_attitude
             .iter()
-            .find(|(ta, _)| *ta >= t)
+            .find(|(ta, _, _)| *ta >= t)
             .map_or(f64::NAN, |x| x.1)
     };
     let steep: Vec<(f64, f64)> = banks.iter().copied().filter(|b| b.1.abs() > 10.0).collect();
@@ -584,6 +587,115 @@ fn arduplane_flies_the_manoeuvre_as_a_forced_bank_and_is_handed_back_in_loiter()
     assert!(
         r.bank_targets.iter().all(|b| b.0 <= t_done + 0.2),
         "bank targets after the end"
+    );
+    let _ = rig.stop();
+}
+
+/// ArduPilot Rover's mode numbers (`Rover/mode.h`).
+const ROVER_GUIDED: f32 = 15.0;
+const ROVER_HOLD: u32 = 4;
+
+#[test]
+fn ardurover_drives_the_manoeuvre_as_velocity_targets_and_is_handed_back_in_hold() {
+    let rig = Rig::start(
+        "rover",
+        "[maneuvers]\ninterval_s = 5.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\nmin_height_m = -100.0\n",
+        &[],
+        200,
+        "ardurover",
+        180,
+    );
+    let relay = &rig.relay;
+    let r = wait_for(relay, "a refusal in AUTO", Duration::from_secs(120), |r| {
+        text_after(r, 0.0, "fly refused: not in GUIDED").is_some()
+    });
+    assert!(r.setpoints.is_empty(), "setpoints in AUTO");
+    assert!(relay.send_to_autopilot(&set_mode(ROVER_GUIDED)));
+    let r = wait_for(relay, "the manoeuvre's end", Duration::from_secs(90), |r| {
+        text_after(r, 0.0, "done, hold").is_some()
+    });
+    let t_fly = text_after(&r, 0.0, "INS: flying").unwrap_or(f64::NAN);
+    let t_done = text_after(&r, 0.0, "done, hold").unwrap_or(f64::NAN);
+    let sp = r.setpoint_details.clone();
+    let rate = sp.len() as f64 / (t_done - t_fly);
+    println!(
+        "{:?} {t_fly:.1}–{t_done:.1} s: {} targets ({rate:.1} Hz)",
+        r.statustext.iter().find(|(t, _)| *t == t_fly).map(|x| &x.1),
+        sp.len()
+    );
+    assert!(rate > 8.0 && rate < 12.0, "target rate {rate} Hz");
+    // Each target is a velocity alone (level) or, stopped or turning on
+    // the spot, a heading alone. The simulated rover heads where they
+    // point: the ATTITUDE yaw 1.5 s after each velocity target faster than
+    // 1 m/s within 15° of its direction in most of them (turns lag), and
+    // 1.5 s after the last heading target within 10° of it, having turned
+    // as far as the targets did within 15° (the hand-back to HOLD keeps
+    // the yaw where the turn's lag left it: 4° in the run of 2026-12-18).
+    // Engaging GUIDED stops a rover, so the planner's choice is from rest
+    // (a spot turn in that run; the moving case: unit test
+    // `a_moving_rover_is_steered_by_velocity_alone`).
+    let velocity_only = mavins_link::command::velocity_only_mask().bits();
+    let heading_only = mavins_link::command::heading_only_mask().bits();
+    // (The attitude 1.5 s after the last target: wait for it.)
+    std::thread::sleep(Duration::from_secs(2));
+    let later = relay.report_now();
+    let yaw_at = |t: f64| {
+        later
+            .autopilot_attitude
+            .iter()
+            .find(|(ta, _, _)| *ta >= t)
+            .map_or(f64::NAN, |x| x.2)
+    };
+    let off = |a: f64, b: f64| ((a - b + 540.0).rem_euclid(360.0) - 180.0).abs();
+    let (mut moving, mut followed) = (0, 0);
+    let mut headings = Vec::new();
+    for (t, mask, v, yaw) in &sp {
+        if *mask == velocity_only {
+            assert_eq!(v[2], 0.0, "level");
+            if f64::from(v[0]).hypot(f64::from(v[1])) > 1.0 {
+                moving += 1;
+                let want = f64::from(v[1]).atan2(f64::from(v[0])).to_degrees();
+                if off(yaw_at(t + 1.5), want) < 15.0 {
+                    followed += 1;
+                }
+            }
+        } else {
+            assert_eq!(*mask, heading_only, "a velocity or a heading alone");
+            headings.push((*t, f64::from(*yaw).to_degrees()));
+        }
+    }
+    println!(
+        "{followed} of {moving} moving targets headed within 15° after 1.5 s; {} heading targets",
+        headings.len()
+    );
+    assert!(followed * 10 >= moving * 7, "{followed} of {moving}");
+    if let (Some(first), Some(last)) = (headings.first(), headings.last()) {
+        let turned = off(yaw_at(last.0 + 1.5), yaw_at(first.0));
+        let end_off = off(yaw_at(last.0 + 1.5), last.1);
+        println!(
+            "spot turn: targets {:.0}° → {:.0}°, the rover turned {turned:.0}°, ends {end_off:.1}° off",
+            first.1, last.1
+        );
+        assert!(end_off < 10.0, "ends {end_off}° off");
+        assert!(
+            (turned - off(last.1, first.1)).abs() < 15.0,
+            "turned {turned}°"
+        );
+    }
+    assert!(moving + headings.len() > 0);
+    assert!(
+        r.mode_commands
+            .iter()
+            .any(|&(t, m)| t >= t_done - 0.5 && m as u32 == ROVER_HOLD),
+        "{:?}",
+        r.mode_commands
+    );
+    let r = wait_for(relay, "HOLD", Duration::from_secs(5), |r| {
+        r.autopilot_modes.last().is_some_and(|m| m.1 == ROVER_HOLD)
+    });
+    assert!(
+        r.setpoints.iter().all(|&t| t <= t_done + 0.2),
+        "targets after the end"
     );
     let _ = rig.stop();
 }

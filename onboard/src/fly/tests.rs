@@ -950,7 +950,7 @@ fn arduplane_refuses_what_it_cannot_be_steered_through() {
 /// velocity on the track, corrected towards it off the track (at most
 /// 2 m/s), level.
 #[test]
-fn a_rover_is_steered_by_velocity_alone() {
+fn a_moving_rover_is_steered_by_velocity_alone() {
     let start = StartState {
         pos_m: Vector3::zeros(),
         vel_mps: Vector3::new(3.0, 0.0, 0.0),
@@ -1019,4 +1019,55 @@ fn a_rover_is_steered_by_velocity_alone() {
             );
         }
     }
+}
+
+/// GIVEN ArduPilot Rover at rest WHEN a spot turn is flown THEN it goes
+/// out as heading targets alone, the planned yaw (a velocity of zero would
+/// turn Rover to its direction: north).
+#[test]
+fn a_stopped_rover_turns_on_the_spot_by_heading_targets() {
+    let start = StartState {
+        pos_m: Vector3::zeros(),
+        vel_mps: Vector3::zeros(),
+        yaw_rad: 0.3,
+    };
+    let c = catalogue(VehicleKind::Rover, start, &CatalogueParams::default())
+        .into_iter()
+        .find(|c| c.name.starts_with("yaw") && c.name.contains("180"))
+        .expect("a spot turn in the catalogue");
+    let (stack, af) = (Stack::ArduPilot, Airframe::Rover);
+    let mut e = Executor::new(cfg(), true, EnvelopeLimits::default(), stack, af, SYS, 0.0);
+    let t0 = 10 * S;
+    let still = |t| NavOutput {
+        vel_ned_mps: Vector3::zeros(),
+        ..nav_at(home(), t)
+    };
+    e.on_heartbeat(t0, true, guided_mode(stack, af));
+    let _ = e.tick(t0, Some(&still(t0)), &healthy());
+    let mut out = e.offer(t0, &c, &still(t0), &healthy());
+    assert!(reports(&out)[0].starts_with("INS: flying yaw"), "{out:?}");
+    let n = (c.duration_s * 50.0) as u64;
+    for i in 1..n {
+        let t = t0 + i * 20_000;
+        if i % 50 == 0 {
+            e.on_heartbeat(t, true, guided_mode(stack, af));
+        }
+        out.extend(e.tick(t, Some(&still(t)), &healthy()));
+    }
+    let sp = setpoint_msgs(&out);
+    assert!(
+        sp.len() as f64 >= c.duration_s * 9.0,
+        "{} targets",
+        sp.len()
+    );
+    let mut turned = 0.0f64;
+    for m in &sp {
+        assert_eq!(m.type_mask, command::heading_only_mask(), "{m:?}");
+        let tau = f64::from(m.time_boot_ms) * 1e-3 - t0 as f64 * 1e-6;
+        let (_, _, yaw) = euler_from_quat(&c.trajectory.kinematics(tau).q_lb);
+        let d = mavins_core::geodesy::wrap_pi(f64::from(m.yaw) - yaw);
+        assert!(d.abs() < 1e-5, "at {tau}: {} vs {yaw}", m.yaw);
+        turned = turned.max(mavins_core::geodesy::wrap_pi(yaw - 0.3).abs());
+    }
+    assert!(turned > 2.5, "the spot turn turns: {turned} rad");
 }

@@ -111,7 +111,10 @@ pub enum Steering {
     /// (`GCS_MAVLink_Rover.cpp`: a position goes to `set_desired_location`
     /// alone; a velocity with position, acceleration, yaw and yaw rate
     /// ignored to `set_desired_heading_and_speed`, heading from the
-    /// velocity's direction, speed from its length).
+    /// velocity's direction, speed from its length; a heading alone, with
+    /// the velocity ignored as well, to `set_desired_heading_and_speed`
+    /// at zero speed — what a stopped rover turns on the spot by
+    /// ([`heading_target_global`]).
     VelocityTargets,
     /// A forced bank angle (SET_ATTITUDE_TARGET) and a target altitude:
     /// ArduPlane, whose GUIDED takes only the altitude of a position target
@@ -140,6 +143,44 @@ pub fn velocity_only_mask() -> Tm {
         | Tm::POSITION_TARGET_TYPEMASK_AZ_IGNORE
         | Tm::POSITION_TARGET_TYPEMASK_YAW_IGNORE
         | Tm::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+}
+
+/// The `type_mask` of [`heading_target_global`]: everything but the yaw
+/// ignored.
+pub fn heading_only_mask() -> Tm {
+    (velocity_only_mask() - Tm::POSITION_TARGET_TYPEMASK_YAW_IGNORE)
+        | Tm::POSITION_TARGET_TYPEMASK_VX_IGNORE
+        | Tm::POSITION_TARGET_TYPEMASK_VY_IGNORE
+        | Tm::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+}
+
+/// SET_POSITION_TARGET_GLOBAL_INT carrying only a yaw, rad from north
+/// ([`heading_only_mask`]): ArduPilot Rover turns to it at zero speed.
+///
+/// # Errors
+///
+/// [`SetpointError::NotFinite`] for a non-finite yaw.
+pub fn heading_target_global(
+    time_boot_ms: u32,
+    target_system: u8,
+    target_component: u8,
+    yaw_rad: f64,
+) -> Result<MavMessage, SetpointError> {
+    if !yaw_rad.is_finite() {
+        return Err(SetpointError::NotFinite);
+    }
+    Ok(MavMessage::SET_POSITION_TARGET_GLOBAL_INT(
+        apm::SET_POSITION_TARGET_GLOBAL_INT_DATA {
+            time_boot_ms,
+            yaw: yaw_rad as f32,
+            type_mask: heading_only_mask(),
+            target_system,
+            target_component,
+            #[allow(deprecated)]
+            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_INT,
+            ..apm::SET_POSITION_TARGET_GLOBAL_INT_DATA::DEFAULT
+        },
+    ))
 }
 
 /// SET_POSITION_TARGET_GLOBAL_INT carrying only a velocity, NED, m/s
@@ -674,6 +715,13 @@ mod tests {
         assert_eq!(d.acc_ned_mps2, [None; 3]);
         assert_eq!((d.yaw_rad, d.yaw_rate_radps), (None, None));
         assert!(velocity_target_global(5, 1, 1, [f64::NAN, 0.0, 0.0]).is_err());
+        let m = heading_target_global(6, 1, 1, 2.5).expect("finite");
+        let d = decode_setpoint(&m).expect("a setpoint").expect("valid");
+        assert!(!d.position.is_used(), "{:?}", d.position);
+        assert_eq!(d.vel_ned_mps, [None; 3]);
+        assert_eq!(d.acc_ned_mps2, [None; 3]);
+        assert_eq!((d.yaw_rad, d.yaw_rate_radps), (Some(2.5), None));
+        assert!(heading_target_global(6, 1, 1, f64::INFINITY).is_err());
     }
 
     #[test]
