@@ -80,7 +80,7 @@ pub const ROVER_POSITION_GAIN_PER_S: f64 = 0.5;
 /// ArduPilot Rover: largest position correction, m/s.
 pub const ROVER_MAX_CORRECTION_MPS: f64 = 2.0;
 
-/// Below this commanded speed a rover gets a heading target (the planned
+/// Below this planned speed a rover gets a heading target (the planned
 /// yaw, at zero speed) instead of a velocity, m/s: Rover turns to a
 /// velocity's direction even when it is nearly zero, so a stop or a spot
 /// turn is steered by the heading.
@@ -828,7 +828,8 @@ impl Executor {
     /// ArduPilot Rover: the velocity target due at `t_s` into the
     /// manoeuvre — the planned velocity plus [`ROVER_POSITION_GAIN_PER_S`]
     /// times the horizontal position error against the estimate `nav`
-    /// (at most [`ROVER_MAX_CORRECTION_MPS`]), level; below
+    /// (at most [`ROVER_MAX_CORRECTION_MPS`], and never slowing it below
+    /// half the planned speed), level; where the planned speed is below
     /// [`ROVER_MIN_DIRECTED_MPS`] a heading target with the planned yaw.
     fn rover_command(
         &mut self,
@@ -841,21 +842,33 @@ impl Executor {
             return Vec::new();
         };
         let k = active.candidate.trajectory.kinematics(t_s);
-        let mut v = nalgebra::Vector2::new(k.vel_l_mps.x, k.vel_l_mps.y);
-        if let Some(n) = nav {
-            let err = (k.pos_l_m - active.frame.geodetic_to_ned(&n.position)).xy();
-            let mut c = err * ROVER_POSITION_GAIN_PER_S;
-            if c.norm() > ROVER_MAX_CORRECTION_MPS {
-                c *= ROVER_MAX_CORRECTION_MPS / c.norm();
-            }
-            v += c;
-        }
+        let planned = nalgebra::Vector2::new(k.vel_l_mps.x, k.vel_l_mps.y);
         let time_boot_ms = (now_us / 1000) as u32;
         let (sys, comp) = self.target;
-        let msg = if v.norm() < ROVER_MIN_DIRECTED_MPS {
+        let msg = if planned.norm() < ROVER_MIN_DIRECTED_MPS {
+            // Stopped or turning on the spot: the planned heading alone,
+            // no position correction (one would drive the rover off the
+            // spot, or turn it round to a stop it overshot).
             let (_, _, yaw) = euler_from_quat(&k.q_lb);
             command::heading_target_global(time_boot_ms, sys, comp, yaw)
         } else {
+            let mut v = planned;
+            if let Some(n) = nav {
+                let err = (k.pos_l_m - active.frame.geodetic_to_ned(&n.position)).xy();
+                let mut c = err * ROVER_POSITION_GAIN_PER_S;
+                if c.norm() > ROVER_MAX_CORRECTION_MPS {
+                    c *= ROVER_MAX_CORRECTION_MPS / c.norm();
+                }
+                // Never slower than half the planned speed, never back:
+                // Rover turns round to drive a velocity that points back.
+                let along = planned / planned.norm();
+                let slowest = -0.5 * planned.norm();
+                let c_along = c.dot(&along);
+                if c_along < slowest {
+                    c -= along * (c_along - slowest);
+                }
+                v += c;
+            }
             command::velocity_target_global(time_boot_ms, sys, comp, [v.x, v.y, 0.0])
         };
         let Ok(m) = msg else {

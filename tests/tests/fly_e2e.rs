@@ -15,7 +15,8 @@
 //! And ArduPlane (its GUIDED takes no position targets): the manoeuvre is
 //! flown as a forced bank with the altitude, and the simulated aircraft
 //! banks as told; ArduPilot Rover (which drives to a position and stops):
-//! as velocity targets, and the simulated rover heads where they point.
+//! as velocity targets, or heading targets where it stops or turns on the
+//! spot, and the simulated rover heads where they point.
 //!
 //! Real time, about a minute; the signing case 16 s.
 
@@ -637,8 +638,17 @@ fn ardurover_drives_the_manoeuvre_as_velocity_targets_and_is_handed_back_in_hold
     let velocity_only = mavins_link::command::velocity_only_mask().bits();
     let heading_only = mavins_link::command::heading_only_mask().bits();
     // (The attitude 1.5 s after the last target: wait for it.)
-    std::thread::sleep(Duration::from_secs(2));
-    let later = relay.report_now();
+    let last_target_s = sp.last().map_or(t_done, |s| s.0);
+    let later = wait_for(
+        relay,
+        "the attitude 1.5 s after the last target",
+        Duration::from_secs(10),
+        |r| {
+            r.autopilot_attitude
+                .last()
+                .is_some_and(|a| a.0 >= last_target_s + 1.5)
+        },
+    );
     let yaw_at = |t: f64| {
         later
             .autopilot_attitude
@@ -670,17 +680,32 @@ fn ardurover_drives_the_manoeuvre_as_velocity_targets_and_is_handed_back_in_hold
     );
     assert!(followed * 10 >= moving * 7, "{followed} of {moving}");
     if let (Some(first), Some(last)) = (headings.first(), headings.last()) {
-        let turned = off(yaw_at(last.0 + 1.5), yaw_at(first.0));
+        // The rover's turn, unwrapped over its ATTITUDE from the first
+        // target to 1.5 s after the last, deg.
+        let yaws: Vec<f64> = later
+            .autopilot_attitude
+            .iter()
+            .filter(|a| a.0 >= first.0 && a.0 <= last.0 + 1.5)
+            .map(|a| a.2)
+            .collect();
+        let turned = yaws
+            .windows(2)
+            .map(|w| (w[1] - w[0] + 540.0).rem_euclid(360.0) - 180.0)
+            .sum::<f64>()
+            .abs();
+        // The targets' turn, unwrapped likewise.
+        let swept = headings
+            .windows(2)
+            .map(|w| (w[1].1 - w[0].1 + 540.0).rem_euclid(360.0) - 180.0)
+            .sum::<f64>()
+            .abs();
         let end_off = off(yaw_at(last.0 + 1.5), last.1);
         println!(
-            "spot turn: targets {:.0}° → {:.0}°, the rover turned {turned:.0}°, ends {end_off:.1}° off",
+            "spot turn: targets {:.0}° → {:.0}° ({swept:.0}°), the rover turned {turned:.0}°, ends {end_off:.1}° off",
             first.1, last.1
         );
         assert!(end_off < 10.0, "ends {end_off}° off");
-        assert!(
-            (turned - off(last.1, first.1)).abs() < 15.0,
-            "turned {turned}°"
-        );
+        assert!((turned - swept).abs() < 15.0, "turned {turned}°");
     }
     assert!(moving + headings.len() > 0);
     assert!(

@@ -1038,13 +1038,17 @@ fn a_stopped_rover_turns_on_the_spot_by_heading_targets() {
     let (stack, af) = (Stack::ArduPilot, Airframe::Rover);
     let mut e = Executor::new(cfg(), true, EnvelopeLimits::default(), stack, af, SYS, 0.0);
     let t0 = 10 * S;
+    // The estimate 1 m east of the spot (GPS noise): still the heading
+    // alone, no correction that would drive the rover off the spot.
+    let frame = LocalNed::new(home());
+    let east = frame.ned_to_geodetic(&Vector3::new(0.0, 1.0, 0.0));
     let still = |t| NavOutput {
         vel_ned_mps: Vector3::zeros(),
-        ..nav_at(home(), t)
+        ..nav_at(east, t)
     };
     e.on_heartbeat(t0, true, guided_mode(stack, af));
-    let _ = e.tick(t0, Some(&still(t0)), &healthy());
-    let mut out = e.offer(t0, &c, &still(t0), &healthy());
+    let _ = e.tick(t0, Some(&nav_at(home(), t0)), &healthy());
+    let mut out = e.offer(t0, &c, &nav_at(home(), t0), &healthy());
     assert!(reports(&out)[0].starts_with("INS: flying yaw"), "{out:?}");
     let n = (c.duration_s * 50.0) as u64;
     for i in 1..n {
@@ -1070,4 +1074,50 @@ fn a_stopped_rover_turns_on_the_spot_by_heading_targets() {
         turned = turned.max(mavins_core::geodesy::wrap_pi(yaw - 0.3).abs());
     }
     assert!(turned > 2.5, "the spot turn turns: {turned} rad");
+}
+
+/// GIVEN ArduPilot Rover slowing to a stop at the end of a speed pulse
+/// WHEN its estimate is ahead of the plan (it overshot) THEN the velocity
+/// target never points back (Rover would turn round): the correction
+/// slows it to no less than half the planned speed.
+#[test]
+fn a_rover_ahead_of_its_plan_is_slowed_not_turned_round() {
+    let start = StartState {
+        pos_m: Vector3::zeros(),
+        vel_mps: Vector3::new(3.0, 0.0, 0.0),
+        yaw_rad: 0.0,
+    };
+    let c = catalogue(VehicleKind::Rover, start, &CatalogueParams::default())
+        .into_iter()
+        .find(|c| c.name.starts_with("S-turns"))
+        .expect("in the catalogue");
+    let (stack, af) = (Stack::ArduPilot, Airframe::Rover);
+    let mut e = Executor::new(cfg(), true, EnvelopeLimits::default(), stack, af, SYS, 0.0);
+    let t0 = 10 * S;
+    let nav0 = NavOutput {
+        vel_ned_mps: Vector3::new(3.0, 0.0, 0.0),
+        ..nav_at(home(), t0)
+    };
+    e.on_heartbeat(t0, true, guided_mode(stack, af));
+    let _ = e.tick(t0, Some(&nav0), &healthy());
+    let _ = e.offer(t0, &c, &nav0, &healthy());
+    // 5 m ahead along the track at 0.5 s: the correction (2 m/s back,
+    // clipped) would reverse a 3 m/s plan; it is held to −1.5 m/s.
+    let frame = LocalNed::new(home());
+    let k = c.trajectory.kinematics(0.5);
+    let ahead = k.pos_l_m + k.vel_l_mps.normalize() * 5.0;
+    let nav = NavOutput {
+        vel_ned_mps: k.vel_l_mps,
+        ..nav_at(frame.ned_to_geodetic(&ahead), t0 + 500_000)
+    };
+    let a = e.tick(t0 + 500_000, Some(&nav), &healthy());
+    let sp = setpoint_msgs(&a);
+    let v = Vector3::new(f64::from(sp[0].vx), f64::from(sp[0].vy), 0.0);
+    let planned = Vector3::new(k.vel_l_mps.x, k.vel_l_mps.y, 0.0);
+    let along = v.dot(&planned) / planned.norm();
+    assert!(
+        (along - 0.5 * planned.norm()).abs() < 1e-3,
+        "along-track {along} m/s of a planned {}",
+        planned.norm()
+    );
 }

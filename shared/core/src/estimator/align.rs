@@ -408,12 +408,19 @@ impl MotionAligner {
                 let u_fit = u_now + j * fit.beta;
                 let dir = u_fit / u_fit.norm().max(1e-9);
                 let var = (dir.transpose() * j * fit.cov * j.transpose() * dir)[(0, 0)];
-                (u_fit.norm(), 3.0 * var.max(0.0).sqrt())
+                // A non-finite variance refuses the pair (below).
+                let sd = if var.is_finite() {
+                    var.max(0.0).sqrt()
+                } else {
+                    f64::NAN
+                };
+                (u_fit.norm(), 3.0 * sd)
             }
             None => (u_now.norm(), self.bias_allowance_mps2 * dt),
         };
         let allowed = OUTLIER_ABS_MPS + OUTLIER_REL * u_len + bias_allowance;
-        if !allowed.is_finite() || (v.norm() - u_len).abs() > allowed {
+        let misfit = (v.norm() - u_len).abs();
+        if !(misfit.is_finite() && allowed.is_finite()) || misfit > allowed {
             self.outliers += 1;
             if self.pairs == 0 {
                 // The reference epoch may be the outlier: start the window
