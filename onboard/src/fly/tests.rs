@@ -951,29 +951,8 @@ fn arduplane_refuses_what_it_cannot_be_steered_through() {
 /// 2 m/s), level.
 #[test]
 fn a_moving_rover_is_steered_by_velocity_alone() {
-    let start = StartState {
-        pos_m: Vector3::zeros(),
-        vel_mps: Vector3::new(3.0, 0.0, 0.0),
-        yaw_rad: 0.0,
-    };
-    let c = catalogue(VehicleKind::Rover, start, &CatalogueParams::default())
-        .into_iter()
-        .find(|c| c.name == "S-turns 45 deg")
-        .expect("in the catalogue");
+    let (mut e, c, t0, mut out) = rover_flying_s_turns();
     let (stack, af) = (Stack::ArduPilot, Airframe::Rover);
-    let mut e = Executor::new(cfg(), true, EnvelopeLimits::default(), stack, af, SYS, 0.0);
-    let t0 = 10 * S;
-    let nav0 = NavOutput {
-        vel_ned_mps: Vector3::new(3.0, 0.0, 0.0),
-        ..nav_at(home(), t0)
-    };
-    e.on_heartbeat(t0, true, guided_mode(stack, af));
-    let _ = e.tick(t0, Some(&nav0), &healthy());
-    let mut out = e.offer(t0, &c, &nav0, &healthy());
-    assert!(
-        reports(&out)[0].starts_with("INS: flying S-turns"),
-        "{out:?}"
-    );
     let frame = LocalNed::new(home());
     // On the track for 4 s, then 4 m west of it.
     for i in 1..=250u64 {
@@ -1082,25 +1061,7 @@ fn a_stopped_rover_turns_on_the_spot_by_heading_targets() {
 /// slows it to no less than half the planned speed.
 #[test]
 fn a_rover_ahead_of_its_plan_is_slowed_not_turned_round() {
-    let start = StartState {
-        pos_m: Vector3::zeros(),
-        vel_mps: Vector3::new(3.0, 0.0, 0.0),
-        yaw_rad: 0.0,
-    };
-    let c = catalogue(VehicleKind::Rover, start, &CatalogueParams::default())
-        .into_iter()
-        .find(|c| c.name.starts_with("S-turns"))
-        .expect("in the catalogue");
-    let (stack, af) = (Stack::ArduPilot, Airframe::Rover);
-    let mut e = Executor::new(cfg(), true, EnvelopeLimits::default(), stack, af, SYS, 0.0);
-    let t0 = 10 * S;
-    let nav0 = NavOutput {
-        vel_ned_mps: Vector3::new(3.0, 0.0, 0.0),
-        ..nav_at(home(), t0)
-    };
-    e.on_heartbeat(t0, true, guided_mode(stack, af));
-    let _ = e.tick(t0, Some(&nav0), &healthy());
-    let _ = e.offer(t0, &c, &nav0, &healthy());
+    let (mut e, c, t0, _) = rover_flying_s_turns();
     // 5 m ahead along the track at 0.5 s: the correction (2 m/s back,
     // clipped) would reverse a 3 m/s plan; it is held to −1.5 m/s.
     let frame = LocalNed::new(home());
@@ -1120,4 +1081,34 @@ fn a_rover_ahead_of_its_plan_is_slowed_not_turned_round() {
         "along-track {along} m/s of a planned {}",
         planned.norm()
     );
+}
+
+/// ArduPilot Rover driving north at 3 m/s, engaged at 10 s on the rover
+/// catalogue's S-turns: the executor, the candidate, the start time, and
+/// what the offer returned.
+fn rover_flying_s_turns() -> (Executor, Candidate, u64, Vec<FlyAction>) {
+    let start = StartState {
+        pos_m: Vector3::zeros(),
+        vel_mps: Vector3::new(3.0, 0.0, 0.0),
+        yaw_rad: 0.0,
+    };
+    let c = catalogue(VehicleKind::Rover, start, &CatalogueParams::default())
+        .into_iter()
+        .find(|c| c.name == "S-turns 45 deg")
+        .expect("in the catalogue");
+    let (stack, af) = (Stack::ArduPilot, Airframe::Rover);
+    let mut e = Executor::new(cfg(), true, EnvelopeLimits::default(), stack, af, SYS, 0.0);
+    let t0 = 10 * S;
+    let nav0 = NavOutput {
+        vel_ned_mps: Vector3::new(3.0, 0.0, 0.0),
+        ..nav_at(home(), t0)
+    };
+    e.on_heartbeat(t0, true, guided_mode(stack, af));
+    let _ = e.tick(t0, Some(&nav0), &healthy());
+    let out = e.offer(t0, &c, &nav0, &healthy());
+    assert!(
+        reports(&out)[0].starts_with("INS: flying S-turns"),
+        "{out:?}"
+    );
+    (e, c, t0, out)
 }
