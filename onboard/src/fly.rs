@@ -654,29 +654,70 @@ impl Executor {
             return Vec::new();
         }
         let period_us = (1e6 / self.cfg.setpoint_rate_hz.max(5.0)) as u64;
-        match command::steering(self.stack, self.airframe) {
-            Steering::BankAndAltitude => return self.plane_commands(now_us, t_s, nav, period_us),
-            Steering::VelocityTargets => return self.rover_command(now_us, t_s, nav, period_us),
-            Steering::PositionTargets => {}
+        let altitude_due = now_us >= active.next_altitude_us;
+        let due = self.commands_due(active, now_us, t_s, nav, altitude_due);
+        let Ok((setpoint, altitude)) = due else {
+            return self.abort(Abort::Estimator("setpoint not finite".into()));
+        };
+        self.counters.setpoints_sent += 1;
+        let sent_altitude = altitude.is_some();
+        let mut out = vec![FlyAction::Send(Box::new(setpoint))];
+        if let Some(m) = altitude {
+            self.counters.altitude_targets_sent += 1;
+            out.push(FlyAction::Send(Box::new(m)));
         }
-        let sp = self.setpoint(active, t_s);
-        let time_boot_ms = (now_us / 1000) as u32;
-        let msg = command::set_position_target_global(
-            time_boot_ms,
-            self.target.0,
-            self.target.1,
-            command::setpoint_type_mask(self.stack),
-            &sp,
-        );
         if let Some(a) = self.active.as_mut() {
             a.next_setpoint_us = now_us + period_us;
-        }
-        match msg {
-            Ok(m) => {
-                self.counters.setpoints_sent += 1;
-                vec![FlyAction::Send(Box::new(m))]
+            if sent_altitude {
+                a.next_altitude_us = now_us + PLANE_ALTITUDE_PERIOD_US;
             }
-            Err(_) => self.abort(Abort::Estimator("setpoint not finite".into())),
+        }
+        out
+    }
+
+    /// The setpoint due at `t_s` into `active`'s manoeuvre, as the stack
+    /// is steered ([`Steering`]), and ArduPlane's altitude target when
+    /// `altitude_due`.
+    fn commands_due(
+        &self,
+        active: &Active,
+        now_us: u64,
+        t_s: f64,
+        nav: Option<&NavOutput>,
+        altitude_due: bool,
+    ) -> Result<(MavMessage, Option<MavMessage>), command::SetpointError> {
+        let time_boot_ms = (now_us / 1000) as u32;
+        let (sys, comp) = self.target;
+        match command::steering(self.stack, self.airframe) {
+            Steering::PositionTargets => {
+                let sp = self.setpoint(active, t_s);
+                let mask = command::setpoint_type_mask(self.stack);
+                Ok((
+                    command::set_position_target_global(time_boot_ms, sys, comp, mask, &sp)?,
+                    None,
+                ))
+            }
+            Steering::VelocityTargets => {
+                Ok((self.rover_target(active, time_boot_ms, t_s, nav)?, None))
+            }
+            Steering::BankAndAltitude => {
+                let k = active.candidate.trajectory.kinematics(t_s);
+                let bank =
+                    plane_guided::bank_target(time_boot_ms, sys, comp, self.bank(active, &k, nav))?;
+                let altitude = if altitude_due {
+                    let h = active.frame.ned_to_geodetic(&k.pos_l_m).h_m;
+                    let amsl = h - self.geoid_undulation_m;
+                    Some(plane_guided::altitude_target(
+                        time_boot_ms,
+                        sys,
+                        comp,
+                        amsl,
+                    )?)
+                } else {
+                    None
+                };
+                Ok((bank, altitude))
+            }
         }
     }
 
@@ -831,95 +872,41 @@ impl Executor {
     /// (at most [`ROVER_MAX_CORRECTION_MPS`], and never slowing it below
     /// half the planned speed), level; where the planned speed is below
     /// [`ROVER_MIN_DIRECTED_MPS`] a heading target with the planned yaw.
-    fn rover_command(
-        &mut self,
-        now_us: u64,
+    fn rover_target(
+        &self,
+        active: &Active,
+        time_boot_ms: u32,
         t_s: f64,
         nav: Option<&NavOutput>,
-        period_us: u64,
-    ) -> Vec<FlyAction> {
-        let Some(active) = &self.active else {
-            return Vec::new();
-        };
+    ) -> Result<MavMessage, command::SetpointError> {
         let k = active.candidate.trajectory.kinematics(t_s);
         let planned = nalgebra::Vector2::new(k.vel_l_mps.x, k.vel_l_mps.y);
-        let time_boot_ms = (now_us / 1000) as u32;
         let (sys, comp) = self.target;
-        let msg = if planned.norm() < ROVER_MIN_DIRECTED_MPS {
+        if planned.norm() < ROVER_MIN_DIRECTED_MPS {
             // Stopped or turning on the spot: the planned heading alone,
             // no position correction (one would drive the rover off the
             // spot, or turn it round to a stop it overshot).
             let (_, _, yaw) = euler_from_quat(&k.q_lb);
-            command::heading_target_global(time_boot_ms, sys, comp, yaw)
-        } else {
-            let mut v = planned;
-            if let Some(n) = nav {
-                let err = (k.pos_l_m - active.frame.geodetic_to_ned(&n.position)).xy();
-                let mut c = err * ROVER_POSITION_GAIN_PER_S;
-                if c.norm() > ROVER_MAX_CORRECTION_MPS {
-                    c *= ROVER_MAX_CORRECTION_MPS / c.norm();
-                }
-                // Never slower than half the planned speed, never back:
-                // Rover turns round to drive a velocity that points back.
-                let along = planned / planned.norm();
-                let slowest = -0.5 * planned.norm();
-                let c_along = c.dot(&along);
-                if c_along < slowest {
-                    c -= along * (c_along - slowest);
-                }
-                v += c;
-            }
-            command::velocity_target_global(time_boot_ms, sys, comp, [v.x, v.y, 0.0])
-        };
-        let Ok(m) = msg else {
-            return self.abort(Abort::Estimator("rover target not finite".into()));
-        };
-        self.counters.setpoints_sent += 1;
-        if let Some(a) = self.active.as_mut() {
-            a.next_setpoint_us = now_us + period_us;
+            return command::heading_target_global(time_boot_ms, sys, comp, yaw);
         }
-        vec![FlyAction::Send(Box::new(m))]
-    }
-
-    /// ArduPlane: the bank target due at `t_s` into the manoeuvre (and the
-    /// altitude target when one is due).
-    fn plane_commands(
-        &mut self,
-        now_us: u64,
-        t_s: f64,
-        nav: Option<&NavOutput>,
-        period_us: u64,
-    ) -> Vec<FlyAction> {
-        let Some(active) = &self.active else {
-            return Vec::new();
-        };
-        let k = active.candidate.trajectory.kinematics(t_s);
-        let roll = self.bank(&k, nav);
-        let altitude_due = now_us >= active.next_altitude_us;
-        let alt_amsl_m = active.frame.ned_to_geodetic(&k.pos_l_m).h_m - self.geoid_undulation_m;
-        let time_boot_ms = (now_us / 1000) as u32;
-        let (sys, comp) = self.target;
-        let Ok(bank) = plane_guided::bank_target(time_boot_ms, sys, comp, roll) else {
-            return self.abort(Abort::Estimator("bank target not finite".into()));
-        };
-        let mut out = vec![FlyAction::Send(Box::new(bank))];
-        if altitude_due {
-            match plane_guided::altitude_target(time_boot_ms, sys, comp, alt_amsl_m) {
-                Ok(m) => {
-                    out.push(FlyAction::Send(Box::new(m)));
-                    self.counters.altitude_targets_sent += 1;
-                }
-                Err(_) => return self.abort(Abort::Estimator("altitude not finite".into())),
+        let mut v = planned;
+        if let Some(n) = nav {
+            let err = (k.pos_l_m - active.frame.geodetic_to_ned(&n.position)).xy();
+            let mut c = err * ROVER_POSITION_GAIN_PER_S;
+            if c.norm() > ROVER_MAX_CORRECTION_MPS {
+                c *= ROVER_MAX_CORRECTION_MPS / c.norm();
             }
-        }
-        self.counters.setpoints_sent += 1;
-        if let Some(a) = self.active.as_mut() {
-            a.next_setpoint_us = now_us + period_us;
-            if altitude_due {
-                a.next_altitude_us = now_us + PLANE_ALTITUDE_PERIOD_US;
+            // Never slower than half the planned speed, never back:
+            // Rover turns round to drive a velocity that points back.
+            let along = planned / planned.norm();
+            let slowest = -0.5 * planned.norm();
+            let c_along = c.dot(&along);
+            if c_along < slowest {
+                c -= along * (c_along - slowest);
             }
+            v += c;
         }
-        out
+        command::velocity_target_global(time_boot_ms, sys, comp, [v.x, v.y, 0.0])
     }
 
     /// ArduPlane's bank for the planned motion `k`, rad: the planned bank
@@ -930,14 +917,16 @@ impl Executor {
     /// the estimated ground speed and clipped to the envelope's tilt limit
     /// (and [`PLANE_MAX_BANK_RAD`]). Without an estimate (or below 1 m/s)
     /// the planned bank alone.
-    fn bank(&self, k: &mavins_core::kinematics::TangentKinematics, nav: Option<&NavOutput>) -> f64 {
+    fn bank(
+        &self,
+        active: &Active,
+        k: &mavins_core::kinematics::TangentKinematics,
+        nav: Option<&NavOutput>,
+    ) -> f64 {
         let (roll_ff, _, _) = euler_from_quat(&k.q_lb);
         let max = self.limits.max_tilt_rad.min(PLANE_MAX_BANK_RAD);
         let v_ref = k.vel_l_mps.xy();
-        let (Some(n), Some(active)) = (
-            nav.filter(|n| n.vel_ned_mps.xy().norm() > 1.0 && v_ref.norm() > 1.0),
-            self.active.as_ref(),
-        ) else {
+        let Some(n) = nav.filter(|n| n.vel_ned_mps.xy().norm() > 1.0 && v_ref.norm() > 1.0) else {
             return roll_ff.clamp(-max, max);
         };
         let v = n.vel_ned_mps.xy();

@@ -171,16 +171,36 @@ pub fn heading_target_global(
     }
     Ok(MavMessage::SET_POSITION_TARGET_GLOBAL_INT(
         apm::SET_POSITION_TARGET_GLOBAL_INT_DATA {
-            time_boot_ms,
             yaw: yaw_rad as f32,
-            type_mask: heading_only_mask(),
-            target_system,
-            target_component,
-            #[allow(deprecated)]
-            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_INT,
-            ..apm::SET_POSITION_TARGET_GLOBAL_INT_DATA::DEFAULT
+            ..partial_target_global(
+                time_boot_ms,
+                target_system,
+                target_component,
+                heading_only_mask(),
+            )
         },
     ))
+}
+
+/// A SET_POSITION_TARGET_GLOBAL_INT in `MAV_FRAME_GLOBAL_INT` with
+/// `type_mask` and every field zero: the base of the targets that carry
+/// only some of them ([`velocity_target_global`], [`heading_target_global`],
+/// [`crate::plane_guided::altitude_target`]).
+pub(crate) fn partial_target_global(
+    time_boot_ms: u32,
+    target_system: u8,
+    target_component: u8,
+    type_mask: Tm,
+) -> apm::SET_POSITION_TARGET_GLOBAL_INT_DATA {
+    apm::SET_POSITION_TARGET_GLOBAL_INT_DATA {
+        time_boot_ms,
+        type_mask,
+        target_system,
+        target_component,
+        #[allow(deprecated)]
+        coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_INT,
+        ..apm::SET_POSITION_TARGET_GLOBAL_INT_DATA::DEFAULT
+    }
 }
 
 /// SET_POSITION_TARGET_GLOBAL_INT carrying only a velocity, NED, m/s
@@ -202,16 +222,15 @@ pub fn velocity_target_global(
     }
     Ok(MavMessage::SET_POSITION_TARGET_GLOBAL_INT(
         apm::SET_POSITION_TARGET_GLOBAL_INT_DATA {
-            time_boot_ms,
             vx: vel_ned_mps[0] as f32,
             vy: vel_ned_mps[1] as f32,
             vz: vel_ned_mps[2] as f32,
-            type_mask: velocity_only_mask(),
-            target_system,
-            target_component,
-            #[allow(deprecated)]
-            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_INT,
-            ..apm::SET_POSITION_TARGET_GLOBAL_INT_DATA::DEFAULT
+            ..partial_target_global(
+                time_boot_ms,
+                target_system,
+                target_component,
+                velocity_only_mask(),
+            )
         },
     ))
 }

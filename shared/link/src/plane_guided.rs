@@ -26,7 +26,7 @@
 //! autopilot's side (the simulator's ArduPlane).
 
 use mavlink::dialects::ardupilotmega::{
-    self as apm, AttitudeTargetTypemask as Am, MavFrame, MavMessage, PositionTargetTypemask as Tm,
+    self as apm, AttitudeTargetTypemask as Am, MavMessage, PositionTargetTypemask as Tm,
 };
 
 use crate::command::{SetpointDecodeError, SetpointError};
@@ -101,14 +101,13 @@ pub fn altitude_target(
     }
     Ok(MavMessage::SET_POSITION_TARGET_GLOBAL_INT(
         apm::SET_POSITION_TARGET_GLOBAL_INT_DATA {
-            time_boot_ms,
             alt: alt_amsl_m as f32,
-            type_mask: altitude_only_mask(),
-            target_system,
-            target_component,
-            #[allow(deprecated)]
-            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_INT,
-            ..apm::SET_POSITION_TARGET_GLOBAL_INT_DATA::DEFAULT
+            ..crate::command::partial_target_global(
+                time_boot_ms,
+                target_system,
+                target_component,
+                altitude_only_mask(),
+            )
         },
     ))
 }
