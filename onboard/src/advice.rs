@@ -269,14 +269,14 @@ impl Advisor {
             return None;
         }
         let start = start_state(est)?;
-        let mut cands = catalogue(vehicle, start, &self.cfg.catalogue);
         // The first candidate is the reference (carrying on); the others
         // only if the autopilot can fly them.
-        let mut i = 0;
-        cands.retain(|c| {
-            i += 1;
-            i == 1 || self.flyable(c)
-        });
+        let cands: Vec<Candidate> = catalogue(vehicle, start, &self.cfg.catalogue)
+            .into_iter()
+            .enumerate()
+            .filter(|(i, c)| *i == 0 || self.flyable(c))
+            .map(|(_, c)| c)
+            .collect();
         let limits = self.cfg.limits.envelope();
         let choice = choose(est, &cands, &flagged, &limits, self.imu_rate_hz, self.gps).ok()?;
         if choice.index == 0 {

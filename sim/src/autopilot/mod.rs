@@ -983,9 +983,6 @@ impl Autopilot {
             let t_ref_s = now_us as f64 * 1e-6;
             let here = sim.flat_at(t_ref_s).pos_m;
             let n = self.cfg.geoid_undulation_m;
-            if self.guidance.mode() != FlightMode::Guided {
-                self.plane.clear();
-            }
             if let Some(decoded) = setpoint::decode_setpoint(msg, t_ref_s, &self.frame, n, &here) {
                 let decoded = decoded.and_then(|t| self.ardupilot_takes(msg, t, now_us, sim));
                 self.guidance
@@ -998,10 +995,8 @@ impl Autopilot {
                 return true;
             };
             let t_ref_s = now_us as f64 * 1e-6;
-            if self.guidance.mode() != FlightMode::Guided {
-                // ArduPlane drops it outside GUIDED; counted as ignored.
-                self.plane.clear();
-            }
+            // Outside GUIDED ArduPlane drops it (counted as ignored); the
+            // forced state was cleared when GUIDED was left (below).
             let decoded = if self.is_arduplane() {
                 decoded.map(|f| {
                     if self.guidance.mode() == FlightMode::Guided {
