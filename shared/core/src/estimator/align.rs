@@ -28,7 +28,7 @@
 //!   and solves rotation and biases together, the biases held to their
 //!   priors (alternating Wahba for the rotation and linear least squares for
 //!   the biases, each step lowering the same cost; stopped after 30 steps,
-//!   short of the optimum on purpose: `solve_with_biases`). From that solve
+//!   short of the optimum on purpose: `joint_solve`). From that solve
 //!   it takes
 //!   the heading, with its 1σ from the problem's information (biases
 //!   marginalised), and the gyro bias; the tilt comes from the solve with
@@ -384,7 +384,7 @@ impl MotionAligner {
                 // The extended window ran out before the heading became as
                 // good as asked: the best its pairs give, at the latest IMU
                 // time, with its honest 1σ.
-                return self.solve_with_biases(&last, sg, sa);
+                return self.joint_solve(&last, sg, sa).map(|(a, _)| a);
             }
             // A long window lets gyro bias tilt the integrated gravity into
             // the horizontal (error ≈ b·g·t²/2): start a fresh window here.
@@ -487,12 +487,7 @@ impl MotionAligner {
     /// minimises `Σ |v − C (û + J β)|² / σ² + βᵀ Λ⁻¹ β` by alternating
     /// Wahba (C given β) and linear least squares (β given C); the final
     /// attitude carries the gyro bias's tilt of `b0`, `C_nb = C Exp(−G β_g)
-    /// Ĉ_b0b`.
-    fn solve_with_biases(&self, last: &Track, sg: f64, sa: f64) -> Option<Alignment> {
-        self.joint_solve(last, sg, sa).map(|(a, _)| a)
-    }
-
-    /// [`Self::solve_with_biases`] with the residual biases it found and
+    /// Ĉ_b0b`. Returns the alignment, and the residual biases it found with
     /// their covariance (the rotation marginalised).
     fn joint_solve(&self, last: &Track, sg: f64, sa: f64) -> Option<(Alignment, BiasFit)> {
         let s2 = PAIR_SIGMA_MPS * PAIR_SIGMA_MPS;
