@@ -760,6 +760,27 @@ impl OnboardConfig {
                 1e4,
                 "must be 0.001 to 10 000 m",
             ),
+            (
+                "maneuvers.fly.max_track_error_m",
+                f.max_track_error_m,
+                1.0,
+                1e4,
+                "must be 1 to 10 000 m",
+            ),
+            (
+                "maneuvers.fly.max_track_error_plane_m",
+                f.max_track_error_plane_m,
+                1.0,
+                1e4,
+                "must be 1 to 10 000 m",
+            ),
+            (
+                "maneuvers.fly.max_heading_error_deg",
+                f.max_heading_error_deg,
+                1.0,
+                180.0,
+                "must be 1 to 180 deg",
+            ),
         ] {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 return Err(bad(field, v, why));
@@ -1112,6 +1133,18 @@ max_height_m = nan
 min_height_m = 200.0
 ",
                 "maneuvers.fly.min_height_m",
+            ),
+            (
+                "[maneuvers.fly]
+max_track_error_m = nan
+",
+                "maneuvers.fly.max_track_error_m",
+            ),
+            (
+                "[maneuvers.fly]
+max_heading_error_deg = 270.0
+",
+                "maneuvers.fly.max_heading_error_deg",
             ),
             (
                 "[maneuvers.fly]

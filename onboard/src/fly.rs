@@ -86,6 +86,12 @@ pub const ROVER_MAX_CORRECTION_MPS: f64 = 2.0;
 /// turn is steered by the heading.
 pub const ROVER_MIN_DIRECTED_MPS: f64 = 0.2;
 
+/// How long the vehicle must stay off the plan (beyond
+/// `max_track_error_m` / `max_heading_error_deg`) before the tracking
+/// watchdog aborts, s: a single outlying estimate (a GPS glitch being
+/// recovered) does not end a manoeuvre.
+pub const TRACK_ERROR_PERSIST_S: f64 = 2.0;
+
 /// Standard gravity, m/s² (the coordinated-turn relation `ω = g tan φ / V`).
 const G_MPS2: f64 = mavins_core::imu_error::STANDARD_GRAVITY_MPS2;
 
@@ -123,6 +129,20 @@ pub struct FlyConfig {
     /// engagement. The one exception to "no setpoint outside OFFBOARD"
     /// (docs/SAFETY.md); off by default.
     pub px4_prestream: bool,
+    /// Tracking watchdog: abort (and hand back to hold) when the estimated
+    /// position stays farther than this from the planned one for
+    /// [`TRACK_ERROR_PERSIST_S`] — the autopilot accepts the commands but
+    /// does not fly them. Stacks steered by position or velocity targets
+    /// (PX4, ArduCopter, ArduPilot Rover), m.
+    pub max_track_error_m: f64,
+    /// The same for ArduPlane, steered by its bank alone (TECS holds
+    /// speed and height; the track closes through the course), m.
+    pub max_track_error_plane_m: f64,
+    /// Tracking watchdog on the heading, where a yaw is commanded (position
+    /// targets; Rover's heading targets at a stop or spot turn): the
+    /// estimated yaw this far from the planned one for
+    /// [`TRACK_ERROR_PERSIST_S`] aborts, deg.
+    pub max_heading_error_deg: f64,
 }
 
 impl Default for FlyConfig {
@@ -138,6 +158,9 @@ impl Default for FlyConfig {
             rc_deadband_us: 100.0,
             max_sigma_h_m: 3.0,
             px4_prestream: false,
+            max_track_error_m: 15.0,
+            max_track_error_plane_m: 60.0,
+            max_heading_error_deg: 60.0,
         }
     }
 }
@@ -221,6 +244,9 @@ pub enum Abort {
     /// A GCS asked us to pause (MAV_CMD_DO_PAUSE_CONTINUE 0 to our
     /// component): we hand back to hold.
     GcsPause,
+    /// The vehicle stayed off the plan (position or heading) for
+    /// [`TRACK_ERROR_PERSIST_S`]: it is not flying what it is sent.
+    Tracking(String),
     /// A GCS commanded the autopilot (a mode, or a pause): its command
     /// stands, nothing is sent after it.
     GcsModeCommand,
@@ -232,7 +258,7 @@ impl Abort {
     fn we_hand_back(&self) -> bool {
         matches!(
             self,
-            Abort::Fence(_) | Abort::Estimator(_) | Abort::GcsPause
+            Abort::Fence(_) | Abort::Estimator(_) | Abort::GcsPause | Abort::Tracking(_)
         )
     }
 
@@ -246,6 +272,7 @@ impl Abort {
             Abort::Estimator(_) => "estimator",
             Abort::GcsPause => "GCS pause",
             Abort::GcsModeCommand => "GCS mode command",
+            Abort::Tracking(_) => "tracking",
         }
     }
 }
@@ -282,6 +309,11 @@ pub struct FlyCounters {
     pub aborted: std::collections::BTreeMap<&'static str, u64>,
     /// Hand-backs (our hold-mode command) the autopilot refused.
     pub hand_backs_refused: u64,
+    /// Largest distance of the estimated position from the planned one
+    /// during manoeuvres, m (the tracking watchdog's measure).
+    pub max_track_error_m: f64,
+    /// Largest heading error where a yaw was commanded, deg.
+    pub max_heading_error_deg: f64,
 }
 
 /// The vehicle as its messages describe it.
@@ -305,6 +337,9 @@ struct Active {
     /// ArduPlane: when the next altitude target is due, µs.
     next_altitude_us: u64,
     sticks0: Option<[u16; 3]>,
+    /// Since when the vehicle has been off the plan beyond the tracking
+    /// watchdog's limits, µs.
+    off_track_since_us: Option<u64>,
 }
 
 /// An offer waiting for the pilot to engage OFFBOARD (PX4 pre-stream).
@@ -608,6 +643,7 @@ impl Executor {
             next_setpoint_us: now_us,
             next_altitude_us: now_us,
             sticks0: self.vehicle.sticks,
+            off_track_since_us: None,
         });
         let mut t = format!(
             "INS: flying {} {:.0}s",
@@ -650,6 +686,12 @@ impl Executor {
         if t_s >= active.candidate.duration_s {
             return self.complete();
         }
+        if let Some(abort) = nav.and_then(|n| self.watch_tracking(now_us, t_s, n)) {
+            return self.abort(abort);
+        }
+        let Some(active) = &self.active else {
+            return Vec::new();
+        };
         if now_us < active.next_setpoint_us {
             return Vec::new();
         }
@@ -850,6 +892,43 @@ impl Executor {
         None
     }
 
+    /// The tracking watchdog at `t_s` into the manoeuvre: how far the
+    /// estimate `nav` is from the plan (position; heading where a yaw is
+    /// commanded), kept in the counters; an abort once it has been beyond
+    /// the configured limits for [`TRACK_ERROR_PERSIST_S`].
+    fn watch_tracking(&mut self, now_us: u64, t_s: f64, nav: &NavOutput) -> Option<Abort> {
+        let steering = command::steering(self.stack, self.airframe);
+        let active = self.active.as_mut()?;
+        let k = active.candidate.trajectory.kinematics(t_s);
+        let (track_m, heading_deg) = tracking_error(steering, &active.frame, &k, nav);
+        let max_track_m = match steering {
+            Steering::BankAndAltitude => self.cfg.max_track_error_plane_m,
+            _ => self.cfg.max_track_error_m,
+        };
+        let c = &mut self.counters;
+        c.max_track_error_m = c.max_track_error_m.max(track_m);
+        if let Some(h) = heading_deg {
+            c.max_heading_error_deg = c.max_heading_error_deg.max(h);
+        }
+        // NaN (a broken estimate) counts as off the plan.
+        let off_track = track_m.is_nan() || track_m > max_track_m;
+        let off_heading =
+            heading_deg.is_some_and(|h| h.is_nan() || h > self.cfg.max_heading_error_deg);
+        if !(off_track || off_heading) {
+            active.off_track_since_us = None;
+            return None;
+        }
+        let since = *active.off_track_since_us.get_or_insert(now_us);
+        if (now_us.saturating_sub(since) as f64) * 1e-6 < TRACK_ERROR_PERSIST_S {
+            return None;
+        }
+        Some(Abort::Tracking(if off_track {
+            format!("{track_m:.0} m off plan")
+        } else {
+            format!("yaw {:.0} deg off", heading_deg.unwrap_or(f64::NAN))
+        }))
+    }
+
     fn setpoint(&self, active: &Active, t_s: f64) -> GlobalSetpoint {
         let k = active.candidate.trajectory.kinematics(t_s);
         let p = active.frame.ned_to_geodetic(&k.pos_l_m);
@@ -972,7 +1051,7 @@ impl Executor {
         self.gcs_abort = None;
         *self.counters.aborted.entry(why.name()).or_default() += 1;
         let detail = match &why {
-            Abort::Fence(w) | Abort::Estimator(w) => format!(": {w}"),
+            Abort::Fence(w) | Abort::Estimator(w) | Abort::Tracking(w) => format!(": {w}"),
             _ => String::new(),
         };
         let mut t = format!("INS: maneuver aborted ({}){detail}", why.name());
@@ -1014,6 +1093,32 @@ pub fn steerable(steering: Steering, candidate: &Candidate) -> Result<(), String
         return Err(format!("ArduPlane: no pitch/climb {vertical:.1}m/s2"));
     }
     Ok(())
+}
+
+/// How far the estimate `nav` is from the planned motion `k` (in
+/// `frame`): the position distance, m, and — where the stack steered as
+/// `steering` is given a yaw (position targets; Rover's heading targets,
+/// below [`ROVER_MIN_DIRECTED_MPS`]) — the absolute heading error, deg.
+fn tracking_error(
+    steering: Steering,
+    frame: &LocalNed,
+    k: &mavins_core::kinematics::TangentKinematics,
+    nav: &NavOutput,
+) -> (f64, Option<f64>) {
+    let track_m = (frame.geodetic_to_ned(&nav.position) - k.pos_l_m).norm();
+    let yaw_commanded = match steering {
+        Steering::PositionTargets => true,
+        Steering::VelocityTargets => k.vel_l_mps.xy().norm() < ROVER_MIN_DIRECTED_MPS,
+        Steering::BankAndAltitude => false,
+    };
+    let heading_deg = yaw_commanded.then(|| {
+        let (_, _, planned) = euler_from_quat(&k.q_lb);
+        let (_, _, estimated) = euler_from_quat(&nav.q_nb);
+        mavins_core::geodesy::wrap_pi(estimated - planned)
+            .abs()
+            .to_degrees()
+    });
+    (track_m, heading_deg)
 }
 
 /// Truncates a STATUSTEXT to 50 bytes at a character boundary.

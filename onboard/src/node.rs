@@ -181,8 +181,14 @@ impl fmt::Display for RunSummary {
         if let Some(c) = &self.fly {
             writeln!(
                 f,
-                "  fly: {} manoeuvres started, {} completed, {} setpoints; refused {:?}; aborted {:?}",
-                c.started, c.completed, c.setpoints_sent, c.refused, c.aborted
+                "  fly: {} manoeuvres started, {} completed, {} setpoints; refused {:?}; aborted {:?}; largest tracking error {:.1} m, yaw {:.1}°",
+                c.started,
+                c.completed,
+                c.setpoints_sent,
+                c.refused,
+                c.aborted,
+                c.max_track_error_m,
+                c.max_heading_error_deg
             )?;
         }
         if let Some(e) = &self.last_estimate {

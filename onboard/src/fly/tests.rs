@@ -8,6 +8,8 @@ use mavins_link::command::{guided_mode, hold_mode};
 use nalgebra::{UnitQuaternion, Vector3};
 use std::f64::consts::FRAC_PI_2;
 
+mod tracking;
+
 const SYS: (u8, u8) = (1, 1);
 const S: u64 = 1_000_000;
 
@@ -136,7 +138,6 @@ fn sends_hold(actions: &[FlyAction], stack: Stack) -> bool {
 /// Flies `e` from `t0` for `secs` at 50 Hz outputs along the candidate's
 /// own trajectory; returns every action.
 fn fly_for(e: &mut Executor, c: &Candidate, t0: u64, secs: f64, heartbeat: bool) -> Vec<FlyAction> {
-    let frame = LocalNed::new(home());
     let mut out = Vec::new();
     let n = (secs * 50.0) as u64;
     for i in 1..=n {
@@ -145,10 +146,20 @@ fn fly_for(e: &mut Executor, c: &Candidate, t0: u64, secs: f64, heartbeat: bool)
             e.on_heartbeat(t, true, guided_mode(e.stack, e.airframe));
         }
         let tau = (t - t0) as f64 * 1e-6;
-        let p = frame.ned_to_geodetic(&c.trajectory.kinematics(tau.min(c.duration_s)).pos_l_m);
-        out.extend(e.tick(t, Some(&nav_at(p, t)), &healthy()));
+        out.extend(e.tick(t, Some(&on_plan(c, tau, t)), &healthy()));
     }
     out
+}
+
+/// The estimate of a vehicle exactly on `c`'s plan (from home) `tau` s
+/// into it: position, velocity and attitude.
+fn on_plan(c: &Candidate, tau: f64, t_us: u64) -> NavOutput {
+    let k = c.trajectory.kinematics(tau.min(c.duration_s));
+    NavOutput {
+        vel_ned_mps: k.vel_l_mps,
+        q_nb: k.q_lb,
+        ..nav_at(LocalNed::new(home()).ned_to_geodetic(&k.pos_l_m), t_us)
+    }
 }
 
 #[test]
@@ -1021,9 +1032,10 @@ fn a_stopped_rover_turns_on_the_spot_by_heading_targets() {
     // alone, no correction that would drive the rover off the spot.
     let frame = LocalNed::new(home());
     let east = frame.ned_to_geodetic(&Vector3::new(0.0, 1.0, 0.0));
-    let still = |t| NavOutput {
+    let still = |t: u64| NavOutput {
         vel_ned_mps: Vector3::zeros(),
-        ..nav_at(east, t)
+        position: east,
+        ..on_plan(&c, (t - t0) as f64 * 1e-6, t)
     };
     e.on_heartbeat(t0, true, guided_mode(stack, af));
     let _ = e.tick(t0, Some(&nav_at(home(), t0)), &healthy());
