@@ -775,6 +775,20 @@ impl OnboardConfig {
                 "must be 1 to 10 000 m",
             ),
             (
+                "maneuvers.fly.plane_airspeed_min_mps",
+                f.plane_airspeed_min_mps,
+                1.0,
+                200.0,
+                "must be 1 to 200 m/s",
+            ),
+            (
+                "maneuvers.fly.plane_airspeed_max_mps",
+                f.plane_airspeed_max_mps,
+                1.0,
+                200.0,
+                "must be 1 to 200 m/s",
+            ),
+            (
                 "maneuvers.fly.max_heading_error_deg",
                 f.max_heading_error_deg,
                 1.0,
@@ -791,6 +805,13 @@ impl OnboardConfig {
                 "maneuvers.fly.min_height_m",
                 f.min_height_m,
                 "must be below maneuvers.fly.max_height_m",
+            ));
+        }
+        if f.plane_airspeed_min_mps >= f.plane_airspeed_max_mps {
+            return Err(bad(
+                "maneuvers.fly.plane_airspeed_min_mps",
+                f.plane_airspeed_min_mps,
+                "must be below maneuvers.fly.plane_airspeed_max_mps",
             ));
         }
         if let Some([lat, lon, alt]) = f.home {

@@ -2,8 +2,9 @@
 //! enabled = true`): the chosen candidate's trajectory streamed to the
 //! autopilot as SET_POSITION_TARGET_GLOBAL_INT setpoints — or, to
 //! ArduPlane, whose GUIDED flies no position targets, as its bank-angle
-//! schedule (SET_ATTITUDE_TARGET, the roll forced) and altitude profile
-//! ([`mavins_link::plane_guided`]) — inside the safety model of
+//! schedule (SET_ATTITUDE_TARGET, the roll forced), altitude profile and,
+//! in a speed change, airspeed profile ([`mavins_link::plane_guided`]) —
+//! inside the safety model of
 //! docs/SAFETY.md. Pure (no I/O, no clock): the node feeds it the
 //! autopilot's HEARTBEAT, RC_CHANNELS, GCS commands and the estimator's
 //! output, and sends what it returns.
@@ -64,13 +65,32 @@ pub const PLANE_CROSS_TRACK_LOOKAHEAD_S: f64 = 5.0;
 /// (a bank target must stay below 90°).
 pub const PLANE_MAX_BANK_RAD: f64 = 1.2;
 
-/// ArduPlane: largest along-track (speed) and vertical acceleration of a
-/// manoeuvre it is asked to fly, m/s². Its speed and pitch stay with TECS
-/// (only the roll is forced, the altitude given at 2 Hz), so speed pulses,
-/// pitch doublets and quick climbs cannot be flown as planned and are
-/// refused ([`steerable`]); turns, S-turns, figure-eights and roll doublets
-/// ask ≤ 0.07 m/s² along the track and none vertically.
-pub const PLANE_MAX_ALONG_VERTICAL_MPS2: f64 = 0.5;
+/// ArduPlane: largest vertical acceleration of a manoeuvre it is asked to
+/// fly, m/s². Its pitch stays with TECS (only the roll is forced, the
+/// altitude given at 2 Hz), so pitch doublets and quick climbs cannot be
+/// flown as planned and are refused ([`steerable`]); turns, S-turns,
+/// figure-eights, roll doublets and speed pulses ask none vertically.
+pub const PLANE_MAX_VERTICAL_MPS2: f64 = 0.5;
+
+/// ArduPlane: a manoeuvre asking more than this along the track, m/s²,
+/// changes the speed: it is flown with airspeed targets
+/// (MAV_CMD_GUIDED_CHANGE_SPEED, [`plane_guided::airspeed_target`]) beside
+/// the bank targets, and needs the autopilot's airspeed (VFR_HUD). Turns
+/// ask ≤ 0.07 m/s² along the track.
+pub const PLANE_SPEED_CHANGE_MPS2: f64 = 0.5;
+
+/// ArduPlane: largest along-track acceleration it is asked to fly, m/s²
+/// (thrust and drag of a small aircraft; the fixed-wing speed pulse asks
+/// 2.2).
+pub const PLANE_MAX_ALONG_MPS2: f64 = 2.5;
+
+/// ArduPlane: an airspeed (VFR_HUD) older than this is unknown, µs.
+pub const PLANE_AIRSPEED_MAX_AGE_US: u64 = 2_000_000;
+
+/// ArduPlane: the airspeed targets lead the plan by this much, s (each
+/// asks the planned airspeed this far ahead, at the rate that reaches it
+/// then: ArduPlane's slewed demand then follows the plan).
+pub const PLANE_AIRSPEED_LEAD_S: f64 = 0.5;
 
 /// ArduPilot Rover: gain of the position correction added to the planned
 /// velocity, 1/s (Rover flies no position target on the move: it drives to
@@ -143,6 +163,13 @@ pub struct FlyConfig {
     /// estimated yaw this far from the planned one for
     /// [`TRACK_ERROR_PERSIST_S`] aborts, deg.
     pub max_heading_error_deg: f64,
+    /// ArduPlane's `AIRSPEED_MIN` / `AIRSPEED_MAX` (set them to the
+    /// vehicle's parameters), m/s: a speed change that would ask an
+    /// airspeed outside is refused before it starts (ArduPlane would refuse
+    /// the target in flight, and the manoeuvre would be aborted).
+    pub plane_airspeed_min_mps: f64,
+    /// See `plane_airspeed_min_mps`.
+    pub plane_airspeed_max_mps: f64,
 }
 
 impl Default for FlyConfig {
@@ -161,6 +188,8 @@ impl Default for FlyConfig {
             max_track_error_m: 15.0,
             max_track_error_plane_m: 60.0,
             max_heading_error_deg: 60.0,
+            plane_airspeed_min_mps: 9.0,
+            plane_airspeed_max_mps: 22.0,
         }
     }
 }
@@ -187,7 +216,8 @@ pub enum Refusal {
     /// and engage again.
     Latched,
     /// The stack cannot be steered through this candidate (ArduPlane: a
-    /// speed change or a pitch manoeuvre; [`steerable`]).
+    /// pitch manoeuvre, or a speed change without a known airspeed;
+    /// [`steerable`]).
     NotSteerable(String),
 }
 
@@ -247,6 +277,10 @@ pub enum Abort {
     /// The vehicle stayed off the plan (position or heading) for
     /// [`TRACK_ERROR_PERSIST_S`]: it is not flying what it is sent.
     Tracking(String),
+    /// The autopilot refused a command of the manoeuvre (ArduPlane: an
+    /// airspeed target outside `AIRSPEED_MIN` … `AIRSPEED_MAX`, or a build
+    /// without GUIDED slews).
+    Refused(String),
     /// A GCS commanded the autopilot (a mode, or a pause): its command
     /// stands, nothing is sent after it.
     GcsModeCommand,
@@ -258,7 +292,11 @@ impl Abort {
     fn we_hand_back(&self) -> bool {
         matches!(
             self,
-            Abort::Fence(_) | Abort::Estimator(_) | Abort::GcsPause | Abort::Tracking(_)
+            Abort::Fence(_)
+                | Abort::Estimator(_)
+                | Abort::GcsPause
+                | Abort::Tracking(_)
+                | Abort::Refused(_)
         )
     }
 
@@ -273,6 +311,7 @@ impl Abort {
             Abort::GcsPause => "GCS pause",
             Abort::GcsModeCommand => "GCS mode command",
             Abort::Tracking(_) => "tracking",
+            Abort::Refused(_) => "refused",
         }
     }
 }
@@ -297,6 +336,8 @@ pub struct FlyCounters {
     pub setpoints_sent: u64,
     /// ArduPlane: altitude targets sent beside the bank targets.
     pub altitude_targets_sent: u64,
+    /// ArduPlane: airspeed targets sent beside the bank targets.
+    pub airspeed_targets_sent: u64,
     /// "Stay as you are" setpoints of PX4 pre-streams.
     pub prestream_setpoints_sent: u64,
     /// Manoeuvres started.
@@ -325,6 +366,8 @@ struct VehicleState {
     /// RC channels 1, 2, 4 (roll, pitch, yaw), µs.
     sticks: Option<[u16; 3]>,
     override_seen: bool,
+    /// ArduPlane's airspeed (VFR_HUD), m/s, and when it came, µs.
+    airspeed: Option<(f64, u64)>,
 }
 
 /// A manoeuvre in flight.
@@ -340,6 +383,9 @@ struct Active {
     /// Since when the vehicle has been off the plan beyond the tracking
     /// watchdog's limits, µs.
     off_track_since_us: Option<u64>,
+    /// ArduPlane flying a speed change: the airspeed at the start, m/s
+    /// (the airspeed targets are it plus the planned change of speed).
+    airspeed0_mps: Option<f64>,
 }
 
 /// An offer waiting for the pilot to engage OFFBOARD (PX4 pre-stream).
@@ -444,6 +490,23 @@ impl Executor {
     /// hold-mode command), the vehicle is still in GUIDED / OFFBOARD with
     /// nothing streaming — said at once, so the pilot takes over.
     pub fn on_command_ack(&mut self, command: MavCmd, result: MavResult) -> Vec<FlyAction> {
+        if command == MavCmd::MAV_CMD_GUIDED_CHANGE_SPEED {
+            let speed_change = self
+                .active
+                .as_ref()
+                .is_some_and(|a| a.airspeed0_mps.is_some());
+            if !speed_change
+                || matches!(
+                    result,
+                    MavResult::MAV_RESULT_ACCEPTED | MavResult::MAV_RESULT_IN_PROGRESS
+                )
+            {
+                return Vec::new();
+            }
+            let name = format!("{result:?}");
+            let short = name.trim_start_matches("MAV_RESULT_");
+            return self.abort(Abort::Refused(format!("airspeed {short}")));
+        }
         if !self.awaiting_hand_back_ack || command != MavCmd::MAV_CMD_DO_SET_MODE {
             return Vec::new();
         }
@@ -460,6 +523,23 @@ impl Executor {
         let mut t = format!("INS: hold refused ({short}): take over");
         truncate(&mut t);
         vec![FlyAction::Report(MavSeverity::MAV_SEVERITY_CRITICAL, t)]
+    }
+
+    /// The autopilot's VFR_HUD at our time `now_us`: its airspeed, m/s
+    /// (ArduPlane's speed changes are flown relative to it).
+    pub fn on_vfr_hud(&mut self, now_us: u64, airspeed_mps: f32) {
+        let a = f64::from(airspeed_mps);
+        if a.is_finite() && a > 0.0 {
+            self.vehicle.airspeed = Some((a, now_us));
+        }
+    }
+
+    /// The autopilot's airspeed if fresh at `now_us`, m/s.
+    fn airspeed(&self, now_us: u64) -> Option<f64> {
+        self.vehicle
+            .airspeed
+            .filter(|(_, t)| now_us.saturating_sub(*t) <= PLANE_AIRSPEED_MAX_AGE_US)
+            .map(|(a, _)| a)
     }
 
     /// Someone (not us) sent RC_CHANNELS_OVERRIDE.
@@ -567,8 +647,32 @@ impl Executor {
         if let Some(w) = candidate.envelope.exceeds(&self.limits) {
             return Err(Refusal::Envelope(w));
         }
-        steerable(command::steering(self.stack, self.airframe), candidate)
-            .map_err(Refusal::NotSteerable)?;
+        let steering = command::steering(self.stack, self.airframe);
+        steerable(steering, candidate).map_err(Refusal::NotSteerable)?;
+        if steering == Steering::BankAndAltitude && changes_speed(candidate) {
+            let Some(a0) = self.airspeed(now_us) else {
+                return Err(Refusal::NotSteerable(
+                    "ArduPlane: no airspeed (VFR_HUD)".into(),
+                ));
+            };
+            let (lo, hi) = speed_range(candidate);
+            let (min, max) = (
+                self.cfg.plane_airspeed_min_mps,
+                self.cfg.plane_airspeed_max_mps,
+            );
+            if a0 + hi > max {
+                return Err(Refusal::NotSteerable(format!(
+                    "ArduPlane: {:.1} m/s > max {max:.0}",
+                    a0 + hi
+                )));
+            }
+            if a0 + lo < min {
+                return Err(Refusal::NotSteerable(format!(
+                    "ArduPlane: {:.1} m/s < min {min:.0}",
+                    a0 + lo
+                )));
+            }
+        }
         if self.home.is_none() {
             return Err(Refusal::Fence("no home yet".into()));
         }
@@ -644,6 +748,10 @@ impl Executor {
             next_altitude_us: now_us,
             sticks0: self.vehicle.sticks,
             off_track_since_us: None,
+            airspeed0_mps: match command::steering(self.stack, self.airframe) {
+                Steering::BankAndAltitude if changes_speed(candidate) => self.airspeed(now_us),
+                _ => None,
+            },
         });
         let mut t = format!(
             "INS: flying {} {:.0}s",
@@ -698,14 +806,18 @@ impl Executor {
         let period_us = (1e6 / self.cfg.setpoint_rate_hz.max(5.0)) as u64;
         let altitude_due = now_us >= active.next_altitude_us;
         let due = self.commands_due(active, now_us, t_s, nav, altitude_due);
-        let Ok((setpoint, altitude)) = due else {
+        let Ok((setpoint, beside)) = due else {
             return self.abort(Abort::Estimator("setpoint not finite".into()));
         };
         self.counters.setpoints_sent += 1;
-        let sent_altitude = altitude.is_some();
+        let sent_altitude = altitude_due && !beside.is_empty();
         let mut out = vec![FlyAction::Send(Box::new(setpoint))];
-        if let Some(m) = altitude {
-            self.counters.altitude_targets_sent += 1;
+        for m in beside {
+            if matches!(m, MavMessage::COMMAND_INT(_)) {
+                self.counters.airspeed_targets_sent += 1;
+            } else {
+                self.counters.altitude_targets_sent += 1;
+            }
             out.push(FlyAction::Send(Box::new(m)));
         }
         if let Some(a) = self.active.as_mut() {
@@ -718,8 +830,10 @@ impl Executor {
     }
 
     /// The setpoint due at `t_s` into `active`'s manoeuvre, as the stack
-    /// is steered ([`Steering`]), and ArduPlane's altitude target when
-    /// `altitude_due`.
+    /// is steered ([`Steering`]), and beside it, when `altitude_due`,
+    /// ArduPlane's altitude target and, in a speed change, its airspeed
+    /// target: the airspeed at the start plus the planned change of speed
+    /// [`PLANE_AIRSPEED_LEAD_S`] ahead, at the rate that gets there then.
     fn commands_due(
         &self,
         active: &Active,
@@ -727,7 +841,7 @@ impl Executor {
         t_s: f64,
         nav: Option<&NavOutput>,
         altitude_due: bool,
-    ) -> Result<(MavMessage, Option<MavMessage>), command::SetpointError> {
+    ) -> Result<(MavMessage, Vec<MavMessage>), command::SetpointError> {
         let time_boot_ms = (now_us / 1000) as u32;
         let (sys, comp) = self.target;
         match command::steering(self.stack, self.airframe) {
@@ -736,29 +850,46 @@ impl Executor {
                 let mask = command::setpoint_type_mask(self.stack);
                 Ok((
                     command::set_position_target_global(time_boot_ms, sys, comp, mask, &sp)?,
-                    None,
+                    Vec::new(),
                 ))
             }
-            Steering::VelocityTargets => {
-                Ok((self.rover_target(active, time_boot_ms, t_s, nav)?, None))
-            }
+            Steering::VelocityTargets => Ok((
+                self.rover_target(active, time_boot_ms, t_s, nav)?,
+                Vec::new(),
+            )),
             Steering::BankAndAltitude => {
                 let k = active.candidate.trajectory.kinematics(t_s);
                 let bank =
                     plane_guided::bank_target(time_boot_ms, sys, comp, self.bank(active, &k, nav))?;
-                let altitude = if altitude_due {
+                let mut beside = Vec::new();
+                if altitude_due {
                     let h = active.frame.ned_to_geodetic(&k.pos_l_m).h_m;
                     let amsl = h - self.geoid_undulation_m;
-                    Some(plane_guided::altitude_target(
+                    beside.push(plane_guided::altitude_target(
                         time_boot_ms,
                         sys,
                         comp,
                         amsl,
-                    )?)
-                } else {
-                    None
-                };
-                Ok((bank, altitude))
+                    )?);
+                    if let Some(a0) = active.airspeed0_mps {
+                        let traj = &active.candidate.trajectory;
+                        let speed = |t: f64| {
+                            traj.kinematics(t.min(active.candidate.duration_s))
+                                .vel_l_mps
+                                .norm()
+                        };
+                        let v0 = speed(0.0);
+                        let (now, ahead) = (speed(t_s), speed(t_s + PLANE_AIRSPEED_LEAD_S));
+                        let rate = ((ahead - now).abs() / PLANE_AIRSPEED_LEAD_S).max(0.05);
+                        beside.push(plane_guided::airspeed_target(
+                            sys,
+                            comp,
+                            a0 + ahead - v0,
+                            rate,
+                        )?);
+                    }
+                }
+                Ok((bank, beside))
             }
         }
     }
@@ -1051,7 +1182,9 @@ impl Executor {
         self.gcs_abort = None;
         *self.counters.aborted.entry(why.name()).or_default() += 1;
         let detail = match &why {
-            Abort::Fence(w) | Abort::Estimator(w) | Abort::Tracking(w) => format!(": {w}"),
+            Abort::Fence(w) | Abort::Estimator(w) | Abort::Tracking(w) | Abort::Refused(w) => {
+                format!(": {w}")
+            }
             _ => String::new(),
         };
         let mut t = format!("INS: maneuver aborted ({}){detail}", why.name());
@@ -1067,13 +1200,45 @@ impl Executor {
 
 /// Whether a stack steered as `steering` can fly `candidate` as planned:
 /// ArduPlane ([`Steering::BankAndAltitude`]) only what asks at most
-/// [`PLANE_MAX_ALONG_VERTICAL_MPS2`] along the track and vertically
-/// (checked every 0.25 s of its trajectory); every other stack anything.
-/// The error names what it would need.
+/// [`PLANE_MAX_VERTICAL_MPS2`] vertically and [`PLANE_MAX_ALONG_MPS2`]
+/// along the track (checked every 0.25 s of its trajectory); every other
+/// stack anything. The error names what it would need.
 pub fn steerable(steering: Steering, candidate: &Candidate) -> Result<(), String> {
     if steering != Steering::BankAndAltitude {
         return Ok(());
     }
+    let (along, vertical) = peak_accelerations(candidate);
+    if vertical > PLANE_MAX_VERTICAL_MPS2 {
+        return Err(format!("ArduPlane: no pitch/climb {vertical:.1}m/s2"));
+    }
+    if along > PLANE_MAX_ALONG_MPS2 {
+        return Err(format!(
+            "ArduPlane: accel {along:.1}m/s2 > {PLANE_MAX_ALONG_MPS2}"
+        ));
+    }
+    Ok(())
+}
+
+/// True when `candidate` changes the speed (more than
+/// [`PLANE_SPEED_CHANGE_MPS2`] along the track).
+fn changes_speed(candidate: &Candidate) -> bool {
+    peak_accelerations(candidate).0 > PLANE_SPEED_CHANGE_MPS2
+}
+
+/// The lowest and highest planned speed of `candidate` less its start
+/// speed (every 0.25 s), m/s.
+fn speed_range(candidate: &Candidate) -> (f64, f64) {
+    let speed = |t: f64| candidate.trajectory.kinematics(t).vel_l_mps.norm();
+    let v0 = speed(0.0);
+    let n = (candidate.duration_s / 0.25).ceil() as usize;
+    (0..=n)
+        .map(|i| speed((i as f64 * 0.25).min(candidate.duration_s)) - v0)
+        .fold((0.0f64, 0.0f64), |(lo, hi), d| (lo.min(d), hi.max(d)))
+}
+
+/// The largest along-track and vertical accelerations of `candidate`'s
+/// trajectory (every 0.25 s), m/s².
+fn peak_accelerations(candidate: &Candidate) -> (f64, f64) {
     let n = (candidate.duration_s / 0.25).ceil() as usize;
     let (mut along, mut vertical) = (0.0f64, 0.0f64);
     for i in 0..=n {
@@ -1086,13 +1251,7 @@ pub fn steerable(steering: Steering, candidate: &Candidate) -> Result<(), String
         }
         vertical = vertical.max(a.z.abs());
     }
-    if along > PLANE_MAX_ALONG_VERTICAL_MPS2 {
-        return Err(format!("ArduPlane: no speed change {along:.1}m/s2"));
-    }
-    if vertical > PLANE_MAX_ALONG_VERTICAL_MPS2 {
-        return Err(format!("ArduPlane: no pitch/climb {vertical:.1}m/s2"));
-    }
-    Ok(())
+    (along, vertical)
 }
 
 /// How far the estimate `nav` is from the planned motion `k` (in

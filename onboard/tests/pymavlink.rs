@@ -559,6 +559,19 @@ fn pymavlink_decodes_every_message_we_send_field_by_field() {
         }),
     );
 
+    // ArduPlane's speed change: COMMAND_INT MAV_CMD_GUIDED_CHANGE_SPEED
+    // (43000, ardupilotmega), airspeed type, m/s, m/s².
+    f.add(
+        &mavins_link::plane_guided::airspeed_target(1, 1, 18.5, 1.25).expect("finite"),
+        "COMMAND_INT",
+        json!({
+            "target_system": 1, "target_component": 1,
+            "command": en("MAV_CMD_GUIDED_CHANGE_SPEED"), "frame": en("MAV_FRAME_GLOBAL"),
+            "param1": 0.0, "param2": 18.5, "param3": 1.25, "param4": 0.0,
+            "x": 0, "y": 0, "z": 0.0, "current": 0, "autocontinue": 0,
+        }),
+    );
+
     // Signed frames (what a GCS link sends with a key): verified by pymavlink.
     let key_bytes: [u8; 32] = std::array::from_fn(|i| (i as u8).wrapping_mul(7).wrapping_add(3));
     let key = SigningKey::from_bytes(key_bytes);
@@ -589,7 +602,7 @@ fn pymavlink_decodes_every_message_we_send_field_by_field() {
         "must_cover": ["ODOMETRY", "VISION_POSITION_ESTIMATE", "VISION_SPEED_ESTIMATE", "GPS_INPUT",
                        "HEARTBEAT", "ESTIMATOR_STATUS", "NAMED_VALUE_FLOAT", "STATUSTEXT",
                        "COMMAND_LONG", "REQUEST_DATA_STREAM", "TIMESYNC",
-                       "SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_GLOBAL_INT"],
+                       "SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_GLOBAL_INT", "COMMAND_INT"],
     });
     std::fs::write(&expect, doc.to_string()).expect("write expectations");
     let (ok, out) = python(

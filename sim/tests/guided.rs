@@ -873,6 +873,108 @@ fn given_arduplane_in_guided_when_a_bank_is_forced_then_it_turns_and_climbs_as_t
     }
 }
 
+/// GIVEN the ArduPilot fixed-wing (about 19.5 m/s) in GUIDED, a 20° bank
+/// forced at 10 Hz WHEN MAV_CMD_GUIDED_CHANGE_SPEED asks 16 m/s at 1 m/s²
+/// at 8 s THEN it is accepted and the aircraft slows at 1 ± 0.25 m/s²,
+/// reaching 16 m/s ± 0.3 by 16 s while still
+/// turning; asked outside GUIDED it is FAILED, below AIRSPEED_MIN FAILED,
+/// as ground speed DENIED; PX4 answers UNSUPPORTED.
+#[test]
+fn given_arduplane_in_guided_when_an_airspeed_is_asked_then_it_slows_at_the_rate_asked() {
+    use mavins_link::plane_guided::{airspeed_target, bank_target};
+    let sc = fixedwing_scenario();
+    let bank = 20f64.to_radians();
+    let acks = |rig: &Rig| -> Vec<(u64, MavResult)> {
+        rig.sent
+            .iter()
+            .filter_map(|(t, m)| match m {
+                MavMessage::COMMAND_ACK(a) if a.command == MavCmd::MAV_CMD_GUIDED_CHANGE_SPEED => {
+                    Some((*t, a.result))
+                }
+                _ => None,
+            })
+            .collect()
+    };
+    let ground_speed = |mut m: MavMessage| {
+        if let MavMessage::COMMAND_INT(c) = &mut m {
+            c.param1 = 1.0;
+        }
+        m
+    };
+    let fly = |flavour: Flavour| {
+        let mut rig = Rig::flavour(&sc, flavour);
+        let af = airframe(&sc);
+        rig.run(20_000_000, |t| {
+            let mut m = Vec::new();
+            if t == 1_000_000 {
+                // Outside GUIDED: FAILED.
+                m.push(airspeed_target(1, 1, 16.0, 1.0).expect("valid"));
+            }
+            if t == 2_500_000 {
+                m.push(set_mode(flavour, af, FlightMode::Guided));
+            }
+            if every(t, 5_000_000, 20_000_000, 100_000) {
+                m.push(bank_target((t / 1000) as u32, 1, 1, bank).expect("finite"));
+            }
+            if t == 7_000_000 {
+                m.push(airspeed_target(1, 1, 6.0, 1.0).expect("valid"));
+                m.push(ground_speed(
+                    airspeed_target(1, 1, 16.0, 1.0).expect("valid"),
+                ));
+            }
+            if t == 8_000_000 {
+                m.push(airspeed_target(1, 1, 16.0, 1.0).expect("valid"));
+            }
+            m
+        });
+        rig
+    };
+    let rig = fly(Flavour::ArduPilot);
+    let results: Vec<MavResult> = acks(&rig).into_iter().map(|(_, r)| r).collect();
+    assert_eq!(
+        results,
+        [
+            MavResult::MAV_RESULT_FAILED,
+            MavResult::MAV_RESULT_FAILED,
+            MavResult::MAV_RESULT_DENIED,
+            MavResult::MAV_RESULT_ACCEPTED
+        ]
+    );
+    let speed = |t: f64| rig.sim.flat_at(t).vel_mps.xy().norm();
+    let v0 = speed(7.9);
+    println!(
+        "ArduPlane speed: {v0:.2} m/s at 7.9 s, {:.2} at 10, {:.2} at 12, {:.2} at 16 s",
+        speed(10.0),
+        speed(12.0),
+        speed(16.0)
+    );
+    assert!(v0 > 19.0, "{v0} m/s before the target");
+    let decel = (speed(9.5) - speed(11.5)) / 2.0;
+    assert!((decel - 1.0).abs() < 0.25, "{decel} m/s² in 9.5–11.5 s");
+    assert!(
+        (speed(16.0) - 16.0).abs() < 0.3,
+        "{} m/s at 16 s",
+        speed(16.0)
+    );
+    // Still turning with the forced bank at the new speed: ω = g tan φ / V.
+    let course = |t: f64| {
+        let v = rig.sim.flat_at(t).vel_mps;
+        v.y.atan2(v.x)
+    };
+    let rate = mavins_core::geodesy::wrap_pi(course(19.0) - course(17.0)) / 2.0;
+    let want = 9.806_65 * bank.tan() / speed(18.0);
+    assert!(
+        (rate / want - 1.0).abs() < 0.05,
+        "turn rate {rate} vs {want}"
+    );
+    // PX4 has no such command.
+    let px4 = fly(Flavour::Px4);
+    assert!(acks(&px4)
+        .iter()
+        .all(|(_, r)| *r == MavResult::MAV_RESULT_UNSUPPORTED));
+    assert_eq!(acks(&px4).len(), 4);
+}
+
 #[test]
 fn given_a_global_int_target_when_flown_then_it_matches_its_local_ned_equivalent() {
     // GIVEN a hover and a point 40 m north, 30 m west, 35 m up, sent as

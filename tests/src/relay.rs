@@ -121,6 +121,15 @@ pub struct RelayReport {
     pub bank_targets: Vec<(f64, f64)>,
     /// The autopilot's ATTITUDE: relay time, s, roll and yaw, deg.
     pub autopilot_attitude: Vec<(f64, f64, f64)>,
+    /// The autopilot's VFR_HUD: relay time, s, and airspeed, m/s.
+    pub autopilot_airspeed: Vec<(f64, f64)>,
+    /// MAV_CMD_GUIDED_CHANGE_SPEED from the onboard program, as ArduPlane
+    /// reads it: relay time, s, airspeed, m/s, and slew rate, m/s² (NaN:
+    /// invalid).
+    pub airspeed_targets: Vec<(f64, f64, f64)>,
+    /// The autopilot's COMMAND_ACKs of MAV_CMD_GUIDED_CHANGE_SPEED: relay
+    /// time, s, and the result.
+    pub airspeed_acks: Vec<(f64, mavins_link::dialect::MavResult)>,
     /// Each SET_POSITION_TARGET_GLOBAL_INT from the onboard program as
     /// sent: relay time, s, `type_mask` bits, its NED velocity, m/s, and
     /// yaw, rad.
@@ -448,11 +457,24 @@ fn resign(datagram: &[u8], signer: &mavins_link::signing::Signer) -> Vec<u8> {
     out
 }
 
-/// Records the autopilot's HEARTBEAT mode when it changes.
+/// Records the autopilot's HEARTBEAT mode when it changes, its ATTITUDE,
+/// VFR_HUD, and COMMAND_ACKs of airspeed targets.
 fn watch_heartbeat(datagram: &[u8], t_s: f64, report: &Mutex<RelayReport>) {
     let mut parser = FrameParser::new();
     parser.push(datagram);
     while let Some((h, msg)) = parser.next_message() {
+        if let (1, MavMessage::VFR_HUD(v)) = (h.component_id, &msg) {
+            if let Ok(mut r) = report.lock() {
+                r.autopilot_airspeed.push((t_s, f64::from(v.airspeed)));
+            }
+        }
+        if let (1, MavMessage::COMMAND_ACK(a)) = (h.component_id, &msg) {
+            if a.command == mavins_link::dialect::MavCmd::MAV_CMD_GUIDED_CHANGE_SPEED {
+                if let Ok(mut r) = report.lock() {
+                    r.airspeed_acks.push((t_s, a.result));
+                }
+            }
+        }
         if let (1, MavMessage::ATTITUDE(a)) = (h.component_id, &msg) {
             if let Ok(mut r) = report.lock() {
                 r.autopilot_attitude.push((
@@ -525,6 +547,18 @@ fn observe(datagram: &[u8], t_s: f64, report: &Mutex<RelayReport>) {
                 if let Ok(mut r) = report.lock() {
                     r.from_onboard += 1;
                     r.bank_targets.push((t_s, roll));
+                }
+            }
+            MavMessage::COMMAND_INT(_)
+                if mavins_link::plane_guided::decode_airspeed_target(&msg).is_some() =>
+            {
+                let (v, a) = match mavins_link::plane_guided::decode_airspeed_target(&msg) {
+                    Some(Ok(t)) => (t.airspeed_mps, t.accel_mps2),
+                    _ => (f64::NAN, f64::NAN),
+                };
+                if let Ok(mut r) = report.lock() {
+                    r.from_onboard += 1;
+                    r.airspeed_targets.push((t_s, v, a));
                 }
             }
             MavMessage::COMMAND_LONG(c)

@@ -592,6 +592,99 @@ fn arduplane_flies_the_manoeuvre_as_a_forced_bank_and_is_handed_back_in_loiter()
     let _ = rig.stop();
 }
 
+/// GIVEN the simulator as ArduPlane (VFR_HUD asked for by mavins; the
+/// simulated aircraft's AIRSPEED_MAX, 25 m/s, in the config) and limits
+/// that leave only speed changes to fly (tilt ≤ 5°)
+/// WHEN the pilot engages GUIDED
+/// THEN the speed pulse goes out as airspeed targets at 2 Hz from the
+/// reported airspeed, each accepted; the simulated aircraft's airspeed
+/// rises by the pulse's 3 m/s and comes back (within 1 m/s: the modelled
+/// TECS lags and overshoots by a few tenths); LOITER after.
+#[test]
+fn arduplane_flies_a_speed_pulse_as_airspeed_targets_and_is_handed_back_in_loiter() {
+    let rig = Rig::start(
+        "plane-speed",
+        "[maneuvers]\ninterval_s = 5.0\n[maneuvers.limits]\nmax_tilt_deg = 5.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\nplane_airspeed_max_mps = 25.0\n",
+        &[],
+        200,
+        "arduplane",
+        180,
+    );
+    let relay = &rig.relay;
+    let r = wait_for(relay, "a refusal in AUTO", Duration::from_secs(120), |r| {
+        text_after(r, 0.0, "fly refused: not in GUIDED").is_some()
+    });
+    assert!(r.airspeed_targets.is_empty(), "airspeed targets in AUTO");
+    assert!(
+        !r.autopilot_airspeed.is_empty(),
+        "VFR_HUD was asked for and streams"
+    );
+    assert!(relay.send_to_autopilot(&set_mode(PLANE_GUIDED)));
+    let r = wait_for(relay, "the manoeuvre's end", Duration::from_secs(90), |r| {
+        text_after(r, 0.0, "done, hold").is_some()
+    });
+    let t_fly = text_after(&r, 0.0, "INS: flying").unwrap_or(f64::NAN);
+    let t_done = text_after(&r, 0.0, "done, hold").unwrap_or(f64::NAN);
+    let flying = r
+        .statustext
+        .iter()
+        .find(|(t, _)| *t == t_fly)
+        .map(|x| x.1.clone())
+        .unwrap_or_default();
+    let targets = r.airspeed_targets.clone();
+    let rate = targets.len() as f64 / (t_done - t_fly);
+    let airspeed_at = |t: f64| {
+        r.autopilot_airspeed
+            .iter()
+            .find(|(ta, _)| *ta >= t)
+            .map_or(f64::NAN, |x| x.1)
+    };
+    let a0 = airspeed_at(t_fly - 0.5);
+    let flown: Vec<f64> = r
+        .autopilot_airspeed
+        .iter()
+        .filter(|(t, _)| *t >= t_fly && *t <= t_done + 1.0)
+        .map(|x| x.1 - a0)
+        .collect();
+    let peak = flown.iter().copied().fold(f64::MIN, f64::max);
+    let asked = targets.iter().map(|x| x.1 - a0).fold(f64::MIN, f64::max);
+    println!(
+        "{flying:?} {t_fly:.1}–{t_done:.1} s: {} airspeed targets ({rate:.1} Hz), {} acks {:?}; \
+         airspeed {a0:.2} m/s at the start, asked up to {asked:+.2}, flew up to {peak:+.2}",
+        targets.len(),
+        r.airspeed_acks.len(),
+        r.airspeed_acks.first().map(|a| a.1),
+    );
+    assert!(flying.starts_with("INS: flying speed pulse"), "{flying}");
+    assert!(rate > 1.5 && rate < 2.5, "airspeed target rate {rate} Hz");
+    assert!(targets.iter().all(|x| x.1.is_finite() && x.2 > 0.0));
+    assert!(
+        !r.airspeed_acks.is_empty()
+            && r.airspeed_acks
+                .iter()
+                .all(|a| a.1 == mavins_link::dialect::MavResult::MAV_RESULT_ACCEPTED),
+        "{:?}",
+        r.airspeed_acks
+    );
+    assert!((asked - 3.0).abs() < 0.3, "asked {asked:+.2} m/s");
+    assert!((peak - 3.0).abs() < 1.0, "flew {peak:+.2} m/s");
+    let r = wait_for(relay, "LOITER", Duration::from_secs(5), |r| {
+        r.autopilot_modes
+            .last()
+            .is_some_and(|m| m.1 == PLANE_LOITER)
+    });
+    assert!(r.airspeed_targets.iter().all(|x| x.0 <= t_done + 0.2));
+    // The pulse ends at the speed it started from.
+    let end = r
+        .autopilot_airspeed
+        .iter()
+        .find(|(t, _)| *t >= t_done)
+        .map_or(f64::NAN, |x| x.1 - a0);
+    println!("airspeed at the end {end:+.2} m/s");
+    assert!(end.abs() < 1.0, "back to the start's airspeed: {end:+.2}");
+    let _ = rig.stop();
+}
+
 /// ArduPilot Rover's mode numbers (`Rover/mode.h`).
 const ROVER_GUIDED: f32 = 15.0;
 const ROVER_HOLD: u32 = 4;

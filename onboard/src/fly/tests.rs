@@ -8,6 +8,7 @@ use mavins_link::command::{guided_mode, hold_mode};
 use nalgebra::{UnitQuaternion, Vector3};
 use std::f64::consts::FRAC_PI_2;
 
+mod plane_speed;
 mod tracking;
 
 const SYS: (u8, u8) = (1, 1);
@@ -887,9 +888,11 @@ fn sends_plane_loiter(actions: &[FlyAction]) -> bool {
 }
 
 /// GIVEN the fixed-wing catalogue WHEN judged for ArduPlane (only the
-/// roll forced, the altitude through TECS) THEN what changes the speed or
-/// needs pitch is refused with its reason and never flown, the turns are
-/// flown; every other stack can fly all of them.
+/// roll forced, the altitude and airspeed through TECS) THEN what needs
+/// pitch is refused with its reason and never flown, the turns and speed
+/// pulses are flown; every other stack can fly all of them. A speed pulse
+/// is refused at the start checks while the airspeed (VFR_HUD) is unknown
+/// or stale.
 #[test]
 fn arduplane_refuses_what_it_cannot_be_steered_through() {
     let start = StartState {
@@ -914,10 +917,6 @@ fn arduplane_refuses_what_it_cannot_be_steered_through() {
     println!("{refused:?}");
     let names: Vec<&str> = refused.iter().map(|r| r.0.as_str()).collect();
     assert!(
-        names.iter().any(|n| n.starts_with("speed pulse")),
-        "{refused:?}"
-    );
-    assert!(
         names.iter().any(|n| n.starts_with("pitch doublet")),
         "{refused:?}"
     );
@@ -928,6 +927,7 @@ fn arduplane_refuses_what_it_cannot_be_steered_through() {
         "roll doublet",
         "right turn",
         "straight on",
+        "speed pulse",
     ] {
         assert!(
             !names.iter().any(|n| n.starts_with(flown)),
@@ -950,9 +950,31 @@ fn arduplane_refuses_what_it_cannot_be_steered_through() {
         "{a:?}"
     );
     assert!(
-        reports(&a)[0].contains("ArduPlane: no speed change"),
+        reports(&a)[0] == "INS: fly refused: ArduPlane: no airspeed (VFR_HUD)",
         "{a:?}"
     );
+    // An airspeed 2.1 s old is as unknown.
+    e.on_vfr_hud(t - 2_100_000, 20.0);
+    let a = e.offer(t, pulse, &nav_at(home(), t), &healthy());
+    assert!(reports(&a)[0].contains("no airspeed"), "{a:?}");
+    // The catalogue's pulse is a speed change inside ArduPlane's limit; one
+    // twice as large (6 m/s in 3 s) asks more than ArduPlane is asked for.
+    assert!(changes_speed(pulse));
+    assert!(peak_accelerations(pulse).0 <= PLANE_MAX_ALONG_MPS2);
+    let big = CatalogueParams {
+        pulse_speed_mps: 6.0,
+        ..CatalogueParams::default()
+    };
+    let big = catalogue(VehicleKind::Fixedwing, start, &big)
+        .into_iter()
+        .find(|c| c.name.starts_with("speed pulse"))
+        .expect("in the catalogue");
+    let why = steerable(Steering::BankAndAltitude, &big).expect_err("too quick");
+    assert!(
+        why.starts_with("ArduPlane: accel ") && why.ends_with("m/s2 > 2.5"),
+        "{why}"
+    );
+    assert!(Refusal::NotSteerable(why).text().len() <= 50);
 }
 
 /// GIVEN ArduPilot Rover (a position target makes it drive there and stop,

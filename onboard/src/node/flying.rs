@@ -22,6 +22,11 @@ use crate::telemetry::{Event, EventKind};
 const RC_CHANNELS_HZ: f64 = 5.0;
 /// RC_CHANNELS' message id.
 const RC_CHANNELS_ID: u32 = 65;
+/// VFR_HUD (74) is asked for at this rate from ArduPlane in fly mode, Hz:
+/// its speed changes are flown relative to the airspeed.
+const VFR_HUD_HZ: f64 = 4.0;
+/// VFR_HUD's message id.
+const VFR_HUD_ID: u32 = 74;
 
 impl Node {
     /// True when `--maneuvers fly` was given and the config asks for it.
@@ -39,7 +44,8 @@ impl Node {
     }
 
     /// The autopilot was detected: the executor for it (PX4 or ArduPilot
-    /// only), and RC_CHANNELS for the stick check.
+    /// only), RC_CHANNELS for the stick check and, from ArduPlane, VFR_HUD
+    /// (its speed changes are flown relative to its airspeed).
     pub(super) fn fly_on_autopilot(&mut self, ap: Autopilot) {
         if !self.fly_wanted() {
             return;
@@ -73,13 +79,19 @@ impl Node {
             on_command_line = self.fly_on_command_line,
             "fly mode: executor ready"
         );
-        if let Ok(m) = outbound::set_message_interval(
-            ap.system_id,
-            ap.component_id,
-            RC_CHANNELS_ID,
-            MessageInterval::from_hz(RC_CHANNELS_HZ),
-        ) {
-            self.send_autopilot(m);
+        let mut wanted = vec![(RC_CHANNELS_ID, RC_CHANNELS_HZ)];
+        if command::steering(stack, airframe) == command::Steering::BankAndAltitude {
+            wanted.push((VFR_HUD_ID, VFR_HUD_HZ));
+        }
+        for (id, hz) in wanted {
+            if let Ok(m) = outbound::set_message_interval(
+                ap.system_id,
+                ap.component_id,
+                id,
+                MessageInterval::from_hz(hz),
+            ) {
+                self.send_autopilot(m);
+            }
         }
     }
 
@@ -114,6 +126,7 @@ impl Node {
             MavMessage::RC_CHANNELS(rc) if from_autopilot => {
                 fly.on_rc_channels(rc.chan1_raw, rc.chan2_raw, rc.chan4_raw)
             }
+            MavMessage::VFR_HUD(hud) if from_autopilot => fly.on_vfr_hud(local_us, hud.airspeed),
             MavMessage::RC_CHANNELS_OVERRIDE(_) => fly.on_rc_override(),
             // Only an ACK addressed to us (or to no one in particular) answers
             // our hand-back: one for a GCS's own mode command is not ours.

@@ -421,6 +421,25 @@ pub fn attitude(
     })
 }
 
+/// VFR_HUD: airspeed and ground speed, m/s; heading, deg (0–359); throttle,
+/// %; altitude AMSL, m; climb rate, m/s (up positive).
+pub fn vfr_hud(
+    airspeed_mps: f64,
+    groundspeed_mps: f64,
+    heading_deg: f64,
+    alt_amsl_m: f64,
+    climb_mps: f64,
+) -> MavMessage {
+    MavMessage::VFR_HUD(apm::VFR_HUD_DATA {
+        airspeed: airspeed_mps as f32,
+        groundspeed: groundspeed_mps as f32,
+        alt: alt_amsl_m as f32,
+        climb: climb_mps as f32,
+        heading: heading_deg.rem_euclid(360.0) as i16,
+        throttle: 0,
+    })
+}
+
 /// SYSTEM_TIME: `time_unix_usec` µs since the Unix epoch, `time_boot_ms` ms
 /// since boot.
 pub fn system_time(time_unix_usec: u64, time_boot_ms: u32) -> MavMessage {

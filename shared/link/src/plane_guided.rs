@@ -20,13 +20,24 @@
 //!   (`handle_change_alt_request`); latitude, longitude, velocity,
 //!   acceleration and yaw are not used.
 //!
+//! - **COMMAND_INT MAV_CMD_GUIDED_CHANGE_SPEED** (43000) in GUIDED only
+//!   (`handle_command_int_guided_slew_commands`, `ModeGuided::
+//!   handle_change_airspeed`): `param1` must be `SPEED_TYPE_AIRSPEED` (0,
+//!   else DENIED), `param2` the airspeed, m/s, inside `AIRSPEED_MIN` …
+//!   `AIRSPEED_MAX` (else refused), `param3` the rate at which the target
+//!   airspeed is slewed to it, m/s² (0: at once). Outside GUIDED it is
+//!   FAILED; leaving GUIDED forgets it (LOITER flies the cruise airspeed).
+//!
 //! So a fixed-wing manoeuvre is flown as its bank-angle schedule
 //! ([`bank_target`], roll forced, pitch and throttle left to TECS) with its
-//! altitude profile ([`altitude_target`]). [`decode_forced_attitude`] is the
-//! autopilot's side (the simulator's ArduPlane).
+//! altitude profile ([`altitude_target`]) and, where it changes the speed,
+//! its airspeed profile ([`airspeed_target`]). [`decode_forced_attitude`]
+//! and [`decode_airspeed_target`] are the autopilot's side (the simulator's
+//! ArduPlane).
 
 use mavlink::dialects::ardupilotmega::{
-    self as apm, AttitudeTargetTypemask as Am, MavMessage, PositionTargetTypemask as Tm,
+    self as apm, AttitudeTargetTypemask as Am, MavCmd, MavFrame, MavMessage,
+    PositionTargetTypemask as Tm,
 };
 
 use crate::command::{SetpointDecodeError, SetpointError};
@@ -110,6 +121,96 @@ pub fn altitude_target(
             )
         },
     ))
+}
+
+/// `SPEED_TYPE_AIRSPEED`: `param1` of MAV_CMD_GUIDED_CHANGE_SPEED.
+const SPEED_TYPE_AIRSPEED: f32 = 0.0;
+
+/// COMMAND_INT MAV_CMD_GUIDED_CHANGE_SPEED: ArduPlane's target airspeed
+/// `airspeed_mps` (m/s), slewed to at `accel_mps2` (m/s², > 0), to
+/// (`target_system`, `target_component`).
+///
+/// # Errors
+///
+/// [`SetpointError::NotFinite`] for a non-finite or non-positive airspeed,
+/// or a non-finite or non-positive rate (0 would mean "at once" to
+/// ArduPlane: a step the plan never asks for).
+pub fn airspeed_target(
+    target_system: u8,
+    target_component: u8,
+    airspeed_mps: f64,
+    accel_mps2: f64,
+) -> Result<MavMessage, SetpointError> {
+    let positive = |v: f64| v.is_finite() && v > 0.0;
+    if !(positive(airspeed_mps) && positive(accel_mps2)) {
+        return Err(SetpointError::NotFinite);
+    }
+    Ok(MavMessage::COMMAND_INT(apm::COMMAND_INT_DATA {
+        target_system,
+        target_component,
+        frame: MavFrame::MAV_FRAME_GLOBAL,
+        command: MavCmd::MAV_CMD_GUIDED_CHANGE_SPEED,
+        param1: SPEED_TYPE_AIRSPEED,
+        param2: airspeed_mps as f32,
+        param3: accel_mps2 as f32,
+        ..apm::COMMAND_INT_DATA::DEFAULT
+    }))
+}
+
+/// An airspeed target as ArduPlane takes it: the airspeed, m/s, and the
+/// rate it is slewed to it at, m/s² (1000 for ArduPlane's "0: at once").
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AirspeedTarget {
+    /// Target airspeed, m/s.
+    pub airspeed_mps: f64,
+    /// Slew rate of the target airspeed, m/s².
+    pub accel_mps2: f64,
+}
+
+/// Why ArduPlane refuses a MAV_CMD_GUIDED_CHANGE_SPEED (before its mode and
+/// `AIRSPEED_MIN`/`MAX` checks, which are the vehicle's).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum AirspeedTargetError {
+    /// `param1` is not `SPEED_TYPE_AIRSPEED` (ArduPlane: DENIED).
+    #[error("MAV_CMD_GUIDED_CHANGE_SPEED: speed type {0} (only 0, airspeed, is supported)")]
+    SpeedType(f32),
+    /// A non-finite airspeed or rate (refused here; ArduPlane would compare
+    /// a NaN with its limits and accept it).
+    #[error("MAV_CMD_GUIDED_CHANGE_SPEED: {0} not finite")]
+    NotFinite(&'static str),
+}
+
+/// Decodes `msg` as ArduPlane reads MAV_CMD_GUIDED_CHANGE_SPEED (see the
+/// module docs); `None` for any other message.
+///
+/// # Errors
+///
+/// [`AirspeedTargetError`] for a speed type other than airspeed or a
+/// non-finite value.
+pub fn decode_airspeed_target(
+    msg: &MavMessage,
+) -> Option<Result<AirspeedTarget, AirspeedTargetError>> {
+    let MavMessage::COMMAND_INT(c) = msg else {
+        return None;
+    };
+    if c.command != MavCmd::MAV_CMD_GUIDED_CHANGE_SPEED {
+        return None;
+    }
+    // ArduPlane: `int(packet.param1) != SPEED_TYPE_AIRSPEED`.
+    if !c.param1.is_finite() || c.param1.trunc() != SPEED_TYPE_AIRSPEED {
+        return Some(Err(AirspeedTargetError::SpeedType(c.param1)));
+    }
+    let (v, a) = (f64::from(c.param2), f64::from(c.param3));
+    if !v.is_finite() {
+        return Some(Err(AirspeedTargetError::NotFinite("airspeed")));
+    }
+    if !a.is_finite() {
+        return Some(Err(AirspeedTargetError::NotFinite("acceleration")));
+    }
+    Some(Ok(AirspeedTarget {
+        airspeed_mps: v,
+        accel_mps2: if a == 0.0 { 1000.0 } else { a.abs() },
+    }))
 }
 
 /// What a SET_ATTITUDE_TARGET forces in ArduPlane's GUIDED; `None`: left to
@@ -211,6 +312,50 @@ mod tests {
         assert_eq!(BANK_ONLY_MASK.bits(), 0xC6);
         assert!(bank_target(0, 1, 1, f64::NAN).is_err());
         assert!(bank_target(0, 1, 1, 91f64.to_radians()).is_err());
+    }
+
+    #[test]
+    fn an_airspeed_target_is_read_back_as_arduplane_reads_it() {
+        let m = airspeed_target(1, 1, 18.5, 1.2).expect("finite");
+        let MavMessage::COMMAND_INT(c) = &m else {
+            panic!("{m:?}");
+        };
+        assert_eq!(c.command as u32, 43000, "MAV_CMD_GUIDED_CHANGE_SPEED");
+        assert_eq!((c.target_system, c.target_component), (1, 1));
+        let t = decode_airspeed_target(&m).expect("ours").expect("valid");
+        assert!((t.airspeed_mps - 18.5).abs() < 1e-6 && (t.accel_mps2 - 1.2).abs() < 1e-6);
+        // ArduPlane's 0 rate is "at once"; a negative one its magnitude.
+        for (param3, want) in [(0.0f32, 1000.0), (-2.0, 2.0)] {
+            let m = MavMessage::COMMAND_INT(apm::COMMAND_INT_DATA {
+                param3,
+                ..match &m {
+                    MavMessage::COMMAND_INT(c) => c.clone(),
+                    _ => unreachable!(),
+                }
+            });
+            let t = decode_airspeed_target(&m).expect("ours").expect("valid");
+            assert_eq!(t.accel_mps2, want);
+        }
+        // Only airspeed (type 0; 1.7 truncates to 1, ground speed): refused.
+        for param1 in [1.0f32, 1.7, 2.0, f32::NAN] {
+            let m = MavMessage::COMMAND_INT(apm::COMMAND_INT_DATA {
+                param1,
+                command: MavCmd::MAV_CMD_GUIDED_CHANGE_SPEED,
+                param2: 15.0,
+                ..apm::COMMAND_INT_DATA::DEFAULT
+            });
+            assert!(matches!(
+                decode_airspeed_target(&m),
+                Some(Err(AirspeedTargetError::SpeedType(_)))
+            ));
+        }
+        // We never send a NaN, a step (rate 0) or a non-positive airspeed.
+        assert!(airspeed_target(1, 1, f64::NAN, 1.0).is_err());
+        assert!(airspeed_target(1, 1, 15.0, 0.0).is_err());
+        assert!(airspeed_target(1, 1, -3.0, 1.0).is_err());
+        // Other commands are not ours.
+        let other = MavMessage::COMMAND_INT(apm::COMMAND_INT_DATA::DEFAULT);
+        assert!(decode_airspeed_target(&other).is_none());
     }
 
     #[test]

@@ -16,6 +16,8 @@ pub const STREAM_RAW_SENSORS: u8 = 1;
 pub const STREAM_EXTENDED_STATUS: u8 = 2;
 /// `MAV_DATA_STREAM_EXTRA1`: ATTITUDE, SIMSTATE (and AHRS2, PID_TUNING).
 pub const STREAM_EXTRA1: u8 = 10;
+/// `MAV_DATA_STREAM_EXTRA2`: VFR_HUD.
+pub const STREAM_EXTRA2: u8 = 11;
 /// `MAV_DATA_STREAM_EXTRA3`: SYSTEM_TIME, EKF_STATUS_REPORT (and AHRS,
 /// VIBRATION, …).
 pub const STREAM_EXTRA3: u8 = 12;
@@ -33,10 +35,12 @@ pub fn group(stream_id: u8) -> &'static [Msg] {
             Msg::Simstate,
             Msg::SystemTime,
             Msg::EkfStatusReport,
+            Msg::VfrHud,
         ],
         STREAM_RAW_SENSORS => &[Msg::RawImu, Msg::ScaledImu2],
         STREAM_EXTENDED_STATUS => &[Msg::GpsRawInt],
         STREAM_EXTRA1 => &[Msg::Attitude, Msg::Simstate],
+        STREAM_EXTRA2 => &[Msg::VfrHud],
         STREAM_EXTRA3 => &[Msg::SystemTime, Msg::EkfStatusReport],
         _ => &[],
     }
@@ -64,6 +68,7 @@ pub fn supports(msg: Msg) -> bool {
             | Msg::SystemTime
             | Msg::Simstate
             | Msg::EkfStatusReport
+            | Msg::VfrHud
     )
 }
 

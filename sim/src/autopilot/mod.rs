@@ -657,6 +657,19 @@ impl Autopilot {
                 })
             }
             Msg::EkfStatusReport => ap::ekf_status_report(&self.ekf_status(t_us)),
+            Msg::VfrHud => {
+                // No wind is simulated: the airspeed is the true speed.
+                let f = sim.flat_at(t_us as f64 * 1e-6);
+                let truth = sim.truth_at(t_us);
+                let (_, _, yaw) = euler_from_quat(&truth.q_nb);
+                ap::vfr_hud(
+                    f.vel_mps.norm(),
+                    f.vel_mps.xy().norm(),
+                    yaw.to_degrees(),
+                    truth.position.h_m - self.cfg.geoid_undulation_m,
+                    -f.vel_mps.z,
+                )
+            }
         })
     }
 
@@ -1013,6 +1026,21 @@ impl Autopilot {
                 .on_setpoint(now_us, decoded, sim, &mut self.notes);
             return true;
         }
+        if let Some(decoded) = plane_guided::decode_airspeed_target(msg) {
+            let result = self.on_airspeed_target(decoded, now_us, sim);
+            if result != MavResult::MAV_RESULT_ACCEPTED {
+                self.notes.push(Note::Refused(format!(
+                    "MAV_CMD_GUIDED_CHANGE_SPEED: {result:?}"
+                )));
+            }
+            out.push(ap::command_ack(
+                MavCmd::MAV_CMD_GUIDED_CHANGE_SPEED,
+                result,
+                sys,
+                comp,
+            ));
+            return true;
+        }
         let (flavour, airframe) = (self.cfg.flavour, self.airframe);
         let before = (self.guidance.mode(), self.guidance.armed());
         let (command, result) = match msg {
@@ -1049,6 +1077,33 @@ impl Autopilot {
         }
         out.push(ap::command_ack(command, result, sys, comp));
         true
+    }
+
+    /// MAV_CMD_GUIDED_CHANGE_SPEED as ArduPlane answers it: UNSUPPORTED
+    /// by every other vehicle, FAILED outside GUIDED or outside
+    /// `AIRSPEED_MIN` … `AIRSPEED_MAX`, DENIED for a speed type other than
+    /// airspeed (or a NaN).
+    fn on_airspeed_target(
+        &mut self,
+        decoded: Result<plane_guided::AirspeedTarget, plane_guided::AirspeedTargetError>,
+        now_us: u64,
+        sim: &Simulation,
+    ) -> MavResult {
+        if !self.is_arduplane() {
+            return MavResult::MAV_RESULT_UNSUPPORTED;
+        }
+        if self.guidance.mode() != FlightMode::Guided {
+            return MavResult::MAV_RESULT_FAILED;
+        }
+        let Ok(t) = decoded else {
+            return MavResult::MAV_RESULT_DENIED;
+        };
+        let speed = sim.flat_at(now_us as f64 * 1e-6).vel_mps.norm();
+        if self.plane.on_airspeed(now_us, t, speed) {
+            MavResult::MAV_RESULT_ACCEPTED
+        } else {
+            MavResult::MAV_RESULT_FAILED
+        }
     }
 
     fn on_estimate(&mut self, e: &ExternalEstimate, now_us: u64, sim: &Simulation) {

@@ -9,15 +9,34 @@
 //! on the down axis (TECS: pitch and throttle are not forced). Without a
 //! fresh forced roll the aircraft flies straight and level at its speed
 //! (ArduPlane would loiter about its GUIDED point; not modelled).
+//!
+//! An airspeed target (MAV_CMD_GUIDED_CHANGE_SPEED, [`AirspeedTarget`])
+//! slews ArduPlane's demanded airspeed towards it at its rate, from the
+//! speed at the first target (`calc_airspeed_errors`); TECS is modelled as
+//! the follower flying the demand as the speed along the course, with the
+//! slew rate (clipped to ±[`MAX_ALONG_ACCEL_MPS2`], thrust and drag) as
+//! its acceleration feed-forward (ArduPlane's energy controller, which
+//! also trades height, is not modelled). No wind is simulated, so the
+//! airspeed is the speed. It takes effect with the next target the
+//! follower re-plans on (the 10 Hz forced rolls of a manoeuvre).
 
 use mavins_core::imu_error::STANDARD_GRAVITY_MPS2;
 use mavins_core::maneuver::attitude_law::Flat;
 use mavins_core::maneuver::trajectory::{FollowTarget, YawTarget};
-use mavins_link::plane_guided::{ForcedAttitude, FORCED_HOLD_US};
+use mavins_link::plane_guided::{AirspeedTarget, ForcedAttitude, FORCED_HOLD_US};
 
 /// ArduPlane's default `ROLL_LIMIT_DEG` (45°), rad: a forced roll is
 /// clipped to it.
 pub const ROLL_LIMIT_RAD: f64 = std::f64::consts::FRAC_PI_4;
+
+/// The simulated aircraft's `AIRSPEED_MIN` / `AIRSPEED_MAX`, m/s: an
+/// airspeed target outside is refused. ArduPlane's defaults are 9 / 22 m/s
+/// for its 15 m/s default cruise; the `fixedwing` scenario cruises at
+/// 20 m/s, so its maximum is set higher, as an integrator would.
+pub const AIRSPEED_RANGE_MPS: (f64, f64) = (9.0, 25.0);
+
+/// Largest along-track acceleration the modelled aircraft makes, m/s².
+pub const MAX_ALONG_ACCEL_MPS2: f64 = 3.0;
 
 /// Below this horizontal speed a bank gives no defined turn, m/s.
 const MIN_TURN_SPEED_MPS: f64 = 1.0;
@@ -29,6 +48,9 @@ pub struct PlaneGuided {
     roll: Option<(f64, u64)>,
     /// Target altitude as `L`'s down coordinate, m.
     alt_down_m: Option<f64>,
+    /// The airspeed demand: the target, its slew rate, and the demand
+    /// (m/s) at a time (µs) from which it slews.
+    airspeed: Option<(AirspeedTarget, f64, u64)>,
 }
 
 impl PlaneGuided {
@@ -43,6 +65,43 @@ impl PlaneGuided {
         if let Some(r) = f.roll_rad {
             self.roll = Some((r.clamp(-ROLL_LIMIT_RAD, ROLL_LIMIT_RAD), now_us));
         }
+    }
+
+    /// An airspeed target at `now_us`, the aircraft flying at `speed_mps`:
+    /// false (refused, nothing changes) outside [`AIRSPEED_RANGE_MPS`].
+    pub fn on_airspeed(&mut self, now_us: u64, t: AirspeedTarget, speed_mps: f64) -> bool {
+        let (lo, hi) = AIRSPEED_RANGE_MPS;
+        if !(lo..=hi).contains(&t.airspeed_mps) {
+            return false;
+        }
+        let demand = self.demand_at(now_us).unwrap_or(speed_mps);
+        self.airspeed = Some((t, demand, now_us));
+        true
+    }
+
+    /// The demanded airspeed at `now_us`, m/s: slewed from the last
+    /// target's start towards it at its rate.
+    pub fn demand_at(&self, now_us: u64) -> Option<f64> {
+        self.airspeed.map(|(t, d0, t0)| {
+            let step = t.accel_mps2 * now_us.saturating_sub(t0) as f64 * 1e-6;
+            let gap = t.airspeed_mps - d0;
+            d0 + gap.signum() * step.min(gap.abs())
+        })
+    }
+
+    /// The speed along the course TECS flies at `now_us` (the demand), m/s,
+    /// and its rate of change (the slew, clipped to
+    /// ±[`MAX_ALONG_ACCEL_MPS2`]), m/s²; `None` without an airspeed target.
+    fn along(&self, now_us: u64) -> Option<(f64, f64)> {
+        let (t, _, _) = self.airspeed?;
+        let d = self.demand_at(now_us)?;
+        let gap = t.airspeed_mps - d;
+        let rate = if gap.abs() > 1e-9 {
+            (t.accel_mps2 * gap.signum()).clamp(-MAX_ALONG_ACCEL_MPS2, MAX_ALONG_ACCEL_MPS2)
+        } else {
+            0.0
+        };
+        Some((d, rate))
     }
 
     /// A target altitude, `L` down, m.
@@ -70,6 +129,14 @@ impl PlaneGuided {
                 (right * a, -v * omega * omega)
             }
             _ => (nalgebra::Vector2::zeros(), nalgebra::Vector2::zeros()),
+        };
+        // With an airspeed target the demand is the speed along the course.
+        let (v, acc) = match self.along(now_us) {
+            Some((d, rate)) if speed > MIN_TURN_SPEED_MPS => {
+                let course = v / speed;
+                (course * d, acc + course * rate)
+            }
+            _ => (v, acc),
         };
         let (pos_z, vel_z) = match self.alt_down_m {
             Some(z) => (Some(z), None),
@@ -144,5 +211,50 @@ mod tests {
         assert_eq!(t.vel_mps[2], None);
         p.clear();
         assert_eq!(p.roll_at(5_000_000), None);
+    }
+
+    /// GIVEN ArduPlane at 15 m/s WHEN an airspeed target of 18 m/s at
+    /// 1 m/s² arrives THEN the demand slews at 1 m/s² from 15 and stops at
+    /// 18, the aircraft accelerates along its track by the slew rate plus
+    /// the lag, clipped to 3 m/s²; a target outside 9–22 m/s is refused.
+    #[test]
+    fn an_airspeed_target_is_slewed_to_and_flown_along_the_track() {
+        let mut p = PlaneGuided::default();
+        let t = |airspeed_mps| AirspeedTarget {
+            airspeed_mps,
+            accel_mps2: 1.0,
+        };
+        assert!(!p.on_airspeed(0, t(25.5), 15.0), "above AIRSPEED_MAX");
+        assert!(!p.on_airspeed(0, t(5.0), 15.0), "below AIRSPEED_MIN");
+        assert_eq!(p.demand_at(0), None);
+        assert!(p.on_airspeed(1_000_000, t(18.0), 15.0));
+        assert_eq!(p.demand_at(1_000_000), Some(15.0));
+        assert!((p.demand_at(2_500_000).unwrap_or(0.0) - 16.5).abs() < 1e-12);
+        assert_eq!(p.demand_at(9_000_000), Some(18.0));
+        // At 1.5 s: the demand, 16.5 m/s, along the course, rising at 1.
+        let t15 = p.target(2.5, 2_500_000, &flying_north(16.0));
+        assert!(
+            t15.vel_mps[0].is_some_and(|v| (v - 16.5).abs() < 1e-12),
+            "{t15:?}"
+        );
+        assert!(t15.vel_mps[1].is_some_and(|v| v.abs() < 1e-12));
+        assert!(t15.acc_mps2[0].is_some_and(|a| (a - 1.0).abs() < 1e-12));
+        // Reached: 18 m/s, no acceleration.
+        let t9 = p.target(9.0, 9_000_000, &flying_north(17.0));
+        assert_eq!((t9.vel_mps[0], t9.acc_mps2[0]), (Some(18.0), Some(0.0)));
+        // A faster slew than the aircraft makes is clipped.
+        let mut q = PlaneGuided::default();
+        let fast = AirspeedTarget {
+            airspeed_mps: 21.0,
+            accel_mps2: 8.0,
+        };
+        assert!(q.on_airspeed(0, fast, 15.0));
+        let a = q.target(0.1, 100_000, &flying_north(15.0)).acc_mps2;
+        assert_eq!(a[0], Some(MAX_ALONG_ACCEL_MPS2));
+        // A new target slews from the demand where it is (17 at 3 s).
+        assert!(p.on_airspeed(3_000_000, t(12.0), 16.8));
+        assert!((p.demand_at(4_000_000).unwrap_or(0.0) - 16.0).abs() < 1e-12);
+        p.clear();
+        assert_eq!(p.demand_at(4_000_000), None);
     }
 }

@@ -53,11 +53,13 @@ pub enum Msg {
     Simstate,
     /// EKF_STATUS_REPORT (193).
     EkfStatusReport,
+    /// VFR_HUD (74).
+    VfrHud,
 }
 
 impl Msg {
     /// Every message, in index order.
-    pub const ALL: [Msg; 11] = [
+    pub const ALL: [Msg; 12] = [
         Msg::Heartbeat,
         Msg::SystemTime,
         Msg::Timesync,
@@ -69,6 +71,7 @@ impl Msg {
         Msg::GpsRawInt,
         Msg::Simstate,
         Msg::EkfStatusReport,
+        Msg::VfrHud,
     ];
 
     /// The MAVLink message id.
@@ -85,6 +88,7 @@ impl Msg {
             Msg::GpsRawInt => 24,
             Msg::Simstate => 164,
             Msg::EkfStatusReport => 193,
+            Msg::VfrHud => 74,
         }
     }
 
@@ -107,6 +111,7 @@ impl Msg {
             Msg::GpsRawInt => "GPS_RAW_INT",
             Msg::Simstate => "SIMSTATE",
             Msg::EkfStatusReport => "EKF_STATUS_REPORT",
+            Msg::VfrHud => "VFR_HUD",
         }
     }
 

@@ -1,0 +1,230 @@
+//! ArduPlane's speed changes: flown as airspeed targets
+//! (MAV_CMD_GUIDED_CHANGE_SPEED) relative to the airspeed the autopilot
+//! reports, beside the bank and altitude targets; a refused one aborts.
+
+use super::*;
+use mavins_link::dialect::{MavCmd, MavResult};
+use mavins_link::plane_guided::decode_airspeed_target;
+
+const PLANE: (Stack, Airframe) = (Stack::ArduPilot, Airframe::FixedWing);
+
+/// The fixed-wing speed pulse at 20 m/s north.
+fn pulse() -> Candidate {
+    let start = StartState {
+        pos_m: Vector3::zeros(),
+        vel_mps: Vector3::new(20.0, 0.0, 0.0),
+        yaw_rad: 0.0,
+    };
+    catalogue(VehicleKind::Fixedwing, start, &CatalogueParams::default())
+        .into_iter()
+        .find(|c| c.name.starts_with("speed pulse"))
+        .expect("in the catalogue")
+}
+
+/// The fly config of an aircraft whose AIRSPEED_MAX is 30 m/s.
+fn fast_cfg() -> FlyConfig {
+    FlyConfig {
+        plane_airspeed_max_mps: 30.0,
+        ..cfg()
+    }
+}
+
+/// An ArduPlane executor (AIRSPEED_MAX 30 m/s) in GUIDED that has heard
+/// `airspeed` (VFR_HUD) at `t0`, the pulse offered and started.
+fn flying(c: &Candidate, t0: u64, airspeed: f32) -> (Executor, Vec<FlyAction>) {
+    let (stack, af) = PLANE;
+    let mut e = Executor::new(
+        fast_cfg(),
+        true,
+        EnvelopeLimits::default(),
+        stack,
+        af,
+        SYS,
+        0.0,
+    );
+    e.on_heartbeat(t0, true, guided_mode(stack, af));
+    e.on_vfr_hud(t0, airspeed);
+    let _ = e.tick(t0, Some(&nav_at(home(), t0)), &healthy());
+    let a = e.offer(t0, c, &on_plan(c, 0.0, t0), &healthy());
+    assert!(
+        reports(&a)[0].starts_with("INS: flying speed pulse"),
+        "{a:?}"
+    );
+    (e, a)
+}
+
+/// The airspeed targets among `a`: (airspeed, rate).
+fn airspeed_targets(a: &[FlyAction]) -> Vec<(f64, f64)> {
+    a.iter()
+        .filter_map(|x| match x {
+            FlyAction::Send(m) => decode_airspeed_target(m)
+                .and_then(Result::ok)
+                .map(|t| (t.airspeed_mps, t.accel_mps2)),
+            _ => None,
+        })
+        .collect()
+}
+
+/// GIVEN ArduPlane reporting 23 m/s airspeed at 20 m/s over the ground (a
+/// 3 m/s headwind) WHEN the speed pulse is flown THEN beside the 10 Hz
+/// bank targets go 2 Hz airspeed targets: 23 m/s plus the planned change
+/// of ground speed 0.5 s ahead, each at the rate that gets there then, so
+/// the pulse's full swing is asked of the airspeed; it ends in LOITER.
+#[test]
+fn an_arduplane_speed_pulse_is_flown_as_airspeed_targets_from_the_reported_airspeed() {
+    let c = pulse();
+    let t0 = 10 * S;
+    let (mut e, mut out) = flying(&c, t0, 23.0);
+    let n = ((c.duration_s + 1.0) * 50.0) as u64;
+    for i in 1..=n {
+        let t = t0 + i * 20_000;
+        if i % 50 == 0 {
+            e.on_heartbeat(t, true, guided_mode(PLANE.0, PLANE.1));
+            e.on_vfr_hud(t, 23.0);
+        }
+        let tau = (t - t0) as f64 * 1e-6;
+        out.extend(e.tick(t, Some(&on_plan(&c, tau, t)), &healthy()));
+    }
+    let targets = airspeed_targets(&out);
+    let want_n = (c.duration_s * 2.0).ceil() as usize;
+    assert!(
+        targets.len().abs_diff(want_n) <= 1,
+        "{} airspeed targets vs {want_n}",
+        targets.len()
+    );
+    assert_eq!(e.counters().airspeed_targets_sent, targets.len() as u64);
+    let speed = |t: f64| {
+        c.trajectory
+            .kinematics(t.min(c.duration_s))
+            .vel_l_mps
+            .norm()
+    };
+    for (i, (v, rate)) in targets.iter().enumerate() {
+        let tau = i as f64 * 0.5;
+        let want = 23.0 + speed(tau + 0.5) - 20.0;
+        assert!((v - want).abs() < 1e-3, "at {tau} s: {v} vs {want}");
+        let want_rate = ((speed(tau + 0.5) - speed(tau)).abs() / 0.5).max(0.05);
+        assert!((rate - want_rate).abs() < 1e-3, "at {tau} s: rate {rate}");
+    }
+    let (lo, hi) = targets
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(lo, hi), (v, _)| {
+            (lo.min(*v), hi.max(*v))
+        });
+    let swing = (0..=(c.duration_s * 100.0) as usize)
+        .map(|i| speed(i as f64 * 0.01) - 20.0)
+        .fold((f64::MAX, f64::MIN), |(lo, hi), d| (lo.min(d), hi.max(d)));
+    println!(
+        "{}: {} airspeed targets {lo:.2}–{hi:.2} m/s (plan {:+.2}…{:+.2} m/s)",
+        c.name,
+        targets.len(),
+        swing.0,
+        swing.1
+    );
+    assert!(hi - lo > 0.9 * (swing.1 - swing.0), "the pulse is asked");
+    assert!(sends_plane_loiter(&out), "LOITER at the end");
+    assert_eq!(e.counters().completed, 1);
+    // A turn (no speed change) gets no airspeed target at all.
+    let (stack, af) = PLANE;
+    let mut turn = Executor::new(
+        fast_cfg(),
+        true,
+        EnvelopeLimits::default(),
+        stack,
+        af,
+        SYS,
+        0.0,
+    );
+    turn.on_heartbeat(t0, true, guided_mode(stack, af));
+    turn.on_vfr_hud(t0, 23.0);
+    let _ = turn.tick(t0, Some(&nav_at(home(), t0)), &healthy());
+    let s = s_turns();
+    let mut a = turn.offer(t0, &s, &nav_at(home(), t0), &healthy());
+    a.extend(fly_for(&mut turn, &s, t0, s.duration_s + 1.0, true));
+    assert!(airspeed_targets(&a).is_empty());
+    assert_eq!(turn.counters().completed, 1);
+}
+
+/// GIVEN ArduPlane's AIRSPEED_MIN / MAX in the config (9 / 22 m/s by
+/// default) WHEN the +3 m/s pulse is offered at an airspeed of 18.9 or 19.5
+/// m/s THEN the first is flown, the second refused before anything is
+/// sent (22.5 > 22); with a minimum of 21 m/s (and a maximum of 30) a
+/// pulse that starts at 20.5 is refused as below it.
+#[test]
+fn a_speed_change_outside_the_airspeed_limits_is_refused_before_it_starts() {
+    let c = pulse();
+    let t0 = 10 * S;
+    let (stack, af) = PLANE;
+    let offer = |cfg: FlyConfig, airspeed: f32| {
+        let mut e = Executor::new(cfg, true, EnvelopeLimits::default(), stack, af, SYS, 0.0);
+        e.on_heartbeat(t0, true, guided_mode(stack, af));
+        e.on_vfr_hud(t0, airspeed);
+        let _ = e.tick(t0, Some(&nav_at(home(), t0)), &healthy());
+        e.offer(t0, &c, &on_plan(&c, 0.0, t0), &healthy())
+    };
+    let a = offer(cfg(), 18.9);
+    assert!(reports(&a)[0].starts_with("INS: flying"), "{a:?}");
+    let a = offer(cfg(), 19.5);
+    assert!(!a.iter().any(|x| matches!(x, FlyAction::Send(_))), "{a:?}");
+    assert_eq!(
+        reports(&a)[0],
+        "INS: fly refused: ArduPlane: 22.5 m/s > max 22"
+    );
+    let low = FlyConfig {
+        plane_airspeed_min_mps: 21.0,
+        ..fast_cfg()
+    };
+    let a = offer(low, 20.5);
+    assert_eq!(
+        reports(&a)[0],
+        "INS: fly refused: ArduPlane: 20.5 m/s < min 21"
+    );
+}
+
+/// GIVEN a speed pulse in flight WHEN ArduPlane refuses an airspeed target
+/// (FAILED: outside AIRSPEED_MIN … MAX) THEN the manoeuvre is aborted and
+/// handed back to LOITER, nothing more is sent; an accepted one, or a
+/// refusal when no speed change is flown, changes nothing.
+#[test]
+fn a_refused_airspeed_target_aborts_the_speed_change() {
+    let c = pulse();
+    let t0 = 10 * S;
+    let (mut e, _) = flying(&c, t0, 20.0);
+    assert!(e
+        .on_command_ack(
+            MavCmd::MAV_CMD_GUIDED_CHANGE_SPEED,
+            MavResult::MAV_RESULT_ACCEPTED
+        )
+        .is_empty());
+    assert!(e.flying());
+    let a = e.on_command_ack(
+        MavCmd::MAV_CMD_GUIDED_CHANGE_SPEED,
+        MavResult::MAV_RESULT_FAILED,
+    );
+    assert!(!e.flying());
+    assert!(sends_plane_loiter(&a), "{a:?}");
+    assert!(
+        reports(&a)
+            .iter()
+            .any(|r| r == "INS: maneuver aborted (refused): airspeed FAILED"),
+        "{:?}",
+        reports(&a)
+    );
+    assert_eq!(e.counters().aborted.get("refused"), Some(&1));
+    let after = fly_for(&mut e, &c, t0 + S, 2.0, true);
+    assert!(!after.iter().any(|x| matches!(x, FlyAction::Send(_))));
+    // Not flying a speed change: an ACK of someone's airspeed command is not ours.
+    let (stack, af) = PLANE;
+    let mut turn = Executor::new(cfg(), true, EnvelopeLimits::default(), stack, af, SYS, 0.0);
+    turn.on_heartbeat(t0, true, guided_mode(stack, af));
+    let _ = turn.tick(t0, Some(&nav_at(home(), t0)), &healthy());
+    let _ = turn.offer(t0, &s_turns(), &nav_at(home(), t0), &healthy());
+    assert!(turn.flying());
+    assert!(turn
+        .on_command_ack(
+            MavCmd::MAV_CMD_GUIDED_CHANGE_SPEED,
+            MavResult::MAV_RESULT_FAILED
+        )
+        .is_empty());
+    assert!(turn.flying());
+}
