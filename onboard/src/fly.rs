@@ -18,14 +18,17 @@
 //! around home, height band). It aborts on a mode change, disarming, a stick
 //! moved by more than `rc_deadband_us` from where it was at the start, an
 //! RC_CHANNELS_OVERRIDE from anyone, the HEARTBEAT timing out, the vehicle
-//! leaving the fence or band, the estimator degrading, or a GCS command
-//! (MAV_CMD_DO_PAUSE_CONTINUE with param1 = 0 to our component, or a
-//! MAV_CMD_DO_SET_MODE from a GCS). One manoeuvre per engagement: after it,
-//! or after an abort, nothing more is sent until the vehicle has left
-//! GUIDED/OFFBOARD and the pilot engages it again.
+//! leaving the fence or band, the estimator degrading, the vehicle not
+//! following (the tracking watchdog: off the plan beyond
+//! `max_track_error_m` or `max_heading_error_deg` for 2 s), the autopilot
+//! refusing one of the manoeuvre's commands (ArduPlane's airspeed target),
+//! or a GCS command (MAV_CMD_DO_PAUSE_CONTINUE with param1 = 0 to our
+//! component, or a MAV_CMD_DO_SET_MODE from a GCS). One manoeuvre per
+//! engagement: after it, or after an abort, nothing more is sent until the
+//! vehicle has left GUIDED/OFFBOARD and the pilot engages it again.
 //!
 //! Hand-back: a manoeuvre that ends, or an abort we decide (fence, estimator,
-//! GCS command), switches the vehicle to its hold mode (ArduPilot LOITER /
+//! tracking, a refused command, GCS pause), switches the vehicle to its hold mode (ArduPilot LOITER /
 //! Rover HOLD, PX4 Hold); an abort the pilot caused (mode change, stick,
 //! override, disarm) sends nothing; on a link loss nothing can be sent and
 //! the autopilot's own setpoint-timeout failsafe acts.
