@@ -198,7 +198,7 @@ impl Advisor {
     /// True when `c` can be flown by the autopilot (always outside fly mode).
     fn flyable(&self, c: &Candidate) -> bool {
         match (self.cfg.mode, self.steering) {
-            (ManeuverMode::Fly, Some(s)) => crate::fly::steerable(s, c).is_ok(),
+            (ManeuverMode::Fly, Some(s)) => crate::fly::steerable(s, &self.cfg.fly, c).is_ok(),
             _ => true,
         }
     }

@@ -768,11 +768,18 @@ impl OnboardConfig {
                 "must be 1 to 10 000 m",
             ),
             (
-                "maneuvers.fly.max_track_error_plane_m",
-                f.max_track_error_plane_m,
+                "maneuvers.fly.max_track_error_fixedwing_m",
+                f.max_track_error_fixedwing_m,
                 1.0,
                 1e4,
                 "must be 1 to 10 000 m",
+            ),
+            (
+                "maneuvers.fly.plane_max_speed_rate_mps2",
+                f.plane_max_speed_rate_mps2,
+                0.05,
+                20.0,
+                "must be 0.05 to 20 m/s²",
             ),
             (
                 "maneuvers.fly.plane_airspeed_min_mps",

@@ -82,11 +82,6 @@ pub const PLANE_MAX_VERTICAL_MPS2: f64 = 0.5;
 /// ask ≤ 0.07 m/s² along the track.
 pub const PLANE_SPEED_CHANGE_MPS2: f64 = 0.5;
 
-/// ArduPlane: largest along-track acceleration it is asked to fly, m/s²
-/// (thrust and drag of a small aircraft; the fixed-wing speed pulse asks
-/// 2.2).
-pub const PLANE_MAX_ALONG_MPS2: f64 = 2.5;
-
 /// ArduPlane: an airspeed (VFR_HUD) older than this is unknown, µs.
 pub const PLANE_AIRSPEED_MAX_AGE_US: u64 = 2_000_000;
 
@@ -158,14 +153,23 @@ pub struct FlyConfig {
     /// does not fly them. Stacks steered by position or velocity targets
     /// (PX4, ArduCopter, ArduPilot Rover), m.
     pub max_track_error_m: f64,
-    /// The same for ArduPlane, steered by its bank alone (TECS holds
-    /// speed and height; the track closes through the course), m.
-    pub max_track_error_plane_m: f64,
-    /// Tracking watchdog on the heading, where a yaw is commanded (position
-    /// targets; Rover's heading targets at a stop or spot turn): the
-    /// estimated yaw this far from the planned one for
-    /// [`TRACK_ERROR_PERSIST_S`] aborts, deg.
+    /// The same for fixed-wing aircraft (ArduPlane, steered by its bank
+    /// alone; PX4's, whose OFFBOARD follows a path through the position
+    /// targets), m.
+    pub max_track_error_fixedwing_m: f64,
+    /// Tracking watchdog on the heading, where a yaw is commanded and
+    /// flown (a multirotor's position targets; Rover's heading targets at
+    /// a stop or spot turn; never a fixed-wing, whose heading differs from
+    /// its course in wind): the estimated yaw this far from the planned
+    /// one for [`TRACK_ERROR_PERSIST_S`] aborts, deg.
     pub max_heading_error_deg: f64,
+    /// ArduPlane: the fastest change of airspeed a speed change may ask,
+    /// m/s². ArduPlane's TECS slews its airspeed demand at most at
+    /// 0.5 · `TECS_CLMB_MAX` · g / TAS up and 0.9 · `TECS_SINK_MIN` · g /
+    /// `AIRSPEED_CRUISE` down (`AP_TECS::_update_speed_demand`): 1.2 and
+    /// 0.9 m/s² at 20 m/s with the defaults (5 and 2 m/s). Set the smaller
+    /// of the two for the aircraft.
+    pub plane_max_speed_rate_mps2: f64,
     /// ArduPlane's `AIRSPEED_MIN` / `AIRSPEED_MAX` (set them to the
     /// vehicle's parameters), m/s: a speed change that would ask an
     /// airspeed outside is refused before it starts (ArduPlane would refuse
@@ -189,8 +193,9 @@ impl Default for FlyConfig {
             max_sigma_h_m: 3.0,
             px4_prestream: false,
             max_track_error_m: 15.0,
-            max_track_error_plane_m: 60.0,
+            max_track_error_fixedwing_m: 60.0,
             max_heading_error_deg: 60.0,
+            plane_max_speed_rate_mps2: 0.8,
             plane_airspeed_min_mps: 9.0,
             plane_airspeed_max_mps: 22.0,
         }
@@ -506,9 +511,7 @@ impl Executor {
             {
                 return Vec::new();
             }
-            let name = format!("{result:?}");
-            let short = name.trim_start_matches("MAV_RESULT_");
-            return self.abort(Abort::Refused(format!("airspeed {short}")));
+            return self.abort(Abort::Refused(format!("speed {}", short_result(result))));
         }
         if !self.awaiting_hand_back_ack || command != MavCmd::MAV_CMD_DO_SET_MODE {
             return Vec::new();
@@ -521,8 +524,7 @@ impl Executor {
             return Vec::new();
         }
         self.counters.hand_backs_refused += 1;
-        let name = format!("{result:?}");
-        let short = name.trim_start_matches("MAV_RESULT_");
+        let short = short_result(result);
         let mut t = format!("INS: hold refused ({short}): take over");
         truncate(&mut t);
         vec![FlyAction::Report(MavSeverity::MAV_SEVERITY_CRITICAL, t)]
@@ -651,7 +653,7 @@ impl Executor {
             return Err(Refusal::Envelope(w));
         }
         let steering = command::steering(self.stack, self.airframe);
-        steerable(steering, candidate).map_err(Refusal::NotSteerable)?;
+        steerable(steering, &self.cfg, candidate).map_err(Refusal::NotSteerable)?;
         if steering == Steering::BankAndAltitude && changes_speed(candidate) {
             let Some(a0) = self.airspeed(now_us) else {
                 return Err(Refusal::NotSteerable(
@@ -665,13 +667,13 @@ impl Executor {
             );
             if a0 + hi > max {
                 return Err(Refusal::NotSteerable(format!(
-                    "ArduPlane: {:.1} m/s > max {max:.0}",
+                    "ArduPlane: {:.1} m/s > max {max:.1}",
                     a0 + hi
                 )));
             }
             if a0 + lo < min {
                 return Err(Refusal::NotSteerable(format!(
-                    "ArduPlane: {:.1} m/s < min {min:.0}",
+                    "ArduPlane: {:.1} m/s < min {min:.1}",
                     a0 + lo
                 )));
             }
@@ -1032,12 +1034,14 @@ impl Executor {
     /// the configured limits for [`TRACK_ERROR_PERSIST_S`].
     fn watch_tracking(&mut self, now_us: u64, t_s: f64, nav: &NavOutput) -> Option<Abort> {
         let steering = command::steering(self.stack, self.airframe);
+        let fixed_wing = self.airframe == Airframe::FixedWing;
         let active = self.active.as_mut()?;
         let k = active.candidate.trajectory.kinematics(t_s);
-        let (track_m, heading_deg) = tracking_error(steering, &active.frame, &k, nav);
-        let max_track_m = match steering {
-            Steering::BankAndAltitude => self.cfg.max_track_error_plane_m,
-            _ => self.cfg.max_track_error_m,
+        let (track_m, heading_deg) = tracking_error(steering, fixed_wing, &active.frame, &k, nav);
+        let max_track_m = if fixed_wing {
+            self.cfg.max_track_error_fixedwing_m
+        } else {
+            self.cfg.max_track_error_m
         };
         let c = &mut self.counters;
         c.max_track_error_m = c.max_track_error_m.max(track_m);
@@ -1203,10 +1207,11 @@ impl Executor {
 
 /// Whether a stack steered as `steering` can fly `candidate` as planned:
 /// ArduPlane ([`Steering::BankAndAltitude`]) only what asks at most
-/// [`PLANE_MAX_VERTICAL_MPS2`] vertically and [`PLANE_MAX_ALONG_MPS2`]
-/// along the track (checked every 0.25 s of its trajectory); every other
-/// stack anything. The error names what it would need.
-pub fn steerable(steering: Steering, candidate: &Candidate) -> Result<(), String> {
+/// [`PLANE_MAX_VERTICAL_MPS2`] vertically and `cfg`'s
+/// `plane_max_speed_rate_mps2` along the track (checked every 0.25 s of
+/// its trajectory); every other stack anything. The error names what it
+/// would need.
+pub fn steerable(steering: Steering, cfg: &FlyConfig, candidate: &Candidate) -> Result<(), String> {
     if steering != Steering::BankAndAltitude {
         return Ok(());
     }
@@ -1214,12 +1219,25 @@ pub fn steerable(steering: Steering, candidate: &Candidate) -> Result<(), String
     if vertical > PLANE_MAX_VERTICAL_MPS2 {
         return Err(format!("ArduPlane: no pitch/climb {vertical:.1}m/s2"));
     }
-    if along > PLANE_MAX_ALONG_MPS2 {
-        return Err(format!(
-            "ArduPlane: accel {along:.1}m/s2 > {PLANE_MAX_ALONG_MPS2}"
-        ));
+    let max = cfg.plane_max_speed_rate_mps2;
+    if along > max {
+        return Err(format!("ArduPlane: speed rate {along:.1} > {max:.1}m/s2"));
     }
     Ok(())
+}
+
+/// A MAV_RESULT as a short word for a STATUSTEXT (≤ 11 bytes).
+fn short_result(r: MavResult) -> &'static str {
+    match r {
+        MavResult::MAV_RESULT_ACCEPTED => "ACCEPTED",
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED => "REJECTED",
+        MavResult::MAV_RESULT_DENIED => "DENIED",
+        MavResult::MAV_RESULT_UNSUPPORTED => "UNSUPPORTED",
+        MavResult::MAV_RESULT_FAILED => "FAILED",
+        MavResult::MAV_RESULT_IN_PROGRESS => "IN_PROGRESS",
+        MavResult::MAV_RESULT_CANCELLED => "CANCELLED",
+        _ => "REFUSED",
+    }
 }
 
 /// True when `candidate` changes the speed (more than
@@ -1259,17 +1277,19 @@ fn peak_accelerations(candidate: &Candidate) -> (f64, f64) {
 
 /// How far the estimate `nav` is from the planned motion `k` (in
 /// `frame`): the position distance, m, and — where the stack steered as
-/// `steering` is given a yaw (position targets; Rover's heading targets,
-/// below [`ROVER_MIN_DIRECTED_MPS`]) — the absolute heading error, deg.
+/// `steering` is given a yaw it flies (position targets to anything but a
+/// `fixed_wing`; Rover's heading targets, below
+/// [`ROVER_MIN_DIRECTED_MPS`]) — the absolute heading error, deg.
 fn tracking_error(
     steering: Steering,
+    fixed_wing: bool,
     frame: &LocalNed,
     k: &mavins_core::kinematics::TangentKinematics,
     nav: &NavOutput,
 ) -> (f64, Option<f64>) {
     let track_m = (frame.geodetic_to_ned(&nav.position) - k.pos_l_m).norm();
     let yaw_commanded = match steering {
-        Steering::PositionTargets => true,
+        Steering::PositionTargets => !fixed_wing,
         Steering::VelocityTargets => k.vel_l_mps.xy().norm() < ROVER_MIN_DIRECTED_MPS,
         Steering::BankAndAltitude => false,
     };

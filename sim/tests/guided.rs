@@ -875,7 +875,9 @@ fn given_arduplane_in_guided_when_a_bank_is_forced_then_it_turns_and_climbs_as_t
 
 /// GIVEN the ArduPilot fixed-wing (about 19.5 m/s) in GUIDED, a 20° bank
 /// forced at 10 Hz WHEN MAV_CMD_GUIDED_CHANGE_SPEED asks 16 m/s at 1 m/s²
-/// at 8 s THEN it is accepted and the aircraft slows at 1 ± 0.25 m/s²,
+/// at 8 s THEN it is accepted and the aircraft slows at the rate TECS
+/// allows (0.9 · TECS_SINK_MIN · g / cruise = 0.91 m/s², below the 1
+/// asked; within 0.15),
 /// reaching 16 m/s ± 0.3 by 16 s while still
 /// turning; asked outside GUIDED it is FAILED, below AIRSPEED_MIN FAILED,
 /// as ground speed DENIED; PX4 answers UNSUPPORTED.
@@ -949,8 +951,16 @@ fn given_arduplane_in_guided_when_an_airspeed_is_asked_then_it_slows_at_the_rate
         speed(16.0)
     );
     assert!(v0 > 19.0, "{v0} m/s before the target");
+    // TECS lets the demand fall at 0.9 · TECS_SINK_MIN · g / cruise at
+    // most: 0.91 m/s² here, below the 1 asked.
+    let tecs = 0.9 * 2.0 * 9.806_65 / rig.sim.flat_at(8.0).vel_mps.norm();
+    let want = tecs.min(1.0);
     let decel = (speed(9.5) - speed(11.5)) / 2.0;
-    assert!((decel - 1.0).abs() < 0.25, "{decel} m/s² in 9.5–11.5 s");
+    println!("deceleration {decel:.3} m/s² (TECS limit {tecs:.3})");
+    assert!(
+        (decel - want).abs() < 0.15,
+        "{decel} m/s² in 9.5–11.5 s, want {want}"
+    );
     assert!(
         (speed(16.0) - 16.0).abs() < 0.3,
         "{} m/s at 16 s",

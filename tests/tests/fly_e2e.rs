@@ -593,8 +593,9 @@ fn arduplane_flies_the_manoeuvre_as_a_forced_bank_and_is_handed_back_in_loiter()
 }
 
 /// GIVEN the simulator as ArduPlane (VFR_HUD asked for by mavins; the
-/// simulated aircraft's AIRSPEED_MAX, 25 m/s, in the config) and limits
-/// that leave only speed changes to fly (tilt ≤ 5°)
+/// simulated aircraft's AIRSPEED_MAX, 25 m/s, in the config), a speed
+/// pulse slow enough for TECS (9 s halves: 0.73 m/s² against the 0.8
+/// allowed) and limits that leave only it to fly (tilt ≤ 5°, radius 800 m)
 /// WHEN the pilot engages GUIDED
 /// THEN the speed pulse goes out as airspeed targets at 2 Hz from the
 /// reported airspeed, each accepted; the simulated aircraft's airspeed
@@ -604,7 +605,7 @@ fn arduplane_flies_the_manoeuvre_as_a_forced_bank_and_is_handed_back_in_loiter()
 fn arduplane_flies_a_speed_pulse_as_airspeed_targets_and_is_handed_back_in_loiter() {
     let rig = Rig::start(
         "plane-speed",
-        "[maneuvers]\ninterval_s = 5.0\n[maneuvers.limits]\nmax_tilt_deg = 5.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\nplane_airspeed_max_mps = 25.0\n",
+        "[maneuvers]\ninterval_s = 5.0\n[maneuvers.catalogue]\npulse_s = 9.0\n[maneuvers.limits]\nmax_tilt_deg = 5.0\nmax_radius_m = 800.0\nmax_deviation_m = 800.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\nplane_airspeed_max_mps = 25.0\n",
         &[],
         200,
         "arduplane",

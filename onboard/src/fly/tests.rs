@@ -889,10 +889,12 @@ fn sends_plane_loiter(actions: &[FlyAction]) -> bool {
 
 /// GIVEN the fixed-wing catalogue WHEN judged for ArduPlane (only the
 /// roll forced, the altitude and airspeed through TECS) THEN what needs
-/// pitch is refused with its reason and never flown, the turns and speed
-/// pulses are flown; every other stack can fly all of them. A speed pulse
-/// is refused at the start checks while the airspeed (VFR_HUD) is unknown
-/// or stale.
+/// pitch is refused with its reason and never flown, the turns are flown,
+/// and the speed pulse only when it asks no quicker an airspeed change
+/// than `plane_max_speed_rate_mps2` (0.8: the default 3 s pulse asks 2.2
+/// and is refused; a 9 s one is flown); every other stack can fly all of
+/// them. A speed pulse is refused at the start checks while the airspeed
+/// (VFR_HUD) is unknown or stale.
 #[test]
 fn arduplane_refuses_what_it_cannot_be_steered_through() {
     let start = StartState {
@@ -904,9 +906,9 @@ fn arduplane_refuses_what_it_cannot_be_steered_through() {
     let mut refused = Vec::new();
     for c in &cands {
         for s in [Steering::PositionTargets, Steering::VelocityTargets] {
-            assert_eq!(steerable(s, c), Ok(()), "{}", c.name);
+            assert_eq!(steerable(s, &cfg(), c), Ok(()), "{}", c.name);
         }
-        if let Err(why) = steerable(Steering::BankAndAltitude, c) {
+        if let Err(why) = steerable(Steering::BankAndAltitude, &cfg(), c) {
             assert!(
                 Refusal::NotSteerable(why.clone()).text().len() <= 50,
                 "{why}"
@@ -921,30 +923,51 @@ fn arduplane_refuses_what_it_cannot_be_steered_through() {
         "{refused:?}"
     );
     assert!(names.iter().any(|n| n.starts_with("climb")), "{refused:?}");
+    let quick = refused
+        .iter()
+        .find(|r| r.0.starts_with("speed pulse"))
+        .map(|r| r.1.as_str());
+    assert_eq!(quick, Some("ArduPlane: speed rate 2.2 > 0.8m/s2"));
     for flown in [
         "S-turns",
         "figure eight",
         "roll doublet",
         "right turn",
         "straight on",
-        "speed pulse",
     ] {
         assert!(
             !names.iter().any(|n| n.starts_with(flown)),
             "{flown}: {refused:?}"
         );
     }
-    // And the executor refuses such a candidate at its start checks.
-    let pulse = cands
-        .iter()
+    // A 9 s pulse asks less than 0.8 m/s²: flyable, as a speed change.
+    let slow = CatalogueParams {
+        pulse_s: 9.0,
+        ..CatalogueParams::default()
+    };
+    let pulse = catalogue(VehicleKind::Fixedwing, start, &slow)
+        .into_iter()
         .find(|c| c.name.starts_with("speed pulse"))
         .expect("in the catalogue");
+    assert_eq!(steerable(Steering::BankAndAltitude, &cfg(), &pulse), Ok(()));
+    assert!(changes_speed(&pulse));
+    println!("9 s pulse: {:.2} m/s2", peak_accelerations(&pulse).0);
+    // And the executor refuses it at its start checks without an airspeed
+    // (with limits it fits: it flies 447 m from its start).
     let (stack, af) = (Stack::ArduPilot, Airframe::FixedWing);
-    let mut e = Executor::new(cfg(), true, EnvelopeLimits::default(), stack, af, SYS, 0.0);
+    let mut e = Executor::new(
+        cfg(),
+        true,
+        super::tests::plane_speed::wide(),
+        stack,
+        af,
+        SYS,
+        0.0,
+    );
     let t = 10 * S;
     e.on_heartbeat(t, true, guided_mode(stack, af));
     let _ = e.tick(t, Some(&nav_at(home(), t)), &healthy());
-    let a = e.offer(t, pulse, &nav_at(home(), t), &healthy());
+    let a = e.offer(t, &pulse, &nav_at(home(), t), &healthy());
     assert!(
         matches!(a.as_slice(), [FlyAction::Refused(Refusal::NotSteerable(_))]),
         "{a:?}"
@@ -955,26 +978,30 @@ fn arduplane_refuses_what_it_cannot_be_steered_through() {
     );
     // An airspeed 2.1 s old is as unknown.
     e.on_vfr_hud(t - 2_100_000, 20.0);
-    let a = e.offer(t, pulse, &nav_at(home(), t), &healthy());
+    let a = e.offer(t, &pulse, &nav_at(home(), t), &healthy());
     assert!(reports(&a)[0].contains("no airspeed"), "{a:?}");
-    // The catalogue's pulse is a speed change inside ArduPlane's limit; one
-    // twice as large (6 m/s in 3 s) asks more than ArduPlane is asked for.
-    assert!(changes_speed(pulse));
-    assert!(peak_accelerations(pulse).0 <= PLANE_MAX_ALONG_MPS2);
-    let big = CatalogueParams {
-        pulse_speed_mps: 6.0,
-        ..CatalogueParams::default()
-    };
-    let big = catalogue(VehicleKind::Fixedwing, start, &big)
-        .into_iter()
-        .find(|c| c.name.starts_with("speed pulse"))
-        .expect("in the catalogue");
-    let why = steerable(Steering::BankAndAltitude, &big).expect_err("too quick");
-    assert!(
-        why.starts_with("ArduPlane: accel ") && why.ends_with("m/s2 > 2.5"),
-        "{why}"
-    );
-    assert!(Refusal::NotSteerable(why).text().len() <= 50);
+}
+
+/// Every refusal a COMMAND_ACK can cause fits a STATUSTEXT whole.
+#[test]
+fn every_command_refusal_text_fits_a_statustext() {
+    use mavins_link::dialect::MavResult as R;
+    for r in [
+        R::MAV_RESULT_TEMPORARILY_REJECTED,
+        R::MAV_RESULT_DENIED,
+        R::MAV_RESULT_UNSUPPORTED,
+        R::MAV_RESULT_FAILED,
+        R::MAV_RESULT_CANCELLED,
+        R::MAV_RESULT_COMMAND_LONG_ONLY,
+        R::MAV_RESULT_COMMAND_INT_ONLY,
+    ] {
+        for t in [
+            format!("INS: maneuver aborted (refused): speed {}", short_result(r)),
+            format!("INS: hold refused ({}): take over", short_result(r)),
+        ] {
+            assert!(t.len() <= 50, "{t}: {} bytes", t.len());
+        }
+    }
 }
 
 /// GIVEN ArduPilot Rover (a position target makes it drive there and stop,

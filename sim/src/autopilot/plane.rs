@@ -12,7 +12,13 @@
 //!
 //! An airspeed target (MAV_CMD_GUIDED_CHANGE_SPEED, [`AirspeedTarget`])
 //! slews ArduPlane's demanded airspeed towards it at its rate, from the
-//! speed at the first target (`calc_airspeed_errors`); TECS is modelled as
+//! speed at the first target (`calc_airspeed_errors`; a repeat of the
+//! current target is ignored, as `handle_change_airspeed` does), no faster
+//! than TECS lets its demand move (`AP_TECS::_update_speed_demand`:
+//! 0.5 · `TECS_CLMB_MAX` · g / TAS up, 0.9 · `TECS_SINK_MIN` · g /
+//! `AIRSPEED_CRUISE` down, with the defaults [`TECS_CLMB_MAX_MPS`] and
+//! [`TECS_SINK_MIN_MPS`] and the speed at the first target as the cruise
+//! speed); TECS is modelled as
 //! the follower flying the demand as the speed along the course, with the
 //! slew rate (clipped to ±[`MAX_ALONG_ACCEL_MPS2`], thrust and drag) as
 //! its acceleration feed-forward (ArduPlane's energy controller, which
@@ -35,6 +41,12 @@ pub const ROLL_LIMIT_RAD: f64 = std::f64::consts::FRAC_PI_4;
 /// 20 m/s, so its maximum is set higher, as an integrator would.
 pub const AIRSPEED_RANGE_MPS: (f64, f64) = (9.0, 25.0);
 
+/// ArduPlane's default `TECS_CLMB_MAX`, m/s.
+pub const TECS_CLMB_MAX_MPS: f64 = 5.0;
+
+/// ArduPlane's default `TECS_SINK_MIN`, m/s.
+pub const TECS_SINK_MIN_MPS: f64 = 2.0;
+
 /// Largest along-track acceleration the modelled aircraft makes, m/s².
 pub const MAX_ALONG_ACCEL_MPS2: f64 = 3.0;
 
@@ -48,9 +60,12 @@ pub struct PlaneGuided {
     roll: Option<(f64, u64)>,
     /// Target altitude as `L`'s down coordinate, m.
     alt_down_m: Option<f64>,
-    /// The airspeed demand: the target, its slew rate, and the demand
-    /// (m/s) at a time (µs) from which it slews.
+    /// The airspeed demand: the target (its rate the one flown), and the
+    /// demand (m/s) at a time (µs) from which it slews.
     airspeed: Option<(AirspeedTarget, f64, u64)>,
+    /// The cruise airspeed TECS's deceleration limit is set by (the speed
+    /// at the first airspeed target), m/s.
+    cruise_mps: Option<f64>,
 }
 
 impl PlaneGuided {
@@ -74,8 +89,25 @@ impl PlaneGuided {
         if !(lo..=hi).contains(&t.airspeed_mps) {
             return false;
         }
+        if self
+            .airspeed
+            .is_some_and(|(cur, _, _)| cur.airspeed_mps == t.airspeed_mps)
+        {
+            return true;
+        }
         let demand = self.demand_at(now_us).unwrap_or(speed_mps);
-        self.airspeed = Some((t, demand, now_us));
+        let cruise = *self.cruise_mps.get_or_insert(speed_mps);
+        let g = STANDARD_GRAVITY_MPS2;
+        let tecs = if t.airspeed_mps > demand {
+            0.5 * TECS_CLMB_MAX_MPS * g / speed_mps.max(MIN_TURN_SPEED_MPS)
+        } else {
+            0.9 * TECS_SINK_MIN_MPS * g / cruise.max(MIN_TURN_SPEED_MPS)
+        };
+        let flown = AirspeedTarget {
+            accel_mps2: t.accel_mps2.min(tecs),
+            ..t
+        };
+        self.airspeed = Some((flown, demand, now_us));
         true
     }
 
@@ -242,17 +274,32 @@ mod tests {
         // Reached: 18 m/s, no acceleration.
         let t9 = p.target(9.0, 9_000_000, &flying_north(17.0));
         assert_eq!((t9.vel_mps[0], t9.acc_mps2[0]), (Some(18.0), Some(0.0)));
-        // A faster slew than the aircraft makes is clipped.
+        // A faster slew than TECS lets the demand move is slowed to its
+        // limits: 0.5 · 5 · g / 15 = 1.63 m/s² up at 15 m/s; then, cruise
+        // 15 m/s, 0.9 · 2 · g / 15 = 1.18 m/s² down.
         let mut q = PlaneGuided::default();
-        let fast = AirspeedTarget {
-            airspeed_mps: 21.0,
+        let fast = |airspeed_mps| AirspeedTarget {
+            airspeed_mps,
             accel_mps2: 8.0,
         };
-        assert!(q.on_airspeed(0, fast, 15.0));
+        let g = STANDARD_GRAVITY_MPS2;
+        assert!(q.on_airspeed(0, fast(21.0), 15.0));
         let a = q.target(0.1, 100_000, &flying_north(15.0)).acc_mps2;
-        assert_eq!(a[0], Some(MAX_ALONG_ACCEL_MPS2));
+        assert!(
+            a[0].is_some_and(|a| (a - 2.5 * g / 15.0).abs() < 1e-9),
+            "{a:?}"
+        );
+        assert!(q.on_airspeed(10_000_000, fast(12.0), 21.0));
+        let a = q.target(10.1, 10_100_000, &flying_north(21.0)).acc_mps2;
+        assert!(
+            a[0].is_some_and(|a| (a + 1.8 * g / 15.0).abs() < 1e-9),
+            "{a:?}"
+        );
         // A new target slews from the demand where it is (17 at 3 s).
         assert!(p.on_airspeed(3_000_000, t(12.0), 16.8));
+        assert!((p.demand_at(4_000_000).unwrap_or(0.0) - 16.0).abs() < 1e-12);
+        // A repeat of it is ignored (the slew goes on from 3 s).
+        assert!(p.on_airspeed(3_500_000, t(12.0), 16.5));
         assert!((p.demand_at(4_000_000).unwrap_or(0.0) - 16.0).abs() < 1e-12);
         p.clear();
         assert_eq!(p.demand_at(4_000_000), None);

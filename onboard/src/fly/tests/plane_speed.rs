@@ -8,24 +8,47 @@ use mavins_link::plane_guided::decode_airspeed_target;
 
 const PLANE: (Stack, Airframe) = (Stack::ArduPilot, Airframe::FixedWing);
 
-/// The fixed-wing speed pulse at 20 m/s north.
+/// The fixed-wing speed pulse at 20 m/s north, 9 s halves (inside
+/// ArduPlane's default `plane_max_speed_rate_mps2`).
 fn pulse() -> Candidate {
     let start = StartState {
         pos_m: Vector3::zeros(),
         vel_mps: Vector3::new(20.0, 0.0, 0.0),
         yaw_rad: 0.0,
     };
-    catalogue(VehicleKind::Fixedwing, start, &CatalogueParams::default())
+    let slow = CatalogueParams {
+        pulse_s: 9.0,
+        ..CatalogueParams::default()
+    };
+    catalogue(VehicleKind::Fixedwing, start, &slow)
         .into_iter()
         .find(|c| c.name.starts_with("speed pulse"))
         .expect("in the catalogue")
 }
 
-/// The fly config of an aircraft whose AIRSPEED_MAX is 30 m/s.
+/// Envelope limits the 9 s pulse fits (it flies 447 m from its start; the
+/// default radius is 300 m).
+pub(super) fn wide() -> EnvelopeLimits {
+    EnvelopeLimits {
+        max_radius_m: 800.0,
+        max_deviation_m: 800.0,
+        ..EnvelopeLimits::default()
+    }
+}
+
+/// The fly config with a fence the 9 s pulse fits (2 km).
+fn wide_cfg() -> FlyConfig {
+    FlyConfig {
+        fence_radius_m: 2000.0,
+        ..cfg()
+    }
+}
+
+/// The fly config of an aircraft whose AIRSPEED_MAX is 30 m/s (fence 2 km).
 fn fast_cfg() -> FlyConfig {
     FlyConfig {
         plane_airspeed_max_mps: 30.0,
-        ..cfg()
+        ..wide_cfg()
     }
 }
 
@@ -33,15 +56,7 @@ fn fast_cfg() -> FlyConfig {
 /// `airspeed` (VFR_HUD) at `t0`, the pulse offered and started.
 fn flying(c: &Candidate, t0: u64, airspeed: f32) -> (Executor, Vec<FlyAction>) {
     let (stack, af) = PLANE;
-    let mut e = Executor::new(
-        fast_cfg(),
-        true,
-        EnvelopeLimits::default(),
-        stack,
-        af,
-        SYS,
-        0.0,
-    );
+    let mut e = Executor::new(fast_cfg(), true, wide(), stack, af, SYS, 0.0);
     e.on_heartbeat(t0, true, guided_mode(stack, af));
     e.on_vfr_hud(t0, airspeed);
     let _ = e.tick(t0, Some(&nav_at(home(), t0)), &healthy());
@@ -126,15 +141,7 @@ fn an_arduplane_speed_pulse_is_flown_as_airspeed_targets_from_the_reported_airsp
     assert_eq!(e.counters().completed, 1);
     // A turn (no speed change) gets no airspeed target at all.
     let (stack, af) = PLANE;
-    let mut turn = Executor::new(
-        fast_cfg(),
-        true,
-        EnvelopeLimits::default(),
-        stack,
-        af,
-        SYS,
-        0.0,
-    );
+    let mut turn = Executor::new(fast_cfg(), true, wide(), stack, af, SYS, 0.0);
     turn.on_heartbeat(t0, true, guided_mode(stack, af));
     turn.on_vfr_hud(t0, 23.0);
     let _ = turn.tick(t0, Some(&nav_at(home(), t0)), &healthy());
@@ -156,19 +163,19 @@ fn a_speed_change_outside_the_airspeed_limits_is_refused_before_it_starts() {
     let t0 = 10 * S;
     let (stack, af) = PLANE;
     let offer = |cfg: FlyConfig, airspeed: f32| {
-        let mut e = Executor::new(cfg, true, EnvelopeLimits::default(), stack, af, SYS, 0.0);
+        let mut e = Executor::new(cfg, true, wide(), stack, af, SYS, 0.0);
         e.on_heartbeat(t0, true, guided_mode(stack, af));
         e.on_vfr_hud(t0, airspeed);
         let _ = e.tick(t0, Some(&nav_at(home(), t0)), &healthy());
         e.offer(t0, &c, &on_plan(&c, 0.0, t0), &healthy())
     };
-    let a = offer(cfg(), 18.9);
+    let a = offer(wide_cfg(), 18.9);
     assert!(reports(&a)[0].starts_with("INS: flying"), "{a:?}");
-    let a = offer(cfg(), 19.5);
+    let a = offer(wide_cfg(), 19.5);
     assert!(!a.iter().any(|x| matches!(x, FlyAction::Send(_))), "{a:?}");
     assert_eq!(
         reports(&a)[0],
-        "INS: fly refused: ArduPlane: 22.5 m/s > max 22"
+        "INS: fly refused: ArduPlane: 22.5 m/s > max 22.0"
     );
     let low = FlyConfig {
         plane_airspeed_min_mps: 21.0,
@@ -177,7 +184,7 @@ fn a_speed_change_outside_the_airspeed_limits_is_refused_before_it_starts() {
     let a = offer(low, 20.5);
     assert_eq!(
         reports(&a)[0],
-        "INS: fly refused: ArduPlane: 20.5 m/s < min 21"
+        "INS: fly refused: ArduPlane: 20.5 m/s < min 21.0"
     );
 }
 
@@ -206,7 +213,7 @@ fn a_refused_airspeed_target_aborts_the_speed_change() {
     assert!(
         reports(&a)
             .iter()
-            .any(|r| r == "INS: maneuver aborted (refused): airspeed FAILED"),
+            .any(|r| r == "INS: maneuver aborted (refused): speed FAILED"),
         "{:?}",
         reports(&a)
     );

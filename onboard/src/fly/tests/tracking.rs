@@ -84,17 +84,20 @@ fn started(e: &mut Executor, c: &Candidate, t0: u64) {
 }
 
 /// GIVEN an autopilot that takes the position targets but whose vehicle
-/// stays where it was (PX4 fixed-wing and ArduCopter, S-turns at 15 m/s)
+/// stays where it was (ArduCopter and PX4 fixed-wing, S-turns at 15 m/s)
 /// WHEN the plan moves away THEN the manoeuvre is aborted 2 s after the
-/// plan is 15 m from the estimate, handed back to hold, counted, and
-/// nothing is sent after; the next offer in the same engagement is refused.
+/// plan is 15 m (the fixed-wing: 60 m) from the estimate, handed back to
+/// hold, counted, and nothing is sent after; the next offer in the same
+/// engagement is refused.
 #[test]
 fn a_vehicle_that_does_not_follow_is_aborted_and_held() {
     let c = s_turns();
     let t0 = 10 * S;
-    let beyond = first_beyond(&c, 15.0, |tau| c.trajectory.kinematics(tau).pos_l_m.norm());
-    let want = beyond + TRACK_ERROR_PERSIST_S;
-    for stack in [Stack::Px4, Stack::ArduPilot] {
+    for (stack, limit_m) in [(Stack::ArduPilot, 15.0), (Stack::Px4, 60.0)] {
+        let beyond = first_beyond(&c, limit_m, |tau| {
+            c.trajectory.kinematics(tau).pos_l_m.norm()
+        });
+        let want = beyond + TRACK_ERROR_PERSIST_S;
         let af = airframe_of(stack);
         let mut e = executor(cfg(), true, stack);
         started(&mut e, &c, t0);
@@ -103,7 +106,7 @@ fn a_vehicle_that_does_not_follow_is_aborted_and_held() {
             ..nav_at(home(), t)
         });
         let at = at.unwrap_or(f64::NAN);
-        println!("{stack:?}: plan 15 m away at {beyond:.2} s, aborted at {at:.2} s");
+        println!("{stack:?}: plan {limit_m} m away at {beyond:.2} s, aborted at {at:.2} s");
         assert!(
             (at - want).abs() <= 0.021,
             "{stack:?}: aborted at {at} s, want {want} s"
