@@ -85,6 +85,10 @@ pub const PLANE_SPEED_CHANGE_MPS2: f64 = 0.5;
 /// ArduPlane: an airspeed (VFR_HUD) older than this is unknown, µs.
 pub const PLANE_AIRSPEED_MAX_AGE_US: u64 = 2_000_000;
 
+/// ArduPlane: a SYS_STATUS older than this says nothing about its
+/// airspeed sensor, µs.
+pub const PLANE_SENSOR_STATUS_MAX_AGE_US: u64 = 3_000_000;
+
 /// ArduPlane: the airspeed targets lead the plan by this much, s (each
 /// asks the planned airspeed this far ahead, at the rate that reaches it
 /// then: ArduPlane's slewed demand then follows the plan).
@@ -177,6 +181,11 @@ pub struct FlyConfig {
     pub plane_airspeed_min_mps: f64,
     /// See `plane_airspeed_min_mps`.
     pub plane_airspeed_max_mps: f64,
+    /// ArduPlane: fly speed changes only while SYS_STATUS shows an airspeed
+    /// sensor (differential pressure) present, enabled and healthy.
+    /// Without one TECS ignores the airspeed demand (unless
+    /// `TECS_SYNAIRSPEED` is set: then set this false).
+    pub plane_require_airspeed_sensor: bool,
 }
 
 impl Default for FlyConfig {
@@ -198,6 +207,7 @@ impl Default for FlyConfig {
             plane_max_speed_rate_mps2: 0.8,
             plane_airspeed_min_mps: 9.0,
             plane_airspeed_max_mps: 22.0,
+            plane_require_airspeed_sensor: true,
         }
     }
 }
@@ -376,6 +386,9 @@ struct VehicleState {
     override_seen: bool,
     /// ArduPlane's airspeed (VFR_HUD), m/s, and when it came, µs.
     airspeed: Option<(f64, u64)>,
+    /// Whether SYS_STATUS showed an airspeed sensor present, enabled and
+    /// healthy, and when, µs.
+    airspeed_sensor: Option<(bool, u64)>,
 }
 
 /// A manoeuvre in flight.
@@ -539,6 +552,24 @@ impl Executor {
         }
     }
 
+    /// The autopilot's SYS_STATUS sensor bits at our time `now_us`
+    /// (`MAV_SYS_STATUS_SENSOR`): whether its airspeed sensor is present,
+    /// enabled and healthy.
+    pub fn on_sys_status(&mut self, now_us: u64, present: u32, enabled: u32, healthy: u32) {
+        let bit =
+            mavins_link::dialect::MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+                .bits();
+        let ok = present & enabled & healthy & bit != 0;
+        self.vehicle.airspeed_sensor = Some((ok, now_us));
+    }
+
+    /// True when SYS_STATUS showed a working airspeed sensor lately.
+    fn airspeed_sensor_ok(&self, now_us: u64) -> bool {
+        self.vehicle
+            .airspeed_sensor
+            .is_some_and(|(ok, t)| ok && now_us.saturating_sub(t) <= PLANE_SENSOR_STATUS_MAX_AGE_US)
+    }
+
     /// The autopilot's airspeed if fresh at `now_us`, m/s.
     fn airspeed(&self, now_us: u64) -> Option<f64> {
         self.vehicle
@@ -655,6 +686,11 @@ impl Executor {
         let steering = command::steering(self.stack, self.airframe);
         steerable(steering, &self.cfg, candidate).map_err(Refusal::NotSteerable)?;
         if steering == Steering::BankAndAltitude && changes_speed(candidate) {
+            if self.cfg.plane_require_airspeed_sensor && !self.airspeed_sensor_ok(now_us) {
+                return Err(Refusal::NotSteerable(
+                    "ArduPlane: no airspeed sensor".into(),
+                ));
+            }
             let Some(a0) = self.airspeed(now_us) else {
                 return Err(Refusal::NotSteerable(
                     "ArduPlane: no airspeed (VFR_HUD)".into(),

@@ -966,6 +966,8 @@ fn arduplane_refuses_what_it_cannot_be_steered_through() {
     );
     let t = 10 * S;
     e.on_heartbeat(t, true, guided_mode(stack, af));
+    let sensor = plane_speed::AIRSPEED_SENSOR;
+    e.on_sys_status(t, sensor, sensor, sensor);
     let _ = e.tick(t, Some(&nav_at(home(), t)), &healthy());
     let a = e.offer(t, &pulse, &nav_at(home(), t), &healthy());
     assert!(

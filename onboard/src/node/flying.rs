@@ -27,6 +27,11 @@ const RC_CHANNELS_ID: u32 = 65;
 const VFR_HUD_HZ: f64 = 4.0;
 /// VFR_HUD's message id.
 const VFR_HUD_ID: u32 = 74;
+/// SYS_STATUS (1) is asked for at this rate from ArduPlane in fly mode,
+/// Hz: a speed change needs its airspeed sensor.
+const SYS_STATUS_HZ: f64 = 1.0;
+/// SYS_STATUS' message id.
+const SYS_STATUS_ID: u32 = 1;
 
 impl Node {
     /// True when `--maneuvers fly` was given and the config asks for it.
@@ -82,6 +87,7 @@ impl Node {
         let mut wanted = vec![(RC_CHANNELS_ID, RC_CHANNELS_HZ)];
         if command::steering(stack, airframe) == command::Steering::BankAndAltitude {
             wanted.push((VFR_HUD_ID, VFR_HUD_HZ));
+            wanted.push((SYS_STATUS_ID, SYS_STATUS_HZ));
         }
         for (id, hz) in wanted {
             if let Ok(m) = outbound::set_message_interval(
@@ -127,6 +133,12 @@ impl Node {
                 fly.on_rc_channels(rc.chan1_raw, rc.chan2_raw, rc.chan4_raw)
             }
             MavMessage::VFR_HUD(hud) if from_autopilot => fly.on_vfr_hud(local_us, hud.airspeed),
+            MavMessage::SYS_STATUS(s) if from_autopilot => fly.on_sys_status(
+                local_us,
+                s.onboard_control_sensors_present.bits(),
+                s.onboard_control_sensors_enabled.bits(),
+                s.onboard_control_sensors_health.bits(),
+            ),
             MavMessage::RC_CHANNELS_OVERRIDE(_) => fly.on_rc_override(),
             // Only an ACK addressed to us (or to no one in particular) answers
             // our hand-back: one for a GCS's own mode command is not ours.

@@ -421,6 +421,24 @@ pub fn attitude(
     })
 }
 
+/// SYS_STATUS with the sensors `present`, `enabled` and `healthy` (the
+/// other fields unknown: battery −1, load 0).
+pub fn sys_status(
+    present: apm::MavSysStatusSensor,
+    enabled: apm::MavSysStatusSensor,
+    healthy: apm::MavSysStatusSensor,
+) -> MavMessage {
+    MavMessage::SYS_STATUS(apm::SYS_STATUS_DATA {
+        onboard_control_sensors_present: present,
+        onboard_control_sensors_enabled: enabled,
+        onboard_control_sensors_health: healthy,
+        voltage_battery: u16::MAX,
+        current_battery: -1,
+        battery_remaining: -1,
+        ..apm::SYS_STATUS_DATA::DEFAULT
+    })
+}
+
 /// VFR_HUD: airspeed and ground speed, m/s; heading, deg (0–359); throttle,
 /// %; altitude AMSL, m; climb rate, m/s (up positive).
 pub fn vfr_hud(

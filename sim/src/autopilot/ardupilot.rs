@@ -12,7 +12,7 @@ pub const STREAM_ALL: u8 = 0;
 /// `MAV_DATA_STREAM_RAW_SENSORS`: RAW_IMU, SCALED_IMU2 (and SCALED_IMU3,
 /// SCALED_PRESSURE*, not emulated).
 pub const STREAM_RAW_SENSORS: u8 = 1;
-/// `MAV_DATA_STREAM_EXTENDED_STATUS`: GPS_RAW_INT (and SYS_STATUS, …).
+/// `MAV_DATA_STREAM_EXTENDED_STATUS`: SYS_STATUS, GPS_RAW_INT (and …).
 pub const STREAM_EXTENDED_STATUS: u8 = 2;
 /// `MAV_DATA_STREAM_EXTRA1`: ATTITUDE, SIMSTATE (and AHRS2, PID_TUNING).
 pub const STREAM_EXTRA1: u8 = 10;
@@ -36,9 +36,10 @@ pub fn group(stream_id: u8) -> &'static [Msg] {
             Msg::SystemTime,
             Msg::EkfStatusReport,
             Msg::VfrHud,
+            Msg::SysStatus,
         ],
         STREAM_RAW_SENSORS => &[Msg::RawImu, Msg::ScaledImu2],
-        STREAM_EXTENDED_STATUS => &[Msg::GpsRawInt],
+        STREAM_EXTENDED_STATUS => &[Msg::SysStatus, Msg::GpsRawInt],
         STREAM_EXTRA1 => &[Msg::Attitude, Msg::Simstate],
         STREAM_EXTRA2 => &[Msg::VfrHud],
         STREAM_EXTRA3 => &[Msg::SystemTime, Msg::EkfStatusReport],
@@ -69,6 +70,7 @@ pub fn supports(msg: Msg) -> bool {
             | Msg::Simstate
             | Msg::EkfStatusReport
             | Msg::VfrHud
+            | Msg::SysStatus
     )
 }
 

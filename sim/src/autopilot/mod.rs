@@ -165,6 +165,9 @@ pub struct AutopilotConfig {
     /// Geoid undulation N, m: GPS_RAW_INT `alt` = h − N (default 0: the
     /// simulated geoid is the ellipsoid).
     pub geoid_undulation_m: f64,
+    /// A fixed-wing reports an airspeed sensor in SYS_STATUS (default
+    /// true; false: the aircraft flies on the AHRS's airspeed estimate).
+    pub airspeed_sensor: bool,
     /// The autopilot's own attitude error in its ATTITUDE messages (its EKF
     /// uses a magnetometer): roll, pitch, yaw offsets from the truth, rad
     /// (default 0.3°, −0.4°, 4°: a typical compass heading error).
@@ -274,6 +277,7 @@ impl AutopilotConfig {
             boot_offset_us: 10_000_000,
             unix_time_at_start_us: DEFAULT_UNIX_START_US,
             geoid_undulation_m: 0.0,
+            airspeed_sensor: true,
             attitude_error_rpy_rad: [0.3f64.to_radians(), -0.4f64.to_radians(), 4f64.to_radians()],
             imu_lowpass: None,
             ekf2_bias_tau_s: None,
@@ -657,6 +661,19 @@ impl Autopilot {
                 })
             }
             Msg::EkfStatusReport => ap::ekf_status_report(&self.ekf_status(t_us)),
+            Msg::SysStatus => {
+                // IMU, GPS and barometer; a fixed-wing has an airspeed
+                // sensor (differential pressure), all healthy.
+                use mavins_link::dialect::MavSysStatusSensor as S;
+                let mut s = S::MAV_SYS_STATUS_SENSOR_3D_GYRO
+                    | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                    | S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+                    | S::MAV_SYS_STATUS_SENSOR_GPS;
+                if self.airframe == Airframe::FixedWing && self.cfg.airspeed_sensor {
+                    s |= S::MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE;
+                }
+                ap::sys_status(s, s, s)
+            }
             Msg::VfrHud => {
                 // No wind is simulated: the airspeed is the true speed.
                 let f = sim.flat_at(t_us as f64 * 1e-6);

@@ -55,11 +55,13 @@ pub enum Msg {
     EkfStatusReport,
     /// VFR_HUD (74).
     VfrHud,
+    /// SYS_STATUS (1).
+    SysStatus,
 }
 
 impl Msg {
     /// Every message, in index order.
-    pub const ALL: [Msg; 12] = [
+    pub const ALL: [Msg; 13] = [
         Msg::Heartbeat,
         Msg::SystemTime,
         Msg::Timesync,
@@ -72,6 +74,7 @@ impl Msg {
         Msg::Simstate,
         Msg::EkfStatusReport,
         Msg::VfrHud,
+        Msg::SysStatus,
     ];
 
     /// The MAVLink message id.
@@ -89,6 +92,7 @@ impl Msg {
             Msg::Simstate => 164,
             Msg::EkfStatusReport => 193,
             Msg::VfrHud => 74,
+            Msg::SysStatus => 1,
         }
     }
 
@@ -112,6 +116,7 @@ impl Msg {
             Msg::Simstate => "SIMSTATE",
             Msg::EkfStatusReport => "EKF_STATUS_REPORT",
             Msg::VfrHud => "VFR_HUD",
+            Msg::SysStatus => "SYS_STATUS",
         }
     }
 

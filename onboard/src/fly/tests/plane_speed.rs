@@ -8,6 +8,12 @@ use mavins_link::plane_guided::decode_airspeed_target;
 
 const PLANE: (Stack, Airframe) = (Stack::ArduPilot, Airframe::FixedWing);
 
+/// SYS_STATUS's differential-pressure (airspeed) sensor bit.
+pub(super) const AIRSPEED_SENSOR: u32 = 16;
+
+/// IMU and GPS bits of SYS_STATUS (3D gyro, accel, GPS).
+const OTHER_SENSORS: u32 = 1 | 2 | 32;
+
 /// The fixed-wing speed pulse at 20 m/s north, 9 s halves (inside
 /// ArduPlane's default `plane_max_speed_rate_mps2`).
 fn pulse() -> Candidate {
@@ -59,6 +65,8 @@ fn flying(c: &Candidate, t0: u64, airspeed: f32) -> (Executor, Vec<FlyAction>) {
     let mut e = Executor::new(fast_cfg(), true, wide(), stack, af, SYS, 0.0);
     e.on_heartbeat(t0, true, guided_mode(stack, af));
     e.on_vfr_hud(t0, airspeed);
+    let all = OTHER_SENSORS | AIRSPEED_SENSOR;
+    e.on_sys_status(t0, all, all, all);
     let _ = e.tick(t0, Some(&nav_at(home(), t0)), &healthy());
     let a = e.offer(t0, c, &on_plan(c, 0.0, t0), &healthy());
     assert!(
@@ -96,6 +104,8 @@ fn an_arduplane_speed_pulse_is_flown_as_airspeed_targets_from_the_reported_airsp
         if i % 50 == 0 {
             e.on_heartbeat(t, true, guided_mode(PLANE.0, PLANE.1));
             e.on_vfr_hud(t, 23.0);
+            let all = OTHER_SENSORS | AIRSPEED_SENSOR;
+            e.on_sys_status(t, all, all, all);
         }
         let tau = (t - t0) as f64 * 1e-6;
         out.extend(e.tick(t, Some(&on_plan(&c, tau, t)), &healthy()));
@@ -166,6 +176,10 @@ fn a_speed_change_outside_the_airspeed_limits_is_refused_before_it_starts() {
         let mut e = Executor::new(cfg, true, wide(), stack, af, SYS, 0.0);
         e.on_heartbeat(t0, true, guided_mode(stack, af));
         e.on_vfr_hud(t0, airspeed);
+        let all = OTHER_SENSORS | AIRSPEED_SENSOR;
+        e.on_sys_status(t0, all, all, all);
+        let all = OTHER_SENSORS | AIRSPEED_SENSOR;
+        e.on_sys_status(t0, all, all, all);
         let _ = e.tick(t0, Some(&nav_at(home(), t0)), &healthy());
         e.offer(t0, &c, &on_plan(&c, 0.0, t0), &healthy())
     };
@@ -234,4 +248,59 @@ fn a_refused_airspeed_target_aborts_the_speed_change() {
         )
         .is_empty());
     assert!(turn.flying());
+}
+
+/// GIVEN ArduPlane reporting its airspeed WHEN a speed pulse is offered
+/// and SYS_STATUS has not come, shows no airspeed sensor, shows one
+/// present but unhealthy, or is 3.1 s old THEN it is refused before
+/// anything is sent (TECS would ignore the airspeed demand); with one
+/// present, enabled and healthy it is flown; with
+/// `plane_require_airspeed_sensor = false` (synthetic airspeed) it is
+/// flown without.
+#[test]
+fn a_speed_change_needs_an_airspeed_sensor() {
+    let c = pulse();
+    let t0 = 10 * S;
+    let (stack, af) = PLANE;
+    let all = OTHER_SENSORS | AIRSPEED_SENSOR;
+    let offer = |cfg: FlyConfig, status: Option<(u64, [u32; 3])>| {
+        let mut e = Executor::new(cfg, true, wide(), stack, af, SYS, 0.0);
+        e.on_heartbeat(t0, true, guided_mode(stack, af));
+        e.on_vfr_hud(t0, 18.0);
+        if let Some((t, [p, en, h])) = status {
+            e.on_sys_status(t, p, en, h);
+        }
+        let _ = e.tick(t0, Some(&nav_at(home(), t0)), &healthy());
+        e.offer(t0, &c, &on_plan(&c, 0.0, t0), &healthy())
+    };
+    let refused = "INS: fly refused: ArduPlane: no airspeed sensor";
+    assert!(refused.len() <= 50);
+    for status in [
+        None,
+        Some((t0, [OTHER_SENSORS; 3])),
+        Some((t0, [all, all, OTHER_SENSORS])),
+        Some((t0, [all, OTHER_SENSORS, all])),
+        Some((t0 - 3_100_000, [all; 3])),
+    ] {
+        let a = offer(wide_cfg(), status);
+        assert!(
+            !a.iter().any(|x| matches!(x, FlyAction::Send(_))),
+            "{status:?}: {a:?}"
+        );
+        assert_eq!(reports(&a)[0], refused, "{status:?}");
+    }
+    let a = offer(wide_cfg(), Some((t0, [all; 3])));
+    assert!(
+        reports(&a)[0].starts_with("INS: flying speed pulse"),
+        "{a:?}"
+    );
+    let synthetic = FlyConfig {
+        plane_require_airspeed_sensor: false,
+        ..wide_cfg()
+    };
+    let a = offer(synthetic, None);
+    assert!(
+        reports(&a)[0].starts_with("INS: flying speed pulse"),
+        "{a:?}"
+    );
 }
