@@ -173,7 +173,15 @@ pub struct Advisor {
     /// How the autopilot is steered, once known: in fly mode only what it
     /// can fly is chosen ([`crate::fly::steerable`]).
     steering: Option<mavins_link::command::Steering>,
+    /// Candidates the executor refused as not steerable for a reason the
+    /// advisor cannot see (ArduPlane's airspeed, its limits, its sensor),
+    /// by name, and until when they are not chosen, µs.
+    avoided: Vec<(String, u64)>,
 }
+
+/// How long a candidate the executor refused as not steerable is not
+/// chosen again, s.
+pub const AVOID_REFUSED_S: f64 = 60.0;
 
 impl Advisor {
     /// An advisor with `cfg`, predicting at `imu_rate_hz` with `gps`.
@@ -185,7 +193,25 @@ impl Advisor {
             imu_rate_hz,
             gps,
             steering: None,
+            avoided: Vec::new(),
         }
+    }
+
+    /// The executor refused `name` at `now_us` as not steerable (a reason
+    /// of the vehicle's state: ArduPlane's airspeed or its sensor): it is
+    /// not chosen for [`AVOID_REFUSED_S`], so the others are flown
+    /// meanwhile instead of the same refusal at every interval.
+    pub fn avoid(&mut self, name: &str, now_us: u64) {
+        let until = now_us + (AVOID_REFUSED_S * 1e6) as u64;
+        self.avoided.retain(|(n, _)| n != name);
+        self.avoided.push((name.to_string(), until));
+    }
+
+    /// True while `name` is avoided at `now_us`.
+    fn avoided(&self, name: &str, now_us: u64) -> bool {
+        self.avoided
+            .iter()
+            .any(|(n, until)| n == name && now_us < *until)
     }
 
     /// The autopilot is steered as `steering` (fly mode: candidates it
@@ -274,7 +300,7 @@ impl Advisor {
         let cands: Vec<Candidate> = catalogue(vehicle, start, &self.cfg.catalogue)
             .into_iter()
             .enumerate()
-            .filter(|(i, c)| *i == 0 || self.flyable(c))
+            .filter(|(i, c)| *i == 0 || (self.flyable(c) && !self.avoided(&c.name, now_us)))
             .map(|(_, c)| c)
             .collect();
         let limits = self.cfg.limits.envelope();
@@ -470,5 +496,30 @@ mod tests {
             .tick(80_000_000, &est, fw)
             .expect("the planner's advice");
         assert_ne!(c.candidate.name, CALIBRATION_FLIGHT_NAME);
+    }
+
+    /// GIVEN fly mode and the planner's first choice WHEN the executor
+    /// refuses it as not steerable (`avoid`) THEN the next advice is
+    /// another candidate, and the refused one may be chosen again once
+    /// [`AVOID_REFUSED_S`] has passed.
+    #[test]
+    fn a_candidate_the_executor_refused_is_avoided_for_a_while() {
+        let est = straight_estimator(60);
+        let fw = VehicleKind::Fixedwing;
+        let cfg = ManeuverConfig {
+            mode: ManeuverMode::Fly,
+            interval_s: 5.0,
+            ..ManeuverConfig::default()
+        };
+        let mut adv = Advisor::new(cfg, ADVICE_IMU_RATE_HZ, GpsGeometry::default());
+        let t0 = 60_000_000;
+        let first = adv.tick(t0, &est, fw).expect("advice").candidate.name;
+        adv.avoid(&first, t0);
+        let other = adv.tick(t0 + 5_000_000, &est, fw).expect("advice");
+        println!("{first} refused; then {}", other.candidate.name);
+        assert_ne!(other.candidate.name, first);
+        let later = t0 + (AVOID_REFUSED_S * 1e6) as u64;
+        let again = adv.tick(later, &est, fw).expect("advice");
+        assert_eq!(again.candidate.name, first, "no longer avoided");
     }
 }

@@ -184,7 +184,9 @@ impl Node {
         }
     }
 
-    /// The advisor chose `candidate`: offer it to the executor.
+    /// The advisor chose `candidate`: offer it to the executor. Refused as
+    /// not steerable (the vehicle's state: ArduPlane's airspeed, limits,
+    /// sensor), the advisor avoids it for a while.
     pub(super) fn fly_offer(&mut self, now_us: u64, candidate: &Candidate) {
         let Some(nav) = self.pipeline.last_estimate().copied() else {
             return;
@@ -194,6 +196,12 @@ impl Node {
             return;
         };
         let actions = fly.offer(now_us, candidate, &nav, &health);
+        let unsteerable = actions
+            .iter()
+            .any(|a| matches!(a, FlyAction::Refused(crate::fly::Refusal::NotSteerable(_))));
+        if unsteerable {
+            self.advisor.avoid(&candidate.name, now_us);
+        }
         self.fly_apply(now_us, actions);
     }
 
