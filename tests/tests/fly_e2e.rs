@@ -78,6 +78,20 @@ fn text_after(r: &RelayReport, t0: f64, needle: &str) -> Option<f64> {
         .map(|(t, _)| *t)
 }
 
+/// Waits for the estimator (the first offer, refused in AUTO), checks
+/// what the relay saw until then with `in_auto`, engages the GUIDED mode
+/// `guided` and waits for the manoeuvre's end; returns what the relay saw.
+fn fly_once(relay: &Relay, guided: f32, in_auto: impl FnOnce(&RelayReport)) -> RelayReport {
+    let r = wait_for(relay, "a refusal in AUTO", Duration::from_secs(120), |r| {
+        text_after(r, 0.0, "fly refused: not in GUIDED").is_some()
+    });
+    in_auto(&r);
+    assert!(relay.send_to_autopilot(&set_mode(guided)));
+    wait_for(relay, "the manoeuvre's end", Duration::from_secs(90), |r| {
+        text_after(r, 0.0, "done, hold").is_some()
+    })
+}
+
 struct Kill(Child);
 
 impl Drop for Kill {
@@ -517,17 +531,11 @@ fn arduplane_flies_the_manoeuvre_as_a_forced_bank_and_is_handed_back_in_loiter()
         180,
     );
     let relay = &rig.relay;
-    // Wait for the estimator (an offer, refused in AUTO), then engage.
-    let r = wait_for(relay, "a refusal in AUTO", Duration::from_secs(120), |r| {
-        text_after(r, 0.0, "fly refused: not in GUIDED").is_some()
-    });
-    assert!(
-        r.bank_targets.is_empty() && r.setpoints.is_empty(),
-        "commands in AUTO"
-    );
-    assert!(relay.send_to_autopilot(&set_mode(PLANE_GUIDED)));
-    let r = wait_for(relay, "the manoeuvre's end", Duration::from_secs(90), |r| {
-        text_after(r, 0.0, "done, hold").is_some()
+    let r = fly_once(relay, PLANE_GUIDED, |r| {
+        assert!(
+            r.bank_targets.is_empty() && r.setpoints.is_empty(),
+            "commands in AUTO"
+        );
     });
     let t_fly = text_after(&r, 0.0, "INS: flying").unwrap_or(f64::NAN);
     let t_done = text_after(&r, 0.0, "done, hold").unwrap_or(f64::NAN);
@@ -612,17 +620,12 @@ fn arduplane_flies_a_speed_pulse_as_airspeed_targets_and_is_handed_back_in_loite
         180,
     );
     let relay = &rig.relay;
-    let r = wait_for(relay, "a refusal in AUTO", Duration::from_secs(120), |r| {
-        text_after(r, 0.0, "fly refused: not in GUIDED").is_some()
-    });
-    assert!(r.airspeed_targets.is_empty(), "airspeed targets in AUTO");
-    assert!(
-        !r.autopilot_airspeed.is_empty(),
-        "VFR_HUD was asked for and streams"
-    );
-    assert!(relay.send_to_autopilot(&set_mode(PLANE_GUIDED)));
-    let r = wait_for(relay, "the manoeuvre's end", Duration::from_secs(90), |r| {
-        text_after(r, 0.0, "done, hold").is_some()
+    let r = fly_once(relay, PLANE_GUIDED, |r| {
+        assert!(r.airspeed_targets.is_empty(), "airspeed targets in AUTO");
+        assert!(
+            !r.autopilot_airspeed.is_empty(),
+            "VFR_HUD was asked for and streams"
+        );
     });
     let t_fly = text_after(&r, 0.0, "INS: flying").unwrap_or(f64::NAN);
     let t_done = text_after(&r, 0.0, "done, hold").unwrap_or(f64::NAN);
@@ -701,13 +704,8 @@ fn ardurover_drives_the_manoeuvre_as_velocity_targets_and_is_handed_back_in_hold
         180,
     );
     let relay = &rig.relay;
-    let r = wait_for(relay, "a refusal in AUTO", Duration::from_secs(120), |r| {
-        text_after(r, 0.0, "fly refused: not in GUIDED").is_some()
-    });
-    assert!(r.setpoints.is_empty(), "setpoints in AUTO");
-    assert!(relay.send_to_autopilot(&set_mode(ROVER_GUIDED)));
-    let r = wait_for(relay, "the manoeuvre's end", Duration::from_secs(90), |r| {
-        text_after(r, 0.0, "done, hold").is_some()
+    let r = fly_once(relay, ROVER_GUIDED, |r| {
+        assert!(r.setpoints.is_empty(), "setpoints in AUTO");
     });
     let t_fly = text_after(&r, 0.0, "INS: flying").unwrap_or(f64::NAN);
     let t_done = text_after(&r, 0.0, "done, hold").unwrap_or(f64::NAN);
