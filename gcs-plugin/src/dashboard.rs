@@ -17,9 +17,32 @@ use crate::lines::phase_name;
 use crate::tracker::{ratio_band, HealthTracker, RatioBand, Vehicle};
 use mavins_link::gcs::Severity;
 
-/// The testing-maneuver line: the advice of the last minute, else how much
-/// the heading is being learnt (`OBS_HDG`).
+/// The testing-maneuver line: what fly mode last did with a manoeuvre
+/// (flying, done, aborted) in the last minute and newer than the advice,
+/// else the advice of the last minute, else how much the heading is being
+/// learnt (`OBS_HDG`).
 fn maneuver_line(ob: &crate::tracker::OnboardState, t_s: f64) -> Line<'static> {
+    use crate::tracker::FlyState;
+    let advice_t = ob.advice.as_ref().map_or(f64::NEG_INFINITY, |a| a.t_s);
+    let flown = ob
+        .fly
+        .as_ref()
+        .filter(|f| t_s - f.t_s <= ADVICE_SHOWN_S && f.t_s >= advice_t);
+    if let Some(f) = flown {
+        let (tag, colour, what) = match &f.state {
+            FlyState::Flying(w) => ("FLYING ", Color::Green, w.clone()),
+            FlyState::Done(w) => ("DONE ", Color::Green, format!("{w}, hold")),
+            FlyState::Aborted(w) => ("ABORTED ", Color::Red, w.clone()),
+        };
+        return Line::from(vec![
+            Span::styled(tag, Style::default().fg(Color::Black).bg(colour)),
+            Span::styled(
+                what,
+                Style::default().fg(colour).add_modifier(Modifier::BOLD),
+            ),
+            Span::raw(format!(", {:.0} s ago", t_s - f.t_s)),
+        ]);
+    }
     match ob.advice.as_ref().filter(|a| t_s - a.t_s <= ADVICE_SHOWN_S) {
         Some(a) => Line::from(vec![
             Span::styled("TRY ", Style::default().fg(Color::Black).bg(Color::Cyan)),

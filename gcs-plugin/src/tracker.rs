@@ -233,6 +233,47 @@ pub struct OnboardState {
     pub sigma_h_own_m: f64,
     /// The latest testing maneuver advised (`INS: try …`, `MNV_GAIN`).
     pub advice: Option<ManeuverAdvice>,
+    /// What `--maneuvers fly` last said of a manoeuvre it flies (`INS:
+    /// flying …`, `INS: … done, hold`, `INS: maneuver aborted …`).
+    pub fly: Option<FlyReport>,
+}
+
+/// A manoeuvre flown by the onboard (`--maneuvers fly`), as its
+/// STATUSTEXTs tell it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FlyReport {
+    /// When the STATUSTEXT arrived, local s.
+    pub t_s: f64,
+    /// What happened.
+    pub state: FlyState,
+}
+
+/// The state of a flown manoeuvre.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub enum FlyState {
+    /// Started (`INS: flying S-turns 45 deg 13s`): the name and duration
+    /// as sent (`S-turns 45 deg 13s`).
+    Flying(String),
+    /// Flown to its end and handed back (`INS: S-turns 45 deg done, hold`).
+    Done(String),
+    /// Stopped (`INS: maneuver aborted (tracking): 23 m off plan`): the
+    /// reason as sent (`(tracking): 23 m off plan`).
+    Aborted(String),
+}
+
+impl FlyState {
+    /// The state a STATUSTEXT of the onboard announces, if any.
+    pub fn from_statustext(text: &str) -> Option<Self> {
+        if let Some(what) = text.strip_prefix("INS: flying ") {
+            return Some(Self::Flying(what.to_string()));
+        }
+        if let Some(why) = text.strip_prefix("INS: maneuver aborted ") {
+            return Some(Self::Aborted(why.to_string()));
+        }
+        text.strip_prefix("INS: ")
+            .and_then(|t| t.strip_suffix(" done, hold"))
+            .map(|what| Self::Done(what.to_string()))
+    }
 }
 
 /// A testing maneuver the onboard estimator advised.
@@ -266,6 +307,7 @@ impl Default for OnboardState {
             outage_sigma_factor: f64::NAN,
             sigma_h_own_m: f64::NAN,
             advice: None,
+            fly: None,
             system_status: 0,
         }
     }
@@ -1245,6 +1287,9 @@ fn on_onboard(
                 },
                 cfg.max_events,
             );
+            if let Some(state) = FlyState::from_statustext(text) {
+                v.onboard.fly = Some(FlyReport { t_s, state });
+            }
             if let Some(what) = text.strip_prefix("INS: try ") {
                 v.onboard.advice = Some(ManeuverAdvice {
                     t_s,

@@ -215,6 +215,71 @@ fn dashboard_shows_every_field() {
     assert!(bytes.len() > 10_000, "{} bytes", bytes.len());
 }
 
+/// GIVEN the flight above and then fly mode's STATUSTEXTs (a manoeuvre
+/// flown after the advice, then one aborted) WHEN drawn THEN the
+/// testing-maneuver line shows what fly mode did in place of the advice:
+/// FLYING in green, then ABORTED with its reason in red.
+#[test]
+fn dashboard_shows_a_flown_manoeuvre_in_place_of_the_advice() {
+    let (mut tr, t) = tracker();
+    let mut draw_at = |tr: &HealthTracker, at: f64| {
+        let mut term = Terminal::new(TestBackend::new(150, 36)).expect("terminal");
+        term.draw(|f| dashboard::draw(f, tr, at, "udpin:127.0.0.1:14551"))
+            .expect("draw");
+        term.backend().buffer().clone()
+    };
+    let say = |tr: &mut HealthTracker, at: f64, text: &str| {
+        tr.observe(
+            at,
+            &ob(
+                191,
+                Ob::StatusText {
+                    severity: Severity::Notice,
+                    text: text.into(),
+                },
+            ),
+        );
+    };
+    say(&mut tr, t, "INS: flying left turn 9 deg/s 20s");
+    let buf = draw_at(&tr, t + 4.0);
+    let lines = text(&buf);
+    let all = lines.join("\n");
+    assert!(
+        all.contains("FLYING left turn 9 deg/s 20s, 4 s ago"),
+        "{all}"
+    );
+    assert!(
+        !all.contains("TRY left turn"),
+        "the advice gives way: {all}"
+    );
+    assert_eq!(
+        colour_of(&buf, &lines, "FLYING", "left turn"),
+        Some(Color::Green)
+    );
+    say(
+        &mut tr,
+        t + 6.0,
+        "INS: maneuver aborted (tracking): 23 m off plan",
+    );
+    let buf = draw_at(&tr, t + 7.0);
+    let lines = text(&buf);
+    let all = lines.join("\n");
+    assert!(
+        all.contains("ABORTED (tracking): 23 m off plan, 1 s ago"),
+        "{all}"
+    );
+    assert_eq!(
+        colour_of(&buf, &lines, "ABORTED", "(tracking)"),
+        Some(Color::Red)
+    );
+    // A minute later the line is back to the heading's learning.
+    let all = text(&draw_at(&tr, t + 70.0)).join("\n");
+    assert!(
+        !all.contains("ABORTED") && all.contains("heading learnt"),
+        "{all}"
+    );
+}
+
 #[test]
 fn dashboard_waits_politely_with_no_vehicle() {
     let tr = HealthTracker::new(TrackerConfig::default());

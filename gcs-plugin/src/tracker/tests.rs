@@ -488,4 +488,57 @@ fn maneuver_advice_and_heading_learning_are_tracked() {
     assert_eq!(a.what, "yaw right 23 deg/s 20s");
     assert_relative_eq!(a.t_s, 2.0);
     assert_relative_eq!(a.gain_per_s, 0.31, epsilon = 1e-12);
+    assert!(ob.fly.is_none(), "advice alone flies nothing");
+}
+
+#[test]
+fn a_flown_manoeuvre_is_tracked_from_its_statustexts() {
+    // GIVEN the onboard's fly-mode STATUSTEXTs, as mavins-onboard words them
+    use crate::tracker::FlyState;
+    let mut tr = HealthTracker::new(TrackerConfig::default());
+    let say = |tr: &mut HealthTracker, t: f64, text: &str| {
+        tr.observe(
+            t,
+            &onboard(
+                1,
+                Ob::StatusText {
+                    severity: Severity::Notice,
+                    text: text.into(),
+                },
+            ),
+        );
+    };
+    say(&mut tr, 1.0, "INS: fly refused: not in GUIDED/OFFBOARD");
+    assert!(
+        tr.vehicles()[&1].onboard.fly.is_none(),
+        "a refusal flies nothing"
+    );
+    // THEN each step replaces the last: flying, done; flying, aborted
+    let steps = [
+        (
+            "INS: flying S-turns 45 deg 13s",
+            FlyState::Flying("S-turns 45 deg 13s".into()),
+        ),
+        (
+            "INS: S-turns 45 deg done, hold",
+            FlyState::Done("S-turns 45 deg".into()),
+        ),
+        (
+            "INS: flying speed pulse +3 m/s 21s",
+            FlyState::Flying("speed pulse +3 m/s 21s".into()),
+        ),
+        (
+            "INS: maneuver aborted (tracking): 23 m off plan",
+            FlyState::Aborted("(tracking): 23 m off plan".into()),
+        ),
+    ];
+    for (i, (text, want)) in steps.into_iter().enumerate() {
+        let t = 2.0 + i as f64;
+        say(&mut tr, t, text);
+        let f = tr.vehicles()[&1].onboard.fly.clone().expect("tracked");
+        assert_eq!((f.t_s, f.state), (t, want), "{text}");
+    }
+    // A text that only looks alike is not one.
+    assert_eq!(FlyState::from_statustext("INS: aligned, navigating"), None);
+    assert_eq!(FlyState::from_statustext("GCS: INS flying"), None);
 }
