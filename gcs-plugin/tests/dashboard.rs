@@ -222,7 +222,7 @@ fn dashboard_shows_every_field() {
 #[test]
 fn dashboard_shows_a_flown_manoeuvre_in_place_of_the_advice() {
     let (mut tr, t) = tracker();
-    let mut draw_at = |tr: &HealthTracker, at: f64| {
+    let draw_at = |tr: &HealthTracker, at: f64| {
         let mut term = Terminal::new(TestBackend::new(150, 36)).expect("terminal");
         term.draw(|f| dashboard::draw(f, tr, at, "udpin:127.0.0.1:14551"))
             .expect("draw");
