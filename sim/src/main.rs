@@ -193,6 +193,11 @@ struct RunArgs {
     /// as when EKF2's primary IMU is not instance 0.
     #[arg(long)]
     px4_scaled_imu_second_imu: bool,
+    /// Fault injection: in GUIDED / OFFBOARD the autopilot accepts
+    /// setpoints but does not fly them (an autopilot with a guided-mode
+    /// option off): the vehicle holds where it was engaged.
+    #[arg(long)]
+    ignore_guided_targets: bool,
     /// The firmware version AUTOPILOT_VERSION reports, MAJOR.MINOR.PATCH
     /// (default: PX4 1.15.4, ArduPilot 4.5.7).
     #[arg(long, value_name = "VERSION")]
@@ -262,6 +267,7 @@ fn run_command(a: RunArgs) -> Result<()> {
         );
     }
     let mut autopilot = AutopilotConfig::new(a.flavour);
+    autopilot.ignore_guided_targets = a.ignore_guided_targets;
     autopilot.ekf2_bias_tau_s = a.px4_ekf2_bias_tau_s;
     autopilot.px4_scaled_imu_second_imu = a
         .px4_scaled_imu_second_imu

@@ -146,6 +146,30 @@ impl Rig {
         sim_s: u32,
         impairments: Impairments,
     ) -> Self {
+        Self::start_full(
+            tag,
+            config,
+            extra,
+            run_for_s,
+            flavour,
+            sim_s,
+            impairments,
+            &[],
+        )
+    }
+
+    /// [`Rig::start_with`] with more `mavins-sim run` arguments.
+    #[allow(clippy::too_many_arguments)]
+    fn start_full(
+        tag: &str,
+        config: &str,
+        extra: &[String],
+        run_for_s: u32,
+        flavour: &str,
+        sim_s: u32,
+        impairments: Impairments,
+        sim_extra: &[&str],
+    ) -> Self {
         let (flavour, scenario) = match flavour {
             "ardupilot" => ("ardupilot", "survey"),
             "arduplane" => ("ardupilot", "fixedwing"),
@@ -184,6 +208,7 @@ impl Rig {
                     &format!("udpout:127.0.0.1:{}", relay.autopilot_port()),
                 ])
                 .args(["--duration-s", &sim_s.to_string()])
+                .args(sim_extra)
                 .stdout(Stdio::null())
                 .stderr(Stdio::null())
                 .spawn()
@@ -816,3 +841,84 @@ fn ardurover_drives_the_manoeuvre_as_velocity_targets_and_is_handed_back_in_hold
     );
     let _ = rig.stop();
 }
+
+/// GIVEN the simulator as ArduCopter with the fault "accepts guided
+/// targets but does not fly them" (`--ignore-guided-targets`: it holds
+/// where GUIDED was engaged)
+/// WHEN the pilot engages GUIDED and a manoeuvre starts
+/// THEN the tracking watchdog aborts it once the estimate has been more
+/// than 15 m or 60° off the plan for 2 s (`INS: maneuver aborted
+/// (tracking): …`),
+/// nothing is sent after, the vehicle is switched to LOITER and is in it.
+#[test]
+fn a_vehicle_that_does_not_follow_is_aborted_by_the_tracking_watchdog_and_held() {
+    let rig = Rig::start_full(
+        "frozen",
+        "[maneuvers]\ninterval_s = 5.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\n",
+        &[],
+        200,
+        "ardupilot",
+        180,
+        Impairments::default(),
+        &["--ignore-guided-targets"],
+    );
+    let relay = &rig.relay;
+    let r = wait_for(relay, "a refusal in AUTO", Duration::from_secs(120), |r| {
+        text_after(r, 0.0, "fly refused: not in GUIDED").is_some()
+    });
+    assert!(r.setpoints.is_empty(), "setpoints in AUTO");
+    assert!(relay.send_to_autopilot(&set_mode(GUIDED)));
+    let r = wait_for(relay, "the tracking abort", Duration::from_secs(90), |r| {
+        text_after(r, 0.0, "aborted (tracking)").is_some()
+    });
+    let t_fly = text_after(&r, 0.0, "INS: flying").unwrap_or(f64::NAN);
+    let t_abort = text_after(&r, 0.0, "aborted (tracking)").unwrap_or(f64::NAN);
+    let said = |t: f64| {
+        r.statustext
+            .iter()
+            .find(|(ts, _)| *ts == t)
+            .map(|x| x.1.clone())
+            .unwrap_or_default()
+    };
+    println!(
+        "{:?} at {t_fly:.1} s; {:?} at {t_abort:.1} s ({:.1} s in); {} setpoints",
+        said(t_fly),
+        said(t_abort),
+        t_abort - t_fly,
+        r.setpoints.len()
+    );
+    // Engaging GUIDED stops the copter, so the planner chooses a yaw turn
+    // on the spot: the watchdog judges its yaw (a moving one: its position).
+    let why = said(t_abort);
+    assert!(
+        why.ends_with("m off plan") || why.ends_with("deg off"),
+        "{why}"
+    );
+    assert!(
+        t_abort - t_fly > TRACKING_PERSIST_S,
+        "aborted {:.1} s in",
+        t_abort - t_fly
+    );
+    assert!(
+        text_after(&r, 0.0, "done, hold").is_none(),
+        "not flown to its end"
+    );
+    assert!(
+        r.mode_commands
+            .iter()
+            .any(|&(t, m)| t >= t_abort - 0.5 && m as u32 == LOITER),
+        "{:?}",
+        r.mode_commands
+    );
+    let r = wait_for(relay, "LOITER", Duration::from_secs(5), |r| {
+        r.autopilot_modes.last().is_some_and(|m| m.1 == LOITER)
+    });
+    assert!(
+        r.setpoints.iter().all(|&t| t <= t_abort + 0.05),
+        "setpoints after the abort"
+    );
+    let _ = rig.stop();
+}
+
+/// The watchdog's persistence, s (`fly::TRACK_ERROR_PERSIST_S`).
+const TRACKING_PERSIST_S: f64 = 2.0;

@@ -80,6 +80,9 @@ pub struct GuidanceCounters {
     pub ignored_disarmed: u64,
     /// Ignored: the mode was not GUIDED / OFFBOARD.
     pub ignored_mode: u64,
+    /// Ignored by the injected fault "accepts guided targets but does not
+    /// fly them" ([`Guidance::ignore_targets`]).
+    pub ignored_fault: u64,
     /// Refused: a used field was not finite (or a latitude out of range).
     pub rejected_non_finite: u64,
     /// Refused: an unsupported frame or FORCE_SET.
@@ -107,6 +110,7 @@ impl GuidanceCounters {
     pub fn not_executed(&self) -> u64 {
         self.ignored_disarmed
             + self.ignored_mode
+            + self.ignored_fault
             + self.rejected_non_finite
             + self.rejected_unsupported
             + self.rejected_below_min_speed
@@ -121,11 +125,12 @@ impl GuidanceCounters {
     /// One human-readable line.
     pub fn one_line(&self) -> String {
         format!(
-            "setpoints: {} received, {} executed, ignored {} disarmed / {} mode, rejected {} non-finite / {} unsupported / {} below min speed / {} unflyable; {} timeouts, {} holds, {} re-plans ({} failed), {} mode changes, {} commands refused",
+            "setpoints: {} received, {} executed, ignored {} disarmed / {} mode / {} by the injected fault, rejected {} non-finite / {} unsupported / {} below min speed / {} unflyable; {} timeouts, {} holds, {} re-plans ({} failed), {} mode changes, {} commands refused",
             self.received,
             self.executed,
             self.ignored_disarmed,
             self.ignored_mode,
+            self.ignored_fault,
             self.rejected_non_finite,
             self.rejected_unsupported,
             self.rejected_below_min_speed,
@@ -181,6 +186,11 @@ pub struct Guidance {
     latest: Option<Received>,
     counters: GuidanceCounters,
     last_log_us: Option<u64>,
+    /// Injected fault: valid targets in GUIDED / OFFBOARD are accepted
+    /// (the PX4 stream condition still counts them) but not flown — an
+    /// autopilot with a guided-mode option off, a car-steered rover given a
+    /// spot turn.
+    ignore_targets: bool,
 }
 
 impl Guidance {
@@ -205,7 +215,14 @@ impl Guidance {
             latest: None,
             counters: GuidanceCounters::default(),
             last_log_us: None,
+            ignore_targets: false,
         }
+    }
+
+    /// Injects (or clears) the fault "accepts guided targets but does not
+    /// fly them".
+    pub fn ignore_targets(&mut self, on: bool) {
+        self.ignore_targets = on;
     }
 
     /// True when armed.
@@ -337,6 +354,11 @@ impl Guidance {
                 FlightMode::Guided.name(self.flavour.stack())
             );
             self.log(now_us, notes, &why);
+            return;
+        }
+        if self.ignore_targets {
+            self.counters.ignored_fault += 1;
+            self.log(now_us, notes, "the injected fault ignores guided targets");
             return;
         }
         if self.execute(now_us, rx, sim, notes) {

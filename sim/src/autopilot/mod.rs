@@ -168,6 +168,9 @@ pub struct AutopilotConfig {
     /// A fixed-wing reports an airspeed sensor in SYS_STATUS (default
     /// true; false: the aircraft flies on the AHRS's airspeed estimate).
     pub airspeed_sensor: bool,
+    /// Injected fault: guided targets are accepted but not flown (default
+    /// false).
+    pub ignore_guided_targets: bool,
     /// The autopilot's own attitude error in its ATTITUDE messages (its EKF
     /// uses a magnetometer): roll, pitch, yaw offsets from the truth, rad
     /// (default 0.3°, −0.4°, 4°: a typical compass heading error).
@@ -278,6 +281,7 @@ impl AutopilotConfig {
             unix_time_at_start_us: DEFAULT_UNIX_START_US,
             geoid_undulation_m: 0.0,
             airspeed_sensor: true,
+            ignore_guided_targets: false,
             attitude_error_rpy_rad: [0.3f64.to_radians(), -0.4f64.to_radians(), 4f64.to_radians()],
             imu_lowpass: None,
             ekf2_bias_tau_s: None,
@@ -376,7 +380,8 @@ impl Autopilot {
                 .max_accel_mps2
                 .max(mavins_core::imu_error::STANDARD_GRAVITY_MPS2 * plane::ROLL_LIMIT_RAD.tan());
         }
-        let guidance = Guidance::new(cfg.flavour, airframe, scenario.vehicle, limits);
+        let mut guidance = Guidance::new(cfg.flavour, airframe, scenario.vehicle, limits);
+        guidance.ignore_targets(cfg.ignore_guided_targets);
         let lowpass = cfg
             .imu_lowpass
             .unwrap_or_else(|| ImuLowPass::stack_default(cfg.flavour, scenario.vehicle));
