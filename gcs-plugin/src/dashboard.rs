@@ -17,17 +17,24 @@ use crate::lines::phase_name;
 use crate::tracker::{ratio_band, HealthTracker, RatioBand, Vehicle};
 use mavins_link::gcs::Severity;
 
-/// The testing-maneuver line: what fly mode last did with a manoeuvre
-/// (flying, done, aborted) in the last minute and newer than the advice,
-/// else the advice of the last minute, else how much the heading is being
-/// learnt (`OBS_HDG`).
+/// The testing-maneuver line: what fly mode last did with a manoeuvre —
+/// flying (for its duration and [`FLYING_MARGIN_S`] more), aborted (for a
+/// minute), done (for a minute, unless advice came after) — else the
+/// advice of the last minute, else how much the heading is being learnt
+/// (`OBS_HDG`).
 fn maneuver_line(ob: &crate::tracker::OnboardState, t_s: f64) -> Line<'static> {
     use crate::tracker::FlyState;
     let advice_t = ob.advice.as_ref().map_or(f64::NEG_INFINITY, |a| a.t_s);
-    let flown = ob
-        .fly
-        .as_ref()
-        .filter(|f| t_s - f.t_s <= ADVICE_SHOWN_S && f.t_s >= advice_t);
+    let flown = ob.fly.as_ref().filter(|f| {
+        let age = t_s - f.t_s;
+        match &f.state {
+            FlyState::Flying(_) => {
+                age <= f.state.duration_s().unwrap_or(ADVICE_SHOWN_S) + FLYING_MARGIN_S
+            }
+            FlyState::Aborted(_) => age <= ADVICE_SHOWN_S,
+            FlyState::Done(_) => age <= ADVICE_SHOWN_S && f.t_s >= advice_t,
+        }
+    });
     if let Some(f) = flown {
         let (tag, colour, what) = match &f.state {
             FlyState::Flying(w) => ("FLYING ", Color::Green, w.clone()),
@@ -67,6 +74,10 @@ fn maneuver_line(ob: &crate::tracker::OnboardState, t_s: f64) -> Line<'static> {
 
 /// How long an advice stays on the dashboard, s.
 pub const ADVICE_SHOWN_S: f64 = 60.0;
+
+/// How long FLYING stays on the dashboard after its manoeuvre should have
+/// ended (its duration), s: no DONE or ABORTED came (a lost STATUSTEXT).
+pub const FLYING_MARGIN_S: f64 = 10.0;
 
 /// Mission Planner's amber.
 pub const AMBER: Color = Color::Rgb(255, 176, 0);

@@ -262,6 +262,18 @@ pub enum FlyState {
 }
 
 impl FlyState {
+    /// A started manoeuvre's duration, s, from its text's `… 13s` end.
+    pub fn duration_s(&self) -> Option<f64> {
+        let Self::Flying(w) = self else {
+            return None;
+        };
+        w.rsplit(' ')
+            .next()
+            .and_then(|d| d.strip_suffix('s'))
+            .and_then(|d| d.parse::<f64>().ok())
+            .filter(|d| d.is_finite() && *d >= 0.0)
+    }
+
     /// The state a STATUSTEXT of the onboard announces, if any.
     pub fn from_statustext(text: &str) -> Option<Self> {
         if let Some(what) = text.strip_prefix("INS: flying ") {

@@ -272,12 +272,27 @@ fn dashboard_shows_a_flown_manoeuvre_in_place_of_the_advice() {
         colour_of(&buf, &lines, "ABORTED", "(tracking)"),
         Some(Color::Red)
     );
-    // A minute later the line is back to the heading's learning.
+    // Advice after the abort does not hide it (the executor refuses until
+    // GUIDED is engaged again) ...
+    say(&mut tr, t + 8.0, "INS: try S-turns 45 deg 13s");
+    let all = text(&draw_at(&tr, t + 9.0)).join("\n");
+    assert!(all.contains("ABORTED (tracking)"), "{all}");
+    // ... but a minute later the line is back to the heading's learning.
     let all = text(&draw_at(&tr, t + 70.0)).join("\n");
     assert!(
         !all.contains("ABORTED") && all.contains("heading learnt"),
         "{all}"
     );
+    // A 141 s calibration flight shows FLYING through its length (the
+    // advisor is silent meanwhile), and not 10 s past it.
+    say(&mut tr, t + 100.0, "INS: flying calibration flight 141s");
+    let all = text(&draw_at(&tr, t + 230.0)).join("\n");
+    assert!(
+        all.contains("FLYING calibration flight 141s, 130 s ago"),
+        "{all}"
+    );
+    let all = text(&draw_at(&tr, t + 252.0)).join("\n");
+    assert!(!all.contains("FLYING"), "{all}");
 }
 
 #[test]

@@ -1211,8 +1211,17 @@ impl Executor {
         };
         self.counters.completed += 1;
         self.latched = true;
-        let mut t = format!("INS: {} done, hold", a.candidate.name);
-        truncate(&mut t);
+        // The name is shortened, not the suffix the GCS plugin reads.
+        let mut name = a.candidate.name.clone();
+        let room = 50 - "INS:  done, hold".len();
+        if name.len() > room {
+            let mut end = room;
+            while !name.is_char_boundary(end) {
+                end -= 1;
+            }
+            name.truncate(end);
+        }
+        let t = format!("INS: {name} done, hold");
         vec![
             self.hand_back(),
             FlyAction::Report(MavSeverity::MAV_SEVERITY_NOTICE, t),

@@ -369,6 +369,44 @@ fn given_guided_or_offboard_when_a_circle_is_streamed_then_the_truth_follows_it(
     }
 }
 
+/// GIVEN the injected fault "accepts guided targets but does not fly
+/// them" (`ignore_guided_targets`) WHEN the hover's circle is streamed and
+/// guided is entered — PX4 (whose OFFBOARD entry would fly the latest
+/// setpoint) and ArduPilot THEN the switch is accepted, every setpoint in
+/// GUIDED / OFFBOARD is counted as ignored by the fault, none executed,
+/// and the vehicle holds: it never gets near the circle.
+#[test]
+fn given_the_ignore_targets_fault_when_a_circle_is_streamed_then_the_vehicle_holds() {
+    let sc = hover_scenario();
+    for flavour in [Flavour::Px4, Flavour::ArduPilot] {
+        let mut cfg = AutopilotConfig::new(flavour);
+        cfg.ignore_guided_targets = true;
+        let mut rig = Rig::new(&sc, cfg);
+        let start = rig.pos(1.0);
+        let centre = start + Vector3::new(0.0, 30.0, 0.0);
+        let path = move |t: f64| circle(t, 1.0, 30.0, 6.0, centre, std::f64::consts::PI);
+        let af = airframe(&sc);
+        rig.run(30_000_000, |t| {
+            let mut m = Vec::new();
+            if t == 2_500_000 {
+                m.push(set_mode(flavour, af, FlightMode::Guided));
+            }
+            if every(t, 1_000_000, u64::MAX, 100_000) {
+                m.push(local_ned(&path(t as f64 * 1e-6), Tm::empty()));
+            }
+            m
+        });
+        let c = rig.counters();
+        println!("{flavour}: {}", c.one_line());
+        assert_eq!(rig.ap.flight_mode(), FlightMode::Guided, "{flavour}");
+        assert_eq!(c.executed, 0, "{flavour}: {}", c.one_line());
+        assert_eq!(c.ignored_fault + c.ignored_mode, c.received, "{flavour}");
+        assert!(c.ignored_fault > 250, "{flavour}: {}", c.one_line());
+        let moved = (rig.pos(29.0) - rig.pos(3.0)).xy().norm();
+        assert!(moved < 1.0, "{flavour}: moved {moved} m while holding");
+    }
+}
+
 #[test]
 fn given_the_same_messages_when_run_twice_then_the_truth_is_bit_identical() {
     let sc = hover_scenario();

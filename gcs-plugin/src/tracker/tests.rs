@@ -538,6 +538,12 @@ fn a_flown_manoeuvre_is_tracked_from_its_statustexts() {
         let f = tr.vehicles()[&1].onboard.fly.clone().expect("tracked");
         assert_eq!((f.t_s, f.state), (t, want), "{text}");
     }
+    assert_eq!(
+        FlyState::Flying("calibration flight 141s".into()).duration_s(),
+        Some(141.0)
+    );
+    assert_eq!(FlyState::Flying("odd".into()).duration_s(), None);
+    assert_eq!(FlyState::Done("x".into()).duration_s(), None);
     // A text that only looks alike is not one.
     assert_eq!(FlyState::from_statustext("INS: aligned, navigating"), None);
     assert_eq!(FlyState::from_statustext("GCS: INS flying"), None);

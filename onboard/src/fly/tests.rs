@@ -984,6 +984,25 @@ fn arduplane_refuses_what_it_cannot_be_steered_through() {
     assert!(reports(&a)[0].contains("no airspeed"), "{a:?}");
 }
 
+/// GIVEN a manoeuvre with a name too long for a STATUSTEXT WHEN flown to
+/// its end THEN the done message keeps its ` done, hold` (the GCS plugin
+/// reads it) and fits 50 bytes, the name shortened.
+#[test]
+fn a_long_name_keeps_the_done_message_whole() {
+    let mut c = s_turns();
+    c.name = "figure eight with a very long descriptive name ääää".into();
+    let t0 = 10 * S;
+    let mut e = ready(Stack::ArduPilot, t0);
+    let _ = e.offer(t0, &c, &nav_at(home(), t0), &healthy());
+    let a = fly_for(&mut e, &c, t0, c.duration_s + 1.0, true);
+    let done = reports(&a)
+        .into_iter()
+        .find(|r| r.contains("done"))
+        .expect("done");
+    assert!(done.len() <= 50 && done.ends_with(" done, hold"), "{done}");
+    assert!(done.starts_with("INS: figure eight with a very"), "{done}");
+}
+
 /// Every refusal a COMMAND_ACK can cause fits a STATUSTEXT whole.
 #[test]
 fn every_command_refusal_text_fits_a_statustext() {

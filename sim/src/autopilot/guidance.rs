@@ -468,8 +468,9 @@ impl Guidance {
     fn engage(&mut self, now_us: u64, sim: &mut Simulation, notes: &mut Vec<Note>) {
         match self.mode {
             FlightMode::Guided => match (self.flavour, self.latest) {
-                // The latest setpoint (already counted as ignored) is flown.
-                (Flavour::Px4, Some(rx)) if self.stream_alive(now_us) => {
+                // The latest setpoint (already counted as ignored) is flown
+                // (not with the injected fault: nothing is).
+                (Flavour::Px4, Some(rx)) if self.stream_alive(now_us) && !self.ignore_targets => {
                     if !self.execute(now_us, rx, sim, notes) {
                         self.hold(now_us, sim, notes, "the latest setpoint cannot be flown");
                     }

@@ -178,8 +178,6 @@ fn a_speed_change_outside_the_airspeed_limits_is_refused_before_it_starts() {
         e.on_vfr_hud(t0, airspeed);
         let all = OTHER_SENSORS | AIRSPEED_SENSOR;
         e.on_sys_status(t0, all, all, all);
-        let all = OTHER_SENSORS | AIRSPEED_SENSOR;
-        e.on_sys_status(t0, all, all, all);
         let _ = e.tick(t0, Some(&nav_at(home(), t0)), &healthy());
         e.offer(t0, &c, &on_plan(&c, 0.0, t0), &healthy())
     };
