@@ -198,6 +198,10 @@ struct RunArgs {
     /// option off): the vehicle holds where it was engaged.
     #[arg(long)]
     ignore_guided_targets: bool,
+    /// A fixed-wing without an airspeed sensor: SYS_STATUS reports none
+    /// (ArduPlane then flies on the AHRS's airspeed estimate).
+    #[arg(long)]
+    no_airspeed_sensor: bool,
     /// The firmware version AUTOPILOT_VERSION reports, MAJOR.MINOR.PATCH
     /// (default: PX4 1.15.4, ArduPilot 4.5.7).
     #[arg(long, value_name = "VERSION")]
@@ -268,6 +272,7 @@ fn run_command(a: RunArgs) -> Result<()> {
     }
     let mut autopilot = AutopilotConfig::new(a.flavour);
     autopilot.ignore_guided_targets = a.ignore_guided_targets;
+    autopilot.airspeed_sensor = !a.no_airspeed_sensor;
     autopilot.ekf2_bias_tau_s = a.px4_ekf2_bias_tau_s;
     autopilot.px4_scaled_imu_second_imu = a
         .px4_scaled_imu_second_imu

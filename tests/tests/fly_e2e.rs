@@ -922,3 +922,60 @@ fn a_vehicle_that_does_not_follow_is_aborted_by_the_tracking_watchdog_and_held()
 
 /// The watchdog's persistence, s (`fly::TRACK_ERROR_PERSIST_S`).
 const TRACKING_PERSIST_S: f64 = 2.0;
+
+/// GIVEN the simulator as ArduPlane without an airspeed sensor
+/// (`--no-airspeed-sensor`: SYS_STATUS reports none) and limits that leave
+/// only the speed pulse to fly
+/// WHEN the pilot engages GUIDED
+/// THEN the pulse is refused (`INS: fly refused: ArduPlane: no airspeed
+/// sensor`), no airspeed target is ever sent, and the advisor avoids the
+/// pulse: what is flown next (if anything) is another manoeuvre.
+#[test]
+fn arduplane_without_an_airspeed_sensor_is_never_sent_a_speed_change() {
+    let rig = Rig::start_full(
+        "plane-nosensor",
+        "[maneuvers]\ninterval_s = 5.0\n[maneuvers.catalogue]\npulse_s = 9.0\n[maneuvers.limits]\nmax_tilt_deg = 5.0\nmax_radius_m = 800.0\nmax_deviation_m = 800.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\nplane_airspeed_max_mps = 25.0\n",
+        &[],
+        200,
+        "arduplane",
+        180,
+        Impairments::default(),
+        &["--no-airspeed-sensor"],
+    );
+    let relay = &rig.relay;
+    let _ = wait_for(relay, "a refusal in AUTO", Duration::from_secs(120), |r| {
+        text_after(r, 0.0, "fly refused: not in GUIDED").is_some()
+    });
+    assert!(relay.send_to_autopilot(&set_mode(PLANE_GUIDED)));
+    let r = wait_for(relay, "the sensor refusal", Duration::from_secs(30), |r| {
+        text_after(r, 0.0, "no airspeed sensor").is_some()
+    });
+    let t_refused = text_after(&r, 0.0, "no airspeed sensor").unwrap_or(f64::NAN);
+    std::thread::sleep(Duration::from_secs(20));
+    let r = rig.stop();
+    println!(
+        "refused at {t_refused:.1} s; after: {} bank / {} altitude / {} airspeed targets, {} mode commands; {:?}",
+        r.bank_targets.len(),
+        r.setpoints.len(),
+        r.airspeed_targets.len(),
+        r.mode_commands.len(),
+        r.statustext.iter().filter(|(t, _)| *t >= t_refused).map(|x| &x.1).collect::<Vec<_>>()
+    );
+    assert!(r.airspeed_targets.is_empty(), "airspeed targets were sent");
+    let flown: Vec<&String> = r
+        .statustext
+        .iter()
+        .filter(|(_, t)| t.starts_with("INS: flying"))
+        .map(|x| &x.1)
+        .collect();
+    assert!(
+        flown.iter().all(|t| !t.contains("speed pulse")),
+        "{flown:?}"
+    );
+    let tried_again = r
+        .statustext
+        .iter()
+        .filter(|(t, x)| *t > t_refused && x.starts_with("INS: try speed pulse"))
+        .count();
+    assert_eq!(tried_again, 0, "the pulse is avoided for 60 s");
+}
