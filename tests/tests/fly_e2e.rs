@@ -92,6 +92,22 @@ fn fly_once(relay: &Relay, guided: f32, in_auto: impl FnOnce(&RelayReport)) -> R
     })
 }
 
+/// Asserts that our hold-mode command `mode` (its number) went out at the
+/// manoeuvre's end `t_end` (or after), and waits until the autopilot's
+/// HEARTBEAT shows it; returns what the relay saw then.
+fn handed_back(relay: &Relay, r: &RelayReport, t_end: f64, mode: u32) -> RelayReport {
+    assert!(
+        r.mode_commands
+            .iter()
+            .any(|&(t, m)| t >= t_end - 0.5 && m as u32 == mode),
+        "{:?}",
+        r.mode_commands
+    );
+    wait_for(relay, "the hold mode", Duration::from_secs(5), |r| {
+        r.autopilot_modes.last().is_some_and(|m| m.1 == mode)
+    })
+}
+
 struct Kill(Child);
 
 impl Drop for Kill {
@@ -353,16 +369,7 @@ fn fly_mode_flies_only_when_engaged_stops_on_a_mode_change_and_hands_back_in_loi
         r.mode_commands
     );
     assert!(rate > 8.0 && rate < 12.0, "setpoint rate {rate} Hz");
-    assert!(
-        r.mode_commands
-            .iter()
-            .any(|&(t, m)| t >= t_done - 0.5 && m as u32 == LOITER),
-        "{:?}",
-        r.mode_commands
-    );
-    let r = wait_for(relay, "LOITER", Duration::from_secs(5), |r| {
-        r.autopilot_modes.last().is_some_and(|m| m.1 == LOITER)
-    });
+    let r = handed_back(relay, &r, t_done, LOITER);
     assert!(
         r.setpoints.iter().all(|&t| t <= t_done + 0.2),
         "setpoints after the end"
@@ -606,18 +613,7 @@ fn arduplane_flies_the_manoeuvre_as_a_forced_bank_and_is_handed_back_in_loiter()
         "{followed} of {}",
         steep.len()
     );
-    assert!(
-        r.mode_commands
-            .iter()
-            .any(|&(t, m)| t >= t_done - 0.5 && m as u32 == PLANE_LOITER),
-        "{:?}",
-        r.mode_commands
-    );
-    let r = wait_for(relay, "LOITER", Duration::from_secs(5), |r| {
-        r.autopilot_modes
-            .last()
-            .is_some_and(|m| m.1 == PLANE_LOITER)
-    });
+    let r = handed_back(relay, &r, t_done, PLANE_LOITER);
     assert!(
         r.bank_targets.iter().all(|b| b.0 <= t_done + 0.2),
         "bank targets after the end"
@@ -825,16 +821,7 @@ fn ardurover_drives_the_manoeuvre_as_velocity_targets_and_is_handed_back_in_hold
         assert!((turned - swept).abs() < 15.0, "turned {turned}°");
     }
     assert!(moving + headings.len() > 0);
-    assert!(
-        r.mode_commands
-            .iter()
-            .any(|&(t, m)| t >= t_done - 0.5 && m as u32 == ROVER_HOLD),
-        "{:?}",
-        r.mode_commands
-    );
-    let r = wait_for(relay, "HOLD", Duration::from_secs(5), |r| {
-        r.autopilot_modes.last().is_some_and(|m| m.1 == ROVER_HOLD)
-    });
+    let r = handed_back(relay, &r, t_done, ROVER_HOLD);
     assert!(
         r.setpoints.iter().all(|&t| t <= t_done + 0.2),
         "targets after the end"
@@ -903,16 +890,7 @@ fn a_vehicle_that_does_not_follow_is_aborted_by_the_tracking_watchdog_and_held()
         text_after(&r, 0.0, "done, hold").is_none(),
         "not flown to its end"
     );
-    assert!(
-        r.mode_commands
-            .iter()
-            .any(|&(t, m)| t >= t_abort - 0.5 && m as u32 == LOITER),
-        "{:?}",
-        r.mode_commands
-    );
-    let r = wait_for(relay, "LOITER", Duration::from_secs(5), |r| {
-        r.autopilot_modes.last().is_some_and(|m| m.1 == LOITER)
-    });
+    let r = handed_back(relay, &r, t_abort, LOITER);
     assert!(
         r.setpoints.iter().all(|&t| t <= t_abort + 0.05),
         "setpoints after the abort"
