@@ -299,6 +299,9 @@ pub enum Abort {
     /// airspeed target outside `AIRSPEED_MIN` … `AIRSPEED_MAX`, or a build
     /// without GUIDED slews).
     Refused(String),
+    /// A sensor the manoeuvre needs stopped working (ArduPlane's airspeed
+    /// sensor in a speed change: SYS_STATUS unhealthy, or none for 3 s).
+    Sensor(String),
     /// A GCS commanded the autopilot (a mode, or a pause): its command
     /// stands, nothing is sent after it.
     GcsModeCommand,
@@ -315,6 +318,7 @@ impl Abort {
                 | Abort::GcsPause
                 | Abort::Tracking(_)
                 | Abort::Refused(_)
+                | Abort::Sensor(_)
         )
     }
 
@@ -330,6 +334,7 @@ impl Abort {
             Abort::GcsModeCommand => "GCS mode command",
             Abort::Tracking(_) => "tracking",
             Abort::Refused(_) => "refused",
+            Abort::Sensor(_) => "sensor",
         }
     }
 }
@@ -1061,6 +1066,12 @@ impl Executor {
         if let Some(w) = nav.and_then(|n| self.fence_problem(&n.position)) {
             return Some(Abort::Fence(w));
         }
+        if active.airspeed0_mps.is_some()
+            && self.cfg.plane_require_airspeed_sensor
+            && !self.airspeed_sensor_ok(now_us)
+        {
+            return Some(Abort::Sensor("airspeed sensor".into()));
+        }
         None
     }
 
@@ -1234,7 +1245,11 @@ impl Executor {
         self.gcs_abort = None;
         *self.counters.aborted.entry(why.name()).or_default() += 1;
         let detail = match &why {
-            Abort::Fence(w) | Abort::Estimator(w) | Abort::Tracking(w) | Abort::Refused(w) => {
+            Abort::Fence(w)
+            | Abort::Estimator(w)
+            | Abort::Tracking(w)
+            | Abort::Refused(w)
+            | Abort::Sensor(w) => {
                 format!(": {w}")
             }
             _ => String::new(),

@@ -302,3 +302,51 @@ fn a_speed_change_needs_an_airspeed_sensor() {
         "{a:?}"
     );
 }
+
+/// GIVEN a speed pulse in flight WHEN SYS_STATUS shows the airspeed sensor
+/// unhealthy, or stops coming for more than 3 s THEN the manoeuvre is
+/// aborted and handed back to LOITER (`INS: maneuver aborted (sensor):
+/// airspeed sensor`), nothing more sent.
+#[test]
+fn a_speed_change_is_aborted_when_the_airspeed_sensor_fails() {
+    let c = pulse();
+    let t0 = 10 * S;
+    let all = OTHER_SENSORS | AIRSPEED_SENSOR;
+    for (name, unhealthy) in [("unhealthy", true), ("silent", false)] {
+        let (mut e, _) = flying(&c, t0, 20.0);
+        let mut out = Vec::new();
+        let mut aborted_at = None;
+        for i in 1..=500u64 {
+            let t = t0 + i * 20_000;
+            if i % 50 == 0 {
+                e.on_heartbeat(t, true, guided_mode(PLANE.0, PLANE.1));
+                e.on_vfr_hud(t, 20.0);
+                // Healthy for 4 s; then unhealthy, or nothing at all.
+                if t < t0 + 4 * S {
+                    e.on_sys_status(t, all, all, all);
+                } else if unhealthy {
+                    e.on_sys_status(t, all, all, OTHER_SENSORS);
+                }
+            }
+            let a = e.tick(t, Some(&on_plan(&c, (t - t0) as f64 * 1e-6, t)), &healthy());
+            if aborted_at.is_none() && reports(&a).iter().any(|r| r.contains("aborted")) {
+                aborted_at = Some((t - t0) as f64 * 1e-6);
+            }
+            out.extend(a);
+        }
+        let at = aborted_at.unwrap_or(f64::NAN);
+        println!("{name}: aborted at {at:.2} s");
+        // Unhealthy at 4 s: at once; silent: 3 s after the last (3 s).
+        let want = if unhealthy { 4.0 } else { 3.0 + 3.0 };
+        assert!((at - want).abs() <= 0.03, "{name}: {at} s, want {want}");
+        assert!(
+            reports(&out)
+                .iter()
+                .any(|r| r == "INS: maneuver aborted (sensor): airspeed sensor"),
+            "{name}: {:?}",
+            reports(&out)
+        );
+        assert!(sends_plane_loiter(&out), "{name}");
+        assert_eq!(e.counters().aborted.get("sensor"), Some(&1));
+    }
+}
