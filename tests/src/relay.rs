@@ -549,16 +549,14 @@ fn observe(datagram: &[u8], t_s: f64, report: &Mutex<RelayReport>) {
                     r.bank_targets.push((t_s, roll));
                 }
             }
-            MavMessage::COMMAND_INT(_)
-                if mavins_link::plane_guided::decode_airspeed_target(&msg).is_some() =>
-            {
-                let (v, a) = match mavins_link::plane_guided::decode_airspeed_target(&msg) {
-                    Some(Ok(t)) => (t.airspeed_mps, t.accel_mps2),
-                    _ => (f64::NAN, f64::NAN),
-                };
+            MavMessage::COMMAND_INT(_) => {
+                let target = mavins_link::plane_guided::decode_airspeed_target(&msg)
+                    .map(|t| t.map_or((f64::NAN, f64::NAN), |t| (t.airspeed_mps, t.accel_mps2)));
                 if let Ok(mut r) = report.lock() {
                     r.from_onboard += 1;
-                    r.airspeed_targets.push((t_s, v, a));
+                    if let Some((v, a)) = target {
+                        r.airspeed_targets.push((t_s, v, a));
+                    }
                 }
             }
             MavMessage::COMMAND_LONG(c)

@@ -82,15 +82,32 @@ fn text_after(r: &RelayReport, t0: f64, needle: &str) -> Option<f64> {
 /// what the relay saw until then with `in_auto`, engages the GUIDED mode
 /// `guided` and waits for the manoeuvre's end; returns what the relay saw.
 fn fly_once(relay: &Relay, guided: f32, in_auto: impl FnOnce(&RelayReport)) -> RelayReport {
+    engage_until(relay, guided, in_auto, "done, hold", 90)
+}
+
+/// [`fly_once`] waiting, after the engagement, for a STATUSTEXT
+/// containing `needle` (at most `within_s`) instead of the end.
+fn engage_until(
+    relay: &Relay,
+    guided: f32,
+    in_auto: impl FnOnce(&RelayReport),
+    needle: &str,
+    within_s: u64,
+) -> RelayReport {
     let r = wait_for(relay, "a refusal in AUTO", Duration::from_secs(120), |r| {
         text_after(r, 0.0, "fly refused: not in GUIDED").is_some()
     });
     in_auto(&r);
     assert!(relay.send_to_autopilot(&set_mode(guided)));
-    wait_for(relay, "the manoeuvre's end", Duration::from_secs(90), |r| {
-        text_after(r, 0.0, "done, hold").is_some()
+    wait_for(relay, needle, Duration::from_secs(within_s), |r| {
+        text_after(r, 0.0, needle).is_some()
     })
 }
+
+/// fly.toml for an ArduPlane speed pulse slow enough for TECS (9 s halves)
+/// as the only manoeuvre inside the limits (tilt ≤ 5°, radius 800 m), the
+/// simulated aircraft's AIRSPEED_MAX (25 m/s).
+const PLANE_PULSE_CONFIG: &str = "[maneuvers]\ninterval_s = 5.0\n[maneuvers.catalogue]\npulse_s = 9.0\n[maneuvers.limits]\nmax_tilt_deg = 5.0\nmax_radius_m = 800.0\nmax_deviation_m = 800.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\nplane_airspeed_max_mps = 25.0\n";
 
 /// Asserts that our hold-mode command `mode` (its number) went out at the
 /// manoeuvre's end `t_end` (or after), and waits until the autopilot's
@@ -634,7 +651,7 @@ fn arduplane_flies_the_manoeuvre_as_a_forced_bank_and_is_handed_back_in_loiter()
 fn arduplane_flies_a_speed_pulse_as_airspeed_targets_and_is_handed_back_in_loiter() {
     let rig = Rig::start(
         "plane-speed",
-        "[maneuvers]\ninterval_s = 5.0\n[maneuvers.catalogue]\npulse_s = 9.0\n[maneuvers.limits]\nmax_tilt_deg = 5.0\nmax_radius_m = 800.0\nmax_deviation_m = 800.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\nplane_airspeed_max_mps = 25.0\n",
+        PLANE_PULSE_CONFIG,
         &[],
         200,
         "arduplane",
@@ -850,14 +867,8 @@ fn a_vehicle_that_does_not_follow_is_aborted_by_the_tracking_watchdog_and_held()
         &["--ignore-guided-targets"],
     );
     let relay = &rig.relay;
-    let r = wait_for(relay, "a refusal in AUTO", Duration::from_secs(120), |r| {
-        text_after(r, 0.0, "fly refused: not in GUIDED").is_some()
-    });
-    assert!(r.setpoints.is_empty(), "setpoints in AUTO");
-    assert!(relay.send_to_autopilot(&set_mode(GUIDED)));
-    let r = wait_for(relay, "the tracking abort", Duration::from_secs(90), |r| {
-        text_after(r, 0.0, "aborted (tracking)").is_some()
-    });
+    let in_auto = |r: &RelayReport| assert!(r.setpoints.is_empty(), "setpoints in AUTO");
+    let r = engage_until(relay, GUIDED, in_auto, "aborted (tracking)", 90);
     let t_fly = text_after(&r, 0.0, "INS: flying").unwrap_or(f64::NAN);
     let t_abort = text_after(&r, 0.0, "aborted (tracking)").unwrap_or(f64::NAN);
     let said = |t: f64| {
@@ -912,7 +923,7 @@ const TRACKING_PERSIST_S: f64 = 2.0;
 fn arduplane_without_an_airspeed_sensor_is_never_sent_a_speed_change() {
     let rig = Rig::start_full(
         "plane-nosensor",
-        "[maneuvers]\ninterval_s = 5.0\n[maneuvers.catalogue]\npulse_s = 9.0\n[maneuvers.limits]\nmax_tilt_deg = 5.0\nmax_radius_m = 800.0\nmax_deviation_m = 800.0\n[maneuvers.fly]\nenabled = true\nfence_radius_m = 5000.0\nplane_airspeed_max_mps = 25.0\n",
+        PLANE_PULSE_CONFIG,
         &[],
         200,
         "arduplane",
@@ -921,13 +932,7 @@ fn arduplane_without_an_airspeed_sensor_is_never_sent_a_speed_change() {
         &["--no-airspeed-sensor"],
     );
     let relay = &rig.relay;
-    let _ = wait_for(relay, "a refusal in AUTO", Duration::from_secs(120), |r| {
-        text_after(r, 0.0, "fly refused: not in GUIDED").is_some()
-    });
-    assert!(relay.send_to_autopilot(&set_mode(PLANE_GUIDED)));
-    let r = wait_for(relay, "the sensor refusal", Duration::from_secs(30), |r| {
-        text_after(r, 0.0, "no airspeed sensor").is_some()
-    });
+    let r = engage_until(relay, PLANE_GUIDED, |_| {}, "no airspeed sensor", 30);
     let t_refused = text_after(&r, 0.0, "no airspeed sensor").unwrap_or(f64::NAN);
     std::thread::sleep(Duration::from_secs(20));
     let r = rig.stop();
